@@ -1,0 +1,44 @@
+//! The library's error type.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong loading weights or tracking a scene.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A weight file is malformed (header, offsets, dtype).
+    #[error("weights: {0}")]
+    WeightFormat(String),
+    /// A tensor the model needs is absent from the weights.
+    #[error("weights: tensor `{name}` is missing")]
+    MissingTensor { name: String },
+    /// A tensor has a shape other than the configuration implies.
+    #[error("weights: tensor `{name}` has shape {found:?}, expected {expected:?}")]
+    TensorShape {
+        name: String,
+        expected: Vec<usize>,
+        found: Vec<usize>,
+    },
+    /// A tensor has a dtype the engine cannot convert.
+    #[error("weights: tensor `{name}` has dtype {dtype}, expected F32, F16, BF16 or F64")]
+    TensorDtype { name: String, dtype: String },
+    /// The model configuration is inconsistent.
+    #[error("config: {0}")]
+    Config(String),
+    /// The scene handed to the tracker is invalid (shapes, values, cameras).
+    #[error("input: {0}")]
+    Input(String),
+    /// An npz archive could not be read or written.
+    #[cfg(feature = "npz")]
+    #[error(transparent)]
+    Npz(#[from] crate::io::npz::NpzError),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,4 @@
+//! File formats: npz scenes and predictions.
+
+#[cfg(feature = "npz")]
+pub mod npz;

@@ -1,0 +1,11 @@
+//! mvtap: tracking points through multi-view video in pure Rust.
+//!
+//! The crate runs MV-TAP (multi-view, camera-aware) and CoTracker3 offline
+//! (single view) on the CPU. See `README.md` for conventions: pixel centres
+//! at integers, points as (x, y), world-to-camera extrinsics.
+
+pub mod config;
+pub mod error;
+pub mod io;
+
+pub use error::{Error, Result};

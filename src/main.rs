@@ -1,0 +1,26 @@
+//! The `mvtap` command line: one subcommand per job, each in `src/cli/`.
+
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+#[derive(Parser)]
+#[command(name = "mvtap", version, about = "Track points through multi-view video")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    // Each subcommand's arguments live beside its implementation in src/cli/.
+}
+
+fn main() {
+    let args = Args::parse();
+    let result: Result<(), String> = match args.command {};
+    if let Err(message) = result {
+        eprintln!("mvtap: error: {message}");
+        std::process::exit(1);
+    }
+}
