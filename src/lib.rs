@@ -7,5 +7,6 @@
 pub mod config;
 pub mod error;
 pub mod io;
+pub mod weights;
 
 pub use error::{Error, Result};

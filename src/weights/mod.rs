@@ -1,0 +1,15 @@
+//! The weight store: named f32 tensors, borrowed from a memory map where the
+//! file holds f32, converted once otherwise.
+//!
+//! Model modules pull tensors through a [`WeightPath`], whose names are the
+//! checkpoint's state-dict names (`updateformer.time_blocks.0.attn.to_q.weight`),
+//! so a reader can grep one from the other.
+
+pub mod formula;
+mod safetensors_file;
+mod store;
+
+pub use safetensors_file::{load_safetensors_bytes, DType};
+#[cfg(feature = "mmap")]
+pub use safetensors_file::load_safetensors_file;
+pub use store::{Storage, Tensor, WeightPath, WeightStore};
