@@ -7,6 +7,7 @@
 pub mod config;
 pub mod error;
 pub mod io;
+pub mod model;
 pub mod weights;
 
 pub use error::{Error, Result};

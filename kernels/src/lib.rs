@@ -1,1 +1,24 @@
-pub fn x(){}
+//! Numeric primitives for mvtap. Nothing here knows about the model.
+//!
+//! Layouts (all buffers are contiguous row-major f32):
+//! - images and conv activations: CHW (channel planes), one frame at a time;
+//! - feature maps for sampling: HWC (a pixel's C values contiguous), so a
+//!   bilinear sample reads four contiguous vectors;
+//! - matrices: row-major `[rows][cols]`; linear-layer weights `[out][in]` as
+//!   PyTorch stores them.
+//!
+//! Every SIMD kernel has a scalar reference (`*_scalar`) that the tests
+//! compare against. Threading goes through [`par`], which is sequential when
+//! the `threads` feature is off (wasm32).
+
+pub mod activation;
+pub mod attention;
+pub mod conv;
+pub mod gemm;
+pub mod norm;
+pub mod par;
+pub mod pool;
+pub mod resize;
+pub mod sample;
+pub mod softmax;
+pub mod vec;

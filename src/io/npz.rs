@@ -147,8 +147,9 @@ impl<R: Read + Seek> NpzReader<R> {
             return Err(self.format_err(name, "Fortran-ordered arrays are not supported"));
         }
         let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-        let dtype = npy.dtype().descr();
-        let dtype = dtype.as_str();
+        let descr = npy.dtype().descr();
+        // `descr()` renders the Python literal, quotes included.
+        let dtype = descr.trim_matches('\'');
         drop(npy);
         let data = convert(&bytes, dtype).ok_or_else(|| {
             self.format_err(name, format!("unsupported dtype {dtype} for this array"))

@@ -72,3 +72,20 @@ mod tests {
         assert_eq!(u, vec![0.3714434, -0.32620394, -0.9092879]);
     }
 }
+
+/// A full weight store for `cfg` with every parameter from the formula and
+/// `time_emb` the sin-cos table, as the fixtures' "formula" cases.
+pub fn formula_store(cfg: &crate::config::ModelConfig) -> crate::error::Result<super::WeightStore> {
+    let mut store = super::WeightStore::new();
+    for (name, shape) in crate::model::params::parameter_shapes(cfg) {
+        let data = parameter(&name, &shape);
+        store.insert(name, super::Tensor::from_vec(shape, data)?);
+    }
+    let d = cfg.input_dim();
+    store.insert(
+        "time_emb",
+        super::Tensor::from_vec(vec![1, cfg.window_len, d], sincos_table(d, cfg.window_len))?,
+    );
+    store.set_config(cfg.clone());
+    Ok(store)
+}

@@ -1,0 +1,59 @@
+//! Bilinear resizing with `align_corners=True` (PyTorch `F.interpolate`):
+//! output index i samples input position i * (in - 1) / (out - 1).
+
+/// Source index pair and weight of the upper one for each output position.
+fn taps(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
+    let scale = if n_out > 1 { (n_in as f64 - 1.0) / (n_out as f64 - 1.0) } else { 0.0 };
+    (0..n_out)
+        .map(|i| {
+            let src = scale * i as f64;
+            let i0 = (src.floor() as usize).min(n_in - 1);
+            let i1 = if i0 + 1 < n_in { i0 + 1 } else { i0 };
+            (i0, i1, (src - i0 as f64) as f32)
+        })
+        .collect()
+}
+
+/// Resizes each of the `c` planes of `x` (`[c][h][w]`) to `[c][ho][wo]`.
+pub fn resize_bilinear_chw(x: &[f32], c: usize, h: usize, w: usize, ho: usize, wo: usize, out: &mut [f32]) {
+    assert_eq!(x.len(), c * h * w, "resize: input is not {c}x{h}x{w}");
+    assert_eq!(out.len(), c * ho * wo, "resize: output is not {c}x{ho}x{wo}");
+    if ho * wo == 0 || h * w == 0 {
+        return;
+    }
+    let ty = taps(h, ho);
+    let tx = taps(w, wo);
+    crate::par::for_each_chunk(out, ho * wo, |ch, o| {
+        let p = &x[ch * h * w..(ch + 1) * h * w];
+        for (oy, &(y0, y1, ly)) in ty.iter().enumerate() {
+            for (ox, &(x0, x1, lx)) in tx.iter().enumerate() {
+                let top = (1.0 - lx) * p[y0 * w + x0] + lx * p[y0 * w + x1];
+                let bot = (1.0 - lx) * p[y1 * w + x0] + lx * p[y1 * w + x1];
+                o[oy * wo + ox] = (1.0 - ly) * top + ly * bot;
+            }
+        }
+    });
+}
+
+/// Resizes an 8-bit HWC image (`[h][w][c]`) to f32 `[ho][wo][c]` (values
+/// stay in 0..=255), so a frame is resized before anything holds it as float.
+pub fn resize_bilinear_u8_hwc(x: &[u8], h: usize, w: usize, c: usize, ho: usize, wo: usize, out: &mut [f32]) {
+    assert_eq!(x.len(), h * w * c, "resize: input is not {h}x{w}x{c}");
+    assert_eq!(out.len(), ho * wo * c, "resize: output is not {ho}x{wo}x{c}");
+    if ho * wo == 0 || h * w == 0 {
+        return;
+    }
+    let ty = taps(h, ho);
+    let tx = taps(w, wo);
+    crate::par::for_each_chunk(out, wo * c, |oy, row| {
+        let (y0, y1, ly) = ty[oy];
+        for (ox, &(x0, x1, lx)) in tx.iter().enumerate() {
+            for ch in 0..c {
+                let v = |y: usize, xx: usize| x[(y * w + xx) * c + ch] as f32;
+                let top = (1.0 - lx) * v(y0, x0) + lx * v(y0, x1);
+                let bot = (1.0 - lx) * v(y1, x0) + lx * v(y1, x1);
+                row[ox * c + ch] = (1.0 - ly) * top + ly * bot;
+            }
+        }
+    });
+}

@@ -1,0 +1,120 @@
+//! The Plücker-ray camera embedding of MV-TAP.
+//!
+//! Per window, the S x V cameras (ordered frame-major: index s * V + v) are
+//! normalised as the reference does, then every track's current estimate
+//! becomes a ray (d, o x d) in the normalised world; `cam_proj`, an L2
+//! normalisation and a LayerNorm map it to the refiner's input width.
+//! Geometry is in f64.
+
+use glam::{DMat4, DVec3, DVec4};
+use kernels::norm::{l2_normalize_rows, L2Guard};
+
+use super::layers::{LayerNormAffine, Linear};
+use crate::error::Result;
+use crate::weights::WeightPath;
+
+/// One camera: pinhole intrinsics (pixels) and a world-to-camera matrix.
+#[derive(Debug, Clone, Copy)]
+pub struct Camera {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub world_to_camera: DMat4,
+}
+
+/// Normalises cameras (frame-major, `views` per frame) and returns their
+/// camera-to-world matrices.
+pub fn normalized_camera_to_world(cams: &[Camera], views: usize) -> Vec<DMat4> {
+    // 1. Express every camera relative to its frame's view-0 camera.
+    let w2c: Vec<DMat4> = cams
+        .iter()
+        .enumerate()
+        .map(|(i, c)| cams[i / views * views].world_to_camera.inverse() * c.world_to_camera)
+        .collect();
+    let mut c2w: Vec<DMat4> = w2c.iter().map(|m| m.inverse()).collect();
+    // 2. Centre on the mean of the cameras near the per-coordinate median.
+    let centres: Vec<DVec3> = c2w.iter().map(|m| m.w_axis.truncate()).collect();
+    let median = DVec3::new(
+        lower_median(centres.iter().map(|c| c.x)),
+        lower_median(centres.iter().map(|c| c.y)),
+        lower_median(centres.iter().map(|c| c.z)),
+    );
+    let dists: Vec<f64> = centres.iter().map(|c| (*c - median).length()).collect();
+    let limit = (quantile_linear(&dists, 0.97) * 10.0).min(1e6);
+    let kept: Vec<DVec3> = centres.iter().zip(&dists).filter(|(_, d)| **d <= limit).map(|(c, _)| *c).collect();
+    let mean = if kept.is_empty() {
+        DVec3::ZERO
+    } else {
+        kept.iter().copied().sum::<DVec3>() / kept.len() as f64
+    };
+    for m in c2w.iter_mut() {
+        let t = m.w_axis.truncate() - mean;
+        m.w_axis = DVec4::new(t.x, t.y, t.z, m.w_axis.w);
+    }
+    // 3. Scale so that the first camera sits at distance 2.
+    let d0 = c2w[0].w_axis.truncate().length();
+    let factor = if d0 <= 1e-5 { 2.0 } else { 2.0 / d0 };
+    c2w.iter()
+        .map(|m| {
+            let mut w2c = m.inverse();
+            let t = w2c.w_axis.truncate() * factor;
+            w2c.w_axis = DVec4::new(t.x, t.y, t.z, w2c.w_axis.w);
+            w2c.inverse()
+        })
+        .collect()
+}
+
+/// torch.median: the lower of the two middle values for an even count.
+fn lower_median(values: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.collect();
+    v.sort_by(f64::total_cmp);
+    v[(v.len() - 1) / 2]
+}
+
+/// torch.quantile with linear interpolation.
+fn quantile_linear(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let pos = q * (v.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+}
+
+/// The Plücker ray (d, o x d) through pixel (u, v) of a camera with
+/// normalised camera-to-world `c2w`.
+pub fn plucker(cam: &Camera, c2w: &DMat4, u: f64, v: f64) -> [f64; 6] {
+    let dir_cam = DVec3::new((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0).normalize();
+    let d = c2w.transform_vector3(dir_cam);
+    let o = c2w.w_axis.truncate();
+    let m = o.cross(d);
+    [d.x, d.y, d.z, m.x, m.y, m.z]
+}
+
+/// `cam_proj` (Linear 6 -> D), L2 normalisation, `cam_norm` (LayerNorm).
+pub struct CameraEmbedding {
+    cam_proj: Linear,
+    cam_norm: LayerNormAffine,
+    dim: usize,
+}
+
+impl CameraEmbedding {
+    pub fn load(root: &WeightPath, dim: usize) -> Result<Self> {
+        Ok(Self {
+            cam_proj: Linear::load(&root.pp("cam_proj"), 6, dim)?,
+            cam_norm: LayerNormAffine::load(&root.pp("cam_norm"), dim, 1e-5)?,
+            dim,
+        })
+    }
+
+    /// Embeds `rows` Plücker rays (`[rows][6]`) into `[rows][dim]`.
+    pub fn forward(&self, rays: &[f32], rows: usize) -> Vec<f32> {
+        let mut p = Vec::new();
+        self.cam_proj.forward(rays, rows, &mut p);
+        l2_normalize_rows(&mut p, self.dim, L2Guard::MaxNorm(1e-12));
+        let mut out = vec![0f32; p.len()];
+        self.cam_norm.forward(&p, &mut out);
+        out
+    }
+}
