@@ -8,6 +8,8 @@ pub mod config;
 pub mod error;
 pub mod io;
 pub mod model;
+pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
+pub use tracker::{Resolution, Scene, TrackOptions, Tracker, Tracks};

@@ -5,7 +5,11 @@ use clap::{Parser, Subcommand};
 mod cli;
 
 #[derive(Parser)]
-#[command(name = "mvtap", version, about = "Track points through multi-view video")]
+#[command(
+    name = "mvtap",
+    version,
+    about = "Track points through multi-view video"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,
@@ -13,12 +17,18 @@ struct Args {
 
 #[derive(Subcommand)]
 enum Command {
-    // Each subcommand's arguments live beside its implementation in src/cli/.
+    /// Track the queries of a scene npz and write tracks, visibility, confidence.
+    Track(cli::track::TrackArgs),
+    /// Time each stage of the released MV-TAP configuration (formula weights).
+    Bench(cli::bench::BenchArgs),
 }
 
 fn main() {
     let args = Args::parse();
-    let result: Result<(), String> = match args.command {};
+    let result = match args.command {
+        Command::Track(a) => cli::track::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+    };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");
         std::process::exit(1);

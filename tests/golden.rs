@@ -53,7 +53,12 @@ fn run_case(name: &str) {
     let [v, t, h, w, _]: [usize; 5] = video.shape.clone().try_into().unwrap();
     let n = queries.shape[1];
     let model = Model::load(&case.weights, &case.config).unwrap();
-    let frames = Video { data: video.data, t, h, w };
+    let frames = Video {
+        data: video.data,
+        t,
+        h,
+        w,
+    };
     let mi = ModelInput {
         frames: &frames,
         views: v,
@@ -77,18 +82,31 @@ fn run_case(name: &str) {
             for f in 0..tp {
                 let got = &obs.encoder[&(vi, f.min(t - 1))];
                 let want = &e.data[(vi * tp + f) * plane..(vi * tp + f + 1) * plane];
-                assert_close_rel_max(&format!("{name} fnet_out v{vi} f{f}"), &got.data, want, STAGE_REL);
+                assert_close_rel_max(
+                    &format!("{name} fnet_out v{vi} f{f}"),
+                    &got.data,
+                    want,
+                    STAGE_REL,
+                );
             }
         }
     } else {
         let e = exp.read_f32("fnet_out_first").unwrap();
-        assert_close_rel_max(&format!("{name} fnet_out_first"), &obs.encoder[&(0, 0)].data, &e.data, STAGE_REL);
+        assert_close_rel_max(
+            &format!("{name} fnet_out_first"),
+            &obs.encoder[&(0, 0)].data,
+            &e.data,
+            STAGE_REL,
+        );
     }
     // Stages recorded per iteration or per window.
     for key in exp.names() {
         let e = exp.read_f32(&key).unwrap();
         if key.starts_with("plucker") || key.starts_with("refiner_") || key.ends_with("coords_in") {
-            let got = obs.stages.get(&key).unwrap_or_else(|| panic!("{name}: no stage {key}"));
+            let got = obs
+                .stages
+                .get(&key)
+                .unwrap_or_else(|| panic!("{name}: no stage {key}"));
             assert_eq!(got.shape, e.shape, "{name} {key} shape");
             assert_close_rel_max(&format!("{name} {key}"), &got.data, &e.data, STAGE_REL);
         } else if key.starts_with("window") {
@@ -96,19 +114,42 @@ fn run_case(name: &str) {
             let per = e.data.len() / case.iters;
             for it in 0..case.iters {
                 let k = format!("{key}_i{it}");
-                let got = obs.stages.get(&k).unwrap_or_else(|| panic!("{name}: no stage {k}"));
-                assert_close_rel_max(&format!("{name} {k}"), &got.data, &e.data[it * per..(it + 1) * per], STAGE_REL);
+                let got = obs
+                    .stages
+                    .get(&k)
+                    .unwrap_or_else(|| panic!("{name}: no stage {k}"));
+                assert_close_rel_max(
+                    &format!("{name} {k}"),
+                    &got.data,
+                    &e.data[it * per..(it + 1) * per],
+                    STAGE_REL,
+                );
             }
         }
     }
     // End to end.
     let tracks = exp.read_f32("tracks").unwrap();
-    assert_close_abs(&format!("{name} tracks"), &out.tracks, &tracks.data, TRACK_TOL);
+    assert_close_abs(
+        &format!("{name} tracks"),
+        &out.tracks,
+        &tracks.data,
+        TRACK_TOL,
+    );
     let sig = |x: &f32| 1.0 / (1.0 + (-x).exp());
     let vis: Vec<f32> = out.vis_logits.iter().map(sig).collect();
     let conf: Vec<f32> = out.conf_logits.iter().map(sig).collect();
-    assert_close_abs(&format!("{name} visibility"), &vis, &exp.read_f32("visibility").unwrap().data, PROB_TOL);
-    assert_close_abs(&format!("{name} confidence"), &conf, &exp.read_f32("confidence").unwrap().data, PROB_TOL);
+    assert_close_abs(
+        &format!("{name} visibility"),
+        &vis,
+        &exp.read_f32("visibility").unwrap().data,
+        PROB_TOL,
+    );
+    assert_close_abs(
+        &format!("{name} confidence"),
+        &conf,
+        &exp.read_f32("confidence").unwrap().data,
+        PROB_TOL,
+    );
 }
 
 #[test]
@@ -139,6 +180,10 @@ fn formula_parameter_names_match_the_stored_checkpoint() {
     let b: Vec<&str> = case.weights.names().collect();
     assert_eq!(a, b);
     for name in a {
-        assert_eq!(formula.get(name).unwrap().shape(), case.weights.get(name).unwrap().shape(), "{name}");
+        assert_eq!(
+            formula.get(name).unwrap().shape(),
+            case.weights.get(name).unwrap().shape(),
+            "{name}"
+        );
     }
 }

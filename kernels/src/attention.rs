@@ -25,7 +25,13 @@ pub struct AttnInputs<'a> {
 
 /// softmax(q k^T / sqrt(head_dim)) v for every head, written to `out`
 /// (row stride `out_stride`). `scores` is scratch (resized as needed).
-pub fn attention(inp: &AttnInputs, s: AttnShape, out: &mut [f32], out_stride: usize, scores: &mut Vec<f32>) {
+pub fn attention(
+    inp: &AttnInputs,
+    s: AttnShape,
+    out: &mut [f32],
+    out_stride: usize,
+    scores: &mut Vec<f32>,
+) {
     let scale = 1.0 / (s.head_dim as f32).sqrt();
     scores.resize(s.lk, 0.0);
     for h in 0..s.heads {
@@ -64,7 +70,10 @@ pub fn attention_scalar(inp: &AttnInputs, s: AttnShape, out: &mut [f32], out_str
             let sc: Vec<f64> = (0..s.lk)
                 .map(|j| {
                     (0..s.head_dim)
-                        .map(|d| inp.q[i * inp.q_stride + off + d] as f64 * inp.k[j * inp.kv_stride + off + d] as f64)
+                        .map(|d| {
+                            inp.q[i * inp.q_stride + off + d] as f64
+                                * inp.k[j * inp.kv_stride + off + d] as f64
+                        })
                         .sum::<f64>()
                         * scale
                 })
@@ -73,7 +82,9 @@ pub fn attention_scalar(inp: &AttnInputs, s: AttnShape, out: &mut [f32], out_str
             let e: Vec<f64> = sc.iter().map(|v| (v - max).exp()).collect();
             let sum: f64 = e.iter().sum();
             for d in 0..s.head_dim {
-                let acc: f64 = (0..s.lk).map(|j| e[j] / sum * inp.v[j * inp.kv_stride + off + d] as f64).sum();
+                let acc: f64 = (0..s.lk)
+                    .map(|j| e[j] / sum * inp.v[j * inp.kv_stride + off + d] as f64)
+                    .sum();
                 out[i * out_stride + off + d] = acc as f32;
             }
         }

@@ -28,17 +28,38 @@ impl Conv2d {
 
     /// Convolves `input` (`[in_channels][h][w]`) with `weight`
     /// (`[out][in][k][k]`) and `bias` into `out` (`[out][ho][wo]`).
-    pub fn forward(&self, input: &[f32], h: usize, w: usize, weight: &[f32], bias: Option<&[f32]>, out: &mut [f32]) {
+    pub fn forward(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        weight: &[f32],
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+    ) {
         self.forward_banded(input, h, w, weight, bias, out, BAND_FLOATS);
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn forward_banded(&self, input: &[f32], h: usize, w: usize, weight: &[f32], bias: Option<&[f32]>, out: &mut [f32], band_floats: usize) {
+    fn forward_banded(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        weight: &[f32],
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+        band_floats: usize,
+    ) {
         let (ho, wo) = self.output_size(h, w);
         let (ci, co, k) = (self.in_channels, self.out_channels, self.kernel);
         assert_eq!(input.len(), ci * h * w, "conv: input is not {ci}x{h}x{w}");
         assert_eq!(weight.len(), co * ci * k * k, "conv: weight shape");
-        assert_eq!(out.len(), co * ho * wo, "conv: output is not {co}x{ho}x{wo}");
+        assert_eq!(
+            out.len(),
+            co * ho * wo,
+            "conv: output is not {co}x{ho}x{wo}"
+        );
         let plane = ho * wo;
         for (c, o) in out.chunks_exact_mut(plane.max(1)).enumerate() {
             o.fill(bias.map_or(0.0, |b| b[c]));
@@ -66,7 +87,9 @@ impl Conv2d {
             // Rows of this band are `plane` apart. (faer 0.24's
             // `from_row_major_slice_with_stride_mut` swaps its strides, so
             // build the transpose of a column-major view instead.)
-            let dst = MatMut::from_column_major_slice_with_stride_mut(&mut out[r0 * wo..], n, co, plane).transpose_mut();
+            let dst =
+                MatMut::from_column_major_slice_with_stride_mut(&mut out[r0 * wo..], n, co, plane)
+                    .transpose_mut();
             matmul(dst, Accum::Add, wmat, rhs, 1.0f32, gemm_par());
             r0 += rows;
         }
@@ -74,7 +97,16 @@ impl Conv2d {
 
     /// Fills `cols` (`[in*k*k][rows*wo]`) for output rows `r0..r0+rows`.
     #[allow(clippy::too_many_arguments)]
-    fn im2col(&self, input: &[f32], h: usize, w: usize, r0: usize, rows: usize, wo: usize, cols: &mut [f32]) {
+    fn im2col(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        r0: usize,
+        rows: usize,
+        wo: usize,
+        cols: &mut [f32],
+    ) {
         let (k, s, p) = (self.kernel, self.stride, self.padding as isize);
         let n = rows * wo;
         crate::par::for_each_chunk(cols, n, |row, dst| {
@@ -92,7 +124,11 @@ impl Conv2d {
                 let line = &src[iy as usize * w..(iy as usize + 1) * w];
                 for (ox, v) in d.iter_mut().enumerate() {
                     let ix = (ox * s + kx) as isize - p;
-                    *v = if ix >= 0 && ix < w as isize { line[ix as usize] } else { 0.0 };
+                    *v = if ix >= 0 && ix < w as isize {
+                        line[ix as usize]
+                    } else {
+                        0.0
+                    };
                 }
             }
         });
@@ -100,9 +136,22 @@ impl Conv2d {
 }
 
 /// Naive reference convolution (f64 accumulation) for tests.
-pub fn conv2d_scalar(cfg: &Conv2d, input: &[f32], h: usize, w: usize, weight: &[f32], bias: Option<&[f32]>, out: &mut [f32]) {
+pub fn conv2d_scalar(
+    cfg: &Conv2d,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+) {
     let (ho, wo) = cfg.output_size(h, w);
-    let (ci, k, s, p) = (cfg.in_channels, cfg.kernel, cfg.stride, cfg.padding as isize);
+    let (ci, k, s, p) = (
+        cfg.in_channels,
+        cfg.kernel,
+        cfg.stride,
+        cfg.padding as isize,
+    );
     for o in 0..cfg.out_channels {
         for y in 0..ho {
             for x in 0..wo {
@@ -131,11 +180,21 @@ mod tests {
 
     #[test]
     fn bands_of_any_height_give_the_same_result() {
-        let cfg = Conv2d { in_channels: 3, out_channels: 5, kernel: 3, stride: 2, padding: 1 };
+        let cfg = Conv2d {
+            in_channels: 3,
+            out_channels: 5,
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+        };
         let (h, w) = (13, 11);
         let (ho, wo) = cfg.output_size(h, w);
-        let x: Vec<f32> = (0..3 * h * w).map(|i| ((i * 37 % 101) as f32 - 50.0) / 50.0).collect();
-        let wt: Vec<f32> = (0..5 * 27).map(|i| ((i * 13 % 29) as f32 - 14.0) / 14.0).collect();
+        let x: Vec<f32> = (0..3 * h * w)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 50.0)
+            .collect();
+        let wt: Vec<f32> = (0..5 * 27)
+            .map(|i| ((i * 13 % 29) as f32 - 14.0) / 14.0)
+            .collect();
         let mut want = vec![0.0; 5 * ho * wo];
         conv2d_scalar(&cfg, &x, h, w, &wt, None, &mut want);
         for band in [1, 27 * wo, 27 * wo * 2 + 5, 1 << 20] {

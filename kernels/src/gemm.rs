@@ -8,7 +8,15 @@ use crate::par::gemm_par;
 
 /// `out[m][n] = sum_k a[m][k] * b[k][n]` (+ `out` when `accumulate`).
 /// All row-major.
-pub fn matmul_rm(a: &[f32], b: &[f32], out: &mut [f32], m: usize, k: usize, n: usize, accumulate: bool) {
+pub fn matmul_rm(
+    a: &[f32],
+    b: &[f32],
+    out: &mut [f32],
+    m: usize,
+    k: usize,
+    n: usize,
+    accumulate: bool,
+) {
     assert_eq!(a.len(), m * k, "matmul: lhs is not {m}x{k}");
     assert_eq!(b.len(), k * n, "matmul: rhs is not {k}x{n}");
     assert_eq!(out.len(), m * n, "matmul: out is not {m}x{n}");
@@ -24,13 +32,25 @@ pub fn matmul_rm(a: &[f32], b: &[f32], out: &mut [f32], m: usize, k: usize, n: u
     let lhs = MatRef::from_row_major_slice(a, m, k);
     let rhs = MatRef::from_row_major_slice(b, k, n);
     let dst = MatMut::from_row_major_slice_mut(out, m, n);
-    let acc = if accumulate { Accum::Add } else { Accum::Replace };
+    let acc = if accumulate {
+        Accum::Add
+    } else {
+        Accum::Replace
+    };
     matmul(dst, acc, lhs, rhs, 1.0f32, gemm_par());
 }
 
 /// A linear layer on `m` rows: `out[m][n] = x[m][k] * w[n][k]^T + bias[n]`,
 /// with `w` in PyTorch's `[out][in]` layout, borrowed as is.
-pub fn linear(x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32], m: usize, k: usize, n: usize) {
+pub fn linear(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+    m: usize,
+    k: usize,
+    n: usize,
+) {
     assert_eq!(x.len(), m * k, "linear: input is not {m}x{k}");
     assert_eq!(w.len(), n * k, "linear: weight is not {n}x{k}");
     assert_eq!(out.len(), m * n, "linear: output is not {m}x{n}");
@@ -56,7 +76,15 @@ pub fn linear(x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32], m: us
 }
 
 /// Naive reference for [`linear`] (f64 accumulation).
-pub fn linear_scalar(x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32], m: usize, k: usize, n: usize) {
+pub fn linear_scalar(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+    m: usize,
+    k: usize,
+    n: usize,
+) {
     for i in 0..m {
         for j in 0..n {
             let mut s = bias.map_or(0.0, |b| b[j] as f64);
@@ -69,10 +97,22 @@ pub fn linear_scalar(x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32]
 }
 
 /// Naive reference for [`matmul_rm`] (f64 accumulation).
-pub fn matmul_scalar(a: &[f32], b: &[f32], out: &mut [f32], m: usize, k: usize, n: usize, accumulate: bool) {
+pub fn matmul_scalar(
+    a: &[f32],
+    b: &[f32],
+    out: &mut [f32],
+    m: usize,
+    k: usize,
+    n: usize,
+    accumulate: bool,
+) {
     for i in 0..m {
         for j in 0..n {
-            let mut s = if accumulate { out[i * n + j] as f64 } else { 0.0 };
+            let mut s = if accumulate {
+                out[i * n + j] as f64
+            } else {
+                0.0
+            };
             for p in 0..k {
                 s += a[i * k + p] as f64 * b[p * n + j] as f64;
             }

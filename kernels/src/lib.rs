@@ -11,6 +11,9 @@
 //! compare against. Threading goes through [`par`], which is sequential when
 //! the `threads` feature is off (wasm32).
 
+// Kernels take explicit dimensions and index by position on purpose.
+#![allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+
 pub mod activation;
 pub mod attention;
 pub mod conv;

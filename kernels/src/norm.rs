@@ -10,7 +10,11 @@ pub fn instance_norm(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
     crate::par::for_each_chunk(x, hw, |_, plane| {
         let n = plane.len() as f64;
         let mean = plane.iter().map(|&v| v as f64).sum::<f64>() / n;
-        let var = plane.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        let var = plane
+            .iter()
+            .map(|&v| (v as f64 - mean).powi(2))
+            .sum::<f64>()
+            / n;
         let inv = 1.0 / (var + eps as f64).sqrt();
         for v in plane.iter_mut() {
             let y = ((*v as f64 - mean) * inv) as f32;
@@ -21,7 +25,13 @@ pub fn instance_norm(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
 
 /// Layer norm of each `cols`-wide row of `x` into `out`: (x - mean) /
 /// sqrt(var + eps) * gamma + beta (affine when both are given).
-pub fn layer_norm(x: &[f32], out: &mut [f32], cols: usize, eps: f32, affine: Option<(&[f32], &[f32])>) {
+pub fn layer_norm(
+    x: &[f32],
+    out: &mut [f32],
+    cols: usize,
+    eps: f32,
+    affine: Option<(&[f32], &[f32])>,
+) {
     assert_eq!(x.len(), out.len(), "layer_norm: length mismatch");
     if cols == 0 {
         return;

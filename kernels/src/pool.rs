@@ -2,7 +2,13 @@
 
 /// 2x2 average pooling with stride 2 of an HWC map (odd last row/column
 /// dropped, as PyTorch's `avg_pool2d(2, 2)`). Returns the new (h, w).
-pub fn avg_pool2x2_hwc(x: &[f32], h: usize, w: usize, c: usize, out: &mut Vec<f32>) -> (usize, usize) {
+pub fn avg_pool2x2_hwc(
+    x: &[f32],
+    h: usize,
+    w: usize,
+    c: usize,
+    out: &mut Vec<f32>,
+) -> (usize, usize) {
     assert_eq!(x.len(), h * w * c, "avg_pool: input is not {h}x{w}x{c}");
     let (ho, wo) = (h / 2, w / 2);
     out.clear();
@@ -10,7 +16,12 @@ pub fn avg_pool2x2_hwc(x: &[f32], h: usize, w: usize, c: usize, out: &mut Vec<f3
     for y in 0..ho {
         for xo in 0..wo {
             let p = |yy: usize, xx: usize| &x[(yy * w + xx) * c..(yy * w + xx + 1) * c];
-            let (a, b, cc, d) = (p(2 * y, 2 * xo), p(2 * y, 2 * xo + 1), p(2 * y + 1, 2 * xo), p(2 * y + 1, 2 * xo + 1));
+            let (a, b, cc, d) = (
+                p(2 * y, 2 * xo),
+                p(2 * y, 2 * xo + 1),
+                p(2 * y + 1, 2 * xo),
+                p(2 * y + 1, 2 * xo + 1),
+            );
             let o = &mut out[(y * wo + xo) * c..(y * wo + xo + 1) * c];
             for i in 0..c {
                 o[i] = (a[i] + b[i] + cc[i] + d[i]) * 0.25;

@@ -3,7 +3,11 @@
 
 /// Source index pair and weight of the upper one for each output position.
 fn taps(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
-    let scale = if n_out > 1 { (n_in as f64 - 1.0) / (n_out as f64 - 1.0) } else { 0.0 };
+    let scale = if n_out > 1 {
+        (n_in as f64 - 1.0) / (n_out as f64 - 1.0)
+    } else {
+        0.0
+    };
     (0..n_out)
         .map(|i| {
             let src = scale * i as f64;
@@ -15,9 +19,21 @@ fn taps(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
 }
 
 /// Resizes each of the `c` planes of `x` (`[c][h][w]`) to `[c][ho][wo]`.
-pub fn resize_bilinear_chw(x: &[f32], c: usize, h: usize, w: usize, ho: usize, wo: usize, out: &mut [f32]) {
+pub fn resize_bilinear_chw(
+    x: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    ho: usize,
+    wo: usize,
+    out: &mut [f32],
+) {
     assert_eq!(x.len(), c * h * w, "resize: input is not {c}x{h}x{w}");
-    assert_eq!(out.len(), c * ho * wo, "resize: output is not {c}x{ho}x{wo}");
+    assert_eq!(
+        out.len(),
+        c * ho * wo,
+        "resize: output is not {c}x{ho}x{wo}"
+    );
     if ho * wo == 0 || h * w == 0 {
         return;
     }
@@ -37,9 +53,21 @@ pub fn resize_bilinear_chw(x: &[f32], c: usize, h: usize, w: usize, ho: usize, w
 
 /// Resizes an 8-bit HWC image (`[h][w][c]`) to f32 `[ho][wo][c]` (values
 /// stay in 0..=255), so a frame is resized before anything holds it as float.
-pub fn resize_bilinear_u8_hwc(x: &[u8], h: usize, w: usize, c: usize, ho: usize, wo: usize, out: &mut [f32]) {
+pub fn resize_bilinear_u8_hwc(
+    x: &[u8],
+    h: usize,
+    w: usize,
+    c: usize,
+    ho: usize,
+    wo: usize,
+    out: &mut [f32],
+) {
     assert_eq!(x.len(), h * w * c, "resize: input is not {h}x{w}x{c}");
-    assert_eq!(out.len(), ho * wo * c, "resize: output is not {ho}x{wo}x{c}");
+    assert_eq!(
+        out.len(),
+        ho * wo * c,
+        "resize: output is not {ho}x{wo}x{c}"
+    );
     if ho * wo == 0 || h * w == 0 {
         return;
     }

@@ -22,12 +22,18 @@ fn corners(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> ([usize; 4],
     let x0 = x.floor();
     let y0 = y.floor();
     let (x1, y1) = (x0 + 1.0, y0 + 1.0);
-    let mut wts = [(x1 - x) * (y1 - y), (x - x0) * (y1 - y), (x1 - x) * (y - y0), (x - x0) * (y - y0)];
+    let mut wts = [
+        (x1 - x) * (y1 - y),
+        (x - x0) * (y1 - y),
+        (x1 - x) * (y - y0),
+        (x - x0) * (y - y0),
+    ];
     let xs = [x0, x1, x0, x1];
     let ys = [y0, y0, y1, y1];
     let mut idx = [0usize; 4];
     for i in 0..4 {
-        let inside = xs[i] >= 0.0 && xs[i] <= (w - 1) as f32 && ys[i] >= 0.0 && ys[i] <= (h - 1) as f32;
+        let inside =
+            xs[i] >= 0.0 && xs[i] <= (w - 1) as f32 && ys[i] >= 0.0 && ys[i] <= (h - 1) as f32;
         if inside {
             idx[i] = ys[i] as usize * w + xs[i] as usize;
         } else {
@@ -39,7 +45,16 @@ fn corners(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> ([usize; 4],
 
 /// Samples the `c`-vector at (x, y) (feature-map pixels) of `map`
 /// (`[h][w][c]`) into `out`.
-pub fn bilinear_hwc(map: &[f32], h: usize, w: usize, c: usize, x: f32, y: f32, padding: Padding, out: &mut [f32]) {
+pub fn bilinear_hwc(
+    map: &[f32],
+    h: usize,
+    w: usize,
+    c: usize,
+    x: f32,
+    y: f32,
+    padding: Padding,
+    out: &mut [f32],
+) {
     debug_assert_eq!(map.len(), h * w * c);
     let (i, wt) = corners(h, w, x, y, padding);
     let px = |k: usize| &map[i[k] * c..(i[k] + 1) * c];
@@ -47,7 +62,16 @@ pub fn bilinear_hwc(map: &[f32], h: usize, w: usize, c: usize, x: f32, y: f32, p
 }
 
 /// Scalar reference for [`bilinear_hwc`].
-pub fn bilinear_hwc_scalar(map: &[f32], h: usize, w: usize, c: usize, x: f32, y: f32, padding: Padding, out: &mut [f32]) {
+pub fn bilinear_hwc_scalar(
+    map: &[f32],
+    h: usize,
+    w: usize,
+    c: usize,
+    x: f32,
+    y: f32,
+    padding: Padding,
+    out: &mut [f32],
+) {
     let (i, wt) = corners(h, w, x, y, padding);
     let px = |k: usize| &map[i[k] * c..(i[k] + 1) * c];
     blend4_scalar(out, px(0), wt[0], px(1), wt[1], px(2), wt[2], px(3), wt[3]);

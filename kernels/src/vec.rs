@@ -64,11 +64,26 @@ pub fn axpy_scalar(alpha: f32, x: &[f32], y: &mut [f32]) {
 /// `y = a * wa + b * wb + c * wc + d * wd`, element-wise (bilinear blends).
 #[inline]
 #[allow(clippy::too_many_arguments)]
-pub fn blend4(y: &mut [f32], a: &[f32], wa: f32, b: &[f32], wb: f32, c: &[f32], wc: f32, d: &[f32], wd: f32) {
+pub fn blend4(
+    y: &mut [f32],
+    a: &[f32],
+    wa: f32,
+    b: &[f32],
+    wb: f32,
+    c: &[f32],
+    wc: f32,
+    d: &[f32],
+    wd: f32,
+) {
     let len = y.len();
     assert!(a.len() == len && b.len() == len && c.len() == len && d.len() == len);
     let n = len / LANES * LANES;
-    let (va, vb, vc, vd) = (f32x8::splat(wa), f32x8::splat(wb), f32x8::splat(wc), f32x8::splat(wd));
+    let (va, vb, vc, vd) = (
+        f32x8::splat(wa),
+        f32x8::splat(wb),
+        f32x8::splat(wc),
+        f32x8::splat(wd),
+    );
     let mut i = 0;
     while i < n {
         let r = load(&a[i..]) * va + load(&b[i..]) * vb + load(&c[i..]) * vc + load(&d[i..]) * vd;
@@ -82,7 +97,17 @@ pub fn blend4(y: &mut [f32], a: &[f32], wa: f32, b: &[f32], wb: f32, c: &[f32], 
 
 /// Scalar reference for [`blend4`].
 #[allow(clippy::too_many_arguments)]
-pub fn blend4_scalar(y: &mut [f32], a: &[f32], wa: f32, b: &[f32], wb: f32, c: &[f32], wc: f32, d: &[f32], wd: f32) {
+pub fn blend4_scalar(
+    y: &mut [f32],
+    a: &[f32],
+    wa: f32,
+    b: &[f32],
+    wb: f32,
+    c: &[f32],
+    wc: f32,
+    d: &[f32],
+    wd: f32,
+) {
     for j in 0..y.len() {
         y[j] = a[j] * wa + b[j] * wb + c[j] * wc + d[j] * wd;
     }

@@ -23,7 +23,10 @@ fn values(n: usize, seed: u64) -> Vec<f32> {
 fn assert_close(name: &str, a: &[f32], b: &[f32], tol: f32) {
     assert_eq!(a.len(), b.len(), "{name}: lengths");
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        assert!((x - y).abs() <= tol * (1.0 + y.abs()), "{name}[{i}]: {x} vs {y}");
+        assert!(
+            (x - y).abs() <= tol * (1.0 + y.abs()),
+            "{name}[{i}]: {x} vs {y}"
+        );
     }
 }
 
@@ -73,9 +76,21 @@ fn linear_and_matmul() {
 
 #[test]
 fn convolutions() {
-    for &(ci, co, k, s, p) in &[(3, 5, 7, 2, 3), (4, 3, 3, 1, 1), (5, 6, 3, 2, 1), (6, 4, 1, 2, 0), (7, 9, 1, 1, 0)] {
+    for &(ci, co, k, s, p) in &[
+        (3, 5, 7, 2, 3),
+        (4, 3, 3, 1, 1),
+        (5, 6, 3, 2, 1),
+        (6, 4, 1, 2, 0),
+        (7, 9, 1, 1, 0),
+    ] {
         for &(h, w) in &[(1, 1), (5, 7), (9, 4), (16, 13)] {
-            let cfg = Conv2d { in_channels: ci, out_channels: co, kernel: k, stride: s, padding: p };
+            let cfg = Conv2d {
+                in_channels: ci,
+                out_channels: co,
+                kernel: k,
+                stride: s,
+                padding: p,
+            };
             let (ho, wo) = cfg.output_size(h, w);
             let x = values(ci * h * w, 11);
             let wt = values(co * ci * k * k, 12);
@@ -84,7 +99,12 @@ fn convolutions() {
             let mut o2 = vec![0.0; co * ho * wo];
             cfg.forward(&x, h, w, &wt, Some(&b), &mut o1);
             conv2d_scalar(&cfg, &x, h, w, &wt, Some(&b), &mut o2);
-            assert_close(&format!("conv {ci}->{co} k{k} s{s} {h}x{w}"), &o1, &o2, 1e-4);
+            assert_close(
+                &format!("conv {ci}->{co} k{k} s{s} {h}x{w}"),
+                &o1,
+                &o2,
+                1e-4,
+            );
         }
     }
 }
@@ -93,7 +113,14 @@ fn convolutions() {
 fn bilinear_sampling() {
     let (h, w, c) = (5, 7, 9);
     let map = values(h * w * c, 14);
-    for &(x, y) in &[(0.0, 0.0), (6.0, 4.0), (2.3, 1.7), (-1.5, 2.0), (7.9, -0.2), (3.0, 4.999)] {
+    for &(x, y) in &[
+        (0.0, 0.0),
+        (6.0, 4.0),
+        (2.3, 1.7),
+        (-1.5, 2.0),
+        (7.9, -0.2),
+        (3.0, 4.999),
+    ] {
         for pad in [Padding::Border, Padding::Zeros] {
             let mut a = vec![0.0; c];
             let mut b = vec![0.0; c];
@@ -114,8 +141,19 @@ fn attention_heads() {
         let hd = heads * dh;
         let q = values(lq * hd, 15);
         let kv = values(lk * 2 * hd, 16);
-        let inp = AttnInputs { q: &q, q_stride: hd, k: &kv, v: &kv[hd..], kv_stride: 2 * hd };
-        let s = AttnShape { lq, lk, heads, head_dim: dh };
+        let inp = AttnInputs {
+            q: &q,
+            q_stride: hd,
+            k: &kv,
+            v: &kv[hd..],
+            kv_stride: 2 * hd,
+        };
+        let s = AttnShape {
+            lq,
+            lk,
+            heads,
+            head_dim: dh,
+        };
         let mut o1 = vec![0.0; lq * hd];
         let mut o2 = vec![0.0; lq * hd];
         let mut scratch = Vec::new();

@@ -1,2 +1,15 @@
 //! Subcommands of the `mvtap` binary. Each returns `Err(message)` with the
 //! context a user needs; `main` prints it as one line and exits non-zero.
+
+use std::path::Path;
+
+use mvtap::Tracker;
+
+pub mod bench;
+mod progress;
+pub mod track;
+
+/// Loads a tracker from a weights file, with the file named in errors.
+pub fn load_tracker(path: &Path) -> Result<Tracker, String> {
+    Tracker::from_file(path).map_err(|e| format!("loading weights {}: {e}", path.display()))
+}

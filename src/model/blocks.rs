@@ -34,7 +34,15 @@ impl Attention {
 
     /// Attends `batch` sequences of `lq` rows of `x` to `lk` rows of `ctx`;
     /// returns `to_out(attn)` as `[batch][lq][hidden]` in `out`.
-    pub fn forward(&self, x: &[f32], ctx: &[f32], batch: usize, lq: usize, lk: usize, out: &mut Vec<f32>) {
+    pub fn forward(
+        &self,
+        x: &[f32],
+        ctx: &[f32],
+        batch: usize,
+        lq: usize,
+        lk: usize,
+        out: &mut Vec<f32>,
+    ) {
         let hd = self.hidden;
         let mut q = Vec::new();
         let mut kv = Vec::new();

@@ -42,7 +42,12 @@ pub fn normalized_camera_to_world(cams: &[Camera], views: usize) -> Vec<DMat4> {
     );
     let dists: Vec<f64> = centres.iter().map(|c| (*c - median).length()).collect();
     let limit = (quantile_linear(&dists, 0.97) * 10.0).min(1e6);
-    let kept: Vec<DVec3> = centres.iter().zip(&dists).filter(|(_, d)| **d <= limit).map(|(c, _)| *c).collect();
+    let kept: Vec<DVec3> = centres
+        .iter()
+        .zip(&dists)
+        .filter(|(_, d)| **d <= limit)
+        .map(|(c, _)| *c)
+        .collect();
     let mean = if kept.is_empty() {
         DVec3::ZERO
     } else {

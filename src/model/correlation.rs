@@ -17,7 +17,15 @@ use crate::weights::WeightPath;
 
 /// Samples the support grid of radius `r` centred on (x, y) (level pixels)
 /// from `level` of `pyr` into `out` (`[(2r+1)^2][c]`).
-pub fn sample_support(pyr: &FramePyramid, level: usize, x: f32, y: f32, r: usize, padding: Padding, out: &mut [f32]) {
+pub fn sample_support(
+    pyr: &FramePyramid,
+    level: usize,
+    x: f32,
+    y: f32,
+    r: usize,
+    padding: Padding,
+    out: &mut [f32],
+) {
     let map = &pyr.levels[level];
     let side = 2 * r + 1;
     let c = map.c;

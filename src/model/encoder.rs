@@ -18,7 +18,14 @@ struct Conv {
 }
 
 impl Conv {
-    fn load(path: &WeightPath, cin: usize, cout: usize, kernel: usize, stride: usize, padding: usize) -> Result<Self> {
+    fn load(
+        path: &WeightPath,
+        cin: usize,
+        cout: usize,
+        kernel: usize,
+        stride: usize,
+        padding: usize,
+    ) -> Result<Self> {
         Ok(Self {
             shape: Conv2d {
                 in_channels: cin,
@@ -36,7 +43,14 @@ impl Conv {
     fn forward(&self, x: &[f32], h: usize, w: usize) -> (Vec<f32>, usize, usize) {
         let (ho, wo) = self.shape.output_size(h, w);
         let mut out = vec![0f32; self.shape.out_channels * ho * wo];
-        self.shape.forward(x, h, w, self.weight.data(), Some(self.bias.data()), &mut out);
+        self.shape.forward(
+            x,
+            h,
+            w,
+            self.weight.data(),
+            Some(self.bias.data()),
+            &mut out,
+        );
         (out, ho, wo)
     }
 }
@@ -57,7 +71,14 @@ impl ResidualBlock {
             downsample: if stride == 1 {
                 None
             } else {
-                Some(Conv::load(&path.pp("downsample").pp(0), cin, cout, 1, stride, 0)?)
+                Some(Conv::load(
+                    &path.pp("downsample").pp(0),
+                    cin,
+                    cout,
+                    1,
+                    stride,
+                    0,
+                )?)
             },
         })
     }
@@ -107,7 +128,10 @@ impl Encoder {
         let mut cin = c / 2;
         for (i, (&co, &st)) in chans.iter().zip(&strides).enumerate() {
             let p = path.pp(format!("layer{}", i + 1));
-            layers.push(vec![ResidualBlock::load(&p.pp(0), cin, co, st)?, ResidualBlock::load(&p.pp(1), co, co, 1)?]);
+            layers.push(vec![
+                ResidualBlock::load(&p.pp(0), cin, co, st)?,
+                ResidualBlock::load(&p.pp(1), co, co, 1)?,
+            ]);
             cin = co;
         }
         let cat: usize = chans.iter().sum();
@@ -120,6 +144,34 @@ impl Encoder {
             latent_dim: c,
             stride,
         })
+    }
+
+    /// Multiply-adds x 2 of all convolutions on one `h` x `w` frame.
+    pub fn flops(&self, h: usize, w: usize) -> f64 {
+        let conv = |c: &Conv, h: usize, w: usize| -> (f64, usize, usize) {
+            let (ho, wo) = c.shape.output_size(h, w);
+            let k = c.shape.kernel;
+            (
+                2.0 * (c.shape.out_channels * c.shape.in_channels * k * k * ho * wo) as f64,
+                ho,
+                wo,
+            )
+        };
+        let (mut total, mut hh, mut ww) = conv(&self.conv1, h, w);
+        for layer in &self.layers {
+            for b in layer {
+                let (f1, ho, wo) = conv(&b.conv1, hh, ww);
+                let (f2, _, _) = conv(&b.conv2, ho, wo);
+                total += f1 + f2;
+                if let Some(d) = &b.downsample {
+                    total += conv(d, hh, ww).0;
+                }
+                hh = ho;
+                ww = wo;
+            }
+        }
+        let (h4, w4) = (h / self.stride, w / self.stride);
+        total + conv(&self.conv2, h4, w4).0 + conv(&self.conv3, h4, w4).0
     }
 
     /// Encodes one frame (`[3][h][w]`, values in [-1, 1]) into

@@ -41,7 +41,12 @@ impl FramePyramid {
             let prev = maps.last().expect("level 0 exists");
             let mut out = Vec::new();
             let (ho, wo) = avg_pool2x2_hwc(&prev.data, prev.h, prev.w, c, &mut out);
-            maps.push(FeatureMap { data: out, h: ho, w: wo, c });
+            maps.push(FeatureMap {
+                data: out,
+                h: ho,
+                w: wo,
+                c,
+            });
         }
         Self { levels: maps }
     }

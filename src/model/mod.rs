@@ -62,6 +62,25 @@ pub trait Observer {
     fn stage(&mut self, _key: &str, _first_view: usize, _shape: &[usize], _data: &[f32]) {}
     /// Progress events.
     fn progress(&mut self, _event: Progress) {}
+    /// Wall time spent in one stage (`encoder`, `correlation`, `camera`,
+    /// `refiner`), reported after each call of that stage.
+    fn timing(&mut self, _stage: &'static str, _seconds: f64) {}
+}
+
+/// Measures `f` and reports it to `obs` as `stage`.
+fn timed<T>(obs: &mut dyn Observer, stage: &'static str, f: impl FnOnce() -> T) -> T {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        let start = std::time::Instant::now();
+        let out = f();
+        obs.timing(stage, start.elapsed().as_secs_f64());
+        out
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        let _ = (obs, stage);
+        f()
+    }
 }
 
 /// An observer that ignores everything.
@@ -127,6 +146,12 @@ impl Model {
         })
     }
 
+    /// Floating-point operations of the encoder on one `h` x `w` frame
+    /// (2 per multiply-add of every convolution).
+    pub fn encoder_flops(&self, h: usize, w: usize) -> f64 {
+        self.encoder.flops(h, w)
+    }
+
     fn padding(&self) -> Padding {
         match self.config.padding_mode {
             PaddingMode::Border => Padding::Border,
@@ -142,7 +167,13 @@ impl Model {
     }
 
     /// Encodes frame `t` of `view` into its feature pyramid.
-    fn encode(&self, input: &ModelInput, view: usize, t: usize, obs: &mut dyn Observer) -> FramePyramid {
+    fn encode(
+        &self,
+        input: &ModelInput,
+        view: usize,
+        t: usize,
+        obs: &mut dyn Observer,
+    ) -> FramePyramid {
         let (h, w) = (input.height, input.width);
         let mut hwc = vec![0f32; h * w * 3];
         input.frames.frame(view, t, &mut hwc);
@@ -152,8 +183,12 @@ impl Model {
                 chw[c * h * w + p] = 2.0 * (hwc[p * 3 + c] / 255.0) - 1.0;
             }
         }
-        let out = self.encoder.forward(&chw, h, w);
-        let (c, h4, w4) = (self.config.latent_dim, h / self.config.stride, w / self.config.stride);
+        let out = timed(obs, "encoder", || self.encoder.forward(&chw, h, w));
+        let (c, h4, w4) = (
+            self.config.latent_dim,
+            h / self.config.stride,
+            w / self.config.stride,
+        );
         obs.encoder_output(view, t, [c, h4, w4], &out);
         obs.progress(Progress::FrameEncoded);
         FramePyramid::new(&out, c, h4, w4, self.config.corr_levels, self.l2_guard())
@@ -174,7 +209,15 @@ impl Model {
         let c = cfg.latent_dim;
         for l in 0..cfg.corr_levels {
             let s = 1.0 / (1u32 << l) as f32;
-            sample_support(pyr, l, x * s, y * s, cfg.corr_radius, self.padding(), &mut out[l * g * c..(l + 1) * g * c]);
+            sample_support(
+                pyr,
+                l,
+                x * s,
+                y * s,
+                cfg.corr_radius,
+                self.padding(),
+                &mut out[l * g * c..(l + 1) * g * c],
+            );
         }
     }
 
@@ -186,9 +229,16 @@ impl Model {
         let step = s_ / 2;
         let stride = cfg.stride as f32;
         let tf_len = cfg.corr_levels * cfg.support() * cfg.support() * cfg.latent_dim;
-        let qframe: Vec<usize> = (0..v_ * n_).map(|i| input.queries[i * 3] as usize).collect();
+        let qframe: Vec<usize> = (0..v_ * n_)
+            .map(|i| input.queries[i * 3] as usize)
+            .collect();
         let qxy: Vec<[f32; 2]> = (0..v_ * n_)
-            .map(|i| [input.queries[i * 3 + 1] / stride, input.queries[i * 3 + 2] / stride])
+            .map(|i| {
+                [
+                    input.queries[i * 3 + 1] / stride,
+                    input.queries[i * 3 + 2] / stride,
+                ]
+            })
             .collect();
         let mut pred = vec![0f32; v_ * t_ * n_ * 2];
         let mut pred_vis = vec![0f32; v_ * t_ * n_];
@@ -202,10 +252,9 @@ impl Model {
             for v in 0..v_ {
                 for s in 0..s_ {
                     let f = (ind + s).min(t_ - 1);
-                    if !cache.contains_key(&(v, f)) {
-                        let p = self.encode(input, v, f, obs);
-                        cache.insert((v, f), p);
-                    }
+                    cache
+                        .entry((v, f))
+                        .or_insert_with(|| self.encode(input, v, f, obs));
                 }
             }
             // Track features of queries that become active in this window.
@@ -216,12 +265,16 @@ impl Model {
                         // The query's frame is in this window or the last one
                         // (still cached); frames past T repeat frame T-1.
                         let f = qframe[i].min(t_ - 1);
-                        if !cache.contains_key(&(v, f)) {
-                            let p = self.encode(input, v, f, obs);
-                            cache.insert((v, f), p);
-                        }
+                        cache
+                            .entry((v, f))
+                            .or_insert_with(|| self.encode(input, v, f, obs));
                         let [x, y] = qxy[i];
-                        self.track_features(&cache[&(v, f)], x, y, &mut track_feats[i * tf_len..(i + 1) * tf_len]);
+                        self.track_features(
+                            &cache[&(v, f)],
+                            x,
+                            y,
+                            &mut track_feats[i * tf_len..(i + 1) * tf_len],
+                        );
                         have_feats[i] = true;
                     }
                 }
@@ -295,7 +348,9 @@ impl Model {
                     }
                 }
             }
-            obs.progress(Progress::WindowDone { total: starts.len() });
+            obs.progress(Progress::WindowDone {
+                total: starts.len(),
+            });
         }
         Ok(ModelOutput {
             tracks: pred,
@@ -316,7 +371,8 @@ impl Model {
             conf_logits: vec![0f32; v_ * t_ * n_],
         };
         for v in 0..v_ {
-            let pyramids: Vec<FramePyramid> = (0..t_).map(|t| self.encode(input, v, t, obs)).collect();
+            let pyramids: Vec<FramePyramid> =
+                (0..t_).map(|t| self.encode(input, v, t, obs)).collect();
             let mut feats = vec![0f32; n_ * tf_len];
             let mut coords = vec![0f32; t_ * n_ * 2];
             for n in 0..n_ {
@@ -384,7 +440,13 @@ struct WindowState<'a> {
 }
 
 impl Model {
-    fn run_window(&self, ctx: &WindowContext, st: &mut WindowState, iters: usize, obs: &mut dyn Observer) -> Result<()> {
+    fn run_window(
+        &self,
+        ctx: &WindowContext,
+        st: &mut WindowState,
+        iters: usize,
+        obs: &mut dyn Observer,
+    ) -> Result<()> {
         let cfg = &self.config;
         let (v_, s_, n_) = (ctx.views, ctx.frames, ctx.points);
         let d = cfg.input_dim();
@@ -395,12 +457,19 @@ impl Model {
         let c2w = ctx.cameras.map(|c| normalized_camera_to_world(c, v_));
         if stages {
             let px: Vec<f32> = st.coords.iter().map(|c| c * stride).collect();
-            obs.stage(&format!("window{w}_coords_in"), ctx.first_view, &[v_, s_, n_, 2], &px);
+            obs.stage(
+                &format!("window{w}_coords_in"),
+                ctx.first_view,
+                &[v_, s_, n_, 2],
+                &px,
+            );
         }
         let rows = v_ * n_ * s_;
         let mut x = vec![0f32; rows * d];
         for it in 0..iters {
-            self.correlation_features(ctx, st.coords, &mut x);
+            timed(obs, "correlation", || {
+                self.correlation_features(ctx, st.coords, &mut x)
+            });
             // vis, conf logits and motion features; rows are (v, n, s).
             let (mw, mh) = (
                 (cfg.model_resolution[1] / cfg.stride) as f64,
@@ -414,7 +483,9 @@ impl Model {
                         let row = &mut x[r * d..(r + 1) * d];
                         row[0] = st.vis[o];
                         row[1] = st.conf[o];
-                        let c = |ss: usize, k: usize| st.coords[((v * s_ + ss) * n_ + n) * 2 + k] as f64;
+                        let c = |ss: usize, k: usize| {
+                            st.coords[((v * s_ + ss) * n_ + n) * 2 + k] as f64
+                        };
                         let mut m = [0f64; 4];
                         if s + 1 < s_ {
                             m[0] = (c(s, 0) - c(s + 1, 0)) / mw;
@@ -433,6 +504,8 @@ impl Model {
                 }
             }
             if let (Some(cam), Some(cams), Some(c2w)) = (&self.camera, ctx.cameras, &c2w) {
+                #[cfg(not(target_arch = "wasm32"))]
+                let cam_start = std::time::Instant::now();
                 let mut rays = vec![0f32; rows * 6];
                 for v in 0..v_ {
                     for n in 0..n_ {
@@ -450,19 +523,36 @@ impl Model {
                     }
                 }
                 if stages {
-                    obs.stage(&format!("plucker_w{w}_i{it}"), ctx.first_view, &[v_, n_, s_, 6], &rays);
+                    obs.stage(
+                        &format!("plucker_w{w}_i{it}"),
+                        ctx.first_view,
+                        &[v_, n_, s_, 6],
+                        &rays,
+                    );
                 }
                 let emb = cam.forward(&rays, rows);
                 for (a, b) in x.iter_mut().zip(&emb) {
                     *a += b;
                 }
+                #[cfg(not(target_arch = "wasm32"))]
+                obs.timing("camera", cam_start.elapsed().as_secs_f64());
             }
             if stages {
-                obs.stage(&format!("refiner_in_w{w}_i{it}"), ctx.first_view, &[v_, n_, s_, d], &x);
+                obs.stage(
+                    &format!("refiner_in_w{w}_i{it}"),
+                    ctx.first_view,
+                    &[v_, n_, s_, d],
+                    &x,
+                );
             }
-            let delta = self.refiner.forward(&x, v_, n_, s_);
+            let delta = timed(obs, "refiner", || self.refiner.forward(&x, v_, n_, s_));
             if stages {
-                obs.stage(&format!("refiner_out_w{w}_i{it}"), ctx.first_view, &[v_, n_, s_, REFINER_OUT], &delta);
+                obs.stage(
+                    &format!("refiner_out_w{w}_i{it}"),
+                    ctx.first_view,
+                    &[v_, n_, s_, REFINER_OUT],
+                    &delta,
+                );
             }
             for v in 0..v_ {
                 for n in 0..n_ {
@@ -478,9 +568,24 @@ impl Model {
             }
             if stages {
                 let px: Vec<f32> = st.coords.iter().map(|c| c * stride).collect();
-                obs.stage(&format!("window{w}_coords_i{it}"), ctx.first_view, &[v_, s_, n_, 2], &px);
-                obs.stage(&format!("window{w}_vis_logit_i{it}"), ctx.first_view, &[v_, s_, n_], st.vis);
-                obs.stage(&format!("window{w}_conf_logit_i{it}"), ctx.first_view, &[v_, s_, n_], st.conf);
+                obs.stage(
+                    &format!("window{w}_coords_i{it}"),
+                    ctx.first_view,
+                    &[v_, s_, n_, 2],
+                    &px,
+                );
+                obs.stage(
+                    &format!("window{w}_vis_logit_i{it}"),
+                    ctx.first_view,
+                    &[v_, s_, n_],
+                    st.vis,
+                );
+                obs.stage(
+                    &format!("window{w}_conf_logit_i{it}"),
+                    ctx.first_view,
+                    &[v_, s_, n_],
+                    st.conf,
+                );
             }
         }
         Ok(())

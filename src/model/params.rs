@@ -46,7 +46,10 @@ pub fn parameter_shapes(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
     lin(&mut p, &format!("{u}.input_transform"), d, hd);
     lin(&mut p, &format!("{u}.flow_head"), hd, 2);
     lin(&mut p, &format!("{u}.vis_conf_head"), hd, 2);
-    p.push((format!("{u}.virual_tracks"), vec![1, cfg.num_virtual_tracks, 1, hd]));
+    p.push((
+        format!("{u}.virual_tracks"),
+        vec![1, cfg.num_virtual_tracks, 1, hd],
+    ));
     let attn_block = |p: &mut Vec<(String, Vec<usize>)>, b: &str, attn: &str, cross: bool| {
         let mut lin = |name: String, i: usize, o: usize| {
             p.push((format!("{name}.weight"), vec![o, i]));
@@ -71,9 +74,24 @@ pub fn parameter_shapes(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
         }
     }
     for i in 0..cfg.space_depth {
-        attn_block(&mut p, &format!("{u}.space_virtual_blocks.{i}"), "attn", false);
-        attn_block(&mut p, &format!("{u}.space_point2virtual_blocks.{i}"), "cross_attn", true);
-        attn_block(&mut p, &format!("{u}.space_virtual2point_blocks.{i}"), "cross_attn", true);
+        attn_block(
+            &mut p,
+            &format!("{u}.space_virtual_blocks.{i}"),
+            "attn",
+            false,
+        );
+        attn_block(
+            &mut p,
+            &format!("{u}.space_point2virtual_blocks.{i}"),
+            "cross_attn",
+            true,
+        );
+        attn_block(
+            &mut p,
+            &format!("{u}.space_virtual2point_blocks.{i}"),
+            "cross_attn",
+            true,
+        );
     }
     p
 }

@@ -32,12 +32,20 @@ impl Refiner {
     pub fn load(path: &WeightPath, cfg: &ModelConfig) -> Result<Self> {
         let (hd, heads, mh) = (cfg.hidden_size, cfg.num_heads, cfg.mlp_hidden());
         let attn = |name: &str, n: usize| -> Result<Vec<AttnBlock>> {
-            (0..n).map(|i| AttnBlock::load(&path.pp(name).pp(i), hd, heads, mh)).collect()
+            (0..n)
+                .map(|i| AttnBlock::load(&path.pp(name).pp(i), hd, heads, mh))
+                .collect()
         };
         let cross = |name: &str, n: usize| -> Result<Vec<CrossAttnBlock>> {
-            (0..n).map(|i| CrossAttnBlock::load(&path.pp(name).pp(i), hd, heads, mh)).collect()
+            (0..n)
+                .map(|i| CrossAttnBlock::load(&path.pp(name).pp(i), hd, heads, mh))
+                .collect()
         };
-        let view_depth = if cfg.uses_view_blocks() { cfg.view_depth } else { 0 };
+        let view_depth = if cfg.uses_view_blocks() {
+            cfg.view_depth
+        } else {
+            0
+        };
         Ok(Self {
             input_transform: Linear::load(&path.pp("input_transform"), cfg.input_dim(), hd)?,
             virtual_tracks: path.get("virual_tracks", &[1, cfg.num_virtual_tracks, 1, hd])?,
@@ -88,7 +96,8 @@ impl Refiner {
                     for s in 0..s_ {
                         for v in 0..v_ {
                             let g = ((t * s_ + s) * v_ + v) * hd;
-                            gather[g..g + hd].copy_from_slice(&tokens[tok(v, t, s)..tok(v, t, s) + hd]);
+                            gather[g..g + hd]
+                                .copy_from_slice(&tokens[tok(v, t, s)..tok(v, t, s) + hd]);
                         }
                     }
                 }
@@ -97,7 +106,8 @@ impl Refiner {
                     for s in 0..s_ {
                         for v in 0..v_ {
                             let g = ((t * s_ + s) * v_ + v) * hd;
-                            tokens[tok(v, t, s)..tok(v, t, s) + hd].copy_from_slice(&gather[g..g + hd]);
+                            tokens[tok(v, t, s)..tok(v, t, s) + hd]
+                                .copy_from_slice(&gather[g..g + hd]);
                         }
                     }
                 }
@@ -131,10 +141,12 @@ impl Refiner {
                     for t in 0..nt {
                         let dst = tok(v, t, s);
                         if t < n {
-                            tokens[dst..dst + hd].copy_from_slice(&points[(b * n + t) * hd..(b * n + t + 1) * hd]);
+                            tokens[dst..dst + hd]
+                                .copy_from_slice(&points[(b * n + t) * hd..(b * n + t + 1) * hd]);
                         } else {
                             let k = t - n;
-                            tokens[dst..dst + hd].copy_from_slice(&virt[(b * nv + k) * hd..(b * nv + k + 1) * hd]);
+                            tokens[dst..dst + hd]
+                                .copy_from_slice(&virt[(b * nv + k) * hd..(b * nv + k + 1) * hd]);
                         }
                     }
                 }

@@ -61,18 +61,6 @@ pub fn sincos_table(dim: usize, window_len: usize) -> Vec<f32> {
     out
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn matches_the_readme_check_values() {
-        assert_eq!(fnv1a64("fnet.conv1.weight"), 0x3c6608851a7d5acf);
-        let u = uniform("fnet.conv1.weight", 3);
-        assert_eq!(u, vec![0.3714434, -0.32620394, -0.9092879]);
-    }
-}
-
 /// A full weight store for `cfg` with every parameter from the formula and
 /// `time_emb` the sin-cos table, as the fixtures' "formula" cases.
 pub fn formula_store(cfg: &crate::config::ModelConfig) -> crate::error::Result<super::WeightStore> {
@@ -88,4 +76,16 @@ pub fn formula_store(cfg: &crate::config::ModelConfig) -> crate::error::Result<s
     );
     store.set_config(cfg.clone());
     Ok(store)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matches_the_readme_check_values() {
+        assert_eq!(fnv1a64("fnet.conv1.weight"), 0x3c6608851a7d5acf);
+        let u = uniform("fnet.conv1.weight", 3);
+        assert_eq!(u, vec![0.3714434, -0.32620394, -0.9092879]);
+    }
 }

@@ -9,7 +9,7 @@ pub mod formula;
 mod safetensors_file;
 mod store;
 
-pub use safetensors_file::{load_safetensors_bytes, DType};
 #[cfg(feature = "mmap")]
 pub use safetensors_file::load_safetensors_file;
+pub use safetensors_file::{load_safetensors_bytes, DType};
 pub use store::{Storage, Tensor, WeightPath, WeightStore};

@@ -1,0 +1,76 @@
+//! The `mvtap` binary end to end.
+
+mod common;
+
+use std::process::Command;
+
+use common::*;
+use mvtap::io::npz::NpzReader;
+
+fn mvtap() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mvtap"))
+}
+
+#[test]
+fn track_native_reproduces_the_fixture() {
+    let dir = fixture_dir("mvtap_tiny");
+    let out = std::env::temp_dir().join(format!("mvtap-cli-{}.npz", std::process::id()));
+    let status = mvtap()
+        .args(["track", "--quiet", "--resolution", "native", "--weights"])
+        .arg(dir.join("weights.safetensors"))
+        .arg("--input")
+        .arg(dir.join("input.npz"))
+        .arg("--output")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut pred = NpzReader::open(&out).unwrap();
+    let mut exp = NpzReader::open(dir.join("expected.npz")).unwrap();
+    let tracks = pred.read_f32("tracks").unwrap();
+    assert_eq!(tracks.shape, vec![2, 12, 5, 2]);
+    assert_close_abs(
+        "tracks",
+        &tracks.data,
+        &exp.read_f32("tracks").unwrap().data,
+        TRACK_TOL,
+    );
+    for key in ["visibility", "confidence"] {
+        let p = pred.read_f32(key).unwrap();
+        assert_eq!(p.shape, vec![2, 12, 5]);
+        assert_close_abs(key, &p.data, &exp.read_f32(key).unwrap().data, PROB_TOL);
+    }
+    std::fs::remove_file(out).ok();
+}
+
+#[test]
+fn errors_are_one_line_and_non_zero() {
+    let dir = fixture_dir("mvtap_tiny");
+    let out = mvtap()
+        .args([
+            "track",
+            "--weights",
+            "/definitely/missing.safetensors",
+            "--output",
+            "/tmp/x.npz",
+            "--input",
+        ])
+        .arg(dir.join("input.npz"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.starts_with("mvtap: error: loading weights"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+
+    let out = mvtap()
+        .args(["track", "--resolution", "50x50", "--weights"])
+        .arg(dir.join("weights.safetensors"))
+        .arg("--input")
+        .arg(dir.join("input.npz"))
+        .args(["--output", "/tmp/x.npz"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("divisible by the stride"));
+}

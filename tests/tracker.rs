@@ -1,0 +1,168 @@
+//! The public API: validation, resolutions, short videos.
+
+mod common;
+
+use common::*;
+use mvtap::{Error, Resolution, Scene, TrackOptions, Tracker};
+
+fn tiny_scene() -> Scene {
+    Scene::from_npz(&fixture_dir("mvtap_tiny").join("input.npz")).unwrap()
+}
+
+fn tiny_tracker() -> Tracker {
+    Tracker::from_file(&fixture_dir("mvtap_tiny").join("weights.safetensors")).unwrap()
+}
+
+fn native() -> TrackOptions {
+    TrackOptions {
+        iters: 4,
+        resolution: Resolution::Native,
+    }
+}
+
+fn input_error(scene: &Scene) -> String {
+    match tiny_tracker().track(scene, &native()) {
+        Err(Error::Input(m)) => m,
+        other => panic!("expected an input error, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
+fn weights_are_borrowed_from_the_map() {
+    let store = mvtap::weights::load_safetensors_file(
+        &fixture_dir("mvtap_tiny").join("weights.safetensors"),
+    )
+    .unwrap();
+    assert!(store
+        .get("updateformer.input_transform.weight")
+        .unwrap()
+        .is_mapped());
+}
+
+#[test]
+fn rejects_bad_shapes_and_values() {
+    let mut s = tiny_scene();
+    s.video.pop();
+    assert!(input_error(&s).contains("video has"));
+
+    let mut s = tiny_scene();
+    s.queries[0] = 13.0; // T = 12
+    assert!(input_error(&s).contains("outside [0, 12]"));
+
+    let mut s = tiny_scene();
+    s.queries[1] = f32::NAN;
+    assert!(input_error(&s).contains("non-finite"));
+
+    let mut s = tiny_scene();
+    s.queries[1] = 500.0;
+    assert!(input_error(&s).contains("outside the 64x64 frame"));
+
+    let mut s = tiny_scene();
+    s.extrinsics.as_mut().unwrap()[0] = 3.0; // R scaled: not rigid
+    assert!(input_error(&s).contains("not a rigid"));
+
+    let mut s = tiny_scene();
+    s.intrinsics.as_mut().unwrap()[0] = 0.0;
+    assert!(input_error(&s).contains("singular"));
+
+    let mut s = tiny_scene();
+    s.intrinsics = None;
+    s.extrinsics = None;
+    assert!(input_error(&s).contains("needs intrinsics and extrinsics"));
+}
+
+#[test]
+fn native_needs_divisible_sizes_and_model_resolution_resizes() {
+    let mut s = tiny_scene();
+    // Crop to 62x64: not divisible by 4 natively, fine when resized.
+    let (v, t, h, w) = (s.views, s.frames, s.height, s.width);
+    let mut video = Vec::new();
+    for f in 0..v * t {
+        video.extend_from_slice(&s.video[f * h * w * 3..f * h * w * 3 + (h - 2) * w * 3]);
+    }
+    s.video = video;
+    s.height = h - 2;
+    for q in s.queries.chunks_exact_mut(3) {
+        q[2] = q[2].min((h - 3) as f32);
+    }
+    assert!(input_error(&s).contains("divisible by the stride"));
+    let out = tiny_tracker().track(&s, &TrackOptions::default()).unwrap();
+    assert_eq!(out.tracks.len(), v * t * s.points * 2);
+    assert!(out.tracks.iter().all(|x| x.is_finite()));
+    assert!(out.visibility.iter().all(|p| (0.0..=1.0).contains(p)));
+}
+
+#[test]
+fn fixed_resolution_equal_to_native_is_native() {
+    let s = tiny_scene();
+    let tr = tiny_tracker();
+    let a = tr.track(&s, &native()).unwrap();
+    let b = tr
+        .track(
+            &s,
+            &TrackOptions {
+                iters: 4,
+                resolution: Resolution::Fixed {
+                    height: 64,
+                    width: 64,
+                },
+            },
+        )
+        .unwrap();
+    assert_close_abs("tracks", &a.tracks, &b.tracks, 1e-5);
+}
+
+/// The first `t` frames of `s`, padded to `total` frames by repeating frame t-1.
+fn truncated(s: &Scene, t: usize, total: usize) -> Scene {
+    let frame = s.height * s.width * 3;
+    let pick = |a: &[f32], k: usize| -> Vec<f32> {
+        (0..s.views)
+            .flat_map(|v| {
+                (0..total).flat_map(move |f| a[(v * s.frames + f.min(t - 1)) * k..][..k].to_vec())
+            })
+            .collect()
+    };
+    let video = (0..s.views)
+        .flat_map(|v| {
+            (0..total).flat_map(move |f| {
+                s.video[(v * s.frames + f.min(t - 1)) * frame..][..frame].to_vec()
+            })
+        })
+        .collect();
+    let mut queries = s.queries.clone();
+    for q in queries.chunks_exact_mut(3) {
+        q[0] = q[0].min((t - 1) as f32);
+    }
+    Scene {
+        video,
+        queries,
+        intrinsics: Some(pick(s.intrinsics.as_ref().unwrap(), 9)),
+        extrinsics: Some(pick(s.extrinsics.as_ref().unwrap(), 16)),
+        frames: total,
+        ..s.clone()
+    }
+}
+
+#[test]
+fn videos_shorter_than_a_step_get_real_tracks() {
+    // window_len 8, step 4: the reference returns zeros for T <= 4; mvtap
+    // runs one window over the video padded to 8 frames, which is exactly
+    // what the reference computes for the padded 8-frame video.
+    let s = tiny_scene();
+    let t = 3;
+    let short = truncated(&s, t, t);
+    let padded = truncated(&s, t, 8);
+    let tr = tiny_tracker();
+    let a = tr.track(&short, &native()).unwrap();
+    let b = tr.track(&padded, &native()).unwrap();
+    let n = s.points;
+    assert!(a.tracks.iter().any(|&x| x != 0.0));
+    for v in 0..s.views {
+        let got = &a.tracks[v * t * n * 2..(v + 1) * t * n * 2];
+        let want = &b.tracks[v * 8 * n * 2..(v * 8 + t) * n * 2];
+        assert_close_abs("short video tracks", got, want, 1e-5);
+        let got = &a.visibility[v * t * n..(v + 1) * t * n];
+        let want = &b.visibility[v * 8 * n..(v * 8 + t) * n];
+        assert_close_abs("short video visibility", got, want, 1e-6);
+    }
+}
