@@ -128,26 +128,34 @@ fn run_case(name: &str) {
         }
     }
     // End to end.
+    let sig = |x: &f32| 1.0 / (1.0 + (-x).exp());
+    let vis: Vec<f32> = out.vis_logits.iter().map(sig).collect();
+    let conf: Vec<f32> = out.conf_logits.iter().map(sig).collect();
     let tracks = exp.read_f32("tracks").unwrap();
+    let want_vis = exp.read_f32("visibility").unwrap();
+    let want_conf = exp.read_f32("confidence").unwrap();
+    eprintln!(
+        "{name}: max |diff| tracks {:.3e} px, visibility {:.3e}, confidence {:.3e}",
+        max_abs_diff("tracks", &out.tracks, &tracks.data),
+        max_abs_diff("visibility", &vis, &want_vis.data),
+        max_abs_diff("confidence", &conf, &want_conf.data),
+    );
     assert_close_abs(
         &format!("{name} tracks"),
         &out.tracks,
         &tracks.data,
         TRACK_TOL,
     );
-    let sig = |x: &f32| 1.0 / (1.0 + (-x).exp());
-    let vis: Vec<f32> = out.vis_logits.iter().map(sig).collect();
-    let conf: Vec<f32> = out.conf_logits.iter().map(sig).collect();
     assert_close_abs(
         &format!("{name} visibility"),
         &vis,
-        &exp.read_f32("visibility").unwrap().data,
+        &want_vis.data,
         PROB_TOL,
     );
     assert_close_abs(
         &format!("{name} confidence"),
         &conf,
-        &exp.read_f32("confidence").unwrap().data,
+        &want_conf.data,
         PROB_TOL,
     );
 }
