@@ -18,6 +18,7 @@ pub mod activation;
 pub mod attention;
 pub mod conv;
 pub mod gemm;
+pub mod lk;
 pub mod norm;
 pub mod par;
 pub mod pool;

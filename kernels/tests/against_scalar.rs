@@ -162,3 +162,90 @@ fn attention_heads() {
         assert_close("attention", &o1, &o2, 1e-5);
     }
 }
+
+mod lk {
+    use super::{assert_close, values, SIZES};
+    use mvtap_kernels::lk::*;
+
+    #[test]
+    fn gradients_match_scalar() {
+        for &h in &[1usize, 2, 3, 9] {
+            for &w in &SIZES {
+                let img: Vec<f32> = values(h * w, 11).iter().map(|v| v * 100.0).collect();
+                let (mut a, mut b) = (vec![0.0; h * w], vec![0.0; h * w]);
+                let (mut c, mut d) = (vec![1.0; h * w], vec![1.0; h * w]);
+                gradients(&img, h, w, &mut a, &mut b);
+                gradients_scalar(&img, h, w, &mut c, &mut d);
+                assert_close("gx", &a, &c, 1e-5);
+                assert_close("gy", &b, &d, 1e-5);
+            }
+        }
+        // A ramp 2x + 3y has gradient (2, 3) away from the borders.
+        let (h, w) = (5, 19);
+        let img: Vec<f32> = (0..h * w)
+            .map(|i| 2.0 * (i % w) as f32 + 3.0 * (i / w) as f32)
+            .collect();
+        let (mut gx, mut gy) = (vec![0.0; h * w], vec![0.0; h * w]);
+        gradients(&img, h, w, &mut gx, &mut gy);
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                assert!((gx[y * w + x] - 2.0).abs() < 1e-5 && (gy[y * w + x] - 3.0).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn patches_match_scalar() {
+        let (h, w) = (23, 29);
+        let img = values(h * w, 12);
+        for &r in &[0usize, 1, 2, 3, 4, 7] {
+            let s = 2 * r + 1;
+            for &(cx, cy) in &[
+                (11.3f32, 10.7f32),
+                (14.0, 11.0),
+                (0.2, 5.5),
+                (28.9, 22.1),
+                (-3.0, 40.0),
+                (8.99, 8.01),
+            ] {
+                let (mut a, mut b) = (vec![0.0; s * s], vec![0.0; s * s]);
+                let ia = sample_patch(&img, h, w, cx, cy, r, &mut a);
+                let ib = sample_patch_scalar(&img, h, w, cx, cy, r, &mut b);
+                assert_eq!(ia, ib, "inside flag r={r} at ({cx},{cy})");
+                assert_close("patch", &a, &b, 1e-5);
+            }
+        }
+        // Integer centre reads the pixels themselves.
+        let mut p = vec![0.0; 9];
+        assert!(sample_patch(&img, h, w, 5.0, 6.0, 1, &mut p));
+        assert_eq!(p[4], img[6 * w + 5]);
+        assert_eq!(p[0], img[5 * w + 4]);
+        assert!(!sample_patch(&img, h, w, f32::NAN, 6.0, 1, &mut p));
+    }
+
+    #[test]
+    fn sums_match_scalar() {
+        for &n in &SIZES {
+            let (a, b, c, d) = (values(n, 21), values(n, 22), values(n, 23), values(n, 24));
+            let h1 = hessian(&a, &b);
+            let h2 = hessian_scalar(&a, &b);
+            assert_close("hessian", &h1, &h2, 1e-5);
+            let r1 = residual(&a, &b, &c, &d);
+            let r2 = residual_scalar(&a, &b, &c, &d);
+            assert_close("residual", &r1, &r2, 1e-5);
+            let n1 = ncc(&a, &c);
+            let n2 = ncc_scalar(&a, &c);
+            assert!((n1 - n2).abs() < 1e-4, "ncc n={n}: {n1} vs {n2}");
+        }
+        let a = values(50, 31);
+        let b: Vec<f32> = a.iter().map(|v| 3.0 * v + 7.0).collect();
+        assert!(
+            (ncc(&a, &b) - 1.0).abs() < 1e-5,
+            "affine copies correlate fully"
+        );
+        let neg: Vec<f32> = a.iter().map(|v| -v).collect();
+        assert!((ncc(&a, &neg) + 1.0).abs() < 1e-5);
+        assert_eq!(ncc(&a, &[4.0; 50]), 0.0, "a flat patch has no correlation");
+        assert_eq!(ncc(&[], &[]), 0.0);
+    }
+}
