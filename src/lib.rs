@@ -6,7 +6,9 @@
 
 pub mod config;
 pub mod error;
+pub mod geometry;
 pub mod io;
+pub mod klt;
 pub mod model;
 pub mod tracker;
 pub mod weights;

@@ -224,39 +224,42 @@ pub fn hessian_scalar(gx: &[f32], gy: &[f32]) -> [f32; 3] {
 }
 
 /// The steepest-descent residual of inverse-compositional LK:
-/// `[sum gx e, sum gy e, sum e^2]` with `e = warped - template`, over
-/// equal-length patches (`gx`, `gy` the template's gradients).
-pub fn residual(gx: &[f32], gy: &[f32], template: &[f32], warped: &[f32]) -> [f32; 3] {
+/// `[sum gx e, sum gy e, sum e^2, sum e]` with `e = warped - template`,
+/// over equal-length patches (`gx`, `gy` the template's gradients).
+pub fn residual(gx: &[f32], gy: &[f32], template: &[f32], warped: &[f32]) -> [f32; 4] {
     let len = gx.len();
     assert!(gy.len() == len && template.len() == len && warped.len() == len);
     let n = len / LANES * LANES;
-    let (mut a, mut b, mut c) = (f32x8::ZERO, f32x8::ZERO, f32x8::ZERO);
+    let (mut a, mut b, mut c, mut d) = (f32x8::ZERO, f32x8::ZERO, f32x8::ZERO, f32x8::ZERO);
     let mut i = 0;
     while i < n {
         let e = load(&warped[i..]) - load(&template[i..]);
         a = load(&gx[i..]).mul_add(e, a);
         b = load(&gy[i..]).mul_add(e, b);
         c = e.mul_add(e, c);
+        d += e;
         i += LANES;
     }
-    let mut s = [a.reduce_add(), b.reduce_add(), c.reduce_add()];
+    let mut s = [a.reduce_add(), b.reduce_add(), c.reduce_add(), d.reduce_add()];
     for j in n..len {
         let e = warped[j] - template[j];
         s[0] += gx[j] * e;
         s[1] += gy[j] * e;
         s[2] += e * e;
+        s[3] += e;
     }
     s
 }
 
 /// Scalar reference for [`residual`].
-pub fn residual_scalar(gx: &[f32], gy: &[f32], template: &[f32], warped: &[f32]) -> [f32; 3] {
-    let mut s = [0.0f32; 3];
+pub fn residual_scalar(gx: &[f32], gy: &[f32], template: &[f32], warped: &[f32]) -> [f32; 4] {
+    let mut s = [0.0f32; 4];
     for j in 0..gx.len() {
         let e = warped[j] - template[j];
         s[0] += gx[j] * e;
         s[1] += gy[j] * e;
         s[2] += e * e;
+        s[3] += e;
     }
     s
 }

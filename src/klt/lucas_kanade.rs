@@ -1,0 +1,135 @@
+//! Pyramidal, inverse-compositional Lucas-Kanade for one point between two
+//! frames (translation warp, bias-compensated residual).
+//!
+//! At each level from coarse to fine, the template is the patch around the
+//! point in the source frame, its gradients give a fixed 2x2 Gauss-Newton
+//! Hessian, and each iteration warps the target patch at the current
+//! estimate p, solves `H dp = sum grad(T) (W - T - mean(W - T))` and
+//! updates `p <- p - dp` until `|dp|` falls below `epsilon`.
+
+use kernels::lk::{hessian, residual, sample_patch};
+
+use super::pyramid::{from_level, to_level, Pyramid};
+
+/// Settings of one two-frame LK solve.
+#[derive(Debug, Clone, Copy)]
+pub struct LkSettings {
+    /// Patch radius r: the window is (2r+1) x (2r+1) pixels at every level.
+    pub radius: usize,
+    /// Most Gauss-Newton iterations per level.
+    pub iterations: usize,
+    /// Stop a level once the update is below this many pixels (of that level).
+    pub epsilon: f32,
+    /// Smallest accepted eigenvalue of the per-pixel Hessian at level 0
+    /// (intensities in [0, 1] per pixel, squared); flatter patches fail.
+    pub min_eigen: f32,
+}
+
+/// Scratch buffers of one solve (reused across calls).
+#[derive(Debug, Clone, Default)]
+pub struct LkScratch {
+    template: Vec<f32>,
+    tgx: Vec<f32>,
+    tgy: Vec<f32>,
+    warped: Vec<f32>,
+}
+
+impl LkScratch {
+    fn resize(&mut self, n: usize) {
+        for b in [
+            &mut self.template,
+            &mut self.tgx,
+            &mut self.tgy,
+            &mut self.warped,
+        ] {
+            b.resize(n, 0.0);
+        }
+    }
+}
+
+/// The result of a solve: the level-0 position and the final RMS residual
+/// (bias removed, intensity units).
+#[derive(Debug, Clone, Copy)]
+pub struct LkResult {
+    /// (x, y) in level-0 pixels of the target frame.
+    pub pos: [f32; 2],
+    /// Root-mean-square residual over the window at level 0.
+    pub rms: f32,
+}
+
+/// Tracks `from` (level-0 pixels of `src`) into `dst`, starting at `guess`.
+/// `None` when the template is too flat at level 0, the estimate leaves
+/// the frame, or the numbers stop being finite.
+pub fn track(
+    src: &Pyramid,
+    dst: &Pyramid,
+    from: [f32; 2],
+    guess: [f32; 2],
+    s: &LkSettings,
+    scratch: &mut LkScratch,
+) -> Option<LkResult> {
+    let r = s.radius;
+    let n = (2 * r + 1) * (2 * r + 1);
+    scratch.resize(n);
+    let levels = src.levels.len().min(dst.levels.len());
+    let mut p = [to_level(guess[0], levels - 1), to_level(guess[1], levels - 1)];
+    let mut rms = f32::INFINITY;
+    for l in (0..levels).rev() {
+        let (a, b) = (&src.levels[l], &dst.levels[l]);
+        let q = [to_level(from[0], l), to_level(from[1], l)];
+        sample_patch(&a.img, a.h, a.w, q[0], q[1], r, &mut scratch.template);
+        sample_patch(&a.gx, a.h, a.w, q[0], q[1], r, &mut scratch.tgx);
+        sample_patch(&a.gy, a.h, a.w, q[0], q[1], r, &mut scratch.tgy);
+        let [hxx, hxy, hyy] = hessian(&scratch.tgx, &scratch.tgy);
+        let sgx: f32 = scratch.tgx.iter().sum();
+        let sgy: f32 = scratch.tgy.iter().sum();
+        // Bias compensation: the residual's mean is removed, so the
+        // Hessian of the projected problem loses the mean-gradient term.
+        let (mx, my) = (sgx / n as f32, sgy / n as f32);
+        let (hxx, hxy, hyy) = (
+            hxx - n as f32 * mx * mx,
+            hxy - n as f32 * mx * my,
+            hyy - n as f32 * my * my,
+        );
+        let det = hxx * hyy - hxy * hxy;
+        let tr = 0.5 * (hxx + hyy);
+        let min_eig = (tr - (tr * tr - det).max(0.0).sqrt()) / n as f32;
+        if !(min_eig.is_finite() && min_eig > s.min_eigen * if l == 0 { 1.0 } else { 0.25 }) {
+            if l == 0 {
+                return None;
+            }
+            // A flat coarse level: go down with the estimate unchanged.
+            p = [2.0 * p[0] + 0.5, 2.0 * p[1] + 0.5];
+            continue;
+        }
+        for _ in 0..s.iterations.max(1) {
+            sample_patch(&b.img, b.h, b.w, p[0], p[1], r, &mut scratch.warped);
+            let [bx, by, sse, se] = residual(&scratch.tgx, &scratch.tgy, &scratch.template, &scratch.warped);
+            let mean = se / n as f32;
+            let (bx, by) = (bx - mean * sgx, by - mean * sgy);
+            rms = ((sse / n as f32 - mean * mean).max(0.0)).sqrt();
+            let dx = (hyy * bx - hxy * by) / det;
+            let dy = (hxx * by - hxy * bx) / det;
+            if !(dx.is_finite() && dy.is_finite()) {
+                return None;
+            }
+            p = [p[0] - dx, p[1] - dy];
+            let margin = r as f32;
+            if p[0] < -margin || p[1] < -margin || p[0] > b.w as f32 - 1.0 + margin || p[1] > b.h as f32 - 1.0 + margin {
+                return None;
+            }
+            if dx * dx + dy * dy < s.epsilon * s.epsilon {
+                break;
+            }
+        }
+        if l > 0 {
+            p = [2.0 * p[0] + 0.5, 2.0 * p[1] + 0.5];
+        }
+    }
+    let pos = [from_level(p[0], 0), from_level(p[1], 0)];
+    let (h0, w0) = (dst.levels[0].h as f32, dst.levels[0].w as f32);
+    if pos[0] < -0.5 || pos[1] < -0.5 || pos[0] > w0 - 0.5 || pos[1] > h0 - 0.5 {
+        return None;
+    }
+    Some(LkResult { pos, rms })
+}

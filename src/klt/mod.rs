@@ -1,0 +1,395 @@
+//! Tracking with no weights: pyramidal Lucas-Kanade in each view.
+//!
+//! Each query is tracked from its frame forwards to the last frame and
+//! backwards to the first. Every step solves inverse-compositional LK
+//! ([`lucas_kanade::track`]) from the point's *anchor* — the last frame
+//! where it was confidently visible — into the next frame, starting from a
+//! constant-velocity prediction. A step is visible when
+//! * the forward-backward check passes: tracking the result back into the
+//!   anchor frame lands within [`KltParams::fb_threshold`] pixels of the
+//!   anchor, and
+//! * the appearance matches: the normalised cross-correlation of the
+//!   result's patch with the anchor's patch is at least
+//!   [`KltParams::ncc_threshold`] and with the query's patch at least
+//!   [`KltParams::query_ncc_threshold`].
+//!
+//! Visible steps move the anchor; occluded ones keep it, so the point is
+//! re-acquired when it reappears near its predicted position. The
+//! prediction coasts with a damped velocity while occluded.
+//!
+//! Outputs follow [`Tracks`]: visibility is 1 or 0; confidence is in
+//! [0.8, 1] for visible steps (higher with better appearance) and in
+//! [0, 0.3] for occluded ones, so `visibility * confidence > 0.6` equals
+//! the visibility decision. A view where a point is not queried (query
+//! frame = T) gets visibility and confidence 0 and the query's (x, y).
+//!
+//! [`track_klt_windowed`] interleaves tracking with a correction of each
+//! window of frames (the multi-view triangulation of
+//! [`crate::geometry::refine`]): corrected positions of occluded points
+//! re-seed the tracker for the next window.
+
+pub mod lucas_kanade;
+pub mod pyramid;
+
+use kernels::lk::{ncc, sample_patch};
+
+use crate::error::{Error, Result};
+use crate::tracker::{Scene, Tracks};
+use lucas_kanade::{track, LkScratch, LkSettings};
+use pyramid::Pyramid;
+
+/// Parameters of the Lucas-Kanade tracker. Pixels are level-0 pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KltParams {
+    /// Window side in pixels (odd, at least 3): the patch matched at every
+    /// pyramid level and the patch the appearance checks compare.
+    pub window: usize,
+    /// Pyramid levels (at least 1); each coarser level halves the size and
+    /// doubles the motion LK can capture (about `window / 2 * 2^(levels-1)`
+    /// pixels per frame).
+    pub levels: usize,
+    /// Most Gauss-Newton iterations per level.
+    pub iterations: usize,
+    /// Convergence: stop a level when the update is below this (pixels).
+    pub epsilon: f32,
+    /// Forward-backward threshold in pixels: a step whose back-tracked
+    /// position misses the anchor by more is occluded.
+    pub fb_threshold: f32,
+    /// Least NCC of the tracked patch with the anchor's patch for a visible step.
+    pub ncc_threshold: f32,
+    /// Least NCC of the tracked patch with the query's patch for a visible step.
+    pub query_ncc_threshold: f32,
+    /// Smallest eigenvalue of the per-pixel structure tensor (intensities
+    /// in [0, 1]) for a trackable patch; flatter patches are occluded.
+    pub min_eigen: f32,
+    /// Velocity damping per occluded frame, in [0, 1] (0: hold the last
+    /// position, 1: constant velocity).
+    pub coast_damping: f32,
+}
+
+impl Default for KltParams {
+    fn default() -> Self {
+        Self {
+            window: 15,
+            levels: 3,
+            iterations: 20,
+            epsilon: 0.01,
+            fb_threshold: 1.0,
+            ncc_threshold: 0.8,
+            query_ncc_threshold: 0.5,
+            min_eigen: 1e-5,
+            coast_damping: 0.8,
+        }
+    }
+}
+
+impl KltParams {
+    /// Checks the ranges; errors are [`Error::Input`].
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Input(format!("klt: {m}")));
+        if self.window < 3 || self.window % 2 == 0 {
+            return bad(format!("window must be odd and at least 3, got {}", self.window));
+        }
+        if self.levels == 0 || self.levels > 8 {
+            return bad(format!("levels must be in 1..=8, got {}", self.levels));
+        }
+        if self.iterations == 0 {
+            return bad("iterations must be at least 1".into());
+        }
+        let finite_pos = |x: f32| x.is_finite() && x > 0.0;
+        if !finite_pos(self.epsilon) || !finite_pos(self.fb_threshold) || !(self.min_eigen.is_finite() && self.min_eigen >= 0.0) {
+            return bad("epsilon and fb_threshold must be positive, min_eigen non-negative".into());
+        }
+        for (name, v) in [
+            ("ncc_threshold", self.ncc_threshold),
+            ("query_ncc_threshold", self.query_ncc_threshold),
+        ] {
+            if !(-1.0..=1.0).contains(&v) {
+                return bad(format!("{name} must be in [-1, 1], got {v}"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.coast_damping) {
+            return bad(format!("coast_damping must be in [0, 1], got {}", self.coast_damping));
+        }
+        Ok(())
+    }
+
+    fn settings(&self) -> LkSettings {
+        LkSettings {
+            radius: self.window / 2,
+            iterations: self.iterations,
+            epsilon: self.epsilon,
+            min_eigen: self.min_eigen,
+        }
+    }
+}
+
+/// Tracks every query of `scene` in its own view (no cameras used).
+pub fn track_klt(scene: &Scene, params: &KltParams) -> Result<Tracks> {
+    track_klt_windowed(scene, params, 0, &mut |_: &mut Tracks, _: std::ops::Range<usize>| {})
+}
+
+/// Like [`track_klt`], calling `correct(tracks, frames)` after each window
+/// of `window` frames in each temporal direction (`window == 0`: never).
+/// `correct` may change any entry of those frames (all views and points);
+/// for points it reports occluded, the corrected position becomes the
+/// tracker's next prediction. Entries of frames not yet tracked in the
+/// current direction hold the other direction's result or the
+/// not-yet-tracked placeholder (visibility 0).
+pub fn track_klt_windowed(
+    scene: &Scene,
+    params: &KltParams,
+    window: usize,
+    correct: &mut dyn FnMut(&mut Tracks, std::ops::Range<usize>),
+) -> Result<Tracks> {
+    scene.validate()?;
+    params.validate()?;
+    let engine = Engine::new(scene, params);
+    let (v, t, n) = (scene.views, scene.frames, scene.points);
+    let mut out = Tracks {
+        tracks: vec![0.0; v * t * n * 2],
+        visibility: vec![0.0; v * t * n],
+        confidence: vec![0.0; v * t * n],
+        views: v,
+        frames: t,
+        points: n,
+    };
+    // Placeholders: the query position everywhere, visibility 0.
+    for view in 0..v {
+        for p in 0..n {
+            let q = &scene.queries[(view * n + p) * 3..][..3];
+            for f in 0..t {
+                let i = (view * t + f) * n + p;
+                out.tracks[2 * i] = q[1];
+                out.tracks[2 * i + 1] = q[2];
+            }
+        }
+    }
+    for forward in [true, false] {
+        let mut states: Vec<State> = (0..v * n)
+            .map(|i| State::new(&scene.queries[i * 3..i * 3 + 3]))
+            .collect();
+        let order: Vec<usize> = if forward { (0..t).collect() } else { (0..t).rev().collect() };
+        let mut window_start = 0;
+        for (k, &f) in order.iter().enumerate() {
+            engine.step_all(&mut states, f, forward);
+            for (i, st) in states.iter().enumerate() {
+                if let Some(o) = st.out {
+                    let (view, p) = (i / n, i % n);
+                    let j = (view * t + f) * n + p;
+                    out.tracks[2 * j] = o.pos[0];
+                    out.tracks[2 * j + 1] = o.pos[1];
+                    out.visibility[j] = o.vis;
+                    out.confidence[j] = o.conf;
+                }
+            }
+            let window_done = window > 0 && (k + 1 - window_start == window || k + 1 == t);
+            if window_done {
+                let frames = if forward {
+                    order[window_start]..f + 1
+                } else {
+                    f..order[window_start] + 1
+                };
+                correct(&mut out, frames);
+                window_start = k + 1;
+                // Re-seed occluded points from the corrected positions.
+                for (i, st) in states.iter_mut().enumerate() {
+                    if st.out.is_some() && !st.visible {
+                        let (view, p) = (i / n, i % n);
+                        let j = (view * t + f) * n + p;
+                        let c = [out.tracks[2 * j], out.tracks[2 * j + 1]];
+                        if c[0].is_finite() && c[1].is_finite() {
+                            st.last = c;
+                            st.vel = [0.0; 2];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// One output entry.
+#[derive(Debug, Clone, Copy)]
+struct Obs {
+    pos: [f32; 2],
+    vis: f32,
+    conf: f32,
+}
+
+/// The tracker's state for one (view, point) in one direction.
+#[derive(Debug, Clone)]
+struct State {
+    query_t: usize,
+    query: [f32; 2],
+    anchor_t: usize,
+    anchor: [f32; 2],
+    last: [f32; 2],
+    vel: [f32; 2],
+    visible: bool,
+    started: bool,
+    /// The output of the latest step (None before the query frame).
+    out: Option<Obs>,
+}
+
+impl State {
+    fn new(q: &[f32]) -> Self {
+        let qt = q[0].trunc().max(0.0) as usize;
+        Self {
+            query_t: qt,
+            query: [q[1], q[2]],
+            anchor_t: qt,
+            anchor: [q[1], q[2]],
+            last: [q[1], q[2]],
+            vel: [0.0; 2],
+            visible: true,
+            started: false,
+            out: None,
+        }
+    }
+}
+
+struct Engine<'a> {
+    scene: &'a Scene,
+    params: &'a KltParams,
+    settings: LkSettings,
+    /// `[V][T]` pyramids.
+    pyramids: Vec<Pyramid>,
+    /// `[V][N]` query patches (level 0), empty when not queried.
+    query_patches: Vec<Vec<f32>>,
+}
+
+impl<'a> Engine<'a> {
+    fn new(scene: &'a Scene, params: &'a KltParams) -> Self {
+        let (v, t, h, w, n) = (scene.views, scene.frames, scene.height, scene.width, scene.points);
+        let frame_len = h * w * 3;
+        let mut pyramids: Vec<Option<Pyramid>> = vec![None; v * t];
+        let min_side = params.window;
+        kernels::par::for_each_chunk(&mut pyramids, 1, |i, slot| {
+            let rgb = &scene.video[i * frame_len..(i + 1) * frame_len];
+            slot[0] = Some(Pyramid::from_rgb(rgb, h, w, params.levels, min_side));
+        });
+        let pyramids: Vec<Pyramid> = pyramids.into_iter().map(|p| p.expect("built")).collect();
+        let r = params.window / 2;
+        let s = 2 * r + 1;
+        let query_patches = (0..v * n)
+            .map(|i| {
+                let q = &scene.queries[i * 3..i * 3 + 3];
+                let qt = q[0].trunc() as usize;
+                if qt >= t {
+                    return Vec::new();
+                }
+                let l0 = &pyramids[(i / n) * t + qt].levels[0];
+                let mut patch = vec![0.0; s * s];
+                sample_patch(&l0.img, l0.h, l0.w, q[1], q[2], r, &mut patch);
+                patch
+            })
+            .collect();
+        Self {
+            scene,
+            params,
+            settings: params.settings(),
+            pyramids,
+            query_patches,
+        }
+    }
+
+    /// Advances every state to frame `f` in one direction.
+    fn step_all(&self, states: &mut [State], f: usize, forward: bool) {
+        let n = self.scene.points;
+        kernels::par::for_each_chunk(states, 32, |c, chunk| {
+            let mut scratch = LkScratch::default();
+            let s = self.params.window;
+            let mut patches = (vec![0.0; s * s], vec![0.0; s * s]);
+            for (k, st) in chunk.iter_mut().enumerate() {
+                let i = c * 32 + k;
+                let (view, p) = (i / n, i % n);
+                if st.query_t >= self.scene.frames {
+                    st.out = None;
+                    continue;
+                }
+                let due = if forward { f >= st.query_t } else { f <= st.query_t };
+                if !due {
+                    st.out = None;
+                    continue;
+                }
+                if f == st.query_t {
+                    st.started = true;
+                    st.out = Some(Obs {
+                        pos: st.query,
+                        vis: 1.0,
+                        conf: 1.0,
+                    });
+                    continue;
+                }
+                let o = self.step(view, p, st, f, &mut scratch, &mut patches);
+                st.out = Some(o);
+            }
+        });
+    }
+
+    fn step(
+        &self,
+        view: usize,
+        p: usize,
+        st: &mut State,
+        f: usize,
+        scratch: &mut LkScratch,
+        patches: &mut (Vec<f32>, Vec<f32>),
+    ) -> Obs {
+        let t = self.scene.frames;
+        let src = &self.pyramids[view * t + st.anchor_t];
+        let dst = &self.pyramids[view * t + f];
+        let guess = [st.last[0] + st.vel[0], st.last[1] + st.vel[1]];
+        let r = self.params.window / 2;
+        let mut verdict = None;
+        if let Some(res) = track(src, dst, st.anchor, guess, &self.settings, scratch) {
+            let back = track(dst, src, res.pos, st.anchor, &self.settings, scratch);
+            let fb = back
+                .map(|b| ((b.pos[0] - st.anchor[0]).powi(2) + (b.pos[1] - st.anchor[1]).powi(2)).sqrt())
+                .unwrap_or(f32::INFINITY);
+            let (a0, d0) = (&src.levels[0], &dst.levels[0]);
+            sample_patch(&a0.img, a0.h, a0.w, st.anchor[0], st.anchor[1], r, &mut patches.0);
+            sample_patch(&d0.img, d0.h, d0.w, res.pos[0], res.pos[1], r, &mut patches.1);
+            let ncc_anchor = ncc(&patches.0, &patches.1);
+            let ncc_query = ncc(&self.query_patches[view * self.scene.points + p], &patches.1);
+            if fb <= self.params.fb_threshold
+                && ncc_anchor >= self.params.ncc_threshold
+                && ncc_query >= self.params.query_ncc_threshold
+            {
+                verdict = Some((res.pos, ncc_query));
+            }
+        }
+        match verdict {
+            Some((pos, q)) => {
+                if st.visible {
+                    st.vel = [pos[0] - st.last[0], pos[1] - st.last[1]];
+                } else {
+                    st.vel = [0.0; 2];
+                }
+                st.last = pos;
+                st.anchor = pos;
+                st.anchor_t = f;
+                st.visible = true;
+                Obs {
+                    pos,
+                    vis: 1.0,
+                    conf: 0.8 + 0.2 * q.clamp(0.0, 1.0),
+                }
+            }
+            None => {
+                st.visible = false;
+                let d = self.params.coast_damping;
+                st.vel = [st.vel[0] * d, st.vel[1] * d];
+                st.last = guess;
+                let age = (f as f32 - st.anchor_t as f32).abs();
+                Obs {
+                    pos: guess,
+                    vis: 0.0,
+                    conf: 0.3 / (1.0 + 0.25 * age),
+                }
+            }
+        }
+    }
+}
