@@ -1,0 +1,197 @@
+//! Triangulation and multi-view refinement on known geometry.
+
+mod common;
+
+use common::{errors, look_at, plane_scene, Occluder};
+use glam::{DVec2, DVec3};
+use mvtap::geometry::refine::{refine_in_place, refine_tracks, track_klt_triangulated, RefineMode, RefineParams};
+use mvtap::geometry::triangulate::{symmetric_eigen4, triangulate_dlt, triangulate_ransac, RansacParams};
+use mvtap::geometry::{PinholeCamera, SceneCameras};
+use mvtap::klt::{track_klt, KltParams};
+use mvtap::Tracks;
+
+fn ring(views: usize) -> Vec<PinholeCamera> {
+    (0..views)
+        .map(|v| {
+            let a = (v as f64 * 37.0).to_radians();
+            look_at(DVec3::new(5.0 * a.cos(), 5.0 * a.sin(), 2.0 + 0.3 * v as f64), DVec3::new(0.1, -0.2, 0.3), 200.0, 256)
+        })
+        .collect()
+}
+
+#[test]
+fn eigen_decomposition_is_exact() {
+    let a = [[4.0, 1.0, -2.0, 0.5], [1.0, 3.0, 0.0, 1.0], [-2.0, 0.0, 5.0, -1.0], [0.5, 1.0, -1.0, 2.0]];
+    let (vals, vecs) = symmetric_eigen4(a);
+    for k in 0..4 {
+        let v = vecs[k];
+        let norm: f64 = v.iter().map(|x| x * x).sum();
+        assert!((norm - 1.0).abs() < 1e-10);
+        for i in 0..4 {
+            let av: f64 = (0..4).map(|j| a[i][j] * v[j]).sum();
+            assert!((av - vals[k] * v[i]).abs() < 1e-9, "A v = lambda v");
+        }
+    }
+    let trace: f64 = vals.iter().sum();
+    assert!((trace - 14.0).abs() < 1e-9);
+}
+
+#[test]
+fn dlt_recovers_points_exactly() {
+    let cams = ring(5);
+    for (k, x) in [DVec3::new(0.3, -0.1, 0.8), DVec3::new(-1.0, 0.7, 0.0), DVec3::new(0.0, 0.0, 1.5)].into_iter().enumerate() {
+        for m in 2..=5 {
+            let cs: Vec<&PinholeCamera> = cams.iter().take(m).collect();
+            let px: Vec<DVec2> = cs.iter().map(|c| c.project(x).unwrap().0).collect();
+            let y = triangulate_dlt(&cs, &px, &vec![1.0; m]).unwrap();
+            assert!((y - x).length() < 1e-8, "point {k} from {m} views: {y} vs {x}");
+        }
+    }
+    let one: Vec<&PinholeCamera> = cams.iter().take(1).collect();
+    assert!(triangulate_dlt(&one, &[DVec2::ZERO], &[1.0]).is_none());
+}
+
+#[test]
+fn ransac_rejects_outlier_views() {
+    let cams = ring(5);
+    let cs: Vec<&PinholeCamera> = cams.iter().collect();
+    let x = DVec3::new(0.2, 0.4, 0.6);
+    let mut px: Vec<DVec2> = cs.iter().map(|c| c.project(x).unwrap().0).collect();
+    px[1] += DVec2::new(25.0, -12.0);
+    px[3] += DVec2::new(0.4, 0.3); // small noise stays an inlier
+    let tri = triangulate_ransac(&cs, &px, &RansacParams::default()).unwrap();
+    assert_eq!(tri.inliers, vec![true, false, true, true, true]);
+    assert!((tri.point - x).length() < 0.01, "{}", tri.point);
+    assert!(tri.errors[1] > 20.0);
+    // Two views that disagree with everything: no consensus of 3.
+    let strict = RansacParams { min_inliers: 5, ..Default::default() };
+    assert!(triangulate_ransac(&cs, &px, &strict).is_none());
+}
+
+/// Tracks equal to exact projections of known points, `[V][T][N]`.
+fn exact_tracks(cams: &SceneCameras, pts: &[DVec3]) -> Tracks {
+    let (v, t, n) = (cams.views, cams.frames, pts.len());
+    let mut tr = Tracks {
+        tracks: vec![0.0; v * t * n * 2],
+        visibility: vec![1.0; v * t * n],
+        confidence: vec![1.0; v * t * n],
+        views: v,
+        frames: t,
+        points: n,
+    };
+    for view in 0..v {
+        for f in 0..t {
+            for (p, x) in pts.iter().enumerate() {
+                let uv = cams.at(view, f).project(*x + DVec3::new(0.01 * f as f64, 0.0, 0.0)).unwrap().0;
+                let i = (view * t + f) * n + p;
+                tr.tracks[2 * i] = uv.x as f32;
+                tr.tracks[2 * i + 1] = uv.y as f32;
+            }
+        }
+    }
+    tr
+}
+
+#[test]
+fn refinement_fills_occluded_and_replaces_outliers() {
+    let cams = ring(4);
+    let (v, t) = (4, 3);
+    let cameras = SceneCameras {
+        views: v,
+        frames: t,
+        cameras: cams.iter().flat_map(|c| std::iter::repeat_n(*c, t)).collect(),
+    };
+    let pts = [DVec3::new(0.1, 0.2, 0.3), DVec3::new(-0.4, 0.1, 0.0)];
+    let truth = exact_tracks(&cameras, &pts);
+    let mut tr = truth.clone();
+    let n = 2;
+    let at = |view: usize, f: usize, p: usize| (view * t + f) * n + p;
+    // View 2, frame 1, point 0: occluded with a drifted estimate.
+    let i_occ = at(2, 1, 0);
+    tr.visibility[i_occ] = 0.0;
+    tr.tracks[2 * i_occ] += 9.0;
+    // View 1, frame 2, point 1: "visible" but 30 px off (tracker drift).
+    let i_out = at(1, 2, 1);
+    tr.tracks[2 * i_out + 1] -= 30.0;
+    // View 3, frame 0, point 0: barely confident, and wrong: not used.
+    let i_low = at(3, 0, 0);
+    tr.confidence[i_low] = 0.5;
+    tr.tracks[2 * i_low] += 5.0;
+    let stats = refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &RefineParams::default()).unwrap();
+    assert_eq!(stats.triangulated, t * n);
+    assert_eq!(stats.outliers, 1);
+    assert_eq!(stats.filled, 2);
+    let err = |i: usize| ((tr.tracks[2 * i] - truth.tracks[2 * i]).powi(2) + (tr.tracks[2 * i + 1] - truth.tracks[2 * i + 1]).powi(2)).sqrt();
+    assert!(err(i_occ) < 1e-3, "occluded view filled: {}", err(i_occ));
+    assert_eq!(tr.visibility[i_occ], 0.0, "a fill stays occluded");
+    assert!(tr.visibility[i_occ] * tr.confidence[i_occ] <= 0.6);
+    assert!(err(i_out) < 1e-3, "outlier replaced: {}", err(i_out));
+    assert_eq!(tr.visibility[i_out], 0.0, "an outlier is marked occluded");
+    assert!(err(i_low) < 1e-3);
+    // Everything else is untouched (inliers keep their own estimates).
+    for i in 0..v * t * n {
+        if ![i_occ, i_out, i_low].contains(&i) {
+            assert_eq!(tr.tracks[2 * i], truth.tracks[2 * i]);
+            assert_eq!(tr.visibility[i], 1.0);
+        }
+    }
+    // A point seen confidently in one view only is left alone.
+    let mut single = truth.clone();
+    for view in 1..v {
+        for f in 0..t {
+            single.visibility[at(view, f, 0)] = 0.0;
+            single.tracks[2 * at(view, f, 0)] = 3.0;
+        }
+    }
+    let before = single.clone();
+    refine_in_place(&mut single, &cameras, 256, 256, 0..t, &RefineParams::default()).unwrap();
+    for f in 0..t {
+        for view in 0..v {
+            assert_eq!(single.tracks[2 * at(view, f, 0)], before.tracks[2 * at(view, f, 0)]);
+        }
+    }
+    // Bad parameters and shapes are errors.
+    let bad = RefineParams { min_views: 1, ..Default::default() };
+    assert!(refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &bad).is_err());
+    let bad = RefineParams { threshold_px: -1.0, ..Default::default() };
+    assert!(refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &bad).is_err());
+    tr.visibility.pop();
+    assert!(refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &RefineParams::default()).is_err());
+}
+
+#[test]
+fn triangulation_recovers_occluded_view_in_video() {
+    // 3 views; point 5 hidden in view 0 at frames 2..6 by a moving occluder.
+    let occ = Occluder { view: 0, frames: 2..6, point: 5, side: 22.0 };
+    let ps = plane_scene(3, 8, 64, 25.0, DVec3::new(0.025, 0.015, 0.0), &[occ]);
+    let (t, n) = (8, ps.scene.points);
+    let hidden = |v: usize, f: usize, p: usize| !ps.visible[(v * t + f) * n + p] && v == 0 && (2..6).contains(&f);
+    let lk = track_klt(&ps.scene, &KltParams::default()).unwrap();
+    let (lk_occ, _, count) = errors(&ps, &lk.tracks, hidden);
+    assert!(count >= 4);
+    let params = RefineParams::default();
+    for mode in [RefineMode::Final, RefineMode::Window(3)] {
+        let tri = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, mode).unwrap();
+        let (tri_occ, tri_max, _) = errors(&ps, &tri.tracks, hidden);
+        assert!(tri_occ < 0.5 && tri_max < 1.0, "{mode:?}: occluded error {tri_occ:.3} (max {tri_max:.3}), per-view LK {lk_occ:.3}");
+        assert!(tri_occ < lk_occ, "{mode:?}: triangulation must beat coasting");
+        let vis = |v: usize, f: usize, p: usize| ps.visible[(v * t + f) * n + p];
+        let (a, _, _) = errors(&ps, &lk.tracks, vis);
+        let (b, _, _) = errors(&ps, &tri.tracks, vis);
+        assert!(b <= a + 0.05, "{mode:?}: visible accuracy kept: {b:.3} vs {a:.3}");
+        for i in 0..3 * t * n {
+            if !ps.visible[i] {
+                assert!(tri.visibility[i] * tri.confidence[i] <= 0.6, "{mode:?}: hidden entry {i} stays occluded");
+            }
+        }
+    }
+    // refine_tracks (any tracker's output) equals the final mode.
+    let a = refine_tracks(&lk, &ps.scene, &params).unwrap();
+    let b = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, RefineMode::Final).unwrap();
+    assert_eq!(a.tracks, b.tracks);
+    // No cameras: an error, not a panic.
+    let mut no_cam = ps.scene.clone();
+    no_cam.intrinsics = None;
+    no_cam.extrinsics = None;
+    assert!(refine_tracks(&lk, &no_cam, &params).is_err());
+}
