@@ -7,5 +7,6 @@
 pub mod config;
 pub mod error;
 pub mod io;
+pub mod synth;
 
 pub use error::{Error, Result};

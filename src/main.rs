@@ -5,7 +5,11 @@ use clap::{Parser, Subcommand};
 mod cli;
 
 #[derive(Parser)]
-#[command(name = "mvtap", version, about = "Track points through multi-view video")]
+#[command(
+    name = "mvtap",
+    version,
+    about = "Track points through multi-view video"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,
@@ -14,11 +18,15 @@ struct Args {
 #[derive(Subcommand)]
 enum Command {
     // Each subcommand's arguments live beside its implementation in src/cli/.
+    /// Generate a synthetic multi-view scene with exact ground truth.
+    Synth(cli::synth::SynthArgs),
 }
 
 fn main() {
     let args = Args::parse();
-    let result: Result<(), String> = match args.command {};
+    let result: Result<(), String> = match args.command {
+        Command::Synth(a) => cli::synth::run(a),
+    };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");
         std::process::exit(1);

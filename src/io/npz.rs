@@ -147,8 +147,9 @@ impl<R: Read + Seek> NpzReader<R> {
             return Err(self.format_err(name, "Fortran-ordered arrays are not supported"));
         }
         let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-        let dtype = npy.dtype().descr();
-        let dtype = dtype.as_str();
+        let descr = npy.dtype().descr();
+        // `descr()` renders the Python literal, quotes included.
+        let dtype = descr.trim_matches('\'');
         drop(npy);
         let data = convert(&bytes, dtype).ok_or_else(|| {
             self.format_err(name, format!("unsupported dtype {dtype} for this array"))
@@ -161,7 +162,9 @@ impl<R: Read + Seek> NpzReader<R> {
 
     /// Reads `name` as f32; f64, f16 and integer arrays are converted.
     pub fn read_f32(&mut self, name: &str) -> Result<Array<f32>, NpzError> {
-        self.read_with(name, |npy, d| read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x as f32).collect()))
+        self.read_with(name, |npy, d| {
+            read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x as f32).collect())
+        })
     }
 
     /// Reads `name` as f64; f32, f16 and integer arrays are converted.
