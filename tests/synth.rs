@@ -290,7 +290,7 @@ fn visible_points_have_the_same_colour_across_views() {
     assert!(same.len() > 200 && other.len() > 100);
     let (ms, mo) = (median(&mut same), median(&mut other));
     assert!(
-        ms < 30.0 && ms * 3.0 < mo,
+        ms < 20.0 && ms * 4.0 < mo,
         "median RGB L1 difference: same point {ms}, other {mo}"
     );
 }
@@ -501,4 +501,41 @@ fn cli_writes_scene_json_and_frames() {
     let msg = String::from_utf8_lossy(&bad.stderr);
     assert!(msg.contains("image size 4x4"), "{msg}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// FNV-1a over every output array of a scene.
+fn digest(s: &SynthScene) -> u64 {
+    let mut h: u64 = 0xCBF2_9CE4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01B3);
+        }
+    };
+    eat(&s.video);
+    for a in [
+        &s.queries,
+        &s.intrinsics,
+        &s.extrinsics,
+        &s.gt_tracks,
+        &s.gt_points3d,
+    ] {
+        for x in a.iter() {
+            eat(&x.to_le_bytes());
+        }
+    }
+    for b in s.gt_visibility.iter().chain(&s.query_unseen) {
+        eat(&[*b as u8]);
+    }
+    h
+}
+
+/// Pins the output of one small scene, so a change of machine, thread
+/// count, feature set (`--no-default-features` renders sequentially) or
+/// compiler that alters a single byte fails here. Update the constant only
+/// for an intended change of the generator.
+#[test]
+fn output_is_pinned_across_machines_and_features() {
+    let s = scene(&small(1));
+    let d = digest(&s);
+    assert_eq!(d, 0x0dcc_d401_ac8a_c01e, "digest {d:#018x}");
 }

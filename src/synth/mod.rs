@@ -136,7 +136,7 @@ impl Default for SynthParams {
             moving_cameras: false,
             camera_orbit_deg: 20.0,
             supersample: 3,
-            ambient: 0.35,
+            ambient: 0.4,
             depth_tolerance: 1e-4,
             object_point_fraction: 0.7,
             query_mode: QueryMode::First,

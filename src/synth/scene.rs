@@ -345,7 +345,16 @@ impl World {
             meshes.push(Mesh::of_shape(&o.shape));
             textures.push(o.texture.clone());
         }
-        let light = DVec3::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), 1.0).normalize();
+        // Sun 40-70 degrees above the horizon, from a random azimuth.
+        let (az, el) = (
+            rng.range(0.0, std::f64::consts::TAU),
+            rng.range(40f64.to_radians(), 70f64.to_radians()),
+        );
+        let light = DVec3::new(
+            libm::cos(el) * libm::cos(az),
+            libm::cos(el) * libm::sin(az),
+            libm::sin(el),
+        );
         Self {
             meshes,
             textures,
@@ -385,7 +394,7 @@ fn random_object(rng: &mut Rng) -> Object {
     let br = shape.bounding_radius();
     // Start on a ring, head through the middle so paths cross.
     let a0 = rng.range(0.0, std::f64::consts::TAU);
-    let r0 = rng.range(1.0, 3.5);
+    let r0 = rng.range(1.5, 4.5);
     let a1 = a0 + std::f64::consts::PI + rng.range(-1.0, 1.0);
     let r1 = rng.range(0.5, 3.0);
     let z = if grounded {
