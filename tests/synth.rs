@@ -81,21 +81,25 @@ fn same_arguments_same_bytes_any_thread_count() {
     assert_eq!(a.intrinsics, b.intrinsics);
     assert_eq!(a.extrinsics, b.extrinsics);
 
-    let dir = std::env::temp_dir().join(format!("mvtap-synth-det-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    a.write_npz(dir.join("a.npz")).unwrap();
-    b.write_npz(dir.join("b.npz")).unwrap();
-    a.write_json(dir.join("a.json")).unwrap();
-    b.write_json(dir.join("b.json")).unwrap();
-    let read = |n: &str| std::fs::read(dir.join(n)).unwrap();
-    assert_eq!(read("a.npz"), read("b.npz"));
-    assert_eq!(read("a.json"), read("b.json"));
-    std::fs::remove_dir_all(&dir).ok();
+    #[cfg(feature = "npz")]
+    {
+        let dir = std::env::temp_dir().join(format!("mvtap-synth-det-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        a.write_npz(dir.join("a.npz")).unwrap();
+        b.write_npz(dir.join("b.npz")).unwrap();
+        a.write_json(dir.join("a.json")).unwrap();
+        b.write_json(dir.join("b.json")).unwrap();
+        let read = |n: &str| std::fs::read(dir.join(n)).unwrap();
+        assert_eq!(read("a.npz"), read("b.npz"));
+        assert_eq!(read("a.json"), read("b.json"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     let c = scene(&small(12));
     assert_ne!(a.video, c.video, "different seeds gave the same video");
 }
 
+#[cfg(feature = "npz")]
 #[test]
 fn npz_has_track_arrays_with_shapes_and_types() {
     let p = small(3);
