@@ -162,7 +162,9 @@ impl<R: Read + Seek> NpzReader<R> {
 
     /// Reads `name` as f32; f64, f16 and integer arrays are converted.
     pub fn read_f32(&mut self, name: &str) -> Result<Array<f32>, NpzError> {
-        self.read_with(name, |npy, d| read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x as f32).collect()))
+        self.read_with(name, |npy, d| {
+            read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x as f32).collect())
+        })
     }
 
     /// Reads `name` as f64; f32, f16 and integer arrays are converted.
@@ -256,7 +258,7 @@ impl<W: Write + Seek> NpzWriter<W> {
         }
         let options = zip::write::SimpleFileOptions::default()
             .compression_method(zip::CompressionMethod::Stored)
-            .large_file(data.len() * std::mem::size_of::<T>() > u32::MAX as usize / 2);
+            .large_file(std::mem::size_of_val(data) > u32::MAX as usize / 2);
         self.zip
             .start_file(format!("{name}.npy"), options)
             .map_err(|e| self.io(e))?;
