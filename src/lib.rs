@@ -8,6 +8,7 @@ pub mod config;
 pub mod error;
 pub mod io;
 pub mod model;
+pub mod synth;
 pub mod tracker;
 pub mod weights;
 

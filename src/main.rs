@@ -21,6 +21,8 @@ enum Command {
     Track(cli::track::TrackArgs),
     /// Time each stage of the released MV-TAP configuration (formula weights).
     Bench(cli::bench::BenchArgs),
+    /// Generate a synthetic multi-view scene with exact ground truth.
+    Synth(cli::synth::SynthArgs),
 }
 
 fn main() {
@@ -28,6 +30,7 @@ fn main() {
     let result = match args.command {
         Command::Track(a) => cli::track::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Synth(a) => cli::synth::run(a),
     };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");

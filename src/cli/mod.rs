@@ -7,6 +7,7 @@ use mvtap::Tracker;
 
 pub mod bench;
 mod progress;
+pub mod synth;
 pub mod track;
 
 /// Loads a tracker from a weights file, with the file named in errors.
