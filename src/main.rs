@@ -5,7 +5,11 @@ use clap::{Parser, Subcommand};
 mod cli;
 
 #[derive(Parser)]
-#[command(name = "mvtap", version, about = "Track points through multi-view video")]
+#[command(
+    name = "mvtap",
+    version,
+    about = "Track points through multi-view video"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,

@@ -1,0 +1,18 @@
+//! Evaluation: TAP-Vid metrics under the MV-TAP protocol, view sampling, and
+//! (with the `datasets` feature) readers for the paper's benchmarks.
+//!
+//! * [`metrics`]: pure functions on slices, matching the reference
+//!   `compute_tapvid_metrics` / `eval_batch`;
+//! * [`view_sampling`]: `fps`, `nearest` and `random` choice of K views;
+//! * [`scene`] (feature `npz`): ground truth and predictions as npz files;
+//! * [`datasets`] (feature `datasets`): DexYCB, Panoptic Studio, Harmony4D,
+//!   Kubric and `mvtap synth` folders turned into [`scene::BenchmarkScene`]s.
+
+pub mod metrics;
+pub mod view_sampling;
+
+#[cfg(feature = "npz")]
+pub mod scene;
+
+pub use metrics::{evaluate, evaluate_scene, EvalInput, MetricOptions, Metrics, SceneReport};
+pub use view_sampling::{sample_views, Sampling};

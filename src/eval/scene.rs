@@ -1,0 +1,355 @@
+//! Ground truth and predictions on disk (npz), and the in-memory benchmark
+//! scene the dataset readers produce.
+//!
+//! A scene file holds `video` u8 (V, T, H, W, 3) (only its H and W are read
+//! here), `queries` f32 (V, N, 3) as (t, x, y), `gt_tracks` f32 (V, T, N, 2)
+//! in pixels, `gt_visibility` bool (V, T, N); `intrinsics` (V, T, 3, 3),
+//! `extrinsics` (V, T, 4, 4) and `gt_points3d` (T, N, 3) may be present. A
+//! prediction file holds `tracks` (V, T, N, 2) in pixels, `visibility` and,
+//! optionally, `confidence` (V, T, N) probabilities.
+
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::{Path, PathBuf};
+
+use crate::io::npz::{NpzError, NpzReader, NpzWriter};
+
+use super::metrics::{EvalInput, MetricsError};
+
+/// Errors reading or checking evaluation files.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The npz archive could not be read.
+    #[error(transparent)]
+    Npz(#[from] NpzError),
+    /// An array has the wrong shape.
+    #[error("{path}: `{array}` has shape {found:?}, expected {expected}")]
+    Shape {
+        path: PathBuf,
+        array: String,
+        found: Vec<usize>,
+        expected: String,
+    },
+    /// Prediction and ground truth disagree in shape.
+    #[error(
+        "prediction {pred} has shape (V, T, N) = {found:?}, ground truth {gt} has {expected:?}"
+    )]
+    Mismatch {
+        pred: PathBuf,
+        gt: PathBuf,
+        found: [usize; 3],
+        expected: [usize; 3],
+    },
+    /// The metrics refused the inputs.
+    #[error(transparent)]
+    Metrics(#[from] MetricsError),
+}
+
+/// Ground truth of one scene, in the pixel grid of its video.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundTruth {
+    /// Number of views V.
+    pub views: usize,
+    /// Number of frames T.
+    pub frames: usize,
+    /// Number of points N.
+    pub points: usize,
+    /// Video height H in pixels.
+    pub height: usize,
+    /// Video width W in pixels.
+    pub width: usize,
+    /// (V, N, 3) queries (t, x, y); t = T marks a point never seen in a view.
+    pub queries: Vec<f32>,
+    /// (V, T, N, 2) ground-truth (x, y) in pixels.
+    pub tracks: Vec<f32>,
+    /// (V, T, N) ground-truth visibility.
+    pub visible: Vec<bool>,
+}
+
+/// A tracker's output for one scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// (V, T, N, 2) predicted (x, y) in pixels.
+    pub tracks: Vec<f32>,
+    /// (V, T, N) visibility probability.
+    pub visibility: Vec<f32>,
+    /// (V, T, N) confidence probability, if the tracker gives one.
+    pub confidence: Option<Vec<f32>>,
+    /// (V, T, N).
+    pub shape: [usize; 3],
+}
+
+impl GroundTruth {
+    /// Borrows ground truth and prediction as the metrics' input; the
+    /// prediction must have the same (V, T, N).
+    pub fn input<'a>(&'a self, pred: &'a Prediction) -> Option<EvalInput<'a>> {
+        if pred.shape != [self.views, self.frames, self.points] {
+            return None;
+        }
+        Some(EvalInput {
+            views: self.views,
+            frames: self.frames,
+            points: self.points,
+            width: self.width as f64,
+            height: self.height as f64,
+            queries: &self.queries,
+            gt_tracks: &self.tracks,
+            gt_visible: &self.visible,
+            pred_tracks: &pred.tracks,
+            pred_visibility: &pred.visibility,
+            pred_confidence: pred.confidence.as_deref(),
+        })
+    }
+}
+
+fn shape_err(path: &Path, array: &str, found: &[usize], expected: String) -> SceneError {
+    SceneError::Shape {
+        path: path.to_path_buf(),
+        array: array.to_string(),
+        found: found.to_vec(),
+        expected,
+    }
+}
+
+/// Shape of an array in an npz archive, read from its `.npy` header alone
+/// (the data, e.g. a large video, is not decompressed past the header).
+pub fn npz_array_shape(path: &Path, name: &str) -> Result<Vec<usize>, NpzError> {
+    let io = |source| NpzError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let zip_err = |reason: String| NpzError::Zip {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let file = File::open(path).map_err(io)?;
+    let mut zip = zip::ZipArchive::new(BufReader::new(file)).map_err(|e| zip_err(e.to_string()))?;
+    let found = zip
+        .file_names()
+        .map(|n| n.trim_end_matches(".npy").to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
+    let mut entry = match zip.by_name(&format!("{name}.npy")) {
+        Ok(e) => e,
+        Err(zip::result::ZipError::FileNotFound) => {
+            return Err(NpzError::Missing {
+                path: path.to_path_buf(),
+                array: name.to_string(),
+                found,
+            })
+        }
+        Err(e) => return Err(zip_err(e.to_string())),
+    };
+    let fmt = |reason: &str| NpzError::Format {
+        path: path.to_path_buf(),
+        array: name.to_string(),
+        reason: reason.to_string(),
+    };
+    let mut head = [0u8; 12];
+    entry
+        .read_exact(&mut head[..10])
+        .map_err(|_| fmt("truncated .npy header"))?;
+    if &head[..6] != b"\x93NUMPY" {
+        return Err(fmt("not an .npy entry"));
+    }
+    let (len, _) = match head[6] {
+        1 => (u16::from_le_bytes([head[8], head[9]]) as usize, 10),
+        2 | 3 => {
+            entry
+                .read_exact(&mut head[10..12])
+                .map_err(|_| fmt("truncated .npy header"))?;
+            (
+                u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize,
+                12,
+            )
+        }
+        _ => return Err(fmt("unknown .npy version")),
+    };
+    if len > 1 << 20 {
+        return Err(fmt("oversized .npy header"));
+    }
+    let mut dict = vec![0u8; len];
+    entry
+        .read_exact(&mut dict)
+        .map_err(|_| fmt("truncated .npy header"))?;
+    let dict = String::from_utf8_lossy(&dict);
+    let start = dict
+        .find("'shape'")
+        .ok_or_else(|| fmt("header has no shape"))?;
+    let rest = &dict[start..];
+    let open = rest.find('(').ok_or_else(|| fmt("bad shape in header"))?;
+    let close = rest.find(')').ok_or_else(|| fmt("bad shape in header"))?;
+    rest[open + 1..close]
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| {
+            s.trim_end_matches('L')
+                .parse::<usize>()
+                .map_err(|_| fmt("bad shape in header"))
+        })
+        .collect()
+}
+
+/// Reads a scene's ground truth: `queries`, `gt_tracks`, `gt_visibility`,
+/// and H, W from the shape of `video` (or from scalar arrays `height` and
+/// `width` when the file has no video).
+pub fn load_ground_truth(path: &Path) -> Result<GroundTruth, SceneError> {
+    let mut npz = NpzReader::open(path)?;
+    let tracks = npz.read_f32("gt_tracks")?;
+    if tracks.shape.len() != 4 || tracks.shape[3] != 2 {
+        return Err(shape_err(
+            path,
+            "gt_tracks",
+            &tracks.shape,
+            "(V, T, N, 2)".into(),
+        ));
+    }
+    let (v, t, n) = (tracks.shape[0], tracks.shape[1], tracks.shape[2]);
+    let visible = npz.read_bool("gt_visibility")?;
+    if visible.shape != [v, t, n] {
+        return Err(shape_err(
+            path,
+            "gt_visibility",
+            &visible.shape,
+            format!("({v}, {t}, {n})"),
+        ));
+    }
+    let queries = npz.read_f32("queries")?;
+    if queries.shape != [v, n, 3] {
+        return Err(shape_err(
+            path,
+            "queries",
+            &queries.shape,
+            format!("({v}, {n}, 3)"),
+        ));
+    }
+    let (height, width) = if npz.contains("video") {
+        drop(npz);
+        let shape = npz_array_shape(path, "video")?;
+        if shape.len() != 5 || shape[0] != v || shape[1] != t {
+            return Err(shape_err(
+                path,
+                "video",
+                &shape,
+                format!("({v}, {t}, H, W, 3)"),
+            ));
+        }
+        (shape[2], shape[3])
+    } else {
+        let h = npz.read_f64("height")?;
+        let w = npz.read_f64("width")?;
+        match (h.data.as_slice(), w.data.as_slice()) {
+            ([h], [w]) if *h >= 1.0 && *w >= 1.0 => (*h as usize, *w as usize),
+            _ => {
+                return Err(shape_err(
+                    path,
+                    "height",
+                    &h.shape,
+                    "a positive scalar".into(),
+                ))
+            }
+        }
+    };
+    Ok(GroundTruth {
+        views: v,
+        frames: t,
+        points: n,
+        height,
+        width,
+        queries: queries.data,
+        tracks: tracks.data,
+        visible: visible.data,
+    })
+}
+
+/// Reads a prediction: `tracks` (V, T, N, 2), `visibility` (V, T, N) and
+/// optional `confidence` (V, T, N).
+pub fn load_prediction(path: &Path) -> Result<Prediction, SceneError> {
+    let mut npz = NpzReader::open(path)?;
+    let tracks = npz.read_f32("tracks")?;
+    if tracks.shape.len() != 4 || tracks.shape[3] != 2 {
+        return Err(shape_err(
+            path,
+            "tracks",
+            &tracks.shape,
+            "(V, T, N, 2)".into(),
+        ));
+    }
+    let shape = [tracks.shape[0], tracks.shape[1], tracks.shape[2]];
+    let visibility = npz.read_f32("visibility")?;
+    if visibility.shape != shape {
+        return Err(shape_err(
+            path,
+            "visibility",
+            &visibility.shape,
+            format!("{shape:?}"),
+        ));
+    }
+    let confidence = if npz.contains("confidence") {
+        let c = npz.read_f32("confidence")?;
+        if c.shape != shape {
+            return Err(shape_err(
+                path,
+                "confidence",
+                &c.shape,
+                format!("{shape:?}"),
+            ));
+        }
+        Some(c.data)
+    } else {
+        None
+    };
+    Ok(Prediction {
+        tracks: tracks.data,
+        visibility: visibility.data,
+        confidence,
+        shape,
+    })
+}
+
+/// Writes a prediction in the layout [`load_prediction`] reads.
+pub fn save_prediction(path: &Path, pred: &Prediction) -> Result<(), NpzError> {
+    let [v, t, n] = pred.shape;
+    let mut w = NpzWriter::create(path)?;
+    w.add_f32("tracks", &[v, t, n, 2], &pred.tracks)?;
+    w.add_f32("visibility", &[v, t, n], &pred.visibility)?;
+    if let Some(c) = &pred.confidence {
+        w.add_f32("confidence", &[v, t, n], c)?;
+    }
+    w.finish()
+}
+
+/// A benchmark sequence ready for a tracker: video, cameras, queries and
+/// ground truth, after resizing and point sampling.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchmarkScene {
+    /// Sequence name (its folder or file stem).
+    pub name: String,
+    /// (V, T, H, W, 3) RGB frames.
+    pub video: Vec<u8>,
+    /// (V, T, 3, 3) intrinsics, in pixels of the (resized) video.
+    pub intrinsics: Vec<f32>,
+    /// (V, T, 4, 4) world-to-camera extrinsics.
+    pub extrinsics: Vec<f32>,
+    /// Queries and ground truth, in pixels of the (resized) video.
+    pub gt: GroundTruth,
+}
+
+impl BenchmarkScene {
+    /// Writes the scene in the `mvtap synth` / metrics-fixture layout:
+    /// `video`, `queries`, `intrinsics`, `extrinsics`, `gt_tracks`,
+    /// `gt_visibility`.
+    pub fn save(&self, path: &Path) -> Result<(), NpzError> {
+        let g = &self.gt;
+        let (v, t, n, h, w) = (g.views, g.frames, g.points, g.height, g.width);
+        let mut out = NpzWriter::create(path)?;
+        out.add_u8("video", &[v, t, h, w, 3], &self.video)?;
+        out.add_f32("queries", &[v, n, 3], &g.queries)?;
+        out.add_f32("intrinsics", &[v, t, 3, 3], &self.intrinsics)?;
+        out.add_f32("extrinsics", &[v, t, 4, 4], &self.extrinsics)?;
+        out.add_f32("gt_tracks", &[v, t, n, 2], &g.tracks)?;
+        out.add_bool("gt_visibility", &[v, t, n], &g.visible)?;
+        out.finish()
+    }
+}
