@@ -9,7 +9,11 @@
 //!   Kubric and `mvtap synth` folders turned into [`scene::BenchmarkScene`]s.
 
 pub mod metrics;
+pub mod pickle;
 pub mod view_sampling;
+
+#[cfg(feature = "datasets")]
+pub mod datasets;
 
 #[cfg(feature = "npz")]
 pub mod scene;
