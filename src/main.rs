@@ -18,11 +18,15 @@ struct Args {
 #[derive(Subcommand)]
 enum Command {
     // Each subcommand's arguments live beside its implementation in src/cli/.
+    /// Score predictions (TAP-Vid metrics, MV-TAP protocol) or a whole benchmark.
+    Eval(cli::eval::EvalArgs),
 }
 
 fn main() {
     let args = Args::parse();
-    let result: Result<(), String> = match args.command {};
+    let result: Result<(), String> = match args.command {
+        Command::Eval(a) => cli::eval::run(a),
+    };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");
         std::process::exit(1);

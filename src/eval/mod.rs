@@ -13,6 +13,8 @@ pub mod pickle;
 pub mod view_sampling;
 
 #[cfg(feature = "datasets")]
+pub mod benchmark;
+#[cfg(feature = "datasets")]
 pub mod datasets;
 
 #[cfg(feature = "npz")]
