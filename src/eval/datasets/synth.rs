@@ -30,14 +30,31 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<BenchmarkScene, Datase
     let mut npz = NpzReader::open(path)?;
     let video = npz.read_u8("video")?;
     expect_shape(path, "video", &video.shape, &[all_v, t, h, w, 3])?;
-    let k = npz.read_f64("intrinsics")?;
-    expect_shape(path, "intrinsics", &k.shape, &[all_v, t, 3, 3])?;
-    let e = npz.read_f64("extrinsics")?;
-    expect_shape(path, "extrinsics", &e.shape, &[all_v, t, 4, 4])?;
     if t == 0 {
         return Err(layout(path, "the scene has no frames"));
     }
-    let sel = choose_views(path, &e.data, all_v, t, options)?;
+    // Cameras are optional (the metric fixtures have none): identity
+    // matrices stand in, and view sampling then refuses to run.
+    let has_cameras = npz.contains("intrinsics") && npz.contains("extrinsics");
+    let (k, e) = if has_cameras {
+        let k = npz.read_f64("intrinsics")?;
+        expect_shape(path, "intrinsics", &k.shape, &[all_v, t, 3, 3])?;
+        let e = npz.read_f64("extrinsics")?;
+        expect_shape(path, "extrinsics", &e.shape, &[all_v, t, 4, 4])?;
+        (k.data, e.data)
+    } else if options.views.is_some() {
+        return Err(layout(
+            path,
+            "view sampling needs `intrinsics` and `extrinsics`",
+        ));
+    } else {
+        let eye = |m: usize| (0..m * m).map(move |i| if i % (m + 1) == 0 { 1.0 } else { 0.0 });
+        (
+            (0..all_v * t).flat_map(|_| eye(3)).collect(),
+            (0..all_v * t).flat_map(|_| eye(4)).collect(),
+        )
+    };
+    let sel = choose_views(path, &e, all_v, t, options)?;
     let v = sel.len();
     let (oh, ow) = options.resize.unwrap_or((h, w));
     let (sx, sy) = (ow as f64 / w as f64, oh as f64 / h as f64);
@@ -49,7 +66,7 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<BenchmarkScene, Datase
         oh,
         ow,
     );
-    let mut intr = take_views(&k.data, t * 9, &sel);
+    let mut intr = take_views(&k, t * 9, &sel);
     for m in intr.chunks_exact_mut(9) {
         for j in 0..3 {
             m[j] *= sx;
@@ -78,7 +95,7 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<BenchmarkScene, Datase
         name,
         video,
         intrinsics: intr.into_iter().map(|x| x as f32).collect(),
-        extrinsics: take_views(&e.data, t * 16, &sel)
+        extrinsics: take_views(&e, t * 16, &sel)
             .into_iter()
             .map(|x| x as f32)
             .collect(),
