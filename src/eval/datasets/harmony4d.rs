@@ -11,11 +11,13 @@
 //! NumPy data only and executes nothing. An `annotations.npz` with the same
 //! keys is read instead when present.
 //!
-//! Points are filtered as upstream does when sampling points: the largest
-//! view count `c` such that at least `num_points` points are valid
-//! (`flow_filter_masks`) in more than `c - 1` views is found, and the
-//! points valid in at least `c` views are kept. With `num_points = None`,
-//! the points valid in every view are kept.
+//! Points are filtered as upstream does when sampling points: starting
+//! from c = 0, c grows while at least `num_points` points are valid
+//! (`flow_filter_masks`) in more than c views; at the first c where fewer
+//! are, the points valid in at least c - 1 views are kept (every point when
+//! that happens at c = 0; those valid in all V views when it never happens).
+//! With `num_points = None` (which crashes upstream) the points valid in
+//! every view are kept.
 
 use std::path::{Path, PathBuf};
 
