@@ -8,5 +8,7 @@ pub mod config;
 pub mod error;
 pub mod eval;
 pub mod io;
+pub mod model;
+pub mod weights;
 
 pub use error::{Error, Result};
