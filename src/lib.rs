@@ -9,6 +9,8 @@ pub mod error;
 pub mod eval;
 pub mod io;
 pub mod model;
+pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
+pub use tracker::{Resolution, Scene, TrackOptions, Tracker, Tracks};

@@ -17,14 +17,19 @@ struct Args {
 
 #[derive(Subcommand)]
 enum Command {
-    // Each subcommand's arguments live beside its implementation in src/cli/.
+    /// Track the queries of a scene npz and write tracks, visibility, confidence.
+    Track(cli::track::TrackArgs),
+    /// Time each stage of the released MV-TAP configuration (formula weights).
+    Bench(cli::bench::BenchArgs),
     /// Score predictions (TAP-Vid metrics, MV-TAP protocol) or a whole benchmark.
     Eval(cli::eval::EvalArgs),
 }
 
 fn main() {
     let args = Args::parse();
-    let result: Result<(), String> = match args.command {
+    let result = match args.command {
+        Command::Track(a) => cli::track::run(a),
+        Command::Bench(a) => cli::bench::run(a),
         Command::Eval(a) => cli::eval::run(a),
     };
     if let Err(message) = result {

@@ -12,11 +12,14 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use mvtap::config::Family;
 use mvtap::eval::benchmark::{markdown_table, run_benchmark, PointTracker, SavedPredictions};
 use mvtap::eval::datasets::{list_sequences, load_sequence, DatasetKind, LoadOptions};
 use mvtap::eval::metrics::{evaluate_scene, MetricOptions, SceneReport};
 use mvtap::eval::scene::{load_ground_truth, load_prediction};
+use mvtap::eval::scene::{BenchmarkScene, Prediction};
 use mvtap::eval::view_sampling::Sampling;
+use mvtap::tracker::{Resolution, Scene, TrackOptions};
 
 /// Arguments of `mvtap eval`.
 #[derive(Debug, Args)]
@@ -59,9 +62,16 @@ pub struct EvalArgs {
     /// Tracker weights (safetensors / checkpoint).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Tracker to run with --weights.
+    /// Tracker to run with --weights: mvtap or cotracker3.
     #[arg(long, default_value = "mvtap")]
     pub method: String,
+    /// Refinement iterations per window for --weights.
+    #[arg(long, default_value_t = 4)]
+    pub iters: usize,
+    /// Resolution the tracker runs at: native (the benchmark's frames as
+    /// read, as upstream's evaluation does), model, or HxW.
+    #[arg(long, default_value = "native")]
+    pub resolution: Resolution,
     /// Folder for results.md and results.json (benchmark mode; default: the
     /// current folder).
     #[arg(long)]
@@ -218,7 +228,7 @@ fn tracker_for(args: &EvalArgs) -> Result<Box<dyn PointTracker>, String> {
     match (&args.weights, &args.pred) {
         (Some(_), Some(_)) => Err("eval: give either --weights or --pred, not both".to_string()),
         (None, Some(dir)) => Ok(Box::new(SavedPredictions { dir: dir.clone() })),
-        (Some(w), None) => load_tracker(&args.method, w),
+        (Some(w), None) => load_tracker(&args.method, w, args.iters, args.resolution),
         (None, None) => Err(
             "eval: --dataset needs --weights (to track) or --pred (saved predictions)".to_string(),
         ),
@@ -299,11 +309,72 @@ fn save_scenes(
     Ok(())
 }
 
-/// The tracker behind `--weights`: needs `mvtap::tracker`, which this
-/// branch predates; saved predictions (`--pred`) work meanwhile.
-fn load_tracker(method: &str, weights: &Path) -> Result<Box<dyn PointTracker>, String> {
-    Err(format!(
-        "eval: --method {method} --weights {}: this build has no tracker yet; score saved predictions with --pred DIR",
-        weights.display()
-    ))
+/// The engine's tracker behind `--weights`, on the benchmark's inputs.
+struct EngineTracker {
+    tracker: mvtap::Tracker,
+    options: TrackOptions,
+    name: String,
+}
+
+impl PointTracker for EngineTracker {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn track(&self, scene: &BenchmarkScene) -> Result<Prediction, String> {
+        let g = &scene.gt;
+        let input = Scene {
+            video: scene.video.clone(),
+            queries: g.queries.clone(),
+            intrinsics: Some(scene.intrinsics.clone()),
+            extrinsics: Some(scene.extrinsics.clone()),
+            views: g.views,
+            frames: g.frames,
+            height: g.height,
+            width: g.width,
+            points: g.points,
+        };
+        let out = self
+            .tracker
+            .track(&input, &self.options)
+            .map_err(|e| e.to_string())?;
+        Ok(Prediction {
+            tracks: out.tracks,
+            visibility: out.visibility,
+            confidence: Some(out.confidence),
+            shape: [out.views, out.frames, out.points],
+        })
+    }
+}
+
+/// Loads the tracker for `--method` from `--weights`; the weights' family
+/// must match the method.
+fn load_tracker(
+    method: &str,
+    weights: &Path,
+    iters: usize,
+    resolution: Resolution,
+) -> Result<Box<dyn PointTracker>, String> {
+    let want = match method.to_ascii_lowercase().as_str() {
+        "mvtap" => Family::Mvtap,
+        "cotracker3" | "cotracker3_offline" => Family::Cotracker3Offline,
+        other => {
+            return Err(format!(
+                "eval: unknown --method `{other}` (expected mvtap or cotracker3)"
+            ))
+        }
+    };
+    let tracker = crate::cli::load_tracker(weights).map_err(|e| format!("eval: {e}"))?;
+    if tracker.family() != want {
+        return Err(format!(
+            "eval: --method {method}, but {} holds a {:?} model",
+            weights.display(),
+            tracker.family()
+        ));
+    }
+    Ok(Box::new(EngineTracker {
+        tracker,
+        options: TrackOptions { iters, resolution },
+        name: method.to_string(),
+    }))
 }
