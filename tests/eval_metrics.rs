@@ -180,3 +180,65 @@ fn query_frame_t_is_skipped_and_rescale_applies() {
     let mean = Metrics::mean(&[m.clone(), m.clone()]).unwrap();
     assert_eq!(mean.pts_within, m.pts_within);
 }
+
+#[test]
+fn cli_scores_a_folder_of_scenes_end_to_end() {
+    let dir = std::env::temp_dir().join(format!("mvtap-eval-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (gt, pred, out) = (dir.join("gt"), dir.join("pred"), dir.join("out"));
+    std::fs::create_dir_all(&gt).unwrap();
+    std::fs::create_dir_all(&pred).unwrap();
+    let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let mut want = 0.0;
+    for case in ["metrics_a", "metrics_b"] {
+        std::fs::copy(
+            fixtures.join(case).join("scene.npz"),
+            gt.join(format!("{case}.npz")),
+        )
+        .unwrap();
+        std::fs::copy(
+            fixtures.join(case).join("pred.npz"),
+            pred.join(format!("{case}.npz")),
+        )
+        .unwrap();
+        let (_, _, expected) = fixture(case);
+        want += expected["average_jaccard"].as_f64().unwrap() / 2.0;
+    }
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_mvtap"))
+        .args(["eval", "--dataset", "synth", "--points", "0", "--root"])
+        .arg(&gt)
+        .arg("--pred")
+        .arg(&pred)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let got = json["mean"]["average_jaccard"].as_f64().unwrap();
+    assert!((got - want).abs() <= 1e-9, "{got} vs {want}");
+    assert_eq!(json["scenes"].as_object().unwrap().len(), 2);
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(md.contains("| metrics_a |") && md.contains("**mean**"));
+    // A missing prediction is a one-line error and a non-zero exit.
+    std::fs::remove_file(pred.join("metrics_b.npz")).unwrap();
+    let failed = std::process::Command::new(env!("CARGO_BIN_EXE_mvtap"))
+        .args(["eval", "--gt"])
+        .arg(&gt)
+        .arg("--pred")
+        .arg(&pred)
+        .output()
+        .unwrap();
+    assert!(!failed.status.success());
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert!(
+        err.contains("metrics_b.npz") && err.trim().lines().count() == 1,
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
