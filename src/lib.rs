@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod io;
 pub mod model;
 pub mod synth;

@@ -23,6 +23,8 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// Generate a synthetic multi-view scene with exact ground truth.
     Synth(cli::synth::SynthArgs),
+    /// Score predictions (TAP-Vid metrics, MV-TAP protocol) or a whole benchmark.
+    Eval(cli::eval::EvalArgs),
 }
 
 fn main() {
@@ -31,6 +33,7 @@ fn main() {
         Command::Track(a) => cli::track::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Synth(a) => cli::synth::run(a),
+        Command::Eval(a) => cli::eval::run(a),
     };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");

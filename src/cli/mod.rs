@@ -6,6 +6,7 @@ use std::path::Path;
 use mvtap::Tracker;
 
 pub mod bench;
+pub mod eval;
 mod progress;
 pub mod synth;
 pub mod track;
