@@ -23,9 +23,11 @@ impl Bar {
     pub fn new(frames: u64, quiet: bool) -> Self {
         let bar = ProgressBar::with_draw_target(Some(frames), ProgressDrawTarget::hidden());
         bar.set_style(
-            ProgressStyle::with_template("{spinner} {elapsed_precise} [{bar:30}] {pos}/{len} frames encoded, {msg}")
-                .expect("valid template")
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{spinner} {elapsed_precise} [{bar:30}] {pos}/{len} frames encoded, {msg}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
         );
         bar.set_message("0 windows done");
         Self {
@@ -45,14 +47,16 @@ impl Bar {
 impl Observer for Bar {
     fn progress(&mut self, event: Progress) {
         if !self.quiet && !self.shown && self.started.elapsed() > SHOW_AFTER {
-            self.bar.set_draw_target(ProgressDrawTarget::stderr_with_hz(4));
+            self.bar
+                .set_draw_target(ProgressDrawTarget::stderr_with_hz(4));
             self.shown = true;
         }
         match event {
             Progress::FrameEncoded => self.bar.inc(1),
             Progress::WindowDone { total } => {
                 self.windows += 1;
-                self.bar.set_message(format!("{}/{total} windows done", self.windows));
+                self.bar
+                    .set_message(format!("{}/{total} windows done", self.windows));
             }
         }
     }

@@ -1,0 +1,238 @@
+//! One window's refinement iterations: correlation features, motion and
+//! time embeddings, the camera embedding, the refiner, and the update of
+//! coordinates and logits.
+
+use kernels::par::for_each_chunk;
+
+use super::camera::{normalized_camera_to_world, plucker, Camera};
+use super::correlation::{correlation_volume, sample_support};
+use super::embeddings::{motion_encoding, resample_time_embedding};
+use super::features::FramePyramid;
+use super::refiner::REFINER_OUT;
+use super::{timed, Model, Observer};
+use crate::config::{CORR_EMB, MOTION_DIM};
+use crate::error::Result;
+
+/// Rows of correlation volumes embedded per GEMM (bounds scratch memory).
+const CORR_CHUNK_ROWS: usize = 512;
+
+/// Fixed inputs of one window.
+pub(super) struct WindowContext<'a> {
+    /// `[V][S]` pyramids (view-major).
+    pub(super) pyramids: &'a [&'a FramePyramid],
+    /// `[V][N][levels][side^2][C]`, zero for masked queries.
+    pub(super) track_feats: &'a [f32],
+    /// `[S][V]` cameras (frame-major), when the camera embedding is on.
+    pub(super) cameras: Option<&'a [Camera]>,
+    pub(super) views: usize,
+    pub(super) frames: usize,
+    pub(super) points: usize,
+    pub(super) index: usize,
+    pub(super) first_view: usize,
+}
+
+/// What the iterations update: `[V][S][N][2]` feature-unit coordinates and
+/// `[V][S][N]` logits.
+pub(super) struct WindowState<'a> {
+    pub(super) coords: &'a mut [f32],
+    pub(super) vis: &'a mut [f32],
+    pub(super) conf: &'a mut [f32],
+}
+
+impl Model {
+    pub(super) fn run_window(
+        &self,
+        ctx: &WindowContext,
+        st: &mut WindowState,
+        iters: usize,
+        obs: &mut dyn Observer,
+    ) -> Result<()> {
+        let cfg = &self.config;
+        let (v_, s_, n_) = (ctx.views, ctx.frames, ctx.points);
+        let d = cfg.input_dim();
+        let stride = cfg.stride as f32;
+        let stages = obs.wants_stages();
+        let w = ctx.index;
+        let time_emb = resample_time_embedding(self.time_emb.data(), cfg.window_len, d, s_);
+        let c2w = ctx.cameras.map(|c| normalized_camera_to_world(c, v_));
+        if stages {
+            let px: Vec<f32> = st.coords.iter().map(|c| c * stride).collect();
+            obs.stage(
+                &format!("window{w}_coords_in"),
+                ctx.first_view,
+                &[v_, s_, n_, 2],
+                &px,
+            );
+        }
+        let rows = v_ * n_ * s_;
+        let mut x = vec![0f32; rows * d];
+        for it in 0..iters {
+            timed(obs, "correlation", || {
+                self.correlation_features(ctx, st.coords, &mut x)
+            });
+            // vis, conf logits and motion features; rows are (v, n, s).
+            let (mw, mh) = (
+                (cfg.model_resolution[1] / cfg.stride) as f64,
+                (cfg.model_resolution[0] / cfg.stride) as f64,
+            );
+            for v in 0..v_ {
+                for n in 0..n_ {
+                    for s in 0..s_ {
+                        let r = (v * n_ + n) * s_ + s;
+                        let o = (v * s_ + s) * n_ + n;
+                        let row = &mut x[r * d..(r + 1) * d];
+                        row[0] = st.vis[o];
+                        row[1] = st.conf[o];
+                        let c = |ss: usize, k: usize| {
+                            st.coords[((v * s_ + ss) * n_ + n) * 2 + k] as f64
+                        };
+                        let mut m = [0f64; 4];
+                        if s + 1 < s_ {
+                            m[0] = (c(s, 0) - c(s + 1, 0)) / mw;
+                            m[1] = (c(s, 1) - c(s + 1, 1)) / mh;
+                        }
+                        if s > 0 {
+                            m[2] = (c(s, 0) - c(s - 1, 0)) / mw;
+                            m[3] = (c(s, 1) - c(s - 1, 1)) / mh;
+                        }
+                        let off = 2 + cfg.corr_levels * CORR_EMB;
+                        motion_encoding(m, &mut row[off..off + MOTION_DIM]);
+                        for (a, b) in row.iter_mut().zip(&time_emb[s * d..(s + 1) * d]) {
+                            *a += b;
+                        }
+                    }
+                }
+            }
+            if let (Some(cam), Some(cams), Some(c2w)) = (&self.camera, ctx.cameras, &c2w) {
+                #[cfg(not(target_arch = "wasm32"))]
+                let cam_start = std::time::Instant::now();
+                let mut rays = vec![0f32; rows * 6];
+                for v in 0..v_ {
+                    for n in 0..n_ {
+                        for s in 0..s_ {
+                            let r = (v * n_ + n) * s_ + s;
+                            let o = (v * s_ + s) * n_ + n;
+                            let k = s * v_ + v;
+                            let u = (st.coords[o * 2] * stride) as f64;
+                            let vv = (st.coords[o * 2 + 1] * stride) as f64;
+                            let p = plucker(&cams[k], &c2w[k], u, vv);
+                            for (dst, src) in rays[r * 6..r * 6 + 6].iter_mut().zip(p) {
+                                *dst = src as f32;
+                            }
+                        }
+                    }
+                }
+                if stages {
+                    obs.stage(
+                        &format!("plucker_w{w}_i{it}"),
+                        ctx.first_view,
+                        &[v_, n_, s_, 6],
+                        &rays,
+                    );
+                }
+                let emb = cam.forward(&rays, rows);
+                for (a, b) in x.iter_mut().zip(&emb) {
+                    *a += b;
+                }
+                #[cfg(not(target_arch = "wasm32"))]
+                obs.timing("camera", cam_start.elapsed().as_secs_f64());
+            }
+            if stages {
+                obs.stage(
+                    &format!("refiner_in_w{w}_i{it}"),
+                    ctx.first_view,
+                    &[v_, n_, s_, d],
+                    &x,
+                );
+            }
+            let delta = timed(obs, "refiner", || self.refiner.forward(&x, v_, n_, s_));
+            if stages {
+                obs.stage(
+                    &format!("refiner_out_w{w}_i{it}"),
+                    ctx.first_view,
+                    &[v_, n_, s_, REFINER_OUT],
+                    &delta,
+                );
+            }
+            for v in 0..v_ {
+                for n in 0..n_ {
+                    for s in 0..s_ {
+                        let r = (v * n_ + n) * s_ + s;
+                        let o = (v * s_ + s) * n_ + n;
+                        st.coords[o * 2] += delta[r * 4];
+                        st.coords[o * 2 + 1] += delta[r * 4 + 1];
+                        st.vis[o] += delta[r * 4 + 2];
+                        st.conf[o] += delta[r * 4 + 3];
+                    }
+                }
+            }
+            if stages {
+                let px: Vec<f32> = st.coords.iter().map(|c| c * stride).collect();
+                obs.stage(
+                    &format!("window{w}_coords_i{it}"),
+                    ctx.first_view,
+                    &[v_, s_, n_, 2],
+                    &px,
+                );
+                obs.stage(
+                    &format!("window{w}_vis_logit_i{it}"),
+                    ctx.first_view,
+                    &[v_, s_, n_],
+                    st.vis,
+                );
+                obs.stage(
+                    &format!("window{w}_conf_logit_i{it}"),
+                    ctx.first_view,
+                    &[v_, s_, n_],
+                    st.conf,
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the `corr_levels * 256` correlation features of every (v, n, s)
+    /// row of `x` (columns 2..).
+    fn correlation_features(&self, ctx: &WindowContext, coords: &[f32], x: &mut [f32]) {
+        let cfg = &self.config;
+        let (v_, s_, n_) = (ctx.views, ctx.frames, ctx.points);
+        let d = cfg.input_dim();
+        let side = cfg.support();
+        let g = side * side;
+        let vol = g * g;
+        let c = cfg.latent_dim;
+        let tf_len = cfg.corr_levels * g * c;
+        let rows = v_ * n_ * s_;
+        let padding = self.padding();
+        let mut volumes = vec![0f32; CORR_CHUNK_ROWS.min(rows) * vol];
+        let mut emb = Vec::new();
+        for l in 0..cfg.corr_levels {
+            let scale = 1.0 / (1u32 << l) as f32;
+            let mut r0 = 0;
+            while r0 < rows {
+                let nr = CORR_CHUNK_ROWS.min(rows - r0);
+                let vols = &mut volumes[..nr * vol];
+                for_each_chunk(vols, vol * 8, |chunk_i, chunk| {
+                    let mut target = vec![0f32; g * c];
+                    for (j, out) in chunk.chunks_exact_mut(vol).enumerate() {
+                        let r = r0 + chunk_i * 8 + j;
+                        let (v, n, s) = (r / (n_ * s_), (r / s_) % n_, r % s_);
+                        let o = (v * s_ + s) * n_ + n;
+                        let pyr = ctx.pyramids[v * s_ + s];
+                        let (cx, cy) = (coords[o * 2] * scale, coords[o * 2 + 1] * scale);
+                        sample_support(pyr, l, cx, cy, cfg.corr_radius, padding, &mut target);
+                        let tf = &ctx.track_feats[(v * n_ + n) * tf_len + l * g * c..][..g * c];
+                        correlation_volume(&target, tf, c, side, out);
+                    }
+                });
+                self.corr_mlp.forward(vols, nr, &mut emb);
+                for j in 0..nr {
+                    let r = r0 + j;
+                    let dst = &mut x[r * d + 2 + l * CORR_EMB..r * d + 2 + (l + 1) * CORR_EMB];
+                    dst.copy_from_slice(&emb[j * CORR_EMB..(j + 1) * CORR_EMB]);
+                }
+                r0 += nr;
+            }
+        }
+    }
+}
