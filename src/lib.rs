@@ -6,10 +6,12 @@
 
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod geometry;
 pub mod io;
 pub mod klt;
 pub mod model;
+pub mod synth;
 pub mod tracker;
 pub mod weights;
 

@@ -21,6 +21,10 @@ enum Command {
     Track(cli::track::TrackArgs),
     /// Time each stage of the released MV-TAP configuration (formula weights).
     Bench(cli::bench::BenchArgs),
+    /// Generate a synthetic multi-view scene with exact ground truth.
+    Synth(cli::synth::SynthArgs),
+    /// Score predictions (TAP-Vid metrics, MV-TAP protocol) or a whole benchmark.
+    Eval(cli::eval::EvalArgs),
 }
 
 fn main() {
@@ -28,6 +32,8 @@ fn main() {
     let result = match args.command {
         Command::Track(a) => cli::track::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Synth(a) => cli::synth::run(a),
+        Command::Eval(a) => cli::eval::run(a),
     };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");

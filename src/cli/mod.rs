@@ -6,7 +6,9 @@ use std::path::Path;
 use mvtap::Tracker;
 
 pub mod bench;
+pub mod eval;
 mod progress;
+pub mod synth;
 pub mod track;
 
 /// Loads a tracker from a weights file, with the file named in errors.
