@@ -169,7 +169,9 @@ fn triangulation_recovers_occluded_view_in_video() {
     let lk = track_klt(&ps.scene, &KltParams::default()).unwrap();
     let (lk_occ, _, count) = errors(&ps, &lk.tracks, hidden);
     assert!(count >= 4);
-    let params = RefineParams::default();
+    // Always move fills to the reprojection (the default keeps estimates
+    // already within 4 px, as the coasting one may be here).
+    let params = RefineParams { keep_within: 0.0, ..Default::default() };
     for mode in [RefineMode::Final, RefineMode::Window(3)] {
         let tri = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, mode).unwrap();
         let (tri_occ, tri_max, _) = errors(&ps, &tri.tracks, hidden);
@@ -185,6 +187,10 @@ fn triangulation_recovers_occluded_view_in_video() {
             }
         }
     }
+    // With the default, occluded estimates move only when they are far off.
+    let d = refine_tracks(&lk, &ps.scene, &RefineParams::default()).unwrap();
+    let (d_occ, d_max, _) = errors(&ps, &d.tracks, hidden);
+    assert!(d_occ <= lk_occ + 1e-9 && d_max < 4.5, "default: {d_occ:.3} (max {d_max:.3}) vs LK {lk_occ:.3}");
     // refine_tracks (any tracker's output) equals the final mode.
     let a = refine_tracks(&lk, &ps.scene, &params).unwrap();
     let b = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, RefineMode::Final).unwrap();
@@ -194,4 +200,28 @@ fn triangulation_recovers_occluded_view_in_video() {
     no_cam.intrinsics = None;
     no_cam.extrinsics = None;
     assert!(refine_tracks(&lk, &no_cam, &params).is_err());
+}
+
+#[test]
+fn temporal_completion_uses_one_view_and_depth() {
+    // Point 5 hidden in views 0 and 1 at frames 3..5: one confident view
+    // (2) remains; completion puts it along view 2's ray at the depth
+    // interpolated from frames 2 and 5 and reprojects it into views 0, 1.
+    let occ = |view| Occluder { view, frames: 3..5, point: 5, side: 22.0 };
+    let ps = plane_scene(3, 8, 64, 25.0, DVec3::new(0.02, 0.01, 0.0), &[occ(0), occ(1)]);
+    let (t, n) = (8, ps.scene.points);
+    let hidden = |v: usize, f: usize, p: usize| p == 5 && v < 2 && (3..5).contains(&f);
+    let lk = track_klt(&ps.scene, &KltParams::default()).unwrap();
+    for f in 3..5 {
+        assert!(lk.visibility[(2 * t + f) * n + 5] > 0.5, "view 2 sees point 5 at frame {f}");
+    }
+    let off = RefineParams { keep_within: 0.0, ..Default::default() };
+    let on = RefineParams { max_gap: 4, ..off };
+    let a = refine_tracks(&lk, &ps.scene, &off).unwrap();
+    let b = refine_tracks(&lk, &ps.scene, &on).unwrap();
+    let (ea, _, _) = errors(&ps, &a.tracks, hidden);
+    let (eb, mb, count) = errors(&ps, &b.tracks, hidden);
+    assert_eq!(count, 4);
+    assert!(eb < 0.5 && mb < 1.0, "completed: mean {eb:.3} max {mb:.3}");
+    assert!(eb < ea || ea < 0.5, "completion helps: {eb:.3} vs {ea:.3}");
 }

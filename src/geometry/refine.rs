@@ -42,6 +42,19 @@ pub struct RefineParams {
     /// Whether disagreeing visible views are marked occluded (else they
     /// only move to the reprojection).
     pub occlude_outliers: bool,
+    /// Temporal completion: frames of a point that cannot be triangulated
+    /// get a 3D position from its triangulated frames within `max_gap`
+    /// frames (in the refined range) — along the ray of its one confident
+    /// view at the depth interpolated in time, or, with no confident view,
+    /// by linear interpolation of the 3D positions (nearest when on one
+    /// side only) — which is reprojected into its non-confident views.
+    /// 0 (the default) turns completion off: on the synthetic evaluation
+    /// set it lowers delta_occ (interpolated object motion is worse than
+    /// the tracker's own hold for static points).
+    pub max_gap: usize,
+    /// A non-confident entry within this many pixels of its reprojection
+    /// keeps its own position (e.g. a held static point); farther ones move.
+    pub keep_within: f64,
 }
 
 impl Default for RefineParams {
@@ -51,6 +64,8 @@ impl Default for RefineParams {
             min_views: 2,
             confident: 0.6,
             occlude_outliers: true,
+            max_gap: 0,
+            keep_within: 4.0,
         }
     }
 }
@@ -95,6 +110,8 @@ pub struct RefineStats {
     pub outliers: usize,
     /// Occluded or unqueried entries filled with the reprojection.
     pub filled: usize,
+    /// (frame, point) pairs given a position by temporal completion.
+    pub completed: usize,
 }
 
 /// Refines `tracks` in place on `frames`, with the scene's cameras and
@@ -126,20 +143,26 @@ pub fn refine_in_place(
     let in_frame = |p: DVec2| p.x >= -0.5 && p.y >= -0.5 && p.x <= width as f64 - 0.5 && p.y <= height as f64 - 0.5;
     let mut stats = RefineStats::default();
     let idx = |view: usize, f: usize, p: usize| (view * t + f) * n + p;
-    for f in frames.start..frames.end.min(t) {
-        for p in 0..n {
+    let frames = frames.start.min(t)..frames.end.min(t);
+    let len = frames.len();
+    for p in 0..n {
+        // Triangulated position per frame of the range, and which views
+        // were confident there.
+        let mut known: Vec<Option<glam::DVec3>> = vec![None; len];
+        let mut confident: Vec<Vec<usize>> = vec![Vec::new(); len];
+        for (k, f) in frames.clone().enumerate() {
             let mut cams: Vec<&PinholeCamera> = Vec::new();
             let mut px = Vec::new();
-            let mut which = Vec::new();
             for view in 0..v {
                 let i = idx(view, f, p);
                 let uv = DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
                 if tracks.visibility[i] * tracks.confidence[i] > params.confident && uv.is_finite() {
                     cams.push(cameras.at(view, f));
                     px.push(uv);
-                    which.push(view);
+                    confident[k].push(view);
                 }
             }
+            let which = &confident[k];
             if which.len() < params.min_views {
                 continue;
             }
@@ -147,6 +170,7 @@ pub fn refine_in_place(
                 continue;
             };
             stats.triangulated += 1;
+            known[k] = Some(tri.point);
             let support = tri.inlier_count() as f32 / which.len() as f32;
             for view in 0..v {
                 let i = idx(view, f, p);
@@ -154,7 +178,7 @@ pub fn refine_in_place(
                     continue;
                 };
                 match which.iter().position(|&w| w == view) {
-                    Some(k) if tri.inliers[k] => {
+                    Some(j) if tri.inliers[j] => {
                         tracks.confidence[i] = tracks.confidence[i].max(0.8 + 0.2 * support);
                     }
                     Some(_) => {
@@ -168,13 +192,64 @@ pub fn refine_in_place(
                     }
                     None => {
                         stats.filled += 1;
-                        tracks.tracks[2 * i] = uv.x as f32;
-                        tracks.tracks[2 * i + 1] = uv.y as f32;
-                        // A fill is a good position estimate, but the
-                        // point stays occluded (or out of frame).
-                        let c = if in_frame(uv) { 0.5 } else { 0.3 };
-                        tracks.confidence[i] = tracks.confidence[i].max(c).min(0.59);
+                        fill(tracks, i, uv, in_frame(uv), 0.5, params.keep_within);
                     }
+                }
+            }
+        }
+        if params.max_gap == 0 || known.iter().all(|x| x.is_none()) {
+            continue;
+        }
+        // Temporal completion of the frames without a triangulation.
+        for k in 0..len {
+            if known[k].is_some() {
+                continue;
+            }
+            let before = (0..k).rev().find(|&j| known[j].is_some()).filter(|&j| k - j <= params.max_gap);
+            let after = (k + 1..len).find(|&j| known[j].is_some()).filter(|&j| j - k <= params.max_gap);
+            if before.is_none() && after.is_none() {
+                continue;
+            }
+            let f = frames.start + k;
+            // Interpolation weight of `after` (0 when only `before`).
+            let mix = |a: f64, b: f64| match (before, after) {
+                (Some(i), Some(j)) => a + (b - a) * (k - i) as f64 / (j - i) as f64,
+                (Some(_), None) => a,
+                _ => b,
+            };
+            let pick = |j: Option<usize>| j.and_then(|j| known[j].map(|x| (j, x)));
+            let (xa, xb) = (pick(before), pick(after));
+            let point = if confident[k].len() == 1 {
+                // Along the confident view's ray, at the interpolated depth.
+                let view = confident[k][0];
+                let depth_at = |jx: Option<(usize, glam::DVec3)>| {
+                    jx.map(|(j, x)| cameras.at(view, frames.start + j).to_camera(x).z)
+                };
+                let (da, db) = (depth_at(xa), depth_at(xb));
+                let z = mix(da.or(db).unwrap_or(0.0), db.or(da).unwrap_or(0.0));
+                if !(z > 1e-6) {
+                    continue;
+                }
+                let i = idx(view, f, p);
+                let uv = DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
+                cameras.at(view, f).unproject(uv, z)
+            } else {
+                let a = xa.or(xb).map(|(_, x)| x).expect("one side known");
+                let b = xb.or(xa).map(|(_, x)| x).expect("one side known");
+                glam::DVec3::new(mix(a.x, b.x), mix(a.y, b.y), mix(a.z, b.z))
+            };
+            if !point.is_finite() {
+                continue;
+            }
+            stats.completed += 1;
+            for view in 0..v {
+                if confident[k].contains(&view) {
+                    continue;
+                }
+                if let Some((uv, _)) = cameras.at(view, f).project(point) {
+                    let i = idx(view, f, p);
+                    stats.filled += 1;
+                    fill(tracks, i, uv, in_frame(uv), 0.4, params.keep_within);
                 }
             }
         }
@@ -231,4 +306,18 @@ pub fn track_klt_triangulated(
             Ok(tracks)
         }
     }
+}
+
+/// Moves a non-confident entry to a reprojection; it stays below the 0.6
+/// confident threshold (a fill is a position estimate, not a sighting).
+fn fill(tracks: &mut Tracks, i: usize, uv: DVec2, in_frame: bool, conf: f32, keep_within: f64) {
+    let own = DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
+    if (own - uv).length() <= keep_within {
+        // The tracker's own estimate agrees: keep its sub-pixel position.
+        return;
+    }
+    tracks.tracks[2 * i] = uv.x as f32;
+    tracks.tracks[2 * i + 1] = uv.y as f32;
+    let c = if in_frame { conf } else { conf.min(0.3) };
+    tracks.confidence[i] = tracks.confidence[i].max(c).min(0.59);
 }

@@ -30,6 +30,7 @@
 
 pub mod lucas_kanade;
 pub mod pyramid;
+pub mod quality;
 
 use kernels::lk::{ncc, sample_patch};
 

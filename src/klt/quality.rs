@@ -1,0 +1,152 @@
+//! The fixed evaluation set of the no-weights tracker and its benchmark:
+//! per-view Lucas-Kanade against Lucas-Kanade with triangulation, scored
+//! with the TAP-Vid metrics of [`crate::eval`] on [`crate::synth`] scenes.
+//!
+//! The set is [`EVAL_SEEDS`] with [`eval_params`]: 4 views, 24 frames,
+//! 256x256, 256 points, static cameras, the generator's defaults otherwise.
+
+use crate::error::{Error, Result};
+use crate::eval::{evaluate, EvalInput, MetricOptions, Metrics};
+use crate::geometry::refine::{track_klt_triangulated, RefineMode, RefineParams};
+use crate::synth::{generate, SynthParams, SynthScene};
+use crate::tracker::{Scene, Tracks};
+
+use super::{track_klt, KltParams};
+
+/// Seeds of the evaluation scenes.
+pub const EVAL_SEEDS: [u64; 8] = [101, 202, 303, 404, 505, 606, 707, 808];
+
+/// Generator parameters of the evaluation scene with `seed`.
+pub fn eval_params(seed: u64) -> SynthParams {
+    SynthParams {
+        seed,
+        views: 4,
+        frames: 24,
+        height: 256,
+        width: 256,
+        points: 256,
+        ..SynthParams::default()
+    }
+}
+
+/// The tracker inputs of a generated scene.
+pub fn scene_of(s: &SynthScene) -> Scene {
+    let p = &s.params;
+    Scene {
+        video: s.video.clone(),
+        queries: s.queries.clone(),
+        intrinsics: Some(s.intrinsics.clone()),
+        extrinsics: Some(s.extrinsics.clone()),
+        views: p.views,
+        frames: p.frames,
+        height: p.height,
+        width: p.width,
+        points: p.points,
+    }
+}
+
+/// A tracking method of the benchmark.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Lucas-Kanade in each view on its own.
+    PerView,
+    /// Lucas-Kanade, then triangulation on the final tracks.
+    TriangulateFinal,
+    /// Lucas-Kanade with triangulation after each window of frames.
+    TriangulateWindow(usize),
+}
+
+impl Method {
+    /// A short label for tables.
+    pub fn label(&self) -> String {
+        match self {
+            Method::PerView => "LK (per view)".into(),
+            Method::TriangulateFinal => "LK + triangulation (final)".into(),
+            Method::TriangulateWindow(w) => format!("LK + triangulation (window {w})"),
+        }
+    }
+
+    /// Runs the method on a scene.
+    pub fn track(&self, scene: &Scene, klt: &KltParams, refine: &RefineParams) -> Result<Tracks> {
+        match *self {
+            Method::PerView => track_klt(scene, klt),
+            Method::TriangulateFinal => track_klt_triangulated(scene, klt, refine, RefineMode::Final),
+            Method::TriangulateWindow(w) => track_klt_triangulated(scene, klt, refine, RefineMode::Window(w)),
+        }
+    }
+}
+
+/// Scores `tracks` against a generated scene's ground truth (all views
+/// pooled; MV-TAP protocol, 256x256 grid, `visibility * confidence > 0.6`).
+pub fn score(s: &SynthScene, tracks: &Tracks) -> Result<Metrics> {
+    let p = &s.params;
+    let input = EvalInput {
+        views: p.views,
+        frames: p.frames,
+        points: p.points,
+        width: p.width as f64,
+        height: p.height as f64,
+        queries: &s.queries,
+        gt_tracks: &s.gt_tracks,
+        gt_visible: &s.gt_visibility,
+        pred_tracks: &tracks.tracks,
+        pred_visibility: &tracks.visibility,
+        pred_confidence: Some(&tracks.confidence),
+    };
+    evaluate(&input, &MetricOptions::default()).map_err(|e| Error::Input(format!("eval: {e}")))
+}
+
+/// One row of the quality table: a method's metrics, mean over scenes.
+#[derive(Debug, Clone)]
+pub struct QualityRow {
+    /// The method.
+    pub method: Method,
+    /// Mean metrics over the scenes.
+    pub metrics: Metrics,
+    /// Seconds spent tracking, all scenes.
+    pub seconds: f64,
+}
+
+/// Generates the scenes of `seeds` and scores every method on each.
+pub fn benchmark(seeds: &[u64], methods: &[Method], klt: &KltParams, refine: &RefineParams) -> Result<Vec<QualityRow>> {
+    let mut per: Vec<(Vec<Metrics>, f64)> = vec![(Vec::new(), 0.0); methods.len()];
+    for &seed in seeds {
+        let s = generate(&eval_params(seed)).map_err(|e| Error::Input(e.to_string()))?;
+        let scene = scene_of(&s);
+        for (k, m) in methods.iter().enumerate() {
+            let start = std::time::Instant::now();
+            let tracks = m.track(&scene, klt, refine)?;
+            per[k].1 += start.elapsed().as_secs_f64();
+            per[k].0.push(score(&s, &tracks)?);
+        }
+    }
+    methods
+        .iter()
+        .zip(per)
+        .map(|(&method, (ms, seconds))| {
+            Ok(QualityRow {
+                method,
+                metrics: Metrics::mean(&ms).ok_or_else(|| Error::Input("no scenes".into()))?,
+                seconds,
+            })
+        })
+        .collect()
+}
+
+/// The table as Markdown: AJ, delta_avg, OA, delta_occ in percent.
+pub fn markdown_table(rows: &[QualityRow]) -> String {
+    let mut s = String::from("| method | AJ | delta_avg | OA | delta_occ | time (s) |\n| --- | --- | --- | --- | --- | --- |\n");
+    for r in rows {
+        let m = &r.metrics;
+        s += &format!(
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
+            r.method.label(),
+            100.0 * m.average_jaccard,
+            100.0 * m.average_pts_within_thresh,
+            100.0 * m.occlusion_accuracy,
+            100.0 * m.occluded_pts_within_thresh,
+            r.seconds
+        );
+    }
+    s
+}
