@@ -10,6 +10,7 @@ pub mod eval;
 pub mod geometry;
 pub mod io;
 pub mod klt;
+pub mod lift;
 pub mod model;
 pub mod synth;
 pub mod tracker;
