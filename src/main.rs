@@ -25,6 +25,12 @@ enum Command {
     Synth(cli::synth::SynthArgs),
     /// Score predictions (TAP-Vid metrics, MV-TAP protocol) or a whole benchmark.
     Eval(cli::eval::EvalArgs),
+    /// Find the queries of one view in every other view (depth or epipolar search).
+    Lift(cli::lift::LiftArgs),
+    /// Generate a scene, track it with no weights, score it and draw the tracks.
+    Demo(cli::demo::DemoArgs),
+    /// The no-weights tracker's quality table on the fixed evaluation scenes.
+    Quality(cli::quality::QualityArgs),
 }
 
 fn main() {
@@ -34,6 +40,9 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Synth(a) => cli::synth::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::Lift(a) => cli::lift::run(a),
+        Command::Demo(a) => cli::demo::run(a),
+        Command::Quality(a) => cli::quality::run(a),
     };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");

@@ -6,8 +6,11 @@ use std::path::Path;
 use mvtap::Tracker;
 
 pub mod bench;
+pub mod demo;
 pub mod eval;
+pub mod lift;
 mod progress;
+pub mod quality;
 pub mod synth;
 pub mod track;
 

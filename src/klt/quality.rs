@@ -150,3 +150,55 @@ pub fn markdown_table(rows: &[QualityRow]) -> String {
     }
     s
 }
+
+/// Accuracy of [`crate::lift::lift_queries`] (epipolar search) from view 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiftAccuracy {
+    /// (point, view) pairs visible in the target at the query frame.
+    pub targets: usize,
+    /// Of those, the lifted ones.
+    pub lifted: usize,
+    /// Share of lifted queries within 2 px of the truth.
+    pub within2: f64,
+    /// Share within 8 px.
+    pub within8: f64,
+}
+
+/// Lifts view 0's queries of each scene and scores them against the
+/// ground truth at the query frame (targets where the point is visible).
+pub fn lift_accuracy(seeds: &[u64]) -> Result<LiftAccuracy> {
+    let (mut targets, mut lifted, mut w2, mut w8) = (0usize, 0usize, 0usize, 0usize);
+    for &seed in seeds {
+        let s = generate(&eval_params(seed)).map_err(|e| Error::Input(e.to_string()))?;
+        let scene = scene_of(&s);
+        let (out, _) = crate::lift::lift_queries(&scene, 0, None, &crate::lift::LiftParams::default())?;
+        let (v, t, n) = (scene.views, scene.frames, scene.points);
+        for p in 0..n {
+            let tq = scene.queries[p * 3] as usize;
+            if tq >= t {
+                continue;
+            }
+            for vi in 1..v {
+                let i = (vi * t + tq) * n + p;
+                if !s.gt_visibility[i] {
+                    continue;
+                }
+                targets += 1;
+                let q = &out.queries[(vi * n + p) * 3..][..3];
+                if (q[0] as usize) < t {
+                    lifted += 1;
+                    let e = ((q[1] - s.gt_tracks[2 * i]).powi(2) + (q[2] - s.gt_tracks[2 * i + 1]).powi(2)).sqrt();
+                    w2 += (e <= 2.0) as usize;
+                    w8 += (e <= 8.0) as usize;
+                }
+            }
+        }
+    }
+    let share = |k: usize| if lifted > 0 { k as f64 / lifted as f64 } else { f64::NAN };
+    Ok(LiftAccuracy {
+        targets,
+        lifted,
+        within2: share(w2),
+        within8: share(w8),
+    })
+}
