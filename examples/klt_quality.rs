@@ -4,8 +4,21 @@ use mvtap::klt::quality::{benchmark, markdown_table, Method, EVAL_SEEDS};
 use mvtap::klt::KltParams;
 
 fn main() {
-    let n: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(EVAL_SEEDS.len());
-    let methods = [Method::PerView, Method::TriangulateFinal, Method::TriangulateWindow(8)];
-    let rows = benchmark(&EVAL_SEEDS[..n], &methods, &KltParams::default(), &RefineParams::default()).unwrap();
+    let n: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(EVAL_SEEDS.len());
+    let methods = [
+        Method::PerView,
+        Method::TriangulateFinal,
+        Method::TriangulateWindow(8),
+    ];
+    let rows = benchmark(
+        &EVAL_SEEDS[..n],
+        &methods,
+        &KltParams::default(),
+        &RefineParams::default(),
+    )
+    .unwrap();
     print!("{}", markdown_table(&rows));
 }

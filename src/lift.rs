@@ -91,15 +91,31 @@ pub fn lift_queries(
     params: &LiftParams,
 ) -> Result<(Scene, LiftStats)> {
     scene.validate()?;
-    let (v, t, h, w, n) = (scene.views, scene.frames, scene.height, scene.width, scene.points);
+    let (v, t, h, w, n) = (
+        scene.views,
+        scene.frames,
+        scene.height,
+        scene.width,
+        scene.points,
+    );
     if view >= v {
-        return Err(Error::Input(format!("lift: view {view} does not exist (V = {v})")));
+        return Err(Error::Input(format!(
+            "lift: view {view} does not exist (V = {v})"
+        )));
     }
     if params.window < 3 || params.window % 2 == 0 {
-        return Err(Error::Input(format!("lift: window must be odd and at least 3, got {}", params.window)));
+        return Err(Error::Input(format!(
+            "lift: window must be odd and at least 3, got {}",
+            params.window
+        )));
     }
-    if !(params.min_depth > 0.0 && params.max_depth > params.min_depth && params.max_depth.is_finite()) {
-        return Err(Error::Input("lift: need 0 < min_depth < max_depth < infinity".into()));
+    if !(params.min_depth > 0.0
+        && params.max_depth > params.min_depth
+        && params.max_depth.is_finite())
+    {
+        return Err(Error::Input(
+            "lift: need 0 < min_depth < max_depth < infinity".into(),
+        ));
     }
     if let Some(d) = depth {
         if d.depth.len() != v * t * h * w {
@@ -112,7 +128,10 @@ pub fn lift_queries(
     let cams = SceneCameras::from_scene(scene)?;
     let grey = |vi: usize, f: usize| -> Vec<f32> {
         let o = (vi * t + f) * h * w * 3;
-        scene.video[o..o + h * w * 3].chunks_exact(3).map(luma).collect()
+        scene.video[o..o + h * w * 3]
+            .chunks_exact(3)
+            .map(luma)
+            .collect()
     };
     let depth_at = |vi: usize, f: usize, uv: DVec2| -> Option<f64> {
         let d = depth?.depth;
@@ -121,13 +140,15 @@ pub fn lift_queries(
         }
         let map = &d[(vi * t + f) * h * w..(vi * t + f + 1) * h * w];
         if map.iter().any(|z| !z.is_finite()) {
-            let z = map[(uv.y.round().clamp(0.0, (h - 1) as f64) as usize) * w + uv.x.round().clamp(0.0, (w - 1) as f64) as usize] as f64;
+            let z = map[(uv.y.round().clamp(0.0, (h - 1) as f64) as usize) * w
+                + uv.x.round().clamp(0.0, (w - 1) as f64) as usize] as f64;
             return (z.is_finite() && z > 0.0).then_some(z);
         }
         let z = kernels::lk::bilinear_clamped(map, h, w, uv.x as f32, uv.y as f32) as f64;
         (z.is_finite() && z > 0.0).then_some(z)
     };
-    let in_frame = |uv: DVec2| uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= (w - 1) as f64 && uv.y <= (h - 1) as f64;
+    let in_frame =
+        |uv: DVec2| uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= (w - 1) as f64 && uv.y <= (h - 1) as f64;
     let mut out = scene.clone();
     let mut stats = LiftStats::default();
     let r = params.window / 2;
@@ -158,10 +179,12 @@ pub fn lift_queries(
             let cam = cams.at(vi, tq);
             let hit = if let Some(z) = src_depth {
                 let x = src_cam.unproject(uv, z);
-                cam.project(x).filter(|(p2, _)| in_frame(*p2)).and_then(|(p2, zc)| match depth_at(vi, tq, p2) {
-                    Some(zt) if (zt - zc).abs() > params.depth_tolerance * zc => None,
-                    _ => Some(p2),
-                })
+                cam.project(x)
+                    .filter(|(p2, _)| in_frame(*p2))
+                    .and_then(|(p2, zc)| match depth_at(vi, tq, p2) {
+                        Some(zt) if (zt - zc).abs() > params.depth_tolerance * zc => None,
+                        _ => Some(p2),
+                    })
             } else if depth.is_some() {
                 None
             } else {
@@ -259,7 +282,8 @@ fn epipolar_search(
             continue;
         };
         positions[k] = p;
-        if p.x < r as f64 || p.y < r as f64 || p.x > (w - 1 - r) as f64 || p.y > (h - 1 - r) as f64 {
+        if p.x < r as f64 || p.y < r as f64 || p.x > (w - 1 - r) as f64 || p.y > (h - 1 - r) as f64
+        {
             continue;
         }
         sample_patch(img, h, w, p.x as f32, p.y as f32, r, &mut buf);
@@ -267,7 +291,7 @@ fn epipolar_search(
     }
     let k = (0..count).max_by(|&i, &j| scores[i].total_cmp(&scores[j]))?;
     let top = scores[k];
-    if !(top >= params.min_ncc) {
+    if top.is_nan() || top < params.min_ncc {
         return None;
     }
     // Uniqueness: the best score farther than a window away.
@@ -283,7 +307,11 @@ fn epipolar_search(
         let den = l - 2.0 * c + rr;
         if den < 0.0 {
             let off = (0.5 * (l - rr) / den).clamp(-0.5, 0.5);
-            let other = if off >= 0.0 { positions[k + 1] } else { positions[k - 1] };
+            let other = if off >= 0.0 {
+                positions[k + 1]
+            } else {
+                positions[k - 1]
+            };
             pos = positions[k] + (other - positions[k]) * off.abs();
         }
     }

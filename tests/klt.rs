@@ -1,9 +1,9 @@
 //! Per-view Lucas-Kanade on scenes with known motion.
 
-mod common;
+mod klt_common;
 
-use common::{errors, plane_scene, Occluder};
 use glam::DVec3;
+use klt_common::{errors, plane_scene, Occluder};
 use mvtap::klt::{track_klt, KltParams};
 
 #[test]
@@ -12,13 +12,26 @@ fn tracks_translating_plane_sub_pixel() {
     let ps = plane_scene(2, 8, 64, 20.0, DVec3::new(0.03, 0.02, 0.0), &[]);
     let tr = track_klt(&ps.scene, &KltParams::default()).unwrap();
     let vis = |v, t, p| ps.visible[(v * 8 + t) * ps.scene.points + p];
-    let (mean, max, count) = errors(&ps, &tr.tracks, |v, t, p| vis(v, t, p) && tr.visibility[(v * 8 + t) * ps.scene.points + p] > 0.5);
+    let (mean, max, count) = errors(&ps, &tr.tracks, |v, t, p| {
+        vis(v, t, p) && tr.visibility[(v * 8 + t) * ps.scene.points + p] > 0.5
+    });
     eprintln!("mean {mean} max {max} count {count}");
-    assert!(count > 150, "most visible points tracked as visible: {count}");
-    assert!(mean < 0.15 && max < 0.6, "sub-pixel accuracy: mean {mean:.3} max {max:.3}");
+    assert!(
+        count > 150,
+        "most visible points tracked as visible: {count}"
+    );
+    assert!(
+        mean < 0.15 && max < 0.6,
+        "sub-pixel accuracy: mean {mean:.3} max {max:.3}"
+    );
     // Visible ground truth is predicted visible.
-    let total = (0..2 * 8 * ps.scene.points).filter(|&i| ps.visible[i]).count();
-    assert!(count as f64 > 0.9 * total as f64, "{count} of {total} visible");
+    let total = (0..2 * 8 * ps.scene.points)
+        .filter(|&i| ps.visible[i])
+        .count();
+    assert!(
+        count as f64 > 0.9 * total as f64,
+        "{count} of {total} visible"
+    );
 }
 
 #[test]
@@ -31,7 +44,9 @@ fn queries_mid_video_track_both_ways() {
     }
     let tr = track_klt(&ps.scene, &KltParams::default()).unwrap();
     for t in [0usize, 8] {
-        let (mean, _, count) = errors(&ps, &tr.tracks, |_, tt, p| tt == t && ps.visible[tt * n + p]);
+        let (mean, _, count) = errors(&ps, &tr.tracks, |_, tt, p| {
+            tt == t && ps.visible[tt * n + p]
+        });
         assert!(count > 0 && mean < 0.3, "frame {t}: mean error {mean}");
     }
     // The query frame returns the query.
@@ -41,7 +56,12 @@ fn queries_mid_video_track_both_ways() {
 
 #[test]
 fn occlusion_detected_and_point_reacquired() {
-    let occ = Occluder { view: 0, frames: 3..5, point: 5, side: 22.0 };
+    let occ = Occluder {
+        view: 0,
+        frames: 3..5,
+        point: 5,
+        side: 22.0,
+    };
     let ps = plane_scene(1, 9, 64, 20.0, DVec3::new(0.02, 0.0, 0.0), &[occ]);
     let n = ps.scene.points;
     let tr = track_klt(&ps.scene, &KltParams::default()).unwrap();
@@ -53,12 +73,20 @@ fn occlusion_detected_and_point_reacquired() {
     for t in 6..9 {
         let i = t * n + 5;
         assert_eq!(tr.visibility[i], 1.0, "re-acquired at frame {t}");
-        let e = ((tr.tracks[2 * i] - ps.gt[2 * i]).powi(2) + (tr.tracks[2 * i + 1] - ps.gt[2 * i + 1]).powi(2)).sqrt();
+        let e = ((tr.tracks[2 * i] - ps.gt[2 * i]).powi(2)
+            + (tr.tracks[2 * i + 1] - ps.gt[2 * i + 1]).powi(2))
+        .sqrt();
         assert!(e < 0.5, "frame {t}: error {e}");
     }
     // Occlusion accuracy over all points and frames.
-    let agree = (0..9 * n).filter(|&i| (tr.visibility[i] > 0.5) == ps.visible[i]).count();
-    assert!(agree as f64 >= 0.9 * (9 * n) as f64, "occlusion accuracy {agree}/{}", 9 * n);
+    let agree = (0..9 * n)
+        .filter(|&i| (tr.visibility[i] > 0.5) == ps.visible[i])
+        .count();
+    assert!(
+        agree as f64 >= 0.9 * (9 * n) as f64,
+        "occlusion accuracy {agree}/{}",
+        9 * n
+    );
 }
 
 #[test]
@@ -72,11 +100,26 @@ fn unqueried_views_are_occluded_and_bad_params_rejected() {
         assert_eq!(tr.confidence[(4 + t) * n + 3], 0.0);
     }
     for bad in [
-        KltParams { window: 4, ..Default::default() },
-        KltParams { window: 1, ..Default::default() },
-        KltParams { levels: 0, ..Default::default() },
-        KltParams { fb_threshold: f32::NAN, ..Default::default() },
-        KltParams { ncc_threshold: 2.0, ..Default::default() },
+        KltParams {
+            window: 4,
+            ..Default::default()
+        },
+        KltParams {
+            window: 1,
+            ..Default::default()
+        },
+        KltParams {
+            levels: 0,
+            ..Default::default()
+        },
+        KltParams {
+            fb_threshold: f32::NAN,
+            ..Default::default()
+        },
+        KltParams {
+            ncc_threshold: 2.0,
+            ..Default::default()
+        },
     ] {
         assert!(track_klt(&ps.scene, &bad).is_err(), "{bad:?}");
     }

@@ -1,12 +1,12 @@
 //! Lifting queries from one view to the others, on known geometry.
 
-mod common;
+mod klt_common;
 
-use common::plane_scene;
 use glam::DVec3;
+use klt_common::plane_scene;
 use mvtap::lift::{lift_queries, DepthMaps, LiftParams};
 
-fn lifted_errors(ps: &common::PlaneScene, lifted: &mvtap::Scene) -> Vec<f64> {
+fn lifted_errors(ps: &klt_common::PlaneScene, lifted: &mvtap::Scene) -> Vec<f64> {
     let (v, t, n) = (ps.scene.views, ps.scene.frames, ps.scene.points);
     let mut errs = Vec::new();
     for vi in 1..v {
@@ -14,7 +14,10 @@ fn lifted_errors(ps: &common::PlaneScene, lifted: &mvtap::Scene) -> Vec<f64> {
             let q = &lifted.queries[(vi * n + p) * 3..][..3];
             if (q[0] as usize) < t {
                 let i = (vi * t + q[0] as usize) * n + p;
-                errs.push((((q[1] - ps.gt[2 * i]).powi(2) + (q[2] - ps.gt[2 * i + 1]).powi(2)) as f64).sqrt());
+                errs.push(
+                    (((q[1] - ps.gt[2 * i]).powi(2) + (q[2] - ps.gt[2 * i + 1]).powi(2)) as f64)
+                        .sqrt(),
+                );
             }
         }
     }
@@ -48,13 +51,22 @@ fn lifts_along_epipolar_lines() {
             let q = &lifted.queries[(vi * n + p) * 3..][..3];
             if (q[0] as usize) < t {
                 let i = (vi * t + q[0] as usize) * n + p;
-                errs.push(((q[1] - ps.gt[2 * i]).powi(2) + (q[2] - ps.gt[2 * i + 1]).powi(2)).sqrt());
+                errs.push(
+                    ((q[1] - ps.gt[2 * i]).powi(2) + (q[2] - ps.gt[2 * i + 1]).powi(2)).sqrt(),
+                );
             }
         }
     }
-    assert!(errs.len() as f64 >= 0.75 * (2 * n) as f64, "most points lifted: {stats:?}");
+    assert!(
+        errs.len() as f64 >= 0.75 * (2 * n) as f64,
+        "most points lifted: {stats:?}"
+    );
     let within2 = errs.iter().filter(|&&e| e < 2.0).count();
-    assert!(within2 as f64 >= 0.9 * errs.len() as f64, "{within2} of {} within 2 px: {errs:?}", errs.len());
+    assert!(
+        within2 as f64 >= 0.9 * errs.len() as f64,
+        "{within2} of {} within 2 px: {errs:?}",
+        errs.len()
+    );
 }
 
 #[test]
@@ -69,9 +81,14 @@ fn occluded_targets_and_bad_input() {
         assert_eq!(lifted.queries[(n + p) * 3], 1.0, "not queried = T");
     }
     assert!(lift_queries(&ps.scene, 2, None, &LiftParams::default()).is_err());
-    let short = DepthMaps { depth: &ps.depth[1..] };
+    let short = DepthMaps {
+        depth: &ps.depth[1..],
+    };
     assert!(lift_queries(&ps.scene, 0, Some(&short), &LiftParams::default()).is_err());
-    let bad = LiftParams { window: 4, ..Default::default() };
+    let bad = LiftParams {
+        window: 4,
+        ..Default::default()
+    };
     assert!(lift_queries(&ps.scene, 0, None, &bad).is_err());
     let mut no_cam = ps.scene.clone();
     no_cam.intrinsics = None;
@@ -84,8 +101,13 @@ fn occluded_targets_and_bad_input() {
     for z in &mut depth[hw..] {
         *z *= 0.5; // something in front in view 1
     }
-    let (_, stats) = lift_queries(&ps.scene, 0, Some(&DepthMaps { depth: &depth }), &LiftParams::default()).unwrap();
+    let (_, stats) = lift_queries(
+        &ps.scene,
+        0,
+        Some(&DepthMaps { depth: &depth }),
+        &LiftParams::default(),
+    )
+    .unwrap();
     assert_eq!(stats.lifted, 0);
     assert_eq!(stats.rejected, ps.scene.points);
 }
-

@@ -1,11 +1,15 @@
 //! Triangulation and multi-view refinement on known geometry.
 
-mod common;
+mod klt_common;
 
-use common::{errors, look_at, plane_scene, Occluder};
 use glam::{DVec2, DVec3};
-use mvtap::geometry::refine::{refine_in_place, refine_tracks, track_klt_triangulated, RefineMode, RefineParams};
-use mvtap::geometry::triangulate::{symmetric_eigen4, triangulate_dlt, triangulate_ransac, RansacParams};
+use klt_common::{errors, look_at, plane_scene, Occluder};
+use mvtap::geometry::refine::{
+    refine_in_place, refine_tracks, track_klt_triangulated, RefineMode, RefineParams,
+};
+use mvtap::geometry::triangulate::{
+    symmetric_eigen4, triangulate_dlt, triangulate_ransac, RansacParams,
+};
 use mvtap::geometry::{PinholeCamera, SceneCameras};
 use mvtap::klt::{track_klt, KltParams};
 use mvtap::Tracks;
@@ -14,14 +18,24 @@ fn ring(views: usize) -> Vec<PinholeCamera> {
     (0..views)
         .map(|v| {
             let a = (v as f64 * 37.0).to_radians();
-            look_at(DVec3::new(5.0 * a.cos(), 5.0 * a.sin(), 2.0 + 0.3 * v as f64), DVec3::new(0.1, -0.2, 0.3), 200.0, 256)
+            look_at(
+                DVec3::new(5.0 * a.cos(), 5.0 * a.sin(), 2.0 + 0.3 * v as f64),
+                DVec3::new(0.1, -0.2, 0.3),
+                200.0,
+                256,
+            )
         })
         .collect()
 }
 
 #[test]
 fn eigen_decomposition_is_exact() {
-    let a = [[4.0, 1.0, -2.0, 0.5], [1.0, 3.0, 0.0, 1.0], [-2.0, 0.0, 5.0, -1.0], [0.5, 1.0, -1.0, 2.0]];
+    let a = [
+        [4.0, 1.0, -2.0, 0.5],
+        [1.0, 3.0, 0.0, 1.0],
+        [-2.0, 0.0, 5.0, -1.0],
+        [0.5, 1.0, -1.0, 2.0],
+    ];
     let (vals, vecs) = symmetric_eigen4(a);
     for k in 0..4 {
         let v = vecs[k];
@@ -39,12 +53,22 @@ fn eigen_decomposition_is_exact() {
 #[test]
 fn dlt_recovers_points_exactly() {
     let cams = ring(5);
-    for (k, x) in [DVec3::new(0.3, -0.1, 0.8), DVec3::new(-1.0, 0.7, 0.0), DVec3::new(0.0, 0.0, 1.5)].into_iter().enumerate() {
+    for (k, x) in [
+        DVec3::new(0.3, -0.1, 0.8),
+        DVec3::new(-1.0, 0.7, 0.0),
+        DVec3::new(0.0, 0.0, 1.5),
+    ]
+    .into_iter()
+    .enumerate()
+    {
         for m in 2..=5 {
             let cs: Vec<&PinholeCamera> = cams.iter().take(m).collect();
             let px: Vec<DVec2> = cs.iter().map(|c| c.project(x).unwrap().0).collect();
             let y = triangulate_dlt(&cs, &px, &vec![1.0; m]).unwrap();
-            assert!((y - x).length() < 1e-8, "point {k} from {m} views: {y} vs {x}");
+            assert!(
+                (y - x).length() < 1e-8,
+                "point {k} from {m} views: {y} vs {x}"
+            );
         }
     }
     let one: Vec<&PinholeCamera> = cams.iter().take(1).collect();
@@ -64,7 +88,10 @@ fn ransac_rejects_outlier_views() {
     assert!((tri.point - x).length() < 0.01, "{}", tri.point);
     assert!(tri.errors[1] > 20.0);
     // Two views that disagree with everything: no consensus of 3.
-    let strict = RansacParams { min_inliers: 5, ..Default::default() };
+    let strict = RansacParams {
+        min_inliers: 5,
+        ..Default::default()
+    };
     assert!(triangulate_ransac(&cs, &px, &strict).is_none());
 }
 
@@ -82,7 +109,11 @@ fn exact_tracks(cams: &SceneCameras, pts: &[DVec3]) -> Tracks {
     for view in 0..v {
         for f in 0..t {
             for (p, x) in pts.iter().enumerate() {
-                let uv = cams.at(view, f).project(*x + DVec3::new(0.01 * f as f64, 0.0, 0.0)).unwrap().0;
+                let uv = cams
+                    .at(view, f)
+                    .project(*x + DVec3::new(0.01 * f as f64, 0.0, 0.0))
+                    .unwrap()
+                    .0;
                 let i = (view * t + f) * n + p;
                 tr.tracks[2 * i] = uv.x as f32;
                 tr.tracks[2 * i + 1] = uv.y as f32;
@@ -99,7 +130,10 @@ fn refinement_fills_occluded_and_replaces_outliers() {
     let cameras = SceneCameras {
         views: v,
         frames: t,
-        cameras: cams.iter().flat_map(|c| std::iter::repeat_n(*c, t)).collect(),
+        cameras: cams
+            .iter()
+            .flat_map(|c| std::iter::repeat_n(*c, t))
+            .collect(),
     };
     let pts = [DVec3::new(0.1, 0.2, 0.3), DVec3::new(-0.4, 0.1, 0.0)];
     let truth = exact_tracks(&cameras, &pts);
@@ -117,11 +151,16 @@ fn refinement_fills_occluded_and_replaces_outliers() {
     let i_low = at(3, 0, 0);
     tr.confidence[i_low] = 0.5;
     tr.tracks[2 * i_low] += 5.0;
-    let stats = refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &RefineParams::default()).unwrap();
+    let stats =
+        refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &RefineParams::default()).unwrap();
     assert_eq!(stats.triangulated, t * n);
     assert_eq!(stats.outliers, 1);
     assert_eq!(stats.filled, 2);
-    let err = |i: usize| ((tr.tracks[2 * i] - truth.tracks[2 * i]).powi(2) + (tr.tracks[2 * i + 1] - truth.tracks[2 * i + 1]).powi(2)).sqrt();
+    let err = |i: usize| {
+        ((tr.tracks[2 * i] - truth.tracks[2 * i]).powi(2)
+            + (tr.tracks[2 * i + 1] - truth.tracks[2 * i + 1]).powi(2))
+        .sqrt()
+    };
     assert!(err(i_occ) < 1e-3, "occluded view filled: {}", err(i_occ));
     assert_eq!(tr.visibility[i_occ], 0.0, "a fill stays occluded");
     assert!(tr.visibility[i_occ] * tr.confidence[i_occ] <= 0.6);
@@ -144,16 +183,33 @@ fn refinement_fills_occluded_and_replaces_outliers() {
         }
     }
     let before = single.clone();
-    refine_in_place(&mut single, &cameras, 256, 256, 0..t, &RefineParams::default()).unwrap();
+    refine_in_place(
+        &mut single,
+        &cameras,
+        256,
+        256,
+        0..t,
+        &RefineParams::default(),
+    )
+    .unwrap();
     for f in 0..t {
         for view in 0..v {
-            assert_eq!(single.tracks[2 * at(view, f, 0)], before.tracks[2 * at(view, f, 0)]);
+            assert_eq!(
+                single.tracks[2 * at(view, f, 0)],
+                before.tracks[2 * at(view, f, 0)]
+            );
         }
     }
     // Bad parameters and shapes are errors.
-    let bad = RefineParams { min_views: 1, ..Default::default() };
+    let bad = RefineParams {
+        min_views: 1,
+        ..Default::default()
+    };
     assert!(refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &bad).is_err());
-    let bad = RefineParams { threshold_px: -1.0, ..Default::default() };
+    let bad = RefineParams {
+        threshold_px: -1.0,
+        ..Default::default()
+    };
     assert!(refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &bad).is_err());
     tr.visibility.pop();
     assert!(refine_in_place(&mut tr, &cameras, 256, 256, 0..t, &RefineParams::default()).is_err());
@@ -162,38 +218,64 @@ fn refinement_fills_occluded_and_replaces_outliers() {
 #[test]
 fn triangulation_recovers_occluded_view_in_video() {
     // 3 views; point 5 hidden in view 0 at frames 2..6 by a moving occluder.
-    let occ = Occluder { view: 0, frames: 2..6, point: 5, side: 22.0 };
+    let occ = Occluder {
+        view: 0,
+        frames: 2..6,
+        point: 5,
+        side: 22.0,
+    };
     let ps = plane_scene(3, 8, 64, 25.0, DVec3::new(0.025, 0.015, 0.0), &[occ]);
     let (t, n) = (8, ps.scene.points);
-    let hidden = |v: usize, f: usize, p: usize| !ps.visible[(v * t + f) * n + p] && v == 0 && (2..6).contains(&f);
+    let hidden = |v: usize, f: usize, p: usize| {
+        !ps.visible[(v * t + f) * n + p] && v == 0 && (2..6).contains(&f)
+    };
     let lk = track_klt(&ps.scene, &KltParams::default()).unwrap();
     let (lk_occ, _, count) = errors(&ps, &lk.tracks, hidden);
     assert!(count >= 4);
     // Always move fills to the reprojection (the default keeps estimates
     // already within 4 px, as the coasting one may be here).
-    let params = RefineParams { keep_within: 0.0, ..Default::default() };
+    let params = RefineParams {
+        keep_within: 0.0,
+        ..Default::default()
+    };
     for mode in [RefineMode::Final, RefineMode::Window(3)] {
         let tri = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, mode).unwrap();
         let (tri_occ, tri_max, _) = errors(&ps, &tri.tracks, hidden);
-        assert!(tri_occ < 0.5 && tri_max < 1.0, "{mode:?}: occluded error {tri_occ:.3} (max {tri_max:.3}), per-view LK {lk_occ:.3}");
-        assert!(tri_occ < lk_occ, "{mode:?}: triangulation must beat coasting");
+        assert!(
+            tri_occ < 0.5 && tri_max < 1.0,
+            "{mode:?}: occluded error {tri_occ:.3} (max {tri_max:.3}), per-view LK {lk_occ:.3}"
+        );
+        assert!(
+            tri_occ < lk_occ,
+            "{mode:?}: triangulation must beat coasting"
+        );
         let vis = |v: usize, f: usize, p: usize| ps.visible[(v * t + f) * n + p];
         let (a, _, _) = errors(&ps, &lk.tracks, vis);
         let (b, _, _) = errors(&ps, &tri.tracks, vis);
-        assert!(b <= a + 0.05, "{mode:?}: visible accuracy kept: {b:.3} vs {a:.3}");
+        assert!(
+            b <= a + 0.05,
+            "{mode:?}: visible accuracy kept: {b:.3} vs {a:.3}"
+        );
         for i in 0..3 * t * n {
             if !ps.visible[i] {
-                assert!(tri.visibility[i] * tri.confidence[i] <= 0.6, "{mode:?}: hidden entry {i} stays occluded");
+                assert!(
+                    tri.visibility[i] * tri.confidence[i] <= 0.6,
+                    "{mode:?}: hidden entry {i} stays occluded"
+                );
             }
         }
     }
     // With the default, occluded estimates move only when they are far off.
     let d = refine_tracks(&lk, &ps.scene, &RefineParams::default()).unwrap();
     let (d_occ, d_max, _) = errors(&ps, &d.tracks, hidden);
-    assert!(d_occ <= lk_occ + 1e-9 && d_max < 4.5, "default: {d_occ:.3} (max {d_max:.3}) vs LK {lk_occ:.3}");
+    assert!(
+        d_occ <= lk_occ + 1e-9 && d_max < 4.5,
+        "default: {d_occ:.3} (max {d_max:.3}) vs LK {lk_occ:.3}"
+    );
     // refine_tracks (any tracker's output) equals the final mode.
     let a = refine_tracks(&lk, &ps.scene, &params).unwrap();
-    let b = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, RefineMode::Final).unwrap();
+    let b = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, RefineMode::Final)
+        .unwrap();
     assert_eq!(a.tracks, b.tracks);
     // No cameras: an error, not a panic.
     let mut no_cam = ps.scene.clone();
@@ -207,15 +289,33 @@ fn temporal_completion_uses_one_view_and_depth() {
     // Point 5 hidden in views 0 and 1 at frames 3..5: one confident view
     // (2) remains; completion puts it along view 2's ray at the depth
     // interpolated from frames 2 and 5 and reprojects it into views 0, 1.
-    let occ = |view| Occluder { view, frames: 3..5, point: 5, side: 22.0 };
-    let ps = plane_scene(3, 8, 64, 25.0, DVec3::new(0.02, 0.01, 0.0), &[occ(0), occ(1)]);
+    let occ = |view| Occluder {
+        view,
+        frames: 3..5,
+        point: 5,
+        side: 22.0,
+    };
+    let ps = plane_scene(
+        3,
+        8,
+        64,
+        25.0,
+        DVec3::new(0.02, 0.01, 0.0),
+        &[occ(0), occ(1)],
+    );
     let (t, n) = (8, ps.scene.points);
     let hidden = |v: usize, f: usize, p: usize| p == 5 && v < 2 && (3..5).contains(&f);
     let lk = track_klt(&ps.scene, &KltParams::default()).unwrap();
     for f in 3..5 {
-        assert!(lk.visibility[(2 * t + f) * n + 5] > 0.5, "view 2 sees point 5 at frame {f}");
+        assert!(
+            lk.visibility[(2 * t + f) * n + 5] > 0.5,
+            "view 2 sees point 5 at frame {f}"
+        );
     }
-    let off = RefineParams { keep_within: 0.0, ..Default::default() };
+    let off = RefineParams {
+        keep_within: 0.0,
+        ..Default::default()
+    };
     let on = RefineParams { max_gap: 4, ..off };
     let a = refine_tracks(&lk, &ps.scene, &off).unwrap();
     let b = refine_tracks(&lk, &ps.scene, &on).unwrap();

@@ -240,7 +240,12 @@ pub fn residual(gx: &[f32], gy: &[f32], template: &[f32], warped: &[f32]) -> [f3
         d += e;
         i += LANES;
     }
-    let mut s = [a.reduce_add(), b.reduce_add(), c.reduce_add(), d.reduce_add()];
+    let mut s = [
+        a.reduce_add(),
+        b.reduce_add(),
+        c.reduce_add(),
+        d.reduce_add(),
+    ];
     for j in n..len {
         let e = warped[j] - template[j];
         s[0] += gx[j] * e;

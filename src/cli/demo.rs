@@ -36,7 +36,8 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     let scene = scene_of(&s);
     let klt = KltParams::default();
     let lk = track_klt(&scene, &klt).map_err(|e| e.to_string())?;
-    let tri = track_klt_triangulated(&scene, &klt, &RefineParams::default(), RefineMode::Final).map_err(|e| e.to_string())?;
+    let tri = track_klt_triangulated(&scene, &klt, &RefineParams::default(), RefineMode::Final)
+        .map_err(|e| e.to_string())?;
     println!("| method | AJ | delta_avg | OA | delta_occ |\n| --- | --- | --- | --- | --- |");
     for (name, tr) in [("LK (per view)", &lk), ("LK + triangulation", &tri)] {
         let m = score(&s, tr).map_err(|e| e.to_string())?;
@@ -48,10 +49,19 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
             100.0 * m.occluded_pts_within_thresh
         );
     }
-    std::fs::create_dir_all(&args.output).map_err(|e| format!("creating {}: {e}", args.output.display()))?;
-    super::lift::write_scene(&scene, &args.output.join("scene.npz")).map_err(|e| format!("writing scene.npz: {e}"))?;
-    tri.write_npz(&args.output.join("pred.npz")).map_err(|e| format!("writing pred.npz: {e}"))?;
-    draw_overlays(&scene.video, &tri, params.height, params.width, &args.output)?;
+    std::fs::create_dir_all(&args.output)
+        .map_err(|e| format!("creating {}: {e}", args.output.display()))?;
+    super::lift::write_scene(&scene, &args.output.join("scene.npz"))
+        .map_err(|e| format!("writing scene.npz: {e}"))?;
+    tri.write_npz(&args.output.join("pred.npz"))
+        .map_err(|e| format!("writing pred.npz: {e}"))?;
+    draw_overlays(
+        &scene.video,
+        &tri,
+        params.height,
+        params.width,
+        &args.output,
+    )?;
     eprintln!(
         "wrote {}/view_*/frame_*.png (filled: visible, hollow: occluded), scene.npz, pred.npz",
         args.output.display()
@@ -74,6 +84,7 @@ fn colour(p: usize) -> [u8; 3] {
     [(r * 255.0) as u8, (g * 255.0) as u8, (b * 255.0) as u8]
 }
 
+#[allow(clippy::too_many_arguments)]
 fn disc(img: &mut [u8], h: usize, w: usize, x: f32, y: f32, r: f32, hollow: bool, c: [u8; 3]) {
     let ri = r.ceil() as i64 + 1;
     let (cx, cy) = (x.round() as i64, y.round() as i64);
@@ -94,7 +105,13 @@ fn disc(img: &mut [u8], h: usize, w: usize, x: f32, y: f32, r: f32, hollow: bool
 
 /// One PNG per view and frame: the frame, each point's trail over the last
 /// 8 frames, and a marker (filled when visible, hollow when occluded).
-fn draw_overlays(video: &[u8], tr: &Tracks, h: usize, w: usize, dir: &std::path::Path) -> Result<(), String> {
+fn draw_overlays(
+    video: &[u8],
+    tr: &Tracks,
+    h: usize,
+    w: usize,
+    dir: &std::path::Path,
+) -> Result<(), String> {
     let (v, t, n) = (tr.views, tr.frames, tr.points);
     for view in 0..v {
         let vd = dir.join(format!("view_{view}"));
@@ -106,11 +123,29 @@ fn draw_overlays(video: &[u8], tr: &Tracks, h: usize, w: usize, dir: &std::path:
                 let c = colour(p);
                 for g in f.saturating_sub(8)..f {
                     let i = (view * t + g) * n + p;
-                    disc(&mut img, h, w, tr.tracks[2 * i], tr.tracks[2 * i + 1], 0.8, false, c);
+                    disc(
+                        &mut img,
+                        h,
+                        w,
+                        tr.tracks[2 * i],
+                        tr.tracks[2 * i + 1],
+                        0.8,
+                        false,
+                        c,
+                    );
                 }
                 let i = (view * t + f) * n + p;
                 let visible = tr.visibility[i] * tr.confidence[i] > 0.6;
-                disc(&mut img, h, w, tr.tracks[2 * i], tr.tracks[2 * i + 1], 3.0, !visible, c);
+                disc(
+                    &mut img,
+                    h,
+                    w,
+                    tr.tracks[2 * i],
+                    tr.tracks[2 * i + 1],
+                    3.0,
+                    !visible,
+                    c,
+                );
             }
             let path = vd.join(format!("frame_{f:03}.png"));
             image::RgbImage::from_raw(w as u32, h as u32, img)

@@ -31,11 +31,16 @@ pub struct LiftArgs {
 }
 
 pub fn run(args: LiftArgs) -> Result<(), String> {
-    let scene = Scene::from_npz(&args.input).map_err(|e| format!("reading {}: {e}", args.input.display()))?;
+    let scene = Scene::from_npz(&args.input)
+        .map_err(|e| format!("reading {}: {e}", args.input.display()))?;
     let depth = match &args.depth {
         Some(p) => {
             let mut z = NpzReader::open(p).map_err(|e| format!("reading {}: {e}", p.display()))?;
-            Some(z.read_f32("depth").map_err(|e| format!("reading {}: {e}", p.display()))?.data)
+            Some(
+                z.read_f32("depth")
+                    .map_err(|e| format!("reading {}: {e}", p.display()))?
+                    .data,
+            )
         }
         None => None,
     };
@@ -45,8 +50,10 @@ pub fn run(args: LiftArgs) -> Result<(), String> {
         threshold_px: args.reproj_threshold,
         ..LiftParams::default()
     };
-    let (lifted, stats) = lift_queries(&scene, args.view, maps.as_ref(), &params).map_err(|e| format!("lifting: {e}"))?;
-    write_scene(&lifted, &args.output).map_err(|e| format!("writing {}: {e}", args.output.display()))?;
+    let (lifted, stats) = lift_queries(&scene, args.view, maps.as_ref(), &params)
+        .map_err(|e| format!("lifting: {e}"))?;
+    write_scene(&lifted, &args.output)
+        .map_err(|e| format!("writing {}: {e}", args.output.display()))?;
     eprintln!(
         "lifted {} of {} (point, view) pairs from {} queries of view {} ({} without a match, {} failed triangulation)",
         stats.lifted,

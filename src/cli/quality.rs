@@ -24,8 +24,18 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
     }
     let seeds = &EVAL_SEEDS[..args.scenes];
     eprintln!("scenes: seeds {seeds:?}, 4 views, 24 frames, 256x256, 256 points");
-    let methods = [Method::PerView, Method::TriangulateFinal, Method::TriangulateWindow(args.window)];
-    let rows = benchmark(seeds, &methods, &KltParams::default(), &RefineParams::default()).map_err(|e| e.to_string())?;
+    let methods = [
+        Method::PerView,
+        Method::TriangulateFinal,
+        Method::TriangulateWindow(args.window),
+    ];
+    let rows = benchmark(
+        seeds,
+        &methods,
+        &KltParams::default(),
+        &RefineParams::default(),
+    )
+    .map_err(|e| e.to_string())?;
     print!("{}", markdown_table(&rows));
     let lift = lift_accuracy(seeds).map_err(|e| e.to_string())?;
     println!(

@@ -116,22 +116,30 @@ pub fn plan(args: &TrackArgs, has_cameras: bool) -> Result<Plan, String> {
     if method != Method::Klt && args.weights.is_none() {
         return Err(format!(
             "--method {} needs --weights (a .safetensors file); without weights use --method klt",
-            if method == Method::Mvtap { "mvtap" } else { "cotracker3" }
+            if method == Method::Mvtap {
+                "mvtap"
+            } else {
+                "cotracker3"
+            }
         ));
     }
     if method == Method::Klt && args.weights.is_some() && args.method.is_some() {
         return Err("--method klt uses no weights: drop --weights".into());
     }
-    let refine = args.refine.unwrap_or(if method == Method::Klt && has_cameras {
-        Refine::Triangulate
-    } else {
-        Refine::None
-    });
+    let refine = args
+        .refine
+        .unwrap_or(if method == Method::Klt && has_cameras {
+            Refine::Triangulate
+        } else {
+            Refine::None
+        });
     let refine = match refine {
         Refine::None => None,
         Refine::Triangulate => {
             if !has_cameras {
-                return Err("--refine triangulate needs the scene's intrinsics and extrinsics".into());
+                return Err(
+                    "--refine triangulate needs the scene's intrinsics and extrinsics".into(),
+                );
             }
             Some(match args.refine_mode {
                 RefineWhen::Final => RefineMode::Final,
@@ -142,7 +150,10 @@ pub fn plan(args: &TrackArgs, has_cameras: bool) -> Result<Plan, String> {
                     RefineMode::Window(args.refine_window)
                 }
                 RefineWhen::Window => {
-                    return Err("--refine-mode window runs inside klt tracking; use final with a model".into())
+                    return Err(
+                        "--refine-mode window runs inside klt tracking; use final with a model"
+                            .into(),
+                    )
                 }
             })
         }
@@ -151,7 +162,8 @@ pub fn plan(args: &TrackArgs, has_cameras: bool) -> Result<Plan, String> {
 }
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
-    let scene = Scene::from_npz(&args.input).map_err(|e| format!("reading {}: {e}", args.input.display()))?;
+    let scene = Scene::from_npz(&args.input)
+        .map_err(|e| format!("reading {}: {e}", args.input.display()))?;
     let plan = plan(&args, scene.intrinsics.is_some())?;
     let refine = RefineParams {
         threshold_px: args.reproj_threshold,
@@ -191,7 +203,9 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
             let tracks = run_model(&tracker, &scene, &args)?;
             match plan.refine {
                 None => tracks,
-                Some(_) => refine_tracks(&tracks, &scene, &refine).map_err(|e| format!("refining: {e}"))?,
+                Some(_) => {
+                    refine_tracks(&tracks, &scene, &refine).map_err(|e| format!("refining: {e}"))?
+                }
             }
         }
     };

@@ -86,7 +86,9 @@ impl RefineParams {
             )));
         }
         if !self.confident.is_finite() {
-            return Err(Error::Input("refine: the confidence threshold must be finite".into()));
+            return Err(Error::Input(
+                "refine: the confidence threshold must be finite".into(),
+            ));
         }
         Ok(())
     }
@@ -132,15 +134,22 @@ pub fn refine_in_place(
             cameras.views, cameras.frames
         )));
     }
-    if tracks.tracks.len() != v * t * n * 2 || tracks.visibility.len() != v * t * n || tracks.confidence.len() != v * t * n {
-        return Err(Error::Input("refine: track arrays do not match V, T, N".into()));
+    if tracks.tracks.len() != v * t * n * 2
+        || tracks.visibility.len() != v * t * n
+        || tracks.confidence.len() != v * t * n
+    {
+        return Err(Error::Input(
+            "refine: track arrays do not match V, T, N".into(),
+        ));
     }
     let ransac = RansacParams {
         threshold_px: params.threshold_px,
         min_inliers: params.min_views,
         max_hypotheses: 256,
     };
-    let in_frame = |p: DVec2| p.x >= -0.5 && p.y >= -0.5 && p.x <= width as f64 - 0.5 && p.y <= height as f64 - 0.5;
+    let in_frame = |p: DVec2| {
+        p.x >= -0.5 && p.y >= -0.5 && p.x <= width as f64 - 0.5 && p.y <= height as f64 - 0.5
+    };
     let mut stats = RefineStats::default();
     let idx = |view: usize, f: usize, p: usize| (view * t + f) * n + p;
     let frames = frames.start.min(t)..frames.end.min(t);
@@ -156,7 +165,8 @@ pub fn refine_in_place(
             for view in 0..v {
                 let i = idx(view, f, p);
                 let uv = DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
-                if tracks.visibility[i] * tracks.confidence[i] > params.confident && uv.is_finite() {
+                if tracks.visibility[i] * tracks.confidence[i] > params.confident && uv.is_finite()
+                {
                     cams.push(cameras.at(view, f));
                     px.push(uv);
                     confident[k].push(view);
@@ -205,8 +215,13 @@ pub fn refine_in_place(
             if known[k].is_some() {
                 continue;
             }
-            let before = (0..k).rev().find(|&j| known[j].is_some()).filter(|&j| k - j <= params.max_gap);
-            let after = (k + 1..len).find(|&j| known[j].is_some()).filter(|&j| j - k <= params.max_gap);
+            let before = (0..k)
+                .rev()
+                .find(|&j| known[j].is_some())
+                .filter(|&j| k - j <= params.max_gap);
+            let after = (k + 1..len)
+                .find(|&j| known[j].is_some())
+                .filter(|&j| j - k <= params.max_gap);
             if before.is_none() && after.is_none() {
                 continue;
             }
@@ -227,7 +242,7 @@ pub fn refine_in_place(
                 };
                 let (da, db) = (depth_at(xa), depth_at(xb));
                 let z = mix(da.or(db).unwrap_or(0.0), db.or(da).unwrap_or(0.0));
-                if !(z > 1e-6) {
+                if z.is_nan() || z <= 1e-6 {
                     continue;
                 }
                 let i = idx(view, f, p);
@@ -260,14 +275,22 @@ pub fn refine_in_place(
 /// Refines a copy of `tracks` on all frames ("final" mode; any tracker).
 pub fn refine_tracks(tracks: &Tracks, scene: &Scene, params: &RefineParams) -> Result<Tracks> {
     let cameras = SceneCameras::from_scene(scene)?;
-    if tracks.views != scene.views || tracks.frames != scene.frames || tracks.points != scene.points {
+    if tracks.views != scene.views || tracks.frames != scene.frames || tracks.points != scene.points
+    {
         return Err(Error::Input(format!(
             "refine: tracks are V={} T={} N={}, the scene V={} T={} N={}",
             tracks.views, tracks.frames, tracks.points, scene.views, scene.frames, scene.points
         )));
     }
     let mut out = tracks.clone();
-    refine_in_place(&mut out, &cameras, scene.width, scene.height, 0..scene.frames, params)?;
+    refine_in_place(
+        &mut out,
+        &cameras,
+        scene.width,
+        scene.height,
+        0..scene.frames,
+        params,
+    )?;
     Ok(out)
 }
 
@@ -285,16 +308,27 @@ pub fn track_klt_triangulated(
     match mode {
         RefineMode::Final => {
             let mut tracks = track_klt(scene, klt)?;
-            refine_in_place(&mut tracks, &cameras, scene.width, scene.height, 0..scene.frames, params)?;
+            refine_in_place(
+                &mut tracks,
+                &cameras,
+                scene.width,
+                scene.height,
+                0..scene.frames,
+                params,
+            )?;
             Ok(tracks)
         }
         RefineMode::Window(len) => {
             if len == 0 {
-                return Err(Error::Input("refine: the window must be at least 1 frame".into()));
+                return Err(Error::Input(
+                    "refine: the window must be at least 1 frame".into(),
+                ));
             }
             let mut failure = None;
             let mut correct = |tr: &mut Tracks, frames: Range<usize>| {
-                if let Err(e) = refine_in_place(tr, &cameras, scene.width, scene.height, frames, params) {
+                if let Err(e) =
+                    refine_in_place(tr, &cameras, scene.width, scene.height, frames, params)
+                {
                     failure.get_or_insert(e);
                 }
             };
@@ -302,7 +336,14 @@ pub fn track_klt_triangulated(
             if let Some(e) = failure {
                 return Err(e);
             }
-            refine_in_place(&mut tracks, &cameras, scene.width, scene.height, 0..scene.frames, params)?;
+            refine_in_place(
+                &mut tracks,
+                &cameras,
+                scene.width,
+                scene.height,
+                0..scene.frames,
+                params,
+            )?;
             Ok(tracks)
         }
     }

@@ -9,6 +9,7 @@ use super::PinholeCamera;
 /// Eigen-decomposition of a symmetric 4x4 matrix by cyclic Jacobi
 /// rotations: `(eigenvalues, eigenvectors)` with `vectors[k]` the unit
 /// eigenvector of `values[k]`, unsorted.
+#[allow(clippy::needless_range_loop)]
 pub fn symmetric_eigen4(a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
     let mut a = a;
     let mut v = [[0.0f64; 4]; 4];
@@ -65,7 +66,11 @@ pub fn symmetric_eigen4(a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
 /// Linear (DLT) triangulation from two or more views with weights
 /// (`weights[i] >= 0` scales view i's two equations). `None` with fewer
 /// than two views, a degenerate system, or a point at infinity.
-pub fn triangulate_dlt(cameras: &[&PinholeCamera], pixels: &[DVec2], weights: &[f64]) -> Option<DVec3> {
+pub fn triangulate_dlt(
+    cameras: &[&PinholeCamera],
+    pixels: &[DVec2],
+    weights: &[f64],
+) -> Option<DVec3> {
     if cameras.len() < 2 || cameras.len() != pixels.len() || weights.len() != pixels.len() {
         return None;
     }
@@ -151,24 +156,36 @@ impl Triangulation {
 /// with the most inliers (ties: smallest truncated squared error, MSAC)
 /// wins and is re-estimated by DLT from its inliers, twice. `None` when
 /// no hypothesis has `min_inliers` inliers in front of their cameras.
-pub fn triangulate_ransac(cameras: &[&PinholeCamera], pixels: &[DVec2], params: &RansacParams) -> Option<Triangulation> {
+pub fn triangulate_ransac(
+    cameras: &[&PinholeCamera],
+    pixels: &[DVec2],
+    params: &RansacParams,
+) -> Option<Triangulation> {
     let m = cameras.len();
     if m < 2 || m != pixels.len() {
         return None;
     }
     let min_inliers = params.min_inliers.max(2);
     let thr = params.threshold_px;
-    let pairs: Vec<(usize, usize)> = (0..m).flat_map(|i| (i + 1..m).map(move |j| (i, j))).collect();
+    let pairs: Vec<(usize, usize)> = (0..m)
+        .flat_map(|i| (i + 1..m).map(move |j| (i, j)))
+        .collect();
     let stride = pairs.len().div_ceil(params.max_hypotheses.max(1)).max(1);
     let score = |x: DVec3| -> (usize, f64, Vec<f64>) {
-        let errs: Vec<f64> = (0..m).map(|i| reprojection_error(cameras[i], x, pixels[i])).collect();
+        let errs: Vec<f64> = (0..m)
+            .map(|i| reprojection_error(cameras[i], x, pixels[i]))
+            .collect();
         let count = errs.iter().filter(|&&e| e < thr).count();
         let cost = errs.iter().map(|&e| e.min(thr).powi(2)).sum();
         (count, cost, errs)
     };
     let mut best: Option<(usize, f64, Vec<f64>, DVec3)> = None;
     for &(i, j) in pairs.iter().step_by(stride) {
-        let Some(x) = triangulate_dlt(&[cameras[i], cameras[j]], &[pixels[i], pixels[j]], &[1.0, 1.0]) else {
+        let Some(x) = triangulate_dlt(
+            &[cameras[i], cameras[j]],
+            &[pixels[i], pixels[j]],
+            &[1.0, 1.0],
+        ) else {
             continue;
         };
         let (count, cost, errs) = score(x);

@@ -72,7 +72,10 @@ pub fn track(
     let n = (2 * r + 1) * (2 * r + 1);
     scratch.resize(n);
     let levels = src.levels.len().min(dst.levels.len());
-    let mut p = [to_level(guess[0], levels - 1), to_level(guess[1], levels - 1)];
+    let mut p = [
+        to_level(guess[0], levels - 1),
+        to_level(guess[1], levels - 1),
+    ];
     let mut rms = f32::INFINITY;
     for l in (0..levels).rev() {
         let (a, b) = (&src.levels[l], &dst.levels[l]);
@@ -104,7 +107,12 @@ pub fn track(
         }
         for _ in 0..s.iterations.max(1) {
             sample_patch(&b.img, b.h, b.w, p[0], p[1], r, &mut scratch.warped);
-            let [bx, by, sse, se] = residual(&scratch.tgx, &scratch.tgy, &scratch.template, &scratch.warped);
+            let [bx, by, sse, se] = residual(
+                &scratch.tgx,
+                &scratch.tgy,
+                &scratch.template,
+                &scratch.warped,
+            );
             let mean = se / n as f32;
             let (bx, by) = (bx - mean * sgx, by - mean * sgy);
             rms = ((sse / n as f32 - mean * mean).max(0.0)).sqrt();
@@ -115,7 +123,11 @@ pub fn track(
             }
             p = [p[0] - dx, p[1] - dy];
             let margin = r as f32;
-            if p[0] < -margin || p[1] < -margin || p[0] > b.w as f32 - 1.0 + margin || p[1] > b.h as f32 - 1.0 + margin {
+            if p[0] < -margin
+                || p[1] < -margin
+                || p[0] > b.w as f32 - 1.0 + margin
+                || p[1] > b.h as f32 - 1.0 + margin
+            {
                 return None;
             }
             if dx * dx + dy * dy < s.epsilon * s.epsilon {

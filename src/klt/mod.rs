@@ -89,7 +89,10 @@ impl KltParams {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Input(format!("klt: {m}")));
         if self.window < 3 || self.window % 2 == 0 {
-            return bad(format!("window must be odd and at least 3, got {}", self.window));
+            return bad(format!(
+                "window must be odd and at least 3, got {}",
+                self.window
+            ));
         }
         if self.levels == 0 || self.levels > 8 {
             return bad(format!("levels must be in 1..=8, got {}", self.levels));
@@ -98,7 +101,11 @@ impl KltParams {
             return bad("iterations must be at least 1".into());
         }
         let finite_pos = |x: f32| x.is_finite() && x > 0.0;
-        if !finite_pos(self.epsilon) || !finite_pos(self.fb_threshold) || !(self.min_eigen.is_finite() && self.min_eigen >= 0.0) {
+        if !(finite_pos(self.epsilon)
+            && finite_pos(self.fb_threshold)
+            && self.min_eigen.is_finite()
+            && self.min_eigen >= 0.0)
+        {
             return bad("epsilon and fb_threshold must be positive, min_eigen non-negative".into());
         }
         for (name, v) in [
@@ -110,7 +117,10 @@ impl KltParams {
             }
         }
         if !(0.0..=1.0).contains(&self.coast_damping) {
-            return bad(format!("coast_damping must be in [0, 1], got {}", self.coast_damping));
+            return bad(format!(
+                "coast_damping must be in [0, 1], got {}",
+                self.coast_damping
+            ));
         }
         Ok(())
     }
@@ -127,7 +137,12 @@ impl KltParams {
 
 /// Tracks every query of `scene` in its own view (no cameras used).
 pub fn track_klt(scene: &Scene, params: &KltParams) -> Result<Tracks> {
-    track_klt_windowed(scene, params, 0, &mut |_: &mut Tracks, _: std::ops::Range<usize>| {})
+    track_klt_windowed(
+        scene,
+        params,
+        0,
+        &mut |_: &mut Tracks, _: std::ops::Range<usize>| {},
+    )
 }
 
 /// Like [`track_klt`], calling `correct(tracks, frames)` after each window
@@ -170,7 +185,11 @@ pub fn track_klt_windowed(
         let mut states: Vec<State> = (0..v * n)
             .map(|i| State::new(&scene.queries[i * 3..i * 3 + 3]))
             .collect();
-        let order: Vec<usize> = if forward { (0..t).collect() } else { (0..t).rev().collect() };
+        let order: Vec<usize> = if forward {
+            (0..t).collect()
+        } else {
+            (0..t).rev().collect()
+        };
         let mut window_start = 0;
         for (k, &f) in order.iter().enumerate() {
             engine.step_all(&mut states, f, forward);
@@ -263,7 +282,13 @@ struct Engine<'a> {
 
 impl<'a> Engine<'a> {
     fn new(scene: &'a Scene, params: &'a KltParams) -> Self {
-        let (v, t, h, w, n) = (scene.views, scene.frames, scene.height, scene.width, scene.points);
+        let (v, t, h, w, n) = (
+            scene.views,
+            scene.frames,
+            scene.height,
+            scene.width,
+            scene.points,
+        );
         let frame_len = h * w * 3;
         let mut pyramids: Vec<Option<Pyramid>> = vec![None; v * t];
         let min_side = params.window;
@@ -310,7 +335,11 @@ impl<'a> Engine<'a> {
                     st.out = None;
                     continue;
                 }
-                let due = if forward { f >= st.query_t } else { f <= st.query_t };
+                let due = if forward {
+                    f >= st.query_t
+                } else {
+                    f <= st.query_t
+                };
                 if !due {
                     st.out = None;
                     continue;
@@ -348,13 +377,34 @@ impl<'a> Engine<'a> {
         if let Some(res) = track(src, dst, st.anchor, guess, &self.settings, scratch) {
             let back = track(dst, src, res.pos, st.anchor, &self.settings, scratch);
             let fb = back
-                .map(|b| ((b.pos[0] - st.anchor[0]).powi(2) + (b.pos[1] - st.anchor[1]).powi(2)).sqrt())
+                .map(|b| {
+                    ((b.pos[0] - st.anchor[0]).powi(2) + (b.pos[1] - st.anchor[1]).powi(2)).sqrt()
+                })
                 .unwrap_or(f32::INFINITY);
             let (a0, d0) = (&src.levels[0], &dst.levels[0]);
-            sample_patch(&a0.img, a0.h, a0.w, st.anchor[0], st.anchor[1], r, &mut patches.0);
-            sample_patch(&d0.img, d0.h, d0.w, res.pos[0], res.pos[1], r, &mut patches.1);
+            sample_patch(
+                &a0.img,
+                a0.h,
+                a0.w,
+                st.anchor[0],
+                st.anchor[1],
+                r,
+                &mut patches.0,
+            );
+            sample_patch(
+                &d0.img,
+                d0.h,
+                d0.w,
+                res.pos[0],
+                res.pos[1],
+                r,
+                &mut patches.1,
+            );
             let ncc_anchor = ncc(&patches.0, &patches.1);
-            let ncc_query = ncc(&self.query_patches[view * self.scene.points + p], &patches.1);
+            let ncc_query = ncc(
+                &self.query_patches[view * self.scene.points + p],
+                &patches.1,
+            );
             if fb <= self.params.fb_threshold
                 && ncc_anchor >= self.params.ncc_threshold
                 && ncc_query >= self.params.query_ncc_threshold

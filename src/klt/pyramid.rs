@@ -106,8 +106,11 @@ fn downsample(img: &[f32], h: usize, w: usize) -> Vec<f32> {
     for i in 0..nh {
         for j in 0..nw {
             let p = |y: usize, x: usize| blur[y * w + x];
-            out[i * nw + j] =
-                0.25 * (p(2 * i, 2 * j) + p(2 * i, 2 * j + 1) + p(2 * i + 1, 2 * j) + p(2 * i + 1, 2 * j + 1));
+            out[i * nw + j] = 0.25
+                * (p(2 * i, 2 * j)
+                    + p(2 * i, 2 * j + 1)
+                    + p(2 * i + 1, 2 * j)
+                    + p(2 * i + 1, 2 * j + 1));
         }
     }
     out

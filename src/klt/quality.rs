@@ -70,8 +70,12 @@ impl Method {
     pub fn track(&self, scene: &Scene, klt: &KltParams, refine: &RefineParams) -> Result<Tracks> {
         match *self {
             Method::PerView => track_klt(scene, klt),
-            Method::TriangulateFinal => track_klt_triangulated(scene, klt, refine, RefineMode::Final),
-            Method::TriangulateWindow(w) => track_klt_triangulated(scene, klt, refine, RefineMode::Window(w)),
+            Method::TriangulateFinal => {
+                track_klt_triangulated(scene, klt, refine, RefineMode::Final)
+            }
+            Method::TriangulateWindow(w) => {
+                track_klt_triangulated(scene, klt, refine, RefineMode::Window(w))
+            }
         }
     }
 }
@@ -108,7 +112,12 @@ pub struct QualityRow {
 }
 
 /// Generates the scenes of `seeds` and scores every method on each.
-pub fn benchmark(seeds: &[u64], methods: &[Method], klt: &KltParams, refine: &RefineParams) -> Result<Vec<QualityRow>> {
+pub fn benchmark(
+    seeds: &[u64],
+    methods: &[Method],
+    klt: &KltParams,
+    refine: &RefineParams,
+) -> Result<Vec<QualityRow>> {
     let mut per: Vec<(Vec<Metrics>, f64)> = vec![(Vec::new(), 0.0); methods.len()];
     for &seed in seeds {
         let s = generate(&eval_params(seed)).map_err(|e| Error::Input(e.to_string()))?;
@@ -171,7 +180,8 @@ pub fn lift_accuracy(seeds: &[u64]) -> Result<LiftAccuracy> {
     for &seed in seeds {
         let s = generate(&eval_params(seed)).map_err(|e| Error::Input(e.to_string()))?;
         let scene = scene_of(&s);
-        let (out, _) = crate::lift::lift_queries(&scene, 0, None, &crate::lift::LiftParams::default())?;
+        let (out, _) =
+            crate::lift::lift_queries(&scene, 0, None, &crate::lift::LiftParams::default())?;
         let (v, t, n) = (scene.views, scene.frames, scene.points);
         for p in 0..n {
             let tq = scene.queries[p * 3] as usize;
@@ -187,14 +197,22 @@ pub fn lift_accuracy(seeds: &[u64]) -> Result<LiftAccuracy> {
                 let q = &out.queries[(vi * n + p) * 3..][..3];
                 if (q[0] as usize) < t {
                     lifted += 1;
-                    let e = ((q[1] - s.gt_tracks[2 * i]).powi(2) + (q[2] - s.gt_tracks[2 * i + 1]).powi(2)).sqrt();
+                    let e = ((q[1] - s.gt_tracks[2 * i]).powi(2)
+                        + (q[2] - s.gt_tracks[2 * i + 1]).powi(2))
+                    .sqrt();
                     w2 += (e <= 2.0) as usize;
                     w8 += (e <= 8.0) as usize;
                 }
             }
         }
     }
-    let share = |k: usize| if lifted > 0 { k as f64 / lifted as f64 } else { f64::NAN };
+    let share = |k: usize| {
+        if lifted > 0 {
+            k as f64 / lifted as f64
+        } else {
+            f64::NAN
+        }
+    };
     Ok(LiftAccuracy {
         targets,
         lifted,
