@@ -169,6 +169,13 @@ impl Tracker {
                 }
             )));
         }
+        let min = self.model.min_frame_side();
+        if h < min || w < min {
+            return Err(Error::Input(format!(
+                "the model runs at {h}x{w}, too small for {} pyramid levels: each side needs at least {min} pixels",
+                cfg.corr_levels
+            )));
+        }
         // Scale factors of the align_corners=True resize: u' = u * s.
         let sx = if scene.width > 1 {
             (w as f64 - 1.0) / (scene.width as f64 - 1.0)

@@ -93,6 +93,33 @@ fn native_needs_divisible_sizes_and_model_resolution_resizes() {
 }
 
 #[test]
+fn frames_too_small_for_the_pyramid_are_rejected() {
+    let s = tiny_scene();
+    let r = tiny_tracker().track(
+        &s,
+        &TrackOptions {
+            iters: 4,
+            resolution: Resolution::Fixed {
+                height: 28,
+                width: 64,
+            },
+        },
+    );
+    match r {
+        Err(Error::Input(m)) => assert!(m.contains("too small for 4 pyramid levels"), "{m}"),
+        other => panic!("expected an input error, got {:?}", other.map(|_| ())),
+    }
+    let ok = TrackOptions {
+        iters: 1,
+        resolution: Resolution::Fixed {
+            height: 32,
+            width: 32,
+        },
+    };
+    assert!(tiny_tracker().track(&s, &ok).is_ok());
+}
+
+#[test]
 fn fixed_resolution_equal_to_native_is_native() {
     let s = tiny_scene();
     let tr = tiny_tracker();

@@ -147,11 +147,19 @@ impl Model {
         self.encoder.flops(h, w)
     }
 
+    /// How samples outside a feature map read. CoTracker3's sampler always
+    /// clamps to the border; only MV-TAP honours `padding_mode`.
     fn padding(&self) -> Padding {
-        match self.config.padding_mode {
-            PaddingMode::Border => Padding::Border,
-            PaddingMode::Zeros => Padding::Zeros,
+        match (self.config.family, self.config.padding_mode) {
+            (Family::Mvtap, PaddingMode::Zeros) => Padding::Zeros,
+            _ => Padding::Border,
         }
+    }
+
+    /// The smallest frame (pixels, either side) whose coarsest pyramid
+    /// level still has one cell.
+    pub fn min_frame_side(&self) -> usize {
+        self.config.stride << (self.config.corr_levels - 1)
     }
 
     fn l2_guard(&self) -> L2Guard {
