@@ -1,0 +1,49 @@
+//! Throughput of the kernels on the shapes the released models use.
+//! `cargo bench -p mvtap-kernels` prints GFLOP/s (no assertions).
+
+use std::time::Instant;
+
+use mvtap_kernels::conv::Conv2d;
+use mvtap_kernels::gemm::linear;
+
+fn time<F: FnMut()>(mut f: F) -> f64 {
+    f();
+    let reps = 3;
+    let start = Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    start.elapsed().as_secs_f64() / reps as f64
+}
+
+fn main() {
+    println!("threads: {}", rayon::current_num_threads());
+    for &(m, k, n, what) in &[
+        (4096usize, 384usize, 384usize, "refiner q/out (V=2,N=64,S=16)"),
+        (4096, 384, 1536, "refiner mlp.fc1"),
+        (4096, 1536, 384, "refiner mlp.fc2"),
+        (2048, 2401, 384, "corr_mlp.fc1"),
+    ] {
+        let x = vec![0.5f32; m * k];
+        let w = vec![0.25f32; n * k];
+        let b = vec![0.0f32; n];
+        let mut out = vec![0f32; m * n];
+        let s = time(|| linear(&x, &w, Some(&b), &mut out, m, k, n));
+        println!("linear {m}x{k}x{n} ({what}): {:.1} GFLOP/s", 2.0 * (m * k * n) as f64 / s / 1e9);
+    }
+    for &(ci, co, k, st, h, w, what) in &[
+        (3usize, 64usize, 7usize, 2usize, 384usize, 512usize, "fnet.conv1 at 384x512"),
+        (64, 64, 3, 1, 192, 256, "fnet.layer1 conv"),
+        (96, 128, 3, 2, 96, 128, "fnet.layer3.0.conv1"),
+        (448, 256, 3, 1, 96, 128, "fnet.conv2"),
+    ] {
+        let cfg = Conv2d { in_channels: ci, out_channels: co, kernel: k, stride: st, padding: k / 2 };
+        let (ho, wo) = cfg.output_size(h, w);
+        let x = vec![0.5f32; ci * h * w];
+        let wt = vec![0.1f32; co * ci * k * k];
+        let mut out = vec![0f32; co * ho * wo];
+        let s = time(|| cfg.forward(&x, h, w, &wt, None, &mut out));
+        let flops = 2.0 * (co * ci * k * k * ho * wo) as f64;
+        println!("conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): {:.1} GFLOP/s", flops / s / 1e9);
+    }
+}
