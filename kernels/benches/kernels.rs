@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use mvtap_kernels::conv::Conv2d;
+use mvtap_kernels::attention::{attention, AttnInputs, AttnShape};
 use mvtap_kernels::gemm::linear;
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
@@ -30,6 +31,23 @@ fn main() {
         let mut out = vec![0f32; m * n];
         let s = time(|| linear(&x, &w, Some(&b), &mut out, m, k, n));
         println!("linear {m}x{k}x{n} ({what}): {:.1} GFLOP/s", 2.0 * (m * k * n) as f64 / s / 1e9);
+    }
+    for &(lq, lk, batch, what) in &[(16usize, 16usize, 256usize, "time"), (64, 64, 32, "space virtual"), (64, 1024, 32, "space, 1024 points")] {
+        let (heads, dh) = (8, 48);
+        let hd = heads * dh;
+        let q = vec![0.01f32; lq * hd];
+        let kv = vec![0.02f32; lk * 2 * hd];
+        let mut out = vec![0f32; lq * hd];
+        let mut scratch = Vec::new();
+        let shape = AttnShape { lq, lk, heads, head_dim: dh };
+        let s = time(|| {
+            for _ in 0..batch {
+                let inp = AttnInputs { q: &q, q_stride: hd, k: &kv, v: &kv[hd..], kv_stride: 2 * hd };
+                attention(&inp, shape, &mut out, hd, &mut scratch);
+            }
+        });
+        let flops = 4.0 * (batch * heads * lq * lk * dh) as f64;
+        println!("attention {what} {batch}x{lq}x{lk} (one thread): {:.2} ms, {:.1} GFLOP/s", s * 1e3, flops / s / 1e9);
     }
     for &(ci, co, k, st, h, w, what) in &[
         (3usize, 64usize, 7usize, 2usize, 384usize, 512usize, "fnet.conv1 at 384x512"),
