@@ -134,10 +134,16 @@ impl ModelConfig {
             ));
         }
         if self.latent_dim < 4 || self.latent_dim % 4 != 0 {
-            return bad(format!("latent_dim {} must be a positive multiple of 4", self.latent_dim));
+            return bad(format!(
+                "latent_dim {} must be a positive multiple of 4",
+                self.latent_dim
+            ));
         }
         if self.stride != 4 {
-            return bad(format!("stride {} is not supported (the encoder downsamples by 4)", self.stride));
+            return bad(format!(
+                "stride {} is not supported (the encoder downsamples by 4)",
+                self.stride
+            ));
         }
         if self.corr_levels == 0 || self.corr_radius == 0 {
             return bad("corr_levels and corr_radius must be positive".into());
@@ -184,12 +190,16 @@ impl ModelConfig {
                 .iter()
                 .find(|(n, _)| *n == name)
                 .map(|(_, s)| *s)
-                .ok_or_else(|| Error::MissingTensor { name: name.to_string() })
+                .ok_or_else(|| Error::MissingTensor {
+                    name: name.to_string(),
+                })
         };
         let dim = |name: &str, axis: usize| -> Result<usize> {
             let s = shape(name)?;
             s.get(axis).copied().ok_or_else(|| {
-                Error::WeightFormat(format!("tensor `{name}` has shape {s:?}, needs axis {axis}"))
+                Error::WeightFormat(format!(
+                    "tensor `{name}` has shape {s:?}, needs axis {axis}"
+                ))
             })
         };
         let count = |prefix: &str| -> usize {
@@ -213,7 +223,9 @@ impl ModelConfig {
         let input_dim = dim("updateformer.input_transform.weight", 1)?;
         let corr_in = dim("corr_mlp.fc1.weight", 1)?;
         let support = (1..16).find(|s| s * s * s * s == corr_in).ok_or_else(|| {
-            Error::WeightFormat(format!("corr_mlp.fc1.weight has {corr_in} inputs, not (2r+1)^4"))
+            Error::WeightFormat(format!(
+                "corr_mlp.fc1.weight has {corr_in} inputs, not (2r+1)^4"
+            ))
         })?;
         if input_dim < 2 + MOTION_DIM || (input_dim - 2 - MOTION_DIM) % CORR_EMB != 0 {
             return Err(Error::WeightFormat(format!(
@@ -262,7 +274,10 @@ mod tests {
 
     #[test]
     fn rejects_bad_heads() {
-        let cfg = ModelConfig { num_heads: 7, ..ModelConfig::mvtap_released() };
+        let cfg = ModelConfig {
+            num_heads: 7,
+            ..ModelConfig::mvtap_released()
+        };
         assert!(matches!(cfg.validate(), Err(Error::Config(_))));
     }
 }

@@ -34,6 +34,9 @@ pub enum Error {
     /// The scene handed to the tracker is invalid (shapes, values, cameras).
     #[error("input: {0}")]
     Input(String),
+    /// A PyTorch checkpoint could not be read.
+    #[error("checkpoint: {0}")]
+    Checkpoint(#[from] crate::checkpoint::CheckpointError),
     /// An npz archive could not be read or written.
     #[cfg(feature = "npz")]
     #[error(transparent)]

@@ -4,6 +4,7 @@
 //! (single view) on the CPU. See `README.md` for conventions: pixel centres
 //! at integers, points as (x, y), world-to-camera extrinsics.
 
+pub mod checkpoint;
 pub mod config;
 pub mod error;
 pub mod io;

@@ -161,7 +161,9 @@ impl<R: Read + Seek> NpzReader<R> {
 
     /// Reads `name` as f32; f64, f16 and integer arrays are converted.
     pub fn read_f32(&mut self, name: &str) -> Result<Array<f32>, NpzError> {
-        self.read_with(name, |npy, d| read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x as f32).collect()))
+        self.read_with(name, |npy, d| {
+            read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x as f32).collect())
+        })
     }
 
     /// Reads `name` as f64; f32, f16 and integer arrays are converted.

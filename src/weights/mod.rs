@@ -9,7 +9,9 @@ pub mod formula;
 mod safetensors_file;
 mod store;
 
-pub use safetensors_file::{load_safetensors_bytes, DType};
+#[cfg(feature = "mmap")]
+pub use crate::checkpoint::{load_any, load_any_with};
 #[cfg(feature = "mmap")]
 pub use safetensors_file::load_safetensors_file;
+pub use safetensors_file::{convert_to_f32, load_safetensors_bytes, DType};
 pub use store::{Storage, Tensor, WeightPath, WeightStore};

@@ -67,12 +67,17 @@ pub fn convert_to_f32(dtype: DType, bytes: &[u8]) -> Vec<f32> {
     }
 }
 
-fn parse_config(st_meta: Option<&std::collections::HashMap<String, String>>) -> Result<Option<ModelConfig>> {
+fn parse_config(
+    st_meta: Option<&std::collections::HashMap<String, String>>,
+) -> Result<Option<ModelConfig>> {
     let Some(text) = st_meta.and_then(|m| m.get("config")) else {
         return Ok(None);
     };
-    let cfg: ModelConfig = serde_json::from_str(text)
-        .map_err(|e| Error::WeightFormat(format!("metadata `config` is not a valid configuration: {e}")))?;
+    let cfg: ModelConfig = serde_json::from_str(text).map_err(|e| {
+        Error::WeightFormat(format!(
+            "metadata `config` is not a valid configuration: {e}"
+        ))
+    })?;
     cfg.validate()?;
     Ok(Some(cfg))
 }
@@ -101,7 +106,11 @@ fn fill(buffer: &[u8], mapped: Option<&Arc<Storage>>) -> Result<WeightStore> {
         // Byte position of the tensor inside the buffer (both point into it).
         let byte_offset = data.as_ptr() as usize - buffer.as_ptr() as usize;
         let tensor = match mapped {
-            Some(storage) if dtype == DType::F32 && byte_offset % 4 == 0 && (buffer.as_ptr() as usize) % 4 == 0 => {
+            Some(storage)
+                if dtype == DType::F32
+                    && byte_offset % 4 == 0
+                    && (buffer.as_ptr() as usize) % 4 == 0 =>
+            {
                 Tensor::view(storage.clone(), byte_offset / 4, shape)?
             }
             _ => Tensor::from_vec(shape, convert_to_f32(dtype, data))?,

@@ -69,7 +69,11 @@ impl Tensor {
                 "view of {shape:?} at element {offset} exceeds storage of {len} values"
             )));
         }
-        Ok(Self { storage, offset, shape })
+        Ok(Self {
+            storage,
+            offset,
+            shape,
+        })
     }
 
     /// The values, row-major.

@@ -1,0 +1,247 @@
+//! `mvtap convert` and `mvtap inspect`: PyTorch checkpoints to safetensors,
+//! and a listing of any weight file.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+
+use mvtap::checkpoint::{ConfigOverrides, Limits, OutDType, TorchCheckpoint};
+use mvtap::config::{Family, ModelConfig};
+
+/// Options that override the configuration inferred from a checkpoint.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ConfigArgs {
+    /// Model family, instead of detecting it from the tensor names.
+    #[arg(long, value_parser = parse_family)]
+    pub family: Option<Family>,
+    /// Model resolution as HxW (e.g. 384x512), for checkpoints that do not record it.
+    #[arg(long, value_parser = parse_resolution)]
+    pub model_resolution: Option<[usize; 2]>,
+    /// A JSON file with the whole configuration (a `ModelConfig`, or an
+    /// object with it under `config`, like a fixture's case.json).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+impl ConfigArgs {
+    /// The overrides these options describe.
+    pub fn overrides(&self) -> Result<ConfigOverrides, String> {
+        let config = match &self.config {
+            Some(p) => Some(read_config(p)?),
+            None => None,
+        };
+        Ok(ConfigOverrides {
+            config,
+            family: self.family,
+            model_resolution: self.model_resolution,
+        })
+    }
+}
+
+/// Arguments of `mvtap convert`.
+#[derive(Args, Debug)]
+pub struct ConvertArgs {
+    /// Input checkpoint (.pth, .pt, .ckpt).
+    pub input: PathBuf,
+    /// Output .safetensors file.
+    pub output: PathBuf,
+    /// Element type written.
+    #[arg(long, default_value = "f32", value_parser = parse_dtype)]
+    pub dtype: OutDType,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// Arguments of `mvtap inspect`.
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    /// A checkpoint (.pth, .pt, .ckpt) or .safetensors file.
+    pub file: PathBuf,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+fn parse_dtype(s: &str) -> Result<OutDType, String> {
+    s.parse()
+}
+
+fn parse_family(s: &str) -> Result<Family, String> {
+    match s {
+        "mvtap" => Ok(Family::Mvtap),
+        "cotracker3_offline" | "cotracker3" => Ok(Family::Cotracker3Offline),
+        other => Err(format!(
+            "unknown family `{other}` (mvtap or cotracker3_offline)"
+        )),
+    }
+}
+
+fn parse_resolution(s: &str) -> Result<[usize; 2], String> {
+    let bad = || format!("`{s}` is not HxW (e.g. 384x512)");
+    let (h, w) = s.split_once(['x', 'X', ',']).ok_or_else(bad)?;
+    Ok([
+        h.trim().parse().map_err(|_| bad())?,
+        w.trim().parse().map_err(|_| bad())?,
+    ])
+}
+
+fn read_config(path: &Path) -> Result<ModelConfig, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let v = v.get("config").cloned().unwrap_or(v);
+    let cfg: ModelConfig = serde_json::from_value(v)
+        .map_err(|e| format!("{}: not a model configuration: {e}", path.display()))?;
+    cfg.validate()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(cfg)
+}
+
+fn open_checkpoint(path: &Path) -> Result<TorchCheckpoint, String> {
+    TorchCheckpoint::open(path, &Limits::default()).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The JSON header of a safetensors file (already validated by the loader).
+fn read_safetensors_header(path: &Path) -> Result<serde_json::Value, String> {
+    use std::io::Read;
+    let err = |e: std::io::Error| format!("{}: {e}", path.display());
+    let mut f = std::fs::File::open(path).map_err(err)?;
+    let mut len = [0u8; 8];
+    f.read_exact(&mut len).map_err(err)?;
+    let n = u64::from_le_bytes(len);
+    if n > 100_000_000 {
+        return Err(format!(
+            "{}: safetensors header of {n} bytes",
+            path.display()
+        ));
+    }
+    let mut text = vec![0u8; n as usize];
+    f.read_exact(&mut text).map_err(err)?;
+    serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn is_zip(path: &Path) -> Result<bool, String> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut magic = [0u8; 4];
+    let n = f
+        .read(&mut magic)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(n == 4 && &magic == b"PK\x03\x04")
+}
+
+/// Runs `mvtap convert`.
+pub fn convert(args: ConvertArgs) -> Result<(), String> {
+    let ckpt = open_checkpoint(&args.input)?;
+    let overrides = args.config.overrides()?;
+    let cfg = ckpt.config(&overrides).map_err(|e| {
+        format!(
+            "{}: cannot resolve the configuration: {e} (use --family / --config)",
+            args.input.display()
+        )
+    })?;
+    let n = mvtap::checkpoint::write_safetensors(&ckpt, &args.output, args.dtype, &cfg)
+        .map_err(|e| e.to_string())?;
+    let left_out: Vec<&str> = ckpt
+        .tensors()
+        .iter()
+        .filter(|t| !t.elem.is_float())
+        .map(|t| t.name.as_str())
+        .collect();
+    eprintln!(
+        "mvtap: wrote {n} tensors ({:?}, {} family) to {}",
+        args.dtype,
+        serde_json::to_value(cfg.family)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_default(),
+        args.output.display()
+    );
+    if !left_out.is_empty() {
+        eprintln!(
+            "mvtap: left out {} non-float tensors: {}",
+            left_out.len(),
+            left_out.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Runs `mvtap inspect`.
+pub fn inspect(args: InspectArgs) -> Result<(), String> {
+    let overrides = args.config.overrides()?;
+    if is_zip(&args.file)? {
+        let ckpt = open_checkpoint(&args.file)?;
+        println!("file: {}", args.file.display());
+        println!(
+            "format: torch.save zip (archive `{}`, {}-endian)",
+            ckpt.archive_name(),
+            if ckpt.little_endian() {
+                "little"
+            } else {
+                "big"
+            }
+        );
+        println!("layout: {}", ckpt.layout().describe());
+        let mut params = 0usize;
+        println!("tensors: {}", ckpt.tensors().len());
+        for t in ckpt.tensors() {
+            let n: usize = t.shape.iter().product();
+            if t.elem.is_float() {
+                params += n;
+            }
+            let note = if t.elem.is_float() {
+                ""
+            } else {
+                "  (not a weight; left out)"
+            };
+            println!("  {:<60} {:<6} {:?}{note}", t.name, t.elem.name(), t.shape);
+        }
+        for (name, what) in ckpt.skipped() {
+            println!("  {name:<60} skipped: {what}");
+        }
+        println!("parameters: {params}");
+        match ckpt.config(&overrides) {
+            Ok(cfg) => println!(
+                "config: {}",
+                serde_json::to_string(&cfg).map_err(|e| e.to_string())?
+            ),
+            Err(e) => println!("config: not inferred ({e})"),
+        }
+        return Ok(());
+    }
+    let store = mvtap::weights::load_any_with(&args.file, &overrides).map_err(|e| e.to_string())?;
+    // The header lists dtypes; the store (validated above) the rest.
+    let header = read_safetensors_header(&args.file)?;
+    println!("file: {}", args.file.display());
+    println!("format: safetensors");
+    println!("tensors: {}", store.len());
+    let mut params = 0usize;
+    for name in store.names() {
+        let shape = store
+            .get(name)
+            .map(|t| t.shape().to_vec())
+            .unwrap_or_default();
+        params += shape.iter().product::<usize>();
+        let dtype = header
+            .get(name)
+            .and_then(|v| v.get("dtype"))
+            .and_then(|v| v.as_str())
+            .unwrap_or("?")
+            .to_lowercase();
+        println!("  {name:<60} {dtype:<6} {shape:?}");
+    }
+    println!("parameters: {params}");
+    let source = if store.stored_config().is_some() {
+        ""
+    } else {
+        " (inferred)"
+    };
+    match store.config() {
+        Ok(cfg) => println!(
+            "config{source}: {}",
+            serde_json::to_string(&cfg).map_err(|e| e.to_string())?
+        ),
+        Err(e) => println!("config: not inferred ({e})"),
+    }
+    Ok(())
+}
