@@ -479,7 +479,8 @@ fn bad_crc_is_detected() {
 
 #[test]
 fn unknown_opcodes_and_malformed_pickles() {
-    let cases: Vec<(Vec<u8>, fn(&PickleErrorKind) -> bool)> = vec![
+    type Check = fn(&PickleErrorKind) -> bool;
+    let cases: Vec<(Vec<u8>, Check)> = vec![
         (b"\x80\x02}\xfe.".to_vec(), |k| {
             *k == PickleErrorKind::UnknownOpcode(0xfe)
         }),

@@ -89,6 +89,9 @@ fn encode(elem: ElemType, bytes: &[u8], out: OutDType) -> std::borrow::Cow<'_, [
     }
 }
 
+/// A tensor ready to write: name, shape, little-endian bytes.
+type Encoded<'a> = (&'a str, Vec<usize>, std::borrow::Cow<'a, [u8]>);
+
 /// Writes the floating-point tensors of `ckpt` to `path` as safetensors in
 /// `dtype`, with `config` as the `config` metadata. Returns how many tensors
 /// were written.
@@ -103,7 +106,7 @@ pub fn write_safetensors(
         OutDType::F16 => StDtype::F16,
         OutDType::BF16 => StDtype::BF16,
     };
-    let encoded: Vec<(&str, Vec<usize>, std::borrow::Cow<'_, [u8]>)> = ckpt
+    let encoded: Vec<Encoded<'_>> = ckpt
         .weights()
         .map(|t| {
             (

@@ -25,7 +25,9 @@ pub use convert::{write_safetensors, OutDType};
 use std::path::PathBuf;
 
 use crate::config::{Family, ModelConfig, PaddingMode};
-use pickle::{ElemType, Object, PickleError, Unpickled, Value};
+use pickle::{ElemType, PickleError};
+#[cfg(feature = "torch")]
+use pickle::{Object, Unpickled, Value};
 
 /// Everything that can be wrong with a checkpoint file.
 #[derive(Debug, thiserror::Error)]
@@ -200,6 +202,7 @@ impl std::fmt::Debug for TorchCheckpoint {
 }
 
 /// Describes a pickle value in a few words (for skipped entries).
+#[cfg(feature = "torch")]
 fn kind_of(u: &Unpickled, v: Value) -> String {
     match v {
         Value::None => "None".into(),
@@ -225,6 +228,7 @@ fn kind_of(u: &Unpickled, v: Value) -> String {
 /// Plain data of a pickle value as JSON, reading OmegaConf containers and
 /// nodes through their `BUILD` state. `budget` bounds the nodes visited
 /// (shared references are expanded), `depth` the nesting.
+#[cfg(feature = "torch")]
 fn to_json(u: &Unpickled, v: Value, depth: usize, budget: &mut usize) -> serde_json::Value {
     use serde_json::Value as J;
     if depth == 0 || *budget == 0 {
@@ -400,12 +404,16 @@ impl TorchCheckpoint {
     pub fn bytes<'a>(&'a self, t: &'a CheckpointTensor) -> &'a [u8] {
         match &t.data {
             torch_zip::TensorBytes::Owned(v) => v,
-            torch_zip::TensorBytes::InPlace { start, len } => match self.map.as_deref() {
+            torch_zip::TensorBytes::InPlace { start, len } => {
+                // In-place data only exists with a map (see `parse`), whose
+                // bounds were checked against these offsets.
                 #[cfg(feature = "mmap")]
-                Some(crate::weights::Storage::Mmap(m)) => &m[*start..*start + *len],
-                // In-place data only exists with a map (see `parse`).
-                _ => &[],
-            },
+                if let Some(crate::weights::Storage::Mmap(m)) = self.map.as_deref() {
+                    return &m[*start..*start + *len];
+                }
+                let _ = (start, len);
+                &[]
+            }
         }
     }
 
