@@ -862,3 +862,34 @@ fn errors_convert_into_the_library_error() {
     );
     assert!(e.to_string().starts_with("checkpoint: zip:"), "{e}");
 }
+
+#[test]
+fn fuzz_seed_corpora_are_valid_inputs() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus");
+    let files = |sub: &str| {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join(sub))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        assert!(!v.is_empty(), "{sub}: no seeds");
+        v
+    };
+    for p in files("pickle") {
+        pickle::unpickle(&std::fs::read(&p).unwrap(), &pickle::Limits::default()).unwrap();
+    }
+    for p in files("torch_zip") {
+        let ck =
+            read(&std::fs::read(&p).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert!(!ck.tensors().is_empty());
+    }
+    let bare = read(&std::fs::read(dir.join("torch_zip/bare.pth")).unwrap()).unwrap();
+    assert_eq!(values(&bare, "a.t"), vec![0., 3., 1., 4., 2., 5.]);
+    assert_eq!(values(&bare, "h"), vec![-2.0, 0.5, 3.0]);
+    let lightning = read(&std::fs::read(dir.join("torch_zip/lightning.pth")).unwrap()).unwrap();
+    assert_eq!(lightning.layout(), Layout::LightningStateDict);
+    assert_eq!(lightning.tensors()[1].elem.name(), "int64");
+    for p in files("safetensors") {
+        mvtap::weights::load_safetensors_bytes(&std::fs::read(&p).unwrap()).unwrap();
+    }
+}
