@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod error;
 pub mod io;
+pub mod model;
 pub mod weights;
 
 pub use error::{Error, Result};
