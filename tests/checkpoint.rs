@@ -2,6 +2,8 @@
 //! layout and storage type is read, and hostile files (written here) fail
 //! with typed errors, quickly, without panicking.
 
+mod common;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -150,6 +152,115 @@ fn f16_and_bf16_outputs_round_from_f32() {
         assert!((f - h).abs() <= f.abs() * 1e-2, "{f} vs {h}");
         assert_ne!(f, 0.0);
     }
+}
+
+/// Frames of the fixture's `input.npz` video (V, T, H, W, 3) as f32.
+struct Video {
+    data: Vec<u8>,
+    t: usize,
+    h: usize,
+    w: usize,
+}
+
+impl mvtap::model::FrameSource for Video {
+    fn frame(&self, view: usize, t: usize, out: &mut [f32]) {
+        let n = self.h * self.w * 3;
+        let start = (view * self.t + t) * n;
+        for (o, &b) in out.iter_mut().zip(&self.data[start..start + n]) {
+            *o = b as f32;
+        }
+    }
+}
+
+/// Tracks the fixture scene with `store` (and its own configuration) and
+/// compares with `expected.npz` at the fixture README's tolerances.
+fn track_fixture(store: &mvtap::weights::WeightStore) {
+    use mvtap::io::npz::NpzReader;
+    use mvtap::model::camera::Camera;
+    use mvtap::model::{Model, ModelInput, NoObserver};
+    let config = store.config().unwrap();
+    assert_eq!(config, case_config());
+    let mut input = NpzReader::open(fixture("input.npz")).unwrap();
+    let video = input.read_u8("video").unwrap();
+    let queries = input.read_f32("queries").unwrap();
+    let k = input.read_f64("intrinsics").unwrap();
+    let e = input.read_f64("extrinsics").unwrap();
+    let cams: Vec<Camera> = (0..k.data.len() / 9)
+        .map(|i| {
+            let kk = &k.data[i * 9..i * 9 + 9];
+            let m: [f64; 16] = e.data[i * 16..i * 16 + 16].try_into().unwrap();
+            Camera {
+                fx: kk[0],
+                fy: kk[4],
+                cx: kk[2],
+                cy: kk[5],
+                world_to_camera: glam::DMat4::from_cols_array(&m).transpose(),
+            }
+        })
+        .collect();
+    let [v, t, h, w, _]: [usize; 5] = video.shape.clone().try_into().unwrap();
+    let model = Model::load(store, &config).unwrap();
+    let frames = Video {
+        data: video.data,
+        t,
+        h,
+        w,
+    };
+    let iters = {
+        let text = std::fs::read_to_string(fixture("case.json")).unwrap();
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()["iters"]
+            .as_u64()
+            .unwrap() as usize
+    };
+    let mi = ModelInput {
+        frames: &frames,
+        views: v,
+        num_frames: t,
+        height: h,
+        width: w,
+        queries: &queries.data,
+        num_points: queries.shape[1],
+        cameras: Some(&cams),
+        iters,
+    };
+    let out = model.forward(&mi, &mut NoObserver).unwrap();
+    let mut exp = NpzReader::open(fixture("expected.npz")).unwrap();
+    let sig = |x: &f32| 1.0 / (1.0 + (-x).exp());
+    common::assert_close_abs(
+        "tracks",
+        &out.tracks,
+        &exp.read_f32("tracks").unwrap().data,
+        2e-3,
+    );
+    let vis: Vec<f32> = out.vis_logits.iter().map(sig).collect();
+    let conf: Vec<f32> = out.conf_logits.iter().map(sig).collect();
+    common::assert_close_abs(
+        "visibility",
+        &vis,
+        &exp.read_f32("visibility").unwrap().data,
+        2e-4,
+    );
+    common::assert_close_abs(
+        "confidence",
+        &conf,
+        &exp.read_f32("confidence").unwrap().data,
+        2e-4,
+    );
+}
+
+#[test]
+fn tracking_from_the_lightning_ckpt_matches_expected() {
+    // The configuration (model resolution included) comes from the checkpoint.
+    track_fixture(&mvtap::weights::load_any(&fixture("checkpoint.ckpt")).unwrap());
+}
+
+#[test]
+fn tracking_from_the_bare_pth_matches_expected() {
+    let overrides = ConfigOverrides {
+        model_resolution: Some([96, 128]),
+        ..Default::default()
+    };
+    track_fixture(&mvtap::weights::load_any_with(&fixture("checkpoint.pth"), &overrides).unwrap());
 }
 
 // ------------------------------------------------------- hand-made files
