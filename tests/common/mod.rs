@@ -11,9 +11,7 @@ use mvtap::model::Observer;
 use mvtap::weights::{formula::formula_store, load_safetensors_file, WeightStore};
 
 pub fn fixture_dir(case: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
-        .join(case)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures").join(case)
 }
 
 /// One golden case: configuration, iterations and its weights.
@@ -56,45 +54,23 @@ impl Observer for Collector {
         true
     }
     fn encoder_output(&mut self, view: usize, frame: usize, shape: [usize; 3], data: &[f32]) {
-        self.encoder.insert(
-            (view, frame),
-            Array {
-                shape: shape.to_vec(),
-                data: data.to_vec(),
-            },
-        );
+        self.encoder
+            .insert((view, frame), Array { shape: shape.to_vec(), data: data.to_vec() });
     }
     fn stage(&mut self, key: &str, first_view: usize, shape: &[usize], data: &[f32]) {
         if first_view == 0 {
-            self.stages.insert(
-                key.to_string(),
-                Array {
-                    shape: shape.to_vec(),
-                    data: data.to_vec(),
-                },
-            );
+            self.stages
+                .insert(key.to_string(), Array { shape: shape.to_vec(), data: data.to_vec() });
         }
     }
 }
 
 /// Largest absolute difference; panics on a shape mismatch.
 pub fn max_abs_diff(name: &str, got: &[f32], want: &[f32]) -> f32 {
-    assert_eq!(
-        got.len(),
-        want.len(),
-        "{name}: {} values, expected {}",
-        got.len(),
-        want.len()
-    );
+    assert_eq!(got.len(), want.len(), "{name}: {} values, expected {}", got.len(), want.len());
     got.iter()
         .zip(want)
-        .map(|(a, b)| {
-            if a.is_finite() {
-                (a - b).abs()
-            } else {
-                f32::INFINITY
-            }
-        })
+        .map(|(a, b)| if a.is_finite() { (a - b).abs() } else { f32::INFINITY })
         .fold(0.0, f32::max)
 }
 
@@ -108,10 +84,7 @@ pub fn assert_close_abs(name: &str, got: &[f32], want: &[f32], tol: f32) {
 pub fn assert_close_rel_max(name: &str, got: &[f32], want: &[f32], rel: f32) {
     let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
     let d = max_abs_diff(name, got, want);
-    assert!(
-        d <= rel * scale,
-        "{name}: max abs diff {d:e} > {rel:e} x {scale:e}"
-    );
+    assert!(d <= rel * scale, "{name}: max abs diff {d:e} > {rel:e} x {scale:e}");
 }
 
 /// Tolerances of fixtures/README.md.
