@@ -899,6 +899,39 @@ fn huge_declared_sizes_are_refused_before_allocating() {
 }
 
 #[test]
+fn many_names_for_one_storage_are_bounded() {
+    // One 64 KiB tensor memoised and filed under 2000 names (128 MB of views
+    // from a ~100 KB archive).
+    let mut p = P::new();
+    p.op(b"}(")
+        .str("t0")
+        .tensor("FloatStorage", "0", 16384, 0, &[16384], &[1])
+        .op(b"q\x01");
+    for i in 1..2000 {
+        p.str(&format!("t{i}")).op(b"h\x01");
+    }
+    let pkl = p.op(b"u").done();
+    let z = archive(&pkl, &[("0", vec![0u8; 65536])], false, &[]);
+    let limits = Limits {
+        max_gather_bytes: 1 << 20,
+        ..Default::default()
+    };
+    let e = quick(|| TorchCheckpoint::from_bytes(&z, &limits)).unwrap_err();
+    assert!(matches!(e, CheckpointError::TooLarge { .. }), "{e:?}");
+    // The same few times over is fine, and the copies share one buffer.
+    let mut p = P::new();
+    p.op(b"}(")
+        .str("a")
+        .tensor("FloatStorage", "0", 16384, 0, &[16384], &[1])
+        .op(b"q\x01");
+    p.str("b").op(b"h\x01").str("a").op(b"h\x01");
+    let z = archive(&p.op(b"u").done(), &[("0", vec![0u8; 65536])], false, &[]);
+    let ck = TorchCheckpoint::from_bytes(&z, &limits).unwrap();
+    let names: Vec<_> = ck.tensors().iter().map(|t| t.name.as_str()).collect();
+    assert_eq!(names, ["a", "b"]);
+}
+
+#[test]
 fn hostile_safetensors_headers() {
     let good = {
         let data = f32_bytes(&[1.0, 2.0]);

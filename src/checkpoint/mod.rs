@@ -102,6 +102,18 @@ pub enum CheckpointError {
     Invalid(String),
 }
 
+/// How many non-tensor state-dict entries are listed by name.
+pub const MAX_SKIPPED_LISTED: usize = 10_000;
+
+/// The key object's id, for [`TorchCheckpoint::parse`]'s index.
+#[cfg(feature = "torch")]
+fn k_id(v: Value) -> Option<pickle::ObjId> {
+    match v {
+        Value::Obj(id) => Some(id),
+        _ => None,
+    }
+}
+
 /// Resource bounds for reading one checkpoint.
 #[derive(Debug, Clone, Copy)]
 pub struct Limits {
@@ -115,6 +127,10 @@ pub struct Limits {
     pub max_gather_bytes: u64,
     /// Longest tensor name.
     pub max_name_len: usize,
+    /// Bytes of all state-dict tensors together, at most this many times
+    /// the archive's bytes (stored plus inflated) plus `max_gather_bytes`
+    /// (views of one storage under many names).
+    pub max_view_factor: u64,
 }
 
 impl Default for Limits {
@@ -125,6 +141,7 @@ impl Default for Limits {
             max_entry_bytes: 16 << 30,
             max_gather_bytes: 4 << 30,
             max_name_len: 4096,
+            max_view_factor: 4,
         }
     }
 }
@@ -188,6 +205,7 @@ pub struct TorchCheckpoint {
     layout: Layout,
     tensors: Vec<CheckpointTensor>,
     skipped: Vec<(String, String)>,
+    skipped_more: usize,
     hparams: Option<serde_json::Value>,
 }
 
@@ -241,7 +259,15 @@ fn to_json(u: &Unpickled, v: Value, depth: usize, budget: &mut usize) -> serde_j
         Value::Int(i) => J::from(i),
         Value::Float(f) => serde_json::Number::from_f64(f).map_or(J::Null, J::Number),
         Value::Obj(id) => match u.get(id) {
-            Object::Str(s) => J::String(s.clone()),
+            Object::Str(s) => {
+                // Strings cost their length: shared references to a long
+                // string must not multiply memory.
+                if s.len() > *budget {
+                    return J::Null;
+                }
+                *budget -= s.len();
+                J::String(s.clone())
+            }
             Object::Tuple(items) | Object::List(items) => J::Array(
                 items
                     .iter()
@@ -292,7 +318,7 @@ impl TorchCheckpoint {
         map: Option<std::sync::Arc<crate::weights::Storage>>,
         limits: &Limits,
     ) -> Result<Self, CheckpointError> {
-        let mut zip = torch_zip::TorchZip::open(bytes, *limits)?;
+        let mut zip = torch_zip::TorchZip::open(bytes, *limits, map.is_some())?;
         let pkl = zip.pickle()?;
         let u = pickle::unpickle(&pkl, &limits.pickle)?;
         let root = u.root();
@@ -308,15 +334,27 @@ impl TorchCheckpoint {
             _ => (Layout::Bare, root),
         };
         let hparams = u.dict_get(root, "hyper_parameters").map(|h| {
-            let mut budget = 100_000;
+            let mut budget = 1 << 20;
             to_json(&u, h, 32, &mut budget)
         });
         let mut tensors: Vec<CheckpointTensor> = Vec::new();
+        // Tensor index by name, and by key object (a memoised key repeated
+        // is found without hashing its text again).
         let mut index = std::collections::HashMap::new();
+        let mut by_key = std::collections::HashMap::new();
         let mut skipped = Vec::new();
+        let mut skipped_more = 0usize;
+        let mut total_bytes = 0u64;
         for &(k, v) in u.as_dict(sd).unwrap_or(&[]) {
+            let mut skip = |name: &dyn Fn() -> String| {
+                if skipped.len() < MAX_SKIPPED_LISTED {
+                    skipped.push((name(), kind_of(&u, v)));
+                } else {
+                    skipped_more += 1;
+                }
+            };
             let Some(name) = u.as_str(k) else {
-                skipped.push((format!("<{} key>", kind_of(&u, k)), kind_of(&u, v)));
+                skip(&|| format!("<{} key>", kind_of(&u, k)));
                 continue;
             };
             if name.len() > limits.max_name_len {
@@ -331,30 +369,50 @@ impl TorchCheckpoint {
                 _ => name,
             };
             let Some(Object::Tensor(meta)) = u.object(v) else {
-                skipped.push((name.to_string(), kind_of(&u, v)));
+                skip(&|| name.to_string());
                 continue;
             };
-            let mut data = zip.tensor(name, meta)?;
-            if map.is_none() {
-                if let torch_zip::TensorBytes::InPlace { start, len } = data {
-                    data = torch_zip::TensorBytes::Owned(bytes[start..start + len].to_vec());
-                }
+            let data = zip.tensor(name, meta)?;
+            // Views of one storage under many names would multiply what the
+            // weight store converts: bound the total against the archive.
+            total_bytes = total_bytes.saturating_add(data.len() as u64);
+            let max_total = limits
+                .max_view_factor
+                .saturating_mul(bytes.len() as u64 + zip.inflated())
+                .saturating_add(limits.max_gather_bytes);
+            if total_bytes > max_total {
+                return Err(CheckpointError::TooLarge {
+                    what: "tensor data (views of shared storages)",
+                    size: total_bytes,
+                    limit: max_total,
+                });
             }
-            let t = CheckpointTensor {
-                name: name.to_string(),
-                elem: meta.storage.elem,
-                // Each extent is at most the storage's element count or the
-                // gather limit, both of which fit in memory.
-                shape: meta.shape.iter().map(|&d| d as usize).collect(),
-                data,
+            let elem = meta.storage.elem;
+            // Each extent is at most the storage's element count or the
+            // gather limit, both of which fit in memory.
+            let shape: Vec<usize> = meta.shape.iter().map(|&d| d as usize).collect();
+            let slot = match by_key.get(&k_id(k)) {
+                Some(&i) => Some(i),
+                None => index.get(name).copied(),
             };
-            match index.get(name) {
-                Some(&i) => tensors[i] = t,
+            let i = match slot {
+                Some(i) => {
+                    let t: &mut CheckpointTensor = &mut tensors[i];
+                    (t.elem, t.shape, t.data) = (elem, shape, data);
+                    i
+                }
                 None => {
                     index.insert(name.to_string(), tensors.len());
-                    tensors.push(t);
+                    tensors.push(CheckpointTensor {
+                        name: name.to_string(),
+                        elem,
+                        shape,
+                        data,
+                    });
+                    tensors.len() - 1
                 }
-            }
+            };
+            by_key.insert(k_id(k), i);
         }
         if tensors.is_empty() {
             return Err(CheckpointError::Layout(format!(
@@ -370,6 +428,7 @@ impl TorchCheckpoint {
             layout,
             tensors,
             skipped,
+            skipped_more,
             hparams,
         })
     }
@@ -404,6 +463,7 @@ impl TorchCheckpoint {
     pub fn bytes<'a>(&'a self, t: &'a CheckpointTensor) -> &'a [u8] {
         match &t.data {
             torch_zip::TensorBytes::Owned(v) => v,
+            torch_zip::TensorBytes::Shared { buf, start, len } => &buf[*start..*start + *len],
             torch_zip::TensorBytes::InPlace { start, len } => {
                 // In-place data only exists with a map (see `parse`), whose
                 // bounds were checked against these offsets.
@@ -492,9 +552,15 @@ impl TorchCheckpoint {
         self.tensors.iter().filter(|t| t.elem.is_float())
     }
 
-    /// State-dict entries that are not tensors: (name, what they are).
+    /// State-dict entries that are not tensors: (name, what they are), the
+    /// first [`MAX_SKIPPED_LISTED`] of them.
     pub fn skipped(&self) -> &[(String, String)] {
         &self.skipped
+    }
+
+    /// How many more non-tensor entries there were than [`Self::skipped`] lists.
+    pub fn skipped_unlisted(&self) -> usize {
+        self.skipped_more
     }
 
     /// Lightning's `hyper_parameters` as plain JSON, if present.

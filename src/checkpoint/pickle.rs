@@ -164,8 +164,19 @@ pub enum Global {
     Other(String),
 }
 
+/// Longest module or attribute name kept in an opaque class name.
+const MAX_GLOBAL_NAME: usize = 256;
+
+fn clip(s: &str) -> &str {
+    match s.char_indices().nth(MAX_GLOBAL_NAME) {
+        Some((i, _)) => &s[..i],
+        None => s,
+    }
+}
+
 impl Global {
     fn resolve(module: &str, name: &str) -> Self {
+        let (module, name) = (clip(module), clip(name));
         match (module, name) {
             ("torch._utils", "_rebuild_tensor_v2") => Global::RebuildTensorV2,
             ("torch._utils", "_rebuild_tensor") => Global::RebuildTensor,

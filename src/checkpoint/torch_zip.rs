@@ -35,8 +35,25 @@ impl EntryData {
 pub enum TensorBytes {
     /// `len` bytes at `start` of the archive buffer.
     InPlace { start: usize, len: usize },
-    /// Gathered, inflated or byte-swapped to little-endian.
+    /// `len` bytes at `start` of an entry copied out once (inflated, or
+    /// read from a buffer that is not kept); tensors of one storage share it.
+    Shared {
+        buf: std::sync::Arc<Vec<u8>>,
+        start: usize,
+        len: usize,
+    },
+    /// Gathered from a non-contiguous view, or byte-swapped to little-endian.
     Owned(Vec<u8>),
+}
+
+impl TensorBytes {
+    /// Number of bytes.
+    pub fn len(&self) -> usize {
+        match self {
+            TensorBytes::InPlace { len, .. } | TensorBytes::Shared { len, .. } => *len,
+            TensorBytes::Owned(v) => v.len(),
+        }
+    }
 }
 
 /// An open archive over a byte buffer.
@@ -48,6 +65,8 @@ pub struct TorchZip<'a> {
     cache: HashMap<String, EntryData>,
     little_endian: bool,
     gathered: u64,
+    inflated: u64,
+    in_place: bool,
 }
 
 fn zip_err(e: ZipError) -> CheckpointError {
@@ -66,7 +85,9 @@ fn zip_err(e: ZipError) -> CheckpointError {
 
 impl<'a> TorchZip<'a> {
     /// Opens the archive in `bytes` and finds its `<prefix>/data.pkl`.
-    pub fn open(bytes: &'a [u8], limits: Limits) -> Result<Self, CheckpointError> {
+    /// With `in_place`, stored entries are referred to in `bytes` (which
+    /// the caller keeps, as a memory map); otherwise each is copied once.
+    pub fn open(bytes: &'a [u8], limits: Limits, in_place: bool) -> Result<Self, CheckpointError> {
         if bytes.first() == Some(&0x80) {
             return Err(CheckpointError::LegacyFormat);
         }
@@ -96,6 +117,8 @@ impl<'a> TorchZip<'a> {
             cache: HashMap::new(),
             little_endian: true,
             gathered: 0,
+            inflated: 0,
+            in_place,
         };
         let bo = format!("{}/byteorder", me.prefix);
         if me.zip.index_for_name(&bo).is_some() {
@@ -122,6 +145,11 @@ impl<'a> TorchZip<'a> {
     /// Whether storages are little-endian.
     pub fn little_endian(&self) -> bool {
         self.little_endian
+    }
+
+    /// Bytes inflated so far (deflated entries).
+    pub fn inflated(&self) -> u64 {
+        self.inflated
     }
 
     /// The bytes of `<prefix>/data.pkl`.
@@ -218,6 +246,7 @@ impl<'a> TorchZip<'a> {
                         "{name}: inflated to {n} bytes, declared {size}"
                     )));
                 }
+                self.inflated = self.inflated.saturating_add(size);
                 Ok(EntryData::Owned(std::sync::Arc::new(out)))
             }
             other => Err(CheckpointError::Zip(format!(
@@ -239,7 +268,12 @@ impl<'a> TorchZip<'a> {
             .zip
             .index_for_name(&name)
             .ok_or_else(|| CheckpointError::MissingEntry(name.clone()))?;
-        let d = self.entry(idx, &name, self.limits.max_entry_bytes)?;
+        let mut d = self.entry(idx, &name, self.limits.max_entry_bytes)?;
+        if let (EntryData::InPlace { start, len }, false) = (&d, self.in_place) {
+            d = EntryData::Owned(std::sync::Arc::new(
+                self.bytes[*start..*start + *len].to_vec(),
+            ));
+        }
         self.cache.insert(key.to_string(), d.clone());
         Ok(d)
     }
@@ -304,7 +338,11 @@ impl<'a> TorchZip<'a> {
                     start: start + from,
                     len,
                 },
-                EntryData::Owned(v) => TensorBytes::Owned(v[from..from + len].to_vec()),
+                EntryData::Owned(v) => TensorBytes::Shared {
+                    buf: v.clone(),
+                    start: from,
+                    len,
+                },
             });
         }
         // Gather (non-contiguous, or byte swap needed) into a new buffer.
