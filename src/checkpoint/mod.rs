@@ -228,17 +228,18 @@ fn kind_of(u: &Unpickled, v: Value) -> String {
         Value::Int(_) => "int".into(),
         Value::Float(_) => "float".into(),
         Value::Obj(id) => match u.get(id) {
-            Object::Str(_) => "str".into(),
-            Object::Bytes(_) => "bytes".into(),
-            Object::BigInt(_) => "int".into(),
-            Object::Tuple(_) => "tuple".into(),
-            Object::List(_) => "list".into(),
-            Object::Dict(_) => "dict".into(),
-            Object::Set(_) => "set".into(),
-            Object::Global(_) => "global".into(),
-            Object::Storage(_) => "storage".into(),
-            Object::Tensor(_) => "tensor".into(),
-            Object::Opaque(o) => format!("opaque {}", o.class),
+            None => "?".into(),
+            Some(Object::Str(_)) => "str".into(),
+            Some(Object::Bytes(_)) => "bytes".into(),
+            Some(Object::BigInt(_)) => "int".into(),
+            Some(Object::Tuple(_)) => "tuple".into(),
+            Some(Object::List(_)) => "list".into(),
+            Some(Object::Dict(_)) => "dict".into(),
+            Some(Object::Set(_)) => "set".into(),
+            Some(Object::Global(_)) => "global".into(),
+            Some(Object::Storage(_)) => "storage".into(),
+            Some(Object::Tensor(_)) => "tensor".into(),
+            Some(Object::Opaque(o)) => format!("opaque {}", o.class),
         },
     }
 }
@@ -259,7 +260,8 @@ fn to_json(u: &Unpickled, v: Value, depth: usize, budget: &mut usize) -> serde_j
         Value::Int(i) => J::from(i),
         Value::Float(f) => serde_json::Number::from_f64(f).map_or(J::Null, J::Number),
         Value::Obj(id) => match u.get(id) {
-            Object::Str(s) => {
+            None => J::Null,
+            Some(Object::Str(s)) => {
                 // Strings cost their length: shared references to a long
                 // string must not multiply memory.
                 if s.len() > *budget {
@@ -268,13 +270,13 @@ fn to_json(u: &Unpickled, v: Value, depth: usize, budget: &mut usize) -> serde_j
                 *budget -= s.len();
                 J::String(s.clone())
             }
-            Object::Tuple(items) | Object::List(items) => J::Array(
+            Some(Object::Tuple(items) | Object::List(items)) => J::Array(
                 items
                     .iter()
                     .map(|&x| to_json(u, x, depth - 1, budget))
                     .collect(),
             ),
-            Object::Dict(entries) => {
+            Some(Object::Dict(entries)) => {
                 let mut m = serde_json::Map::new();
                 for &(k, x) in entries {
                     let key = match k {
@@ -288,7 +290,7 @@ fn to_json(u: &Unpickled, v: Value, depth: usize, budget: &mut usize) -> serde_j
                 }
                 J::Object(m)
             }
-            Object::Opaque(o) if o.class.starts_with("omegaconf.") => {
+            Some(Object::Opaque(o)) if o.class.starts_with("omegaconf.") => {
                 let Some(state) = o.state else { return J::Null };
                 // Containers keep their items in `_content`, nodes in `_val`;
                 // some pickles wrap the state dict in a (dict, slots) pair.

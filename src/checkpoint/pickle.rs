@@ -316,16 +316,15 @@ impl Unpickled {
         self.root
     }
 
-    /// The object `id` refers to.
-    pub fn get(&self, id: ObjId) -> &Object {
-        // Ids are only made by `Machine::alloc`, always in range of this arena.
-        &self.objects[id.0 as usize]
+    /// The object `id` refers to (`None` for an id of another arena).
+    pub fn get(&self, id: ObjId) -> Option<&Object> {
+        self.objects.get(id.0 as usize)
     }
 
     /// The object behind `v`, if it is one.
     pub fn object(&self, v: Value) -> Option<&Object> {
         match v {
-            Value::Obj(id) => Some(self.get(id)),
+            Value::Obj(id) => self.get(id),
             _ => None,
         }
     }

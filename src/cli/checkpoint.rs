@@ -199,6 +199,12 @@ pub fn inspect(args: InspectArgs) -> Result<(), String> {
         for (name, what) in ckpt.skipped() {
             println!("  {name:<60} skipped: {what}");
         }
+        if ckpt.skipped_unlisted() > 0 {
+            println!(
+                "  ... and {} more non-tensor entries",
+                ckpt.skipped_unlisted()
+            );
+        }
         println!("parameters: {params}");
         match ckpt.config(&overrides) {
             Ok(cfg) => println!(
