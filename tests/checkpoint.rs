@@ -1037,3 +1037,60 @@ fn fuzz_seed_corpora_are_valid_inputs() {
         mvtap::weights::load_safetensors_bytes(&std::fs::read(&p).unwrap()).unwrap();
     }
 }
+
+#[cfg(feature = "cli")]
+#[test]
+fn cli_convert_and_inspect() {
+    let bin = env!("CARGO_BIN_EXE_mvtap");
+    let out = tmp("cli.safetensors");
+    let st = std::process::Command::new(bin)
+        .args([
+            "convert",
+            fixture("checkpoint.ckpt").to_str().unwrap(),
+            out.to_str().unwrap(),
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let written = std::fs::read(&out).unwrap();
+    assert_same_tensors(
+        &written,
+        &std::fs::read(fixture("weights.safetensors")).unwrap(),
+    );
+    assert_eq!(stored_config(&written), case_config());
+    let o = std::process::Command::new(bin)
+        .args([
+            "inspect",
+            fixture("checkpoint.pth").to_str().unwrap(),
+            "--model-resolution",
+            "96x128",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(text.contains("layout: bare state dict"), "{text}");
+    assert!(
+        text.contains("fnet.conv1.weight") && text.contains("[16, 3, 7, 7]"),
+        "{text}"
+    );
+    let cfg = text
+        .lines()
+        .find_map(|l| l.strip_prefix("config: "))
+        .unwrap();
+    assert_eq!(
+        serde_json::from_str::<ModelConfig>(cfg).unwrap(),
+        case_config()
+    );
+    // Errors are one line, non-zero exit.
+    let o = std::process::Command::new(bin)
+        .args([
+            "convert",
+            fixture("input.npz").to_str().unwrap(),
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("data.pkl"));
+}
