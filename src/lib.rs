@@ -7,8 +7,12 @@
 pub mod checkpoint;
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod io;
 pub mod model;
+pub mod synth;
+pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
+pub use tracker::{Resolution, Scene, TrackOptions, Tracker, Tracks};

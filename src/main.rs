@@ -5,7 +5,11 @@ use clap::{Parser, Subcommand};
 mod cli;
 
 #[derive(Parser)]
-#[command(name = "mvtap", version, about = "Track points through multi-view video")]
+#[command(
+    name = "mvtap",
+    version,
+    about = "Track points through multi-view video"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,
@@ -13,7 +17,14 @@ struct Args {
 
 #[derive(Subcommand)]
 enum Command {
-    // Each subcommand's arguments live beside its implementation in src/cli/.
+    /// Track the queries of a scene npz and write tracks, visibility, confidence.
+    Track(cli::track::TrackArgs),
+    /// Time each stage of the released MV-TAP configuration (formula weights).
+    Bench(cli::bench::BenchArgs),
+    /// Generate a synthetic multi-view scene with exact ground truth.
+    Synth(cli::synth::SynthArgs),
+    /// Score predictions (TAP-Vid metrics, MV-TAP protocol) or a whole benchmark.
+    Eval(cli::eval::EvalArgs),
     /// Convert a PyTorch checkpoint (.pth, .pt, .ckpt) to safetensors.
     Convert(cli::checkpoint::ConvertArgs),
     /// List the tensors and the inferred configuration of a weight file.
@@ -22,7 +33,11 @@ enum Command {
 
 fn main() {
     let args = Args::parse();
-    let result: Result<(), String> = match args.command {
+    let result = match args.command {
+        Command::Track(a) => cli::track::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+        Command::Synth(a) => cli::synth::run(a),
+        Command::Eval(a) => cli::eval::run(a),
         Command::Convert(a) => cli::checkpoint::convert(a),
         Command::Inspect(a) => cli::checkpoint::inspect(a),
     };

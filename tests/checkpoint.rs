@@ -255,6 +255,15 @@ fn tracking_from_the_lightning_ckpt_matches_expected() {
 }
 
 #[test]
+fn tracker_from_file_accepts_checkpoints() {
+    // What `mvtap track --weights` uses.
+    let t = mvtap::Tracker::from_file(&fixture("checkpoint.ckpt")).unwrap();
+    assert_eq!(t.config(), &case_config());
+    let t = mvtap::Tracker::from_file(&fixture("checkpoint.pth")).unwrap();
+    assert_eq!(t.config().model_resolution, [384, 512]);
+}
+
+#[test]
 fn tracking_from_the_bare_pth_matches_expected() {
     let overrides = ConfigOverrides {
         model_resolution: Some([96, 128]),

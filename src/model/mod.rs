@@ -12,26 +12,24 @@ pub mod correlation;
 pub mod embeddings;
 pub mod encoder;
 pub mod features;
+mod iteration;
 pub mod layers;
+mod offline;
 pub mod params;
 pub mod refiner;
 pub mod windowing;
 
-use std::collections::HashMap;
-
 use kernels::norm::L2Guard;
-use kernels::par::for_each_chunk;
 use kernels::sample::Padding;
 
-use crate::config::{Family, ModelConfig, PaddingMode, CORR_EMB, MOTION_DIM};
+use crate::config::{Family, ModelConfig, PaddingMode};
 use crate::error::Result;
 use crate::weights::{Tensor, WeightStore};
-use camera::{normalized_camera_to_world, plucker, Camera, CameraEmbedding};
-use correlation::{correlation_volume, sample_support, CorrMlp};
-use embeddings::{motion_encoding, resample_time_embedding};
+use camera::{Camera, CameraEmbedding};
+use correlation::{sample_support, CorrMlp};
 use encoder::Encoder;
 use features::FramePyramid;
-use refiner::{Refiner, REFINER_OUT};
+use refiner::Refiner;
 
 /// Supplies the frames the model runs on.
 pub trait FrameSource: Sync {
@@ -62,6 +60,25 @@ pub trait Observer {
     fn stage(&mut self, _key: &str, _first_view: usize, _shape: &[usize], _data: &[f32]) {}
     /// Progress events.
     fn progress(&mut self, _event: Progress) {}
+    /// Wall time spent in one stage (`encoder`, `correlation`, `camera`,
+    /// `refiner`), reported after each call of that stage.
+    fn timing(&mut self, _stage: &'static str, _seconds: f64) {}
+}
+
+/// Measures `f` and reports it to `obs` as `stage`.
+fn timed<T>(obs: &mut dyn Observer, stage: &'static str, f: impl FnOnce() -> T) -> T {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        let start = std::time::Instant::now();
+        let out = f();
+        obs.timing(stage, start.elapsed().as_secs_f64());
+        out
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        let _ = (obs, stage);
+        f()
+    }
 }
 
 /// An observer that ignores everything.
@@ -104,9 +121,6 @@ pub struct Model {
     refiner: Refiner,
 }
 
-/// Rows of correlation volumes embedded per GEMM (bounds scratch memory).
-const CORR_CHUNK_ROWS: usize = 512;
-
 impl Model {
     /// Builds the network described by `config` from `weights`.
     pub fn load(weights: &WeightStore, config: &ModelConfig) -> Result<Self> {
@@ -127,6 +141,12 @@ impl Model {
         })
     }
 
+    /// Floating-point operations of the encoder on one `h` x `w` frame
+    /// (2 per multiply-add of every convolution).
+    pub fn encoder_flops(&self, h: usize, w: usize) -> f64 {
+        self.encoder.flops(h, w)
+    }
+
     fn padding(&self) -> Padding {
         match self.config.padding_mode {
             PaddingMode::Border => Padding::Border,
@@ -142,7 +162,13 @@ impl Model {
     }
 
     /// Encodes frame `t` of `view` into its feature pyramid.
-    fn encode(&self, input: &ModelInput, view: usize, t: usize, obs: &mut dyn Observer) -> FramePyramid {
+    fn encode(
+        &self,
+        input: &ModelInput,
+        view: usize,
+        t: usize,
+        obs: &mut dyn Observer,
+    ) -> FramePyramid {
         let (h, w) = (input.height, input.width);
         let mut hwc = vec![0f32; h * w * 3];
         input.frames.frame(view, t, &mut hwc);
@@ -152,8 +178,12 @@ impl Model {
                 chw[c * h * w + p] = 2.0 * (hwc[p * 3 + c] / 255.0) - 1.0;
             }
         }
-        let out = self.encoder.forward(&chw, h, w);
-        let (c, h4, w4) = (self.config.latent_dim, h / self.config.stride, w / self.config.stride);
+        let out = timed(obs, "encoder", || self.encoder.forward(&chw, h, w));
+        let (c, h4, w4) = (
+            self.config.latent_dim,
+            h / self.config.stride,
+            w / self.config.stride,
+        );
         obs.encoder_output(view, t, [c, h4, w4], &out);
         obs.progress(Progress::FrameEncoded);
         FramePyramid::new(&out, c, h4, w4, self.config.corr_levels, self.l2_guard())
@@ -174,360 +204,15 @@ impl Model {
         let c = cfg.latent_dim;
         for l in 0..cfg.corr_levels {
             let s = 1.0 / (1u32 << l) as f32;
-            sample_support(pyr, l, x * s, y * s, cfg.corr_radius, self.padding(), &mut out[l * g * c..(l + 1) * g * c]);
-        }
-    }
-
-    /// MV-TAP: all views together, sliding windows.
-    fn forward_windows(&self, input: &ModelInput, obs: &mut dyn Observer) -> Result<ModelOutput> {
-        let cfg = &self.config;
-        let (v_, t_, n_) = (input.views, input.num_frames, input.num_points);
-        let s_ = cfg.window_len;
-        let step = s_ / 2;
-        let stride = cfg.stride as f32;
-        let tf_len = cfg.corr_levels * cfg.support() * cfg.support() * cfg.latent_dim;
-        let qframe: Vec<usize> = (0..v_ * n_).map(|i| input.queries[i * 3] as usize).collect();
-        let qxy: Vec<[f32; 2]> = (0..v_ * n_)
-            .map(|i| [input.queries[i * 3 + 1] / stride, input.queries[i * 3 + 2] / stride])
-            .collect();
-        let mut pred = vec![0f32; v_ * t_ * n_ * 2];
-        let mut pred_vis = vec![0f32; v_ * t_ * n_];
-        let mut pred_conf = vec![0f32; v_ * t_ * n_];
-        let mut track_feats = vec![0f32; v_ * n_ * tf_len];
-        let mut have_feats = vec![false; v_ * n_];
-        let mut cache: HashMap<(usize, usize), FramePyramid> = HashMap::new();
-        let starts = windowing::window_starts(t_, s_);
-        for (w, &ind) in starts.iter().enumerate() {
-            cache.retain(|&(_, f), _| f >= ind.min(t_ - 1));
-            for v in 0..v_ {
-                for s in 0..s_ {
-                    let f = (ind + s).min(t_ - 1);
-                    if !cache.contains_key(&(v, f)) {
-                        let p = self.encode(input, v, f, obs);
-                        cache.insert((v, f), p);
-                    }
-                }
-            }
-            // Track features of queries that become active in this window.
-            for v in 0..v_ {
-                for n in 0..n_ {
-                    let i = v * n_ + n;
-                    if !have_feats[i] && qframe[i] < ind + s_ {
-                        // The query's frame is in this window or the last one
-                        // (still cached); frames past T repeat frame T-1.
-                        let f = qframe[i].min(t_ - 1);
-                        if !cache.contains_key(&(v, f)) {
-                            let p = self.encode(input, v, f, obs);
-                            cache.insert((v, f), p);
-                        }
-                        let [x, y] = qxy[i];
-                        self.track_features(&cache[&(v, f)], x, y, &mut track_feats[i * tf_len..(i + 1) * tf_len]);
-                        have_feats[i] = true;
-                    }
-                }
-            }
-            // Window state: query positions with zero logits, or the previous
-            // window's results for queries already tracked in the overlap.
-            let mut coords = vec![0f32; v_ * s_ * n_ * 2];
-            let mut vis = vec![0f32; v_ * s_ * n_];
-            let mut conf = vec![0f32; v_ * s_ * n_];
-            let overlap = s_ - step;
-            for v in 0..v_ {
-                for s in 0..s_ {
-                    for n in 0..n_ {
-                        let i = v * n_ + n;
-                        let o = (v * s_ + s) * n_ + n;
-                        if ind > 0 && qframe[i] < ind + overlap {
-                            let f = ind + s.min(overlap - 1);
-                            let p = (v * t_ + f) * n_ + n;
-                            coords[o * 2] = pred[p * 2] / stride;
-                            coords[o * 2 + 1] = pred[p * 2 + 1] / stride;
-                            vis[o] = pred_vis[p];
-                            conf[o] = pred_conf[p];
-                        } else {
-                            coords[o * 2] = qxy[i][0];
-                            coords[o * 2 + 1] = qxy[i][1];
-                        }
-                    }
-                }
-            }
-            let masked: Vec<bool> = (0..v_ * n_).map(|i| qframe[i] >= ind + s_).collect();
-            let mut feats = track_feats.clone();
-            for (i, m) in masked.iter().enumerate() {
-                if *m {
-                    feats[i * tf_len..(i + 1) * tf_len].fill(0.0);
-                }
-            }
-            let pyrs: Vec<&FramePyramid> = (0..v_)
-                .flat_map(|v| (0..s_).map(move |s| (v, (ind + s).min(t_ - 1))))
-                .map(|k| &cache[&k])
-                .collect();
-            let cams: Option<Vec<Camera>> = input.cameras.map(|c| {
-                (0..s_)
-                    .flat_map(|s| (0..v_).map(move |v| c[v * t_ + (ind + s).min(t_ - 1)]))
-                    .collect()
-            });
-            let mut state = WindowState {
-                coords: &mut coords,
-                vis: &mut vis,
-                conf: &mut conf,
-            };
-            let ctx = WindowContext {
-                pyramids: &pyrs,
-                track_feats: &feats,
-                cameras: cams.as_deref(),
-                views: v_,
-                frames: s_,
-                points: n_,
-                index: w,
-                first_view: 0,
-            };
-            self.run_window(&ctx, &mut state, input.iters, obs)?;
-            for v in 0..v_ {
-                for s in 0..s_.min(t_ - ind) {
-                    for n in 0..n_ {
-                        let o = (v * s_ + s) * n_ + n;
-                        let p = (v * t_ + ind + s) * n_ + n;
-                        pred[p * 2] = coords[o * 2] * stride;
-                        pred[p * 2 + 1] = coords[o * 2 + 1] * stride;
-                        pred_vis[p] = vis[o];
-                        pred_conf[p] = conf[o];
-                    }
-                }
-            }
-            obs.progress(Progress::WindowDone { total: starts.len() });
-        }
-        Ok(ModelOutput {
-            tracks: pred,
-            vis_logits: pred_vis,
-            conf_logits: pred_conf,
-        })
-    }
-
-    /// CoTracker3 offline: each view alone, the whole video one window.
-    fn forward_offline(&self, input: &ModelInput, obs: &mut dyn Observer) -> Result<ModelOutput> {
-        let cfg = &self.config;
-        let (v_, t_, n_) = (input.views, input.num_frames, input.num_points);
-        let stride = cfg.stride as f32;
-        let tf_len = cfg.corr_levels * cfg.support() * cfg.support() * cfg.latent_dim;
-        let mut out = ModelOutput {
-            tracks: vec![0f32; v_ * t_ * n_ * 2],
-            vis_logits: vec![0f32; v_ * t_ * n_],
-            conf_logits: vec![0f32; v_ * t_ * n_],
-        };
-        for v in 0..v_ {
-            let pyramids: Vec<FramePyramid> = (0..t_).map(|t| self.encode(input, v, t, obs)).collect();
-            let mut feats = vec![0f32; n_ * tf_len];
-            let mut coords = vec![0f32; t_ * n_ * 2];
-            for n in 0..n_ {
-                let q = &input.queries[(v * n_ + n) * 3..(v * n_ + n) * 3 + 3];
-                let f = (q[0] as usize).min(t_ - 1);
-                let (x, y) = (q[1] / stride, q[2] / stride);
-                self.track_features(&pyramids[f], x, y, &mut feats[n * tf_len..(n + 1) * tf_len]);
-                for t in 0..t_ {
-                    coords[(t * n_ + n) * 2] = x;
-                    coords[(t * n_ + n) * 2 + 1] = y;
-                }
-            }
-            let mut vis = vec![0f32; t_ * n_];
-            let mut conf = vec![0f32; t_ * n_];
-            let pyrs: Vec<&FramePyramid> = pyramids.iter().collect();
-            let ctx = WindowContext {
-                pyramids: &pyrs,
-                track_feats: &feats,
-                cameras: None,
-                views: 1,
-                frames: t_,
-                points: n_,
-                index: 0,
-                first_view: v,
-            };
-            let mut state = WindowState {
-                coords: &mut coords,
-                vis: &mut vis,
-                conf: &mut conf,
-            };
-            self.run_window(&ctx, &mut state, input.iters, obs)?;
-            for i in 0..t_ * n_ {
-                out.tracks[(v * t_ * n_ + i) * 2] = coords[i * 2] * stride;
-                out.tracks[(v * t_ * n_ + i) * 2 + 1] = coords[i * 2 + 1] * stride;
-                out.vis_logits[v * t_ * n_ + i] = vis[i];
-                out.conf_logits[v * t_ * n_ + i] = conf[i];
-            }
-            obs.progress(Progress::WindowDone { total: v_ });
-        }
-        Ok(out)
-    }
-}
-
-/// Fixed inputs of one window.
-struct WindowContext<'a> {
-    /// `[V][S]` pyramids (view-major).
-    pyramids: &'a [&'a FramePyramid],
-    /// `[V][N][levels][side^2][C]`, zero for masked queries.
-    track_feats: &'a [f32],
-    /// `[S][V]` cameras (frame-major), when the camera embedding is on.
-    cameras: Option<&'a [Camera]>,
-    views: usize,
-    frames: usize,
-    points: usize,
-    index: usize,
-    first_view: usize,
-}
-
-/// What the iterations update: `[V][S][N][2]` feature-unit coordinates and
-/// `[V][S][N]` logits.
-struct WindowState<'a> {
-    coords: &'a mut [f32],
-    vis: &'a mut [f32],
-    conf: &'a mut [f32],
-}
-
-impl Model {
-    fn run_window(&self, ctx: &WindowContext, st: &mut WindowState, iters: usize, obs: &mut dyn Observer) -> Result<()> {
-        let cfg = &self.config;
-        let (v_, s_, n_) = (ctx.views, ctx.frames, ctx.points);
-        let d = cfg.input_dim();
-        let stride = cfg.stride as f32;
-        let stages = obs.wants_stages();
-        let w = ctx.index;
-        let time_emb = resample_time_embedding(self.time_emb.data(), cfg.window_len, d, s_);
-        let c2w = ctx.cameras.map(|c| normalized_camera_to_world(c, v_));
-        if stages {
-            let px: Vec<f32> = st.coords.iter().map(|c| c * stride).collect();
-            obs.stage(&format!("window{w}_coords_in"), ctx.first_view, &[v_, s_, n_, 2], &px);
-        }
-        let rows = v_ * n_ * s_;
-        let mut x = vec![0f32; rows * d];
-        for it in 0..iters {
-            self.correlation_features(ctx, st.coords, &mut x);
-            // vis, conf logits and motion features; rows are (v, n, s).
-            let (mw, mh) = (
-                (cfg.model_resolution[1] / cfg.stride) as f64,
-                (cfg.model_resolution[0] / cfg.stride) as f64,
+            sample_support(
+                pyr,
+                l,
+                x * s,
+                y * s,
+                cfg.corr_radius,
+                self.padding(),
+                &mut out[l * g * c..(l + 1) * g * c],
             );
-            for v in 0..v_ {
-                for n in 0..n_ {
-                    for s in 0..s_ {
-                        let r = (v * n_ + n) * s_ + s;
-                        let o = (v * s_ + s) * n_ + n;
-                        let row = &mut x[r * d..(r + 1) * d];
-                        row[0] = st.vis[o];
-                        row[1] = st.conf[o];
-                        let c = |ss: usize, k: usize| st.coords[((v * s_ + ss) * n_ + n) * 2 + k] as f64;
-                        let mut m = [0f64; 4];
-                        if s + 1 < s_ {
-                            m[0] = (c(s, 0) - c(s + 1, 0)) / mw;
-                            m[1] = (c(s, 1) - c(s + 1, 1)) / mh;
-                        }
-                        if s > 0 {
-                            m[2] = (c(s, 0) - c(s - 1, 0)) / mw;
-                            m[3] = (c(s, 1) - c(s - 1, 1)) / mh;
-                        }
-                        let off = 2 + cfg.corr_levels * CORR_EMB;
-                        motion_encoding(m, &mut row[off..off + MOTION_DIM]);
-                        for (a, b) in row.iter_mut().zip(&time_emb[s * d..(s + 1) * d]) {
-                            *a += b;
-                        }
-                    }
-                }
-            }
-            if let (Some(cam), Some(cams), Some(c2w)) = (&self.camera, ctx.cameras, &c2w) {
-                let mut rays = vec![0f32; rows * 6];
-                for v in 0..v_ {
-                    for n in 0..n_ {
-                        for s in 0..s_ {
-                            let r = (v * n_ + n) * s_ + s;
-                            let o = (v * s_ + s) * n_ + n;
-                            let k = s * v_ + v;
-                            let u = (st.coords[o * 2] * stride) as f64;
-                            let vv = (st.coords[o * 2 + 1] * stride) as f64;
-                            let p = plucker(&cams[k], &c2w[k], u, vv);
-                            for (dst, src) in rays[r * 6..r * 6 + 6].iter_mut().zip(p) {
-                                *dst = src as f32;
-                            }
-                        }
-                    }
-                }
-                if stages {
-                    obs.stage(&format!("plucker_w{w}_i{it}"), ctx.first_view, &[v_, n_, s_, 6], &rays);
-                }
-                let emb = cam.forward(&rays, rows);
-                for (a, b) in x.iter_mut().zip(&emb) {
-                    *a += b;
-                }
-            }
-            if stages {
-                obs.stage(&format!("refiner_in_w{w}_i{it}"), ctx.first_view, &[v_, n_, s_, d], &x);
-            }
-            let delta = self.refiner.forward(&x, v_, n_, s_);
-            if stages {
-                obs.stage(&format!("refiner_out_w{w}_i{it}"), ctx.first_view, &[v_, n_, s_, REFINER_OUT], &delta);
-            }
-            for v in 0..v_ {
-                for n in 0..n_ {
-                    for s in 0..s_ {
-                        let r = (v * n_ + n) * s_ + s;
-                        let o = (v * s_ + s) * n_ + n;
-                        st.coords[o * 2] += delta[r * 4];
-                        st.coords[o * 2 + 1] += delta[r * 4 + 1];
-                        st.vis[o] += delta[r * 4 + 2];
-                        st.conf[o] += delta[r * 4 + 3];
-                    }
-                }
-            }
-            if stages {
-                let px: Vec<f32> = st.coords.iter().map(|c| c * stride).collect();
-                obs.stage(&format!("window{w}_coords_i{it}"), ctx.first_view, &[v_, s_, n_, 2], &px);
-                obs.stage(&format!("window{w}_vis_logit_i{it}"), ctx.first_view, &[v_, s_, n_], st.vis);
-                obs.stage(&format!("window{w}_conf_logit_i{it}"), ctx.first_view, &[v_, s_, n_], st.conf);
-            }
-        }
-        Ok(())
-    }
-
-    /// Writes the `corr_levels * 256` correlation features of every (v, n, s)
-    /// row of `x` (columns 2..).
-    fn correlation_features(&self, ctx: &WindowContext, coords: &[f32], x: &mut [f32]) {
-        let cfg = &self.config;
-        let (v_, s_, n_) = (ctx.views, ctx.frames, ctx.points);
-        let d = cfg.input_dim();
-        let side = cfg.support();
-        let g = side * side;
-        let vol = g * g;
-        let c = cfg.latent_dim;
-        let tf_len = cfg.corr_levels * g * c;
-        let rows = v_ * n_ * s_;
-        let padding = self.padding();
-        let mut volumes = vec![0f32; CORR_CHUNK_ROWS.min(rows) * vol];
-        let mut emb = Vec::new();
-        for l in 0..cfg.corr_levels {
-            let scale = 1.0 / (1u32 << l) as f32;
-            let mut r0 = 0;
-            while r0 < rows {
-                let nr = CORR_CHUNK_ROWS.min(rows - r0);
-                let vols = &mut volumes[..nr * vol];
-                for_each_chunk(vols, vol * 8, |chunk_i, chunk| {
-                    let mut target = vec![0f32; g * c];
-                    for (j, out) in chunk.chunks_exact_mut(vol).enumerate() {
-                        let r = r0 + chunk_i * 8 + j;
-                        let (v, n, s) = (r / (n_ * s_), (r / s_) % n_, r % s_);
-                        let o = (v * s_ + s) * n_ + n;
-                        let pyr = ctx.pyramids[v * s_ + s];
-                        let (cx, cy) = (coords[o * 2] * scale, coords[o * 2 + 1] * scale);
-                        sample_support(pyr, l, cx, cy, cfg.corr_radius, padding, &mut target);
-                        let tf = &ctx.track_feats[(v * n_ + n) * tf_len + l * g * c..][..g * c];
-                        correlation_volume(&target, tf, c, side, out);
-                    }
-                });
-                self.corr_mlp.forward(vols, nr, &mut emb);
-                for j in 0..nr {
-                    let r = r0 + j;
-                    let dst = &mut x[r * d + 2 + l * CORR_EMB..r * d + 2 + (l + 1) * CORR_EMB];
-                    dst.copy_from_slice(&emb[j * CORR_EMB..(j + 1) * CORR_EMB]);
-                }
-                r0 += nr;
-            }
         }
     }
 }
