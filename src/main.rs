@@ -25,6 +25,10 @@ enum Command {
     Synth(cli::synth::SynthArgs),
     /// Score predictions (TAP-Vid metrics, MV-TAP protocol) or a whole benchmark.
     Eval(cli::eval::EvalArgs),
+    /// Convert a PyTorch checkpoint (.pth, .pt, .ckpt) to safetensors.
+    Convert(cli::checkpoint::ConvertArgs),
+    /// List the tensors and the inferred configuration of a weight file.
+    Inspect(cli::checkpoint::InspectArgs),
 }
 
 fn main() {
@@ -34,6 +38,8 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Synth(a) => cli::synth::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::Convert(a) => cli::checkpoint::convert(a),
+        Command::Inspect(a) => cli::checkpoint::inspect(a),
     };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");

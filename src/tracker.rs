@@ -125,10 +125,11 @@ impl Tracker {
         })
     }
 
-    /// Memory-maps a `.safetensors` file and builds the tracker.
+    /// Memory-maps a `.safetensors` file or a PyTorch checkpoint (`.pth`,
+    /// `.pt`, `.ckpt`) and builds the tracker.
     #[cfg(feature = "mmap")]
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        Self::new(&crate::weights::load_safetensors_file(path)?)
+        Self::new(&crate::weights::load_any(path)?)
     }
 
     /// The configuration in use.
