@@ -3,8 +3,8 @@
 
 use std::time::Instant;
 
-use mvtap_kernels::conv::Conv2d;
 use mvtap_kernels::attention::{attention, AttnInputs, AttnShape};
+use mvtap_kernels::conv::Conv2d;
 use mvtap_kernels::gemm::linear;
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
@@ -20,7 +20,12 @@ fn time<F: FnMut()>(mut f: F) -> f64 {
 fn main() {
     println!("threads: {}", rayon::current_num_threads());
     for &(m, k, n, what) in &[
-        (4096usize, 384usize, 384usize, "refiner q/out (V=2,N=64,S=16)"),
+        (
+            4096usize,
+            384usize,
+            384usize,
+            "refiner q/out (V=2,N=64,S=16)",
+        ),
         (4096, 384, 1536, "refiner mlp.fc1"),
         (4096, 1536, 384, "refiner mlp.fc2"),
         (2048, 2401, 384, "corr_mlp.fc1"),
@@ -30,38 +35,77 @@ fn main() {
         let b = vec![0.0f32; n];
         let mut out = vec![0f32; m * n];
         let s = time(|| linear(&x, &w, Some(&b), &mut out, m, k, n));
-        println!("linear {m}x{k}x{n} ({what}): {:.1} GFLOP/s", 2.0 * (m * k * n) as f64 / s / 1e9);
+        println!(
+            "linear {m}x{k}x{n} ({what}): {:.1} GFLOP/s",
+            2.0 * (m * k * n) as f64 / s / 1e9
+        );
     }
-    for &(lq, lk, batch, what) in &[(16usize, 16usize, 256usize, "time"), (64, 64, 32, "space virtual"), (64, 1024, 32, "space, 1024 points")] {
+    for &(lq, lk, batch, what) in &[
+        (16usize, 16usize, 256usize, "time"),
+        (64, 64, 32, "space virtual"),
+        (64, 1024, 32, "space, 1024 points"),
+    ] {
         let (heads, dh) = (8, 48);
         let hd = heads * dh;
         let q = vec![0.01f32; lq * hd];
         let kv = vec![0.02f32; lk * 2 * hd];
         let mut out = vec![0f32; lq * hd];
         let mut scratch = Vec::new();
-        let shape = AttnShape { lq, lk, heads, head_dim: dh };
+        let shape = AttnShape {
+            lq,
+            lk,
+            heads,
+            head_dim: dh,
+        };
         let s = time(|| {
             for _ in 0..batch {
-                let inp = AttnInputs { q: &q, q_stride: hd, k: &kv, v: &kv[hd..], kv_stride: 2 * hd };
+                let inp = AttnInputs {
+                    q: &q,
+                    q_stride: hd,
+                    k: &kv,
+                    v: &kv[hd..],
+                    kv_stride: 2 * hd,
+                };
                 attention(&inp, shape, &mut out, hd, &mut scratch);
             }
         });
         let flops = 4.0 * (batch * heads * lq * lk * dh) as f64;
-        println!("attention {what} {batch}x{lq}x{lk} (one thread): {:.2} ms, {:.1} GFLOP/s", s * 1e3, flops / s / 1e9);
+        println!(
+            "attention {what} {batch}x{lq}x{lk} (one thread): {:.2} ms, {:.1} GFLOP/s",
+            s * 1e3,
+            flops / s / 1e9
+        );
     }
     for &(ci, co, k, st, h, w, what) in &[
-        (3usize, 64usize, 7usize, 2usize, 384usize, 512usize, "fnet.conv1 at 384x512"),
+        (
+            3usize,
+            64usize,
+            7usize,
+            2usize,
+            384usize,
+            512usize,
+            "fnet.conv1 at 384x512",
+        ),
         (64, 64, 3, 1, 192, 256, "fnet.layer1 conv"),
         (96, 128, 3, 2, 96, 128, "fnet.layer3.0.conv1"),
         (448, 256, 3, 1, 96, 128, "fnet.conv2"),
     ] {
-        let cfg = Conv2d { in_channels: ci, out_channels: co, kernel: k, stride: st, padding: k / 2 };
+        let cfg = Conv2d {
+            in_channels: ci,
+            out_channels: co,
+            kernel: k,
+            stride: st,
+            padding: k / 2,
+        };
         let (ho, wo) = cfg.output_size(h, w);
         let x = vec![0.5f32; ci * h * w];
         let wt = vec![0.1f32; co * ci * k * k];
         let mut out = vec![0f32; co * ho * wo];
         let s = time(|| cfg.forward(&x, h, w, &wt, None, &mut out));
         let flops = 2.0 * (co * ci * k * k * ho * wo) as f64;
-        println!("conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): {:.1} GFLOP/s", flops / s / 1e9);
+        println!(
+            "conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): {:.1} GFLOP/s",
+            flops / s / 1e9
+        );
     }
 }
