@@ -31,6 +31,10 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// The no-weights tracker's quality table on the fixed evaluation scenes.
     Quality(cli::quality::QualityArgs),
+    /// Convert a PyTorch checkpoint (.pth, .pt, .ckpt) to safetensors.
+    Convert(cli::checkpoint::ConvertArgs),
+    /// List the tensors and the inferred configuration of a weight file.
+    Inspect(cli::checkpoint::InspectArgs),
 }
 
 fn main() {
@@ -43,6 +47,8 @@ fn main() {
         Command::Lift(a) => cli::lift::run(a),
         Command::Demo(a) => cli::demo::run(a),
         Command::Quality(a) => cli::quality::run(a),
+        Command::Convert(a) => cli::checkpoint::convert(a),
+        Command::Inspect(a) => cli::checkpoint::inspect(a),
     };
     if let Err(message) = result {
         eprintln!("mvtap: error: {message}");

@@ -125,10 +125,11 @@ impl Tracker {
         })
     }
 
-    /// Memory-maps a `.safetensors` file and builds the tracker.
+    /// Memory-maps a `.safetensors` file or a PyTorch checkpoint (`.pth`,
+    /// `.pt`, `.ckpt`) and builds the tracker.
     #[cfg(feature = "mmap")]
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        Self::new(&crate::weights::load_safetensors_file(path)?)
+        Self::new(&crate::weights::load_any(path)?)
     }
 
     /// The configuration in use.
@@ -167,6 +168,13 @@ impl Tracker {
                 } else {
                     ""
                 }
+            )));
+        }
+        let min = self.model.min_frame_side();
+        if h < min || w < min {
+            return Err(Error::Input(format!(
+                "the model runs at {h}x{w}, too small for {} pyramid levels: each side needs at least {min} pixels",
+                cfg.corr_levels
             )));
         }
         // Scale factors of the align_corners=True resize: u' = u * s.

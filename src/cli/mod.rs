@@ -6,6 +6,7 @@ use std::path::Path;
 use mvtap::Tracker;
 
 pub mod bench;
+pub mod checkpoint;
 pub mod demo;
 pub mod eval;
 pub mod lift;
