@@ -359,6 +359,13 @@ impl Unpickled {
     pub fn object_count(&self) -> usize {
         self.objects.len()
     }
+
+    /// Every arena object, in the order the pickle created them (so every
+    /// global the pickle named, and every opaque object it built, is here
+    /// whether or not the root still refers to it).
+    pub fn objects(&self) -> &[Object] {
+        &self.objects
+    }
 }
 
 type PResult<T> = std::result::Result<T, PickleErrorKind>;

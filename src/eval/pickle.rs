@@ -2,15 +2,19 @@
 //! arrays, as `np.save(path, {...})` writes them (Harmony4D's
 //! `annotations.npy`, Kubric's `tracks.npy`).
 //!
-//! Nothing is executed: the pickle stream is interpreted by a small stack
-//! machine that knows the opcodes of protocols 2 to 5 needed for plain data
-//! (dicts, lists, tuples, strings, numbers, bytes) and exactly four callables,
-//! each rebuilt as data: `numpy.core.multiarray._reconstruct` (and its
-//! `numpy._core` spelling), `numpy.dtype`, `numpy.core.multiarray.scalar`
-//! and `_codecs.encode`. Any other global is refused with an error.
+//! Nothing is executed. The pickle stream is parsed by the project's one
+//! restricted unpickler, [`crate::checkpoint::pickle`], which turns every
+//! call into plain data (an opaque object with its class name, arguments
+//! and `BUILD` state). This module then refuses any pickle that names a
+//! global other than the few NumPy data ones, and rebuilds those as data:
+//! `numpy.core.multiarray._reconstruct` (and its `numpy._core` spelling)
+//! with `numpy.ndarray`, `numpy.dtype`, `numpy.core.multiarray.scalar`,
+//! `_codecs.encode` and `builtins.bytearray`.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+
+use crate::checkpoint::pickle::{self as raw, Global, Object, Opaque, Unpickled};
 
 /// Errors reading a pickled `.npy` file.
 #[derive(Debug, thiserror::Error)]
@@ -88,8 +92,9 @@ pub enum Value {
 }
 
 impl NdArray {
-    fn elements(&self) -> usize {
-        self.shape.iter().product()
+    /// Number of elements; `None` if the shape overflows.
+    fn elements(&self) -> Option<usize> {
+        self.shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d))
     }
 
     /// The elements as f64 in row-major order; `None` for unsupported
@@ -98,9 +103,9 @@ impl NdArray {
         let ArrayData::Raw(bytes) = &self.data else {
             return None;
         };
-        let n = self.elements();
+        let n = self.elements()?;
         let size: usize = self.dtype.code.get(1..)?.parse().ok()?;
-        if bytes.len() < n * size {
+        if !(1..=8).contains(&size) || bytes.len() < n.checked_mul(size)? {
             return None;
         }
         let kind = self.dtype.code.chars().next()?;
@@ -159,6 +164,7 @@ fn fortran_to_c(data: &[f64], shape: &[usize]) -> Vec<f64> {
     out
 }
 
+/// The globals a NumPy pickle of plain data names; any other is refused.
 const ALLOWED: [&str; 8] = [
     "numpy.core.multiarray._reconstruct",
     "numpy._core.multiarray._reconstruct",
@@ -170,394 +176,292 @@ const ALLOWED: [&str; 8] = [
     "builtins.bytearray",
 ];
 
-enum Item {
-    Mark,
-    V(Value),
+/// Deepest nesting of values unfolded (a self-referring container, which
+/// the memo allows, is caught here).
+const MAX_DEPTH: usize = 128;
+
+/// Resource bounds of the underlying unpickler. The whole file is already in
+/// memory, so its size is not limited again here; the arena the unpickler
+/// builds is linear in it.
+fn limits() -> raw::Limits {
+    raw::Limits {
+        max_input: usize::MAX,
+        ..raw::Limits::default()
+    }
 }
 
-struct Machine<'a> {
-    data: &'a [u8],
-    pos: usize,
-    stack: Vec<Item>,
-    memo: HashMap<u32, Value>,
-}
-
-impl<'a> Machine<'a> {
-    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
-        let end = self.pos.checked_add(n).ok_or("length overflow")?;
-        let s = self.data.get(self.pos..end).ok_or("truncated pickle")?;
-        self.pos = end;
-        Ok(s)
-    }
-    fn u8(&mut self) -> Result<u8, String> {
-        Ok(self.take(1)?[0])
-    }
-    fn u32(&mut self) -> Result<u32, String> {
-        let b = self.take(4)?;
-        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-    }
-    fn u64(&mut self) -> Result<usize, String> {
-        let b = self.take(8)?;
-        let mut a = [0u8; 8];
-        a.copy_from_slice(b);
-        usize::try_from(u64::from_le_bytes(a)).map_err(|_| "length overflow".to_string())
-    }
-    fn line(&mut self) -> Result<String, String> {
-        let rest = &self.data[self.pos..];
-        let end = rest
-            .iter()
-            .position(|&b| b == b'\n')
-            .ok_or("unterminated line")?;
-        self.pos += end + 1;
-        Ok(String::from_utf8_lossy(&rest[..end]).into_owned())
-    }
-    fn push(&mut self, v: Value) {
-        self.stack.push(Item::V(v));
-    }
-    fn pop(&mut self) -> Result<Value, String> {
-        match self.stack.pop() {
-            Some(Item::V(v)) => Ok(v),
-            Some(Item::Mark) => Err("unexpected mark".into()),
-            None => Err("stack underflow".into()),
-        }
-    }
-    fn pop_mark(&mut self) -> Result<Vec<Value>, String> {
-        let mut items = Vec::new();
-        loop {
-            match self.stack.pop() {
-                Some(Item::V(v)) => items.push(v),
-                Some(Item::Mark) => break,
-                None => return Err("no mark on the stack".into()),
+/// Refuses every global (and every object built from one) that is not a
+/// NumPy data global. The arena holds each global the stream named, in
+/// stream order, so nothing named anywhere in the pickle escapes this.
+fn check_globals(u: &Unpickled) -> Result<(), String> {
+    for o in u.objects() {
+        let name = match o {
+            Object::Global(Global::Other(n)) | Object::Opaque(Opaque { class: n, .. }) => {
+                if ALLOWED.contains(&n.as_str()) {
+                    continue;
+                }
+                n.clone()
             }
-        }
-        items.reverse();
-        Ok(items)
+            Object::Global(Global::RebuildTensorV2) => "torch._utils._rebuild_tensor_v2".into(),
+            Object::Global(Global::RebuildTensor) => "torch._utils._rebuild_tensor".into(),
+            Object::Global(Global::RebuildParameter) => "torch._utils._rebuild_parameter".into(),
+            Object::Global(Global::OrderedDict) => {
+                "collections.OrderedDict (or builtins.dict)".into()
+            }
+            Object::Global(Global::StorageClass(t)) => format!("torch storage ({})", t.name()),
+            Object::Storage(_) | Object::Tensor(_) => "a torch storage".into(),
+            Object::Str(_)
+            | Object::Bytes(_)
+            | Object::BigInt(_)
+            | Object::Tuple(_)
+            | Object::List(_)
+            | Object::Dict(_)
+            | Object::Set(_) => continue,
+        };
+        return Err(format!(
+            "refusing to load `{name}` (only plain NumPy data is read)"
+        ));
     }
-    fn str_of(&mut self, n: usize) -> Result<Value, String> {
-        let b = self.take(n)?;
-        Ok(Value::Str(
-            std::str::from_utf8(b)
-                .map_err(|_| "invalid utf-8 string")?
-                .to_string(),
-        ))
-    }
-    fn top_mut(&mut self) -> Result<&mut Value, String> {
-        match self.stack.last_mut() {
-            Some(Item::V(v)) => Ok(v),
-            _ => Err("no container on the stack".into()),
+    Ok(())
+}
+
+/// What an allowed global does when the pickle calls it.
+#[derive(Clone, Copy)]
+enum Callable {
+    Reconstruct,
+    Dtype,
+    Scalar,
+    Encode,
+    ByteArray,
+}
+
+fn callable(class: &str) -> Option<Callable> {
+    Some(match class {
+        "numpy.core.multiarray._reconstruct" | "numpy._core.multiarray._reconstruct" => {
+            Callable::Reconstruct
         }
-    }
-    fn global(&mut self, module: String, name: String) -> Result<(), String> {
-        let full = format!("{module}.{name}");
-        if !ALLOWED.contains(&full.as_str()) {
-            return Err(format!(
-                "refusing to load `{full}` (only plain NumPy data is read)"
-            ));
-        }
-        self.push(Value::Global(full));
+        "numpy.dtype" => Callable::Dtype,
+        "numpy.core.multiarray.scalar" | "numpy._core.multiarray.scalar" => Callable::Scalar,
+        "_codecs.encode" => Callable::Encode,
+        "builtins.bytearray" => Callable::ByteArray,
+        _ => return None,
+    })
+}
+
+/// Latin-1 text back to its bytes (how protocol 0-2 pickles carry bytes).
+fn latin1(s: &str) -> Vec<u8> {
+    s.chars().map(|c| c as u32 as u8).collect()
+}
+
+/// Unfolds the unpickler's arena into owned [`Value`]s, rebuilding the NumPy
+/// objects from their call arguments and `BUILD` states.
+///
+/// The memo lets a pickle refer to one object many times; unfolding copies
+/// it each time, so the work is bounded by a budget of values and of bytes
+/// proportional to the input (a legitimate pickle shares little).
+struct Unfold<'a> {
+    u: &'a Unpickled,
+    nodes_left: usize,
+    bytes_left: usize,
+}
+
+impl Unfold<'_> {
+    fn spend_bytes(&mut self, n: usize) -> Result<(), String> {
+        self.bytes_left = self
+            .bytes_left
+            .checked_sub(n)
+            .ok_or("the pickle refers to its data too many times to unfold")?;
         Ok(())
     }
 
-    fn run(mut self) -> Result<Value, String> {
-        loop {
-            let op = self.u8()?;
-            match op {
-                0x80 => {
-                    self.u8()?;
+    fn value(&mut self, v: raw::Value, depth: usize) -> Result<Value, String> {
+        self.nodes_left = self
+            .nodes_left
+            .checked_sub(1)
+            .ok_or("the pickle refers to its values too many times to unfold")?;
+        Ok(match v {
+            raw::Value::None => Value::None,
+            raw::Value::Bool(b) => Value::Bool(b),
+            raw::Value::Int(i) => Value::Int(i),
+            raw::Value::Float(f) => Value::Float(f),
+            raw::Value::Obj(id) => {
+                if depth >= MAX_DEPTH {
+                    return Err("values nest too deeply (or contain themselves)".into());
                 }
-                0x95 => {
-                    self.take(8)?;
-                }
-                b'.' => return self.pop(),
-                b'(' => self.stack.push(Item::Mark),
-                b'}' => self.push(Value::Dict(Vec::new())),
-                b']' => self.push(Value::List(Vec::new())),
-                b')' => self.push(Value::Tuple(Vec::new())),
-                b't' => {
-                    let items = self.pop_mark()?;
-                    self.push(Value::Tuple(items));
-                }
-                b'l' => {
-                    let items = self.pop_mark()?;
-                    self.push(Value::List(items));
-                }
-                b'd' => {
-                    let items = self.pop_mark()?;
-                    self.push(Value::Dict(pairs(items)?));
-                }
-                0x85..=0x87 => {
-                    let n = (op - 0x84) as usize;
-                    let mut items = Vec::with_capacity(n);
-                    for _ in 0..n {
-                        items.push(self.pop()?);
-                    }
-                    items.reverse();
-                    self.push(Value::Tuple(items));
-                }
-                b's' => {
-                    let v = self.pop()?;
-                    let k = self.pop()?;
-                    match self.top_mut()? {
-                        Value::Dict(d) => d.push((k, v)),
-                        _ => return Err("SETITEM on a non-dict".into()),
-                    }
-                }
-                b'u' => {
-                    let items = self.pop_mark()?;
-                    let new = pairs(items)?;
-                    match self.top_mut()? {
-                        Value::Dict(d) => d.extend(new),
-                        _ => return Err("SETITEMS on a non-dict".into()),
-                    }
-                }
-                b'a' => {
-                    let v = self.pop()?;
-                    match self.top_mut()? {
-                        Value::List(l) => l.push(v),
-                        _ => return Err("APPEND on a non-list".into()),
-                    }
-                }
-                b'e' => {
-                    let items = self.pop_mark()?;
-                    match self.top_mut()? {
-                        Value::List(l) => l.extend(items),
-                        _ => return Err("APPENDS on a non-list".into()),
-                    }
-                }
-                b'q' | b'r' | 0x94 => {
-                    let idx = match op {
-                        b'q' => self.u8()? as u32,
-                        b'r' => self.u32()?,
-                        _ => self.memo.len() as u32,
-                    };
-                    let top = match self.stack.last() {
-                        Some(Item::V(v)) => v.clone(),
-                        _ => return Err("memoizing a mark".into()),
-                    };
-                    self.memo.insert(idx, top);
-                }
-                b'h' | b'j' => {
-                    let idx = if op == b'h' {
-                        self.u8()? as u32
-                    } else {
-                        self.u32()?
-                    };
-                    let v = self.memo.get(&idx).cloned().ok_or("unknown memo entry")?;
-                    self.push(v);
-                }
-                b'c' => {
-                    let module = self.line()?;
-                    let name = self.line()?;
-                    self.global(module, name)?;
-                }
-                0x93 => {
-                    let name = self.pop()?;
-                    let module = self.pop()?;
-                    match (module, name) {
-                        (Value::Str(m), Value::Str(n)) => self.global(m, n)?,
-                        _ => return Err("STACK_GLOBAL needs two strings".into()),
-                    }
-                }
-                0x8c => {
-                    let n = self.u8()? as usize;
-                    let v = self.str_of(n)?;
-                    self.push(v);
-                }
-                b'X' => {
-                    let n = self.u32()? as usize;
-                    let v = self.str_of(n)?;
-                    self.push(v);
-                }
-                0x8d => {
-                    let n = self.u64()?;
-                    let v = self.str_of(n)?;
-                    self.push(v);
-                }
-                b'C' | b'B' | 0x8e | 0x96 => {
-                    let n = match op {
-                        b'C' => self.u8()? as usize,
-                        b'B' => self.u32()? as usize,
-                        _ => self.u64()?,
-                    };
-                    let b = self.take(n)?.to_vec();
-                    self.push(Value::Bytes(b));
-                }
-                b'J' => {
-                    let b = self.take(4)?;
-                    self.push(Value::Int(
-                        i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as i64
-                    ));
-                }
-                b'K' => {
-                    let v = self.u8()?;
-                    self.push(Value::Int(v as i64));
-                }
-                b'M' => {
-                    let b = self.take(2)?;
-                    self.push(Value::Int(u16::from_le_bytes([b[0], b[1]]) as i64));
-                }
-                0x8a => {
-                    let n = self.u8()? as usize;
-                    let b = self.take(n)?;
-                    if n > 8 {
-                        return Err("integer too large".into());
-                    }
-                    let mut a = if b.last().is_some_and(|&x| x & 0x80 != 0) {
-                        [0xffu8; 8]
-                    } else {
-                        [0u8; 8]
-                    };
-                    a[..n].copy_from_slice(b);
-                    self.push(Value::Int(i64::from_le_bytes(a)));
-                }
-                b'G' => {
-                    let b = self.take(8)?;
-                    let mut a = [0u8; 8];
-                    a.copy_from_slice(b);
-                    self.push(Value::Float(f64::from_be_bytes(a)));
-                }
-                0x88 => self.push(Value::Bool(true)),
-                0x89 => self.push(Value::Bool(false)),
-                b'N' => self.push(Value::None),
-                b'R' => {
-                    let args = self.pop()?;
-                    let func = self.pop()?;
-                    let v = reduce(func, args)?;
-                    self.push(v);
-                }
-                b'b' => {
-                    let state = self.pop()?;
-                    let obj = self.pop()?;
-                    let v = build(obj, state)?;
-                    self.push(v);
-                }
-                other => return Err(format!("unsupported pickle opcode 0x{other:02x}")),
+                let o = self.u.get(id).ok_or("dangling object reference")?;
+                self.object(o, depth + 1)?
             }
+        })
+    }
+
+    fn values(&mut self, items: &[raw::Value], depth: usize) -> Result<Vec<Value>, String> {
+        items.iter().map(|&v| self.value(v, depth)).collect()
+    }
+
+    fn object(&mut self, o: &Object, depth: usize) -> Result<Value, String> {
+        Ok(match o {
+            Object::Str(s) => {
+                self.spend_bytes(s.len())?;
+                Value::Str(s.clone())
+            }
+            Object::Bytes(b) => {
+                self.spend_bytes(b.len())?;
+                Value::Bytes(b.clone())
+            }
+            Object::BigInt(_) => return Err("integer too large".into()),
+            Object::Tuple(t) => Value::Tuple(self.values(t, depth)?),
+            Object::List(l) => Value::List(self.values(l, depth)?),
+            Object::Dict(d) => {
+                let mut out = Vec::with_capacity(d.len());
+                for &(k, v) in d {
+                    out.push((self.value(k, depth)?, self.value(v, depth)?));
+                }
+                Value::Dict(out)
+            }
+            Object::Set(_) => return Err("sets are not supported".into()),
+            Object::Global(Global::Other(name)) if ALLOWED.contains(&name.as_str()) => {
+                Value::Global(name.clone())
+            }
+            Object::Opaque(op) => self.opaque(op, depth)?,
+            // `check_globals` refused these already.
+            Object::Global(_) | Object::Storage(_) | Object::Tensor(_) => {
+                return Err("refusing a non-NumPy object".into())
+            }
+        })
+    }
+
+    fn opaque(&mut self, op: &Opaque, depth: usize) -> Result<Value, String> {
+        let name = op.class.as_str();
+        let Some(kind) = callable(name) else {
+            return Err(format!("`{name}` cannot be called"));
+        };
+        if let Callable::Reconstruct = kind {
+            // `_reconstruct(ndarray, (0,), b'b')` makes an empty array; the
+            // `BUILD` state holds everything.
+            let empty = NdArray {
+                shape: Vec::new(),
+                dtype: Dtype {
+                    code: "O".into(),
+                    big_endian: false,
+                },
+                fortran: false,
+                data: ArrayData::Raw(Vec::new()),
+            };
+            return match op.state {
+                None => Ok(Value::Array(empty)),
+                Some(s) => match self.value(s, depth)? {
+                    Value::Tuple(s) => array_state(empty, s).map(Value::Array),
+                    _ => Err("BUILD on an unsupported object".into()),
+                },
+            };
         }
-    }
-}
-
-fn pairs(items: Vec<Value>) -> Result<Vec<(Value, Value)>, String> {
-    if items.len() % 2 != 0 {
-        return Err("odd number of dict items".into());
-    }
-    let mut out = Vec::with_capacity(items.len() / 2);
-    let mut it = items.into_iter();
-    while let (Some(k), Some(v)) = (it.next(), it.next()) {
-        out.push((k, v));
-    }
-    Ok(out)
-}
-
-fn reduce(func: Value, args: Value) -> Result<Value, String> {
-    let Value::Global(name) = func else {
-        return Err("REDUCE on something not callable".into());
-    };
-    let Value::Tuple(args) = args else {
-        return Err("REDUCE arguments are not a tuple".into());
-    };
-    match name.rsplit('.').next().unwrap_or("") {
-        "_reconstruct" => Ok(Value::Array(NdArray {
-            shape: Vec::new(),
-            dtype: Dtype {
-                code: "O".into(),
-                big_endian: false,
+        let args = match op.args {
+            Some(a) => match self.value(a, depth)? {
+                Value::Tuple(t) => t,
+                _ => return Err("REDUCE arguments are not a tuple".into()),
             },
-            fortran: false,
-            data: ArrayData::Raw(Vec::new()),
-        })),
-        "dtype" => match args.first() {
-            Some(Value::Str(code)) => Ok(Value::Dtype(Dtype {
-                code: code.clone(),
-                big_endian: false,
-            })),
-            _ => Err("numpy.dtype needs a type string".into()),
-        },
-        "scalar" => match (args.first(), args.get(1)) {
-            (Some(Value::Dtype(d)), Some(Value::Bytes(b))) => {
-                let a = NdArray {
-                    shape: Vec::new(),
-                    dtype: d.clone(),
-                    fortran: false,
-                    data: ArrayData::Raw(b.clone()),
+            None => Vec::new(),
+        };
+        let state = match op.state {
+            Some(s) => Some(self.value(s, depth)?),
+            None => None,
+        };
+        match kind {
+            Callable::Dtype => {
+                let Some(Value::Str(code)) = args.first() else {
+                    return Err("numpy.dtype needs a type string".into());
                 };
-                let v = a.to_f64().and_then(|v| v.first().copied());
-                match (d.code.as_str(), v) {
-                    ("b1", Some(x)) => Ok(Value::Bool(x != 0.0)),
-                    (c, Some(x)) if c.starts_with('f') => Ok(Value::Float(x)),
-                    (_, Some(x)) => Ok(Value::Int(x as i64)),
-                    _ => Err(format!("unsupported scalar dtype {}", d.code)),
+                let mut d = Dtype {
+                    code: code.clone(),
+                    big_endian: false,
+                };
+                match state {
+                    None => {}
+                    Some(Value::Tuple(s)) => {
+                        if let Some(Value::Str(order)) = s.get(1) {
+                            d.big_endian = order == ">";
+                        }
+                    }
+                    Some(_) => return Err("BUILD on an unsupported object".into()),
                 }
+                Ok(Value::Dtype(d))
             }
-            _ => Err("numpy scalar needs (dtype, bytes)".into()),
-        },
-        "encode" => match args.first() {
+            _ if state.is_some() => Err("BUILD on an unsupported object".into()),
+            Callable::Scalar => match (args.first(), args.get(1)) {
+                (Some(Value::Dtype(d)), Some(Value::Bytes(b))) => {
+                    let a = NdArray {
+                        shape: Vec::new(),
+                        dtype: d.clone(),
+                        fortran: false,
+                        data: ArrayData::Raw(b.clone()),
+                    };
+                    let v = a.to_f64().and_then(|v| v.first().copied());
+                    match (d.code.as_str(), v) {
+                        ("b1", Some(x)) => Ok(Value::Bool(x != 0.0)),
+                        (c, Some(x)) if c.starts_with('f') => Ok(Value::Float(x)),
+                        (_, Some(x)) => Ok(Value::Int(x as i64)),
+                        _ => Err(format!("unsupported scalar dtype {}", d.code)),
+                    }
+                }
+                _ => Err("numpy scalar needs (dtype, bytes)".into()),
+            },
             // _codecs.encode(str, 'latin1'): each char is one byte.
-            Some(Value::Str(s)) => Ok(Value::Bytes(s.chars().map(|c| c as u32 as u8).collect())),
-            _ => Err("_codecs.encode needs a string".into()),
-        },
-        "bytearray" => match args.first() {
-            Some(Value::Bytes(b)) => Ok(Value::Bytes(b.clone())),
-            None => Ok(Value::Bytes(Vec::new())),
-            _ => Err("bytearray needs bytes".into()),
-        },
-        _ => Err(format!("`{name}` cannot be called")),
+            Callable::Encode => match args.first() {
+                Some(Value::Str(s)) => Ok(Value::Bytes(latin1(s))),
+                _ => Err("_codecs.encode needs a string".into()),
+            },
+            Callable::ByteArray => match args.into_iter().next() {
+                Some(Value::Bytes(b)) => Ok(Value::Bytes(b)),
+                None => Ok(Value::Bytes(Vec::new())),
+                _ => Err("bytearray needs bytes".into()),
+            },
+            Callable::Reconstruct => Err("BUILD on an unsupported object".into()),
+        }
     }
 }
 
-fn build(obj: Value, state: Value) -> Result<Value, String> {
-    match (obj, state) {
-        (Value::Dtype(mut d), Value::Tuple(s)) => {
-            if let Some(Value::Str(order)) = s.get(1) {
-                d.big_endian = order == ">";
-            }
-            Ok(Value::Dtype(d))
-        }
-        (Value::Array(mut a), Value::Tuple(s)) => {
-            if s.len() < 5 {
-                return Err("array state is too short".into());
-            }
-            let Value::Tuple(shape) = &s[1] else {
-                return Err("array shape is not a tuple".into());
-            };
-            a.shape = shape
-                .iter()
-                .map(|d| match d {
-                    Value::Int(x) if *x >= 0 => Ok(*x as usize),
-                    _ => Err("bad array dimension".to_string()),
-                })
-                .collect::<Result<_, _>>()?;
-            let Value::Dtype(d) = &s[2] else {
-                return Err("array dtype is not a dtype".into());
-            };
-            a.dtype = d.clone();
-            a.fortran = matches!(s[3], Value::Bool(true));
-            a.data = match &s[4] {
-                Value::Bytes(b) => ArrayData::Raw(b.clone()),
-                Value::Str(t) => ArrayData::Raw(t.chars().map(|c| c as u32 as u8).collect()),
-                Value::List(items) => ArrayData::Objects(items.clone()),
-                _ => return Err("unsupported array data".into()),
-            };
-            Ok(Value::Array(a))
-        }
-        (Value::Dict(d), Value::Dict(s)) => {
-            let mut d = d;
-            d.extend(s);
-            Ok(Value::Dict(d))
-        }
-        _ => Err("BUILD on an unsupported object".into()),
+/// Applies `ndarray.__setstate__((version, shape, dtype, fortran, data))`.
+fn array_state(mut a: NdArray, mut s: Vec<Value>) -> Result<NdArray, String> {
+    if s.len() < 5 {
+        return Err("array state is too short".into());
     }
+    let Value::Tuple(shape) = &s[1] else {
+        return Err("array shape is not a tuple".into());
+    };
+    a.shape = shape
+        .iter()
+        .map(|d| match d {
+            Value::Int(x) => usize::try_from(*x).map_err(|_| "bad array dimension".to_string()),
+            _ => Err("bad array dimension".to_string()),
+        })
+        .collect::<Result<_, _>>()?;
+    let Value::Dtype(d) = &s[2] else {
+        return Err("array dtype is not a dtype".into());
+    };
+    a.dtype = d.clone();
+    a.fortran = matches!(s[3], Value::Bool(true));
+    a.data = match std::mem::replace(&mut s[4], Value::None) {
+        Value::Bytes(b) => ArrayData::Raw(b),
+        Value::Str(t) => ArrayData::Raw(latin1(&t)),
+        Value::List(items) => ArrayData::Objects(items),
+        _ => return Err("unsupported array data".into()),
+    };
+    Ok(a)
 }
 
-/// Interprets a pickle stream (no `.npy` header).
+/// Interprets a pickle stream (no `.npy` header) with
+/// [`crate::checkpoint::pickle::unpickle`], refusing every global but the
+/// NumPy data ones, and rebuilds the NumPy objects it describes.
 pub fn unpickle(bytes: &[u8]) -> Result<Value, String> {
-    Machine {
-        data: bytes,
-        pos: 0,
-        stack: Vec::new(),
-        memo: HashMap::new(),
+    let u = raw::unpickle(bytes, &limits()).map_err(|e| e.to_string())?;
+    check_globals(&u)?;
+    let budget = bytes.len().saturating_add(1024);
+    Unfold {
+        u: &u,
+        nodes_left: budget.saturating_mul(8),
+        bytes_left: budget.saturating_mul(2),
     }
-    .run()
+    .value(u.root(), 0)
 }
 
 /// Reads an `.npy` file holding a pickled dict (`np.save(path, dict)`,
@@ -575,7 +479,7 @@ pub fn read_npy_dict(path: &Path) -> Result<HashMap<String, Value>, PickleError>
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(fail("not an .npy file".into()));
     }
-    let (len, start) = match bytes[6] {
+    let (len, start): (usize, usize) = match bytes[6] {
         1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
         2 | 3 if bytes.len() >= 12 => (
             u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
@@ -583,8 +487,11 @@ pub fn read_npy_dict(path: &Path) -> Result<HashMap<String, Value>, PickleError>
         ),
         _ => return Err(fail("unknown .npy version".into())),
     };
+    let end = start
+        .checked_add(len)
+        .ok_or_else(|| fail("truncated .npy header".into()))?;
     let header = bytes
-        .get(start..start + len)
+        .get(start..end)
         .ok_or_else(|| fail("truncated .npy header".into()))?;
     let header = String::from_utf8_lossy(header);
     if !header.contains("'|O'") {
@@ -593,7 +500,7 @@ pub fn read_npy_dict(path: &Path) -> Result<HashMap<String, Value>, PickleError>
             header.trim()
         )));
     }
-    let value = unpickle(&bytes[start + len..]).map_err(fail)?;
+    let value = unpickle(&bytes[end..]).map_err(fail)?;
     let dict = match value {
         Value::Array(NdArray {
             data: ArrayData::Objects(mut items),
@@ -613,4 +520,109 @@ pub fn read_npy_dict(path: &Path) -> Result<HashMap<String, Value>, PickleError>
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn text(out: &mut Vec<u8>, s: &str) {
+        out.push(b'X');
+        out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        out.extend_from_slice(s.as_bytes());
+    }
+
+    fn refused(p: &[u8], name: &str) {
+        let e = unpickle(p).unwrap_err();
+        assert!(e.contains("refusing") && e.contains(name), "{e}");
+    }
+
+    #[test]
+    fn refuses_non_numpy_globals_however_named() {
+        refused(
+            b"\x80\x02cos\nsystem\nX\x01\x00\x00\x00a\x85R.",
+            "os.system",
+        );
+        // Named but never called.
+        refused(b"\x80\x02cos\nsystem\n0N.", "os.system");
+        // INST names its class inline.
+        refused(b"(X\x02\x00\x00\x00lsios\nsystem\n.", "os.system");
+        // Globals the checkpoint reader understands are not NumPy data.
+        refused(b"ccollections\nOrderedDict\n)R.", "OrderedDict");
+        refused(b"cbuiltins\ndict\n)R.", "builtins.dict");
+        refused(
+            b"ctorch._utils\n_rebuild_tensor_v2\n.",
+            "_rebuild_tensor_v2",
+        );
+        // Persistent ids are a torch mechanism.
+        refused(b"X\x01\x00\x00\x00aQ.", "persistent id");
+    }
+
+    #[test]
+    fn self_reference_and_blowup_are_errors() {
+        // A list that contains itself.
+        let e = unpickle(b"]q\x00h\x00a.").unwrap_err();
+        assert!(e.contains("nest"), "{e}");
+        // 40 doublings through the memo: 2^40 values if unfolded.
+        let mut p = b"N\x85q\x00".to_vec();
+        for _ in 0..40 {
+            p.extend_from_slice(b"h\x00h\x00\x86q\x000");
+        }
+        p.extend_from_slice(b"h\x00.");
+        let e = unpickle(&p).unwrap_err();
+        assert!(e.contains("too many times"), "{e}");
+    }
+
+    #[test]
+    fn protocol_2_big_endian_array_through_codecs_encode() {
+        let mut p = b"\x80\x02cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\n".to_vec();
+        p.extend_from_slice(b"K\x00\x85C\x01b\x87R(K\x01K\x02\x85cnumpy\ndtype\n");
+        text(&mut p, "f4");
+        p.extend_from_slice(b"\x89\x88\x87R(K\x03");
+        text(&mut p, ">");
+        p.extend_from_slice(b"NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb\x89c_codecs\nencode\n");
+        // 1.0 and -2.0 as big-endian f32, carried as Latin-1 text.
+        let raw = [0x3f, 0x80, 0, 0, 0xc0, 0, 0, 0];
+        let s: String = raw.iter().map(|&b| b as char).collect();
+        text(&mut p, &s);
+        text(&mut p, "latin1");
+        p.extend_from_slice(b"\x86Rtb.");
+        let Value::Array(a) = unpickle(&p).unwrap() else {
+            panic!("not an array")
+        };
+        assert_eq!(a.shape, vec![2]);
+        assert!(a.dtype.big_endian);
+        assert_eq!(a.data, ArrayData::Raw(raw.to_vec()));
+        assert_eq!(a.to_f64(), Some(vec![1.0, -2.0]));
+    }
+
+    #[test]
+    fn numpy_scalar() {
+        let mut p = b"\x80\x02cnumpy.core.multiarray\nscalar\ncnumpy\ndtype\n".to_vec();
+        text(&mut p, "i8");
+        p.extend_from_slice(b"\x89\x88\x87R(K\x03");
+        text(&mut p, "<");
+        p.extend_from_slice(b"NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbC\x08");
+        p.extend_from_slice(&(-7i64).to_le_bytes());
+        p.extend_from_slice(b"\x86R.");
+        assert_eq!(unpickle(&p), Ok(Value::Int(-7)));
+    }
+
+    #[test]
+    fn odd_arrays_do_not_panic() {
+        let arr = |code: &str, shape: Vec<usize>, bytes: usize| NdArray {
+            shape,
+            dtype: Dtype {
+                code: code.into(),
+                big_endian: false,
+            },
+            fortran: true,
+            data: ArrayData::Raw(vec![0; bytes]),
+        };
+        assert_eq!(arr("f16", vec![2], 32).to_f64(), None);
+        assert_eq!(arr("f0", vec![2], 0).to_f64(), None);
+        assert_eq!(arr("f8", vec![usize::MAX, 3], 8).to_f64(), None);
+        assert_eq!(arr("f8", vec![2, 0], 0).to_f64(), Some(Vec::new()));
+        assert_eq!(arr("u1", vec![2, 2], 4).to_f64(), Some(vec![0.0; 4]));
+    }
 }
