@@ -193,3 +193,20 @@ fn videos_shorter_than_a_step_get_real_tracks() {
         assert_close_abs("short video visibility", got, want, 1e-6);
     }
 }
+
+#[test]
+fn a_query_frame_of_t_marks_not_queried_and_still_runs() {
+    let mut s = tiny_scene();
+    let t = s.frames as f32;
+    // View 1, point 0: not queried in this view (its coordinates are ignored).
+    let i = s.points * 3;
+    s.queries[i] = t;
+    s.queries[i + 1] = 1e4;
+    s.queries[i + 2] = -1e4;
+    let out = tiny_tracker().track(&s, &native()).unwrap();
+    assert!(out.tracks.iter().all(|x| x.is_finite()));
+    assert!(out.visibility.iter().all(|p| (0.0..=1.0).contains(p)));
+    // Frame T + 1 is out of range.
+    s.queries[i] = t + 1.0;
+    assert!(input_error(&s).contains("outside [0, 12]"));
+}
