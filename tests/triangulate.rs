@@ -325,3 +325,131 @@ fn temporal_completion_uses_one_view_and_depth() {
     assert!(eb < 0.5 && mb < 1.0, "completed: mean {eb:.3} max {mb:.3}");
     assert!(eb < ea || ea < 0.5, "completion helps: {eb:.3} vs {ea:.3}");
 }
+
+#[test]
+fn propagation_moves_hidden_point_with_its_neighbours() {
+    // A rigid cloud of 12 points translating and turning about z; point 0
+    // is hidden in every view at frames 4..9, so no frame there can be
+    // triangulated. Propagation takes its position at frame 3 (or 9) and
+    // applies the rigid motion of its triangulated neighbours.
+    let cams = ring(4);
+    let (v, t) = (4, 12);
+    let cameras = SceneCameras {
+        views: v,
+        frames: t,
+        cameras: cams
+            .iter()
+            .flat_map(|c| std::iter::repeat_n(*c, t))
+            .collect(),
+    };
+    let local: Vec<DVec3> = (0..12)
+        .map(|k| {
+            let a = k as f64 * 2.4;
+            DVec3::new(0.4 * a.cos(), 0.4 * a.sin(), 0.05 * k as f64)
+        })
+        .collect();
+    let n = local.len();
+    let pose = |f: usize, x: DVec3| {
+        let rot = glam::DQuat::from_rotation_z(0.06 * f as f64);
+        rot * x + DVec3::new(0.05 * f as f64, -0.03 * f as f64, 0.3)
+    };
+    let mut tr = Tracks {
+        tracks: vec![0.0; v * t * n * 2],
+        visibility: vec![1.0; v * t * n],
+        confidence: vec![1.0; v * t * n],
+        views: v,
+        frames: t,
+        points: n,
+    };
+    let at = |view: usize, f: usize, p: usize| (view * t + f) * n + p;
+    let hidden = |f: usize, p: usize| p == 0 && (4..9).contains(&f);
+    let mut truth = vec![DVec2::ZERO; v * t * n];
+    for view in 0..v {
+        for f in 0..t {
+            for (p, x) in local.iter().enumerate() {
+                let uv = cameras.at(view, f).project(pose(f, *x)).unwrap().0;
+                let i = at(view, f, p);
+                truth[i] = uv;
+                tr.tracks[2 * i] = uv.x as f32;
+                tr.tracks[2 * i + 1] = uv.y as f32;
+                if hidden(f, p) {
+                    // The tracker's hold: the last seen position, occluded.
+                    let held = cameras.at(view, 3).project(pose(3, *x)).unwrap().0;
+                    tr.tracks[2 * i] = held.x as f32;
+                    tr.tracks[2 * i + 1] = held.y as f32;
+                    tr.visibility[i] = 0.0;
+                    tr.confidence[i] = 0.1;
+                }
+            }
+        }
+    }
+    let err = |tr: &Tracks, i: usize| {
+        (DVec2::new(tr.tracks[2 * i] as f64, tr.tracks[2 * i + 1] as f64) - truth[i]).length()
+    };
+    let worst = |tr: &Tracks| {
+        (0..v)
+            .flat_map(|view| (4..9).map(move |f| at(view, f, 0)))
+            .map(|i| err(tr, i))
+            .fold(0.0f64, f64::max)
+    };
+    let before = worst(&tr);
+    assert!(before > 5.0, "the hold drifts: {before:.2} px");
+    let mut on = tr.clone();
+    // keep_within 0: every hidden entry moves (by default a hold within
+    // 4 px of the reprojection is kept).
+    let params = RefineParams {
+        keep_within: 0.0,
+        ..Default::default()
+    };
+    let stats = refine_in_place(&mut on, &cameras, 256, 256, 0..t, &params).unwrap();
+    assert_eq!(stats.propagated, 5);
+    let after = worst(&on);
+    assert!(after < 0.05, "propagated within {after:.4} px");
+    for f in 4..9 {
+        assert_eq!(
+            on.visibility[at(0, f, 0)],
+            0.0,
+            "a propagated fill stays occluded"
+        );
+    }
+    // Off: the hidden frames keep the hold.
+    let mut off = tr.clone();
+    let params = RefineParams {
+        neighbours: 0,
+        ..Default::default()
+    };
+    let stats = refine_in_place(&mut off, &cameras, 256, 256, 0..t, &params).unwrap();
+    assert_eq!(stats.propagated, 0);
+    assert!((worst(&off) - before).abs() < 1e-9);
+    // With fewer than 3 neighbours the median translation is used.
+    let pairs = [(DVec3::ZERO, DVec3::X), (DVec3::Y, DVec3::Y + DVec3::X)];
+    let y = mvtap::geometry::refine::motion_of(&pairs, DVec3::Z).unwrap();
+    assert!((y - DVec3::new(1.0, 0.0, 1.0)).length() < 1e-12);
+    assert!(mvtap::geometry::refine::motion_of(&[], DVec3::Z).is_none());
+}
+
+#[test]
+fn rigid_fit_recovers_rotation() {
+    let rot = glam::DQuat::from_axis_angle(DVec3::new(0.3, -0.5, 0.8).normalize(), 0.7);
+    let off = DVec3::new(0.5, -1.0, 2.0);
+    let src = [
+        DVec3::new(0.0, 0.0, 0.0),
+        DVec3::new(1.0, 0.2, 0.0),
+        DVec3::new(0.1, 1.0, 0.3),
+        DVec3::new(-0.4, 0.3, 1.0),
+    ];
+    let pairs: Vec<(DVec3, DVec3)> = src.iter().map(|&a| (a, rot * a + off)).collect();
+    let x = DVec3::new(0.7, -0.2, 0.4);
+    let y = mvtap::geometry::refine::motion_of(&pairs, x).unwrap();
+    assert!(
+        (y - (rot * x + off)).length() < 1e-9,
+        "{y} vs {}",
+        rot * x + off
+    );
+    // Collinear neighbours fix no rotation: the median translation is used.
+    let line: Vec<(DVec3, DVec3)> = (0..4)
+        .map(|k| (DVec3::X * k as f64, DVec3::X * k as f64 + off))
+        .collect();
+    let y = mvtap::geometry::refine::motion_of(&line, x).unwrap();
+    assert!((y - (x + off)).length() < 1e-9);
+}

@@ -13,6 +13,12 @@ pub struct QualityArgs {
     /// Window length of the per-window triangulation row.
     #[arg(long, default_value_t = 8)]
     pub window: usize,
+    /// Neighbours of the temporal 3D propagation (0: off).
+    #[arg(long, default_value_t = RefineParams::default().neighbours)]
+    pub neighbours: usize,
+    /// Search radius of the propagation's neighbours (world units).
+    #[arg(long, default_value_t = RefineParams::default().neighbour_radius)]
+    pub neighbour_radius: f64,
 }
 
 pub fn run(args: QualityArgs) -> Result<(), String> {
@@ -33,7 +39,11 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         seeds,
         &methods,
         &KltParams::default(),
-        &RefineParams::default(),
+        &RefineParams {
+            neighbours: args.neighbours,
+            neighbour_radius: args.neighbour_radius,
+            ..RefineParams::default()
+        },
     )
     .map_err(|e| e.to_string())?;
     print!("{}", markdown_table(&rows));

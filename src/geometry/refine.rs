@@ -21,7 +21,7 @@
 
 use std::ops::Range;
 
-use glam::DVec2;
+use glam::{DQuat, DVec2, DVec3};
 
 use super::triangulate::{triangulate_ransac, RansacParams};
 use super::{PinholeCamera, SceneCameras};
@@ -55,6 +55,21 @@ pub struct RefineParams {
     /// A non-confident entry within this many pixels of its reprojection
     /// keeps its own position (e.g. a held static point); farther ones move.
     pub keep_within: f64,
+    /// Temporal propagation ("scene flow from neighbours"): a frame `t`
+    /// where a point cannot be triangulated takes its 3D position at the
+    /// nearest triangulated frame `t0`, moved by the motion of up to this
+    /// many 3D neighbours (within [`RefineParams::neighbour_radius`] at
+    /// `t0`) triangulated at both `t0` and `t` — a least-squares rigid fit
+    /// with 3 or more neighbours, their median translation with fewer —
+    /// and is reprojected into the point's non-confident views. 0 turns
+    /// propagation off; where it finds no neighbours, temporal completion
+    /// ([`RefineParams::max_gap`]) applies.
+    pub neighbours: usize,
+    /// Search radius of the propagation's neighbours, in world units.
+    pub neighbour_radius: f64,
+    /// Least inlier views of a triangulation used by the propagation (as
+    /// a source or a neighbour); two views only check the epipolar line.
+    pub propagate_min_views: usize,
 }
 
 impl Default for RefineParams {
@@ -66,6 +81,9 @@ impl Default for RefineParams {
             occlude_outliers: true,
             max_gap: 0,
             keep_within: 4.0,
+            neighbours: 6,
+            neighbour_radius: 0.5,
+            propagate_min_views: 2,
         }
     }
 }
@@ -83,6 +101,12 @@ impl RefineParams {
             return Err(Error::Input(format!(
                 "refine: triangulation needs at least 2 views, got min_views = {}",
                 self.min_views
+            )));
+        }
+        if !(self.neighbour_radius.is_finite() && self.neighbour_radius > 0.0) {
+            return Err(Error::Input(format!(
+                "refine: the neighbour radius must be positive, got {}",
+                self.neighbour_radius
             )));
         }
         if !self.confident.is_finite() {
@@ -114,6 +138,8 @@ pub struct RefineStats {
     pub filled: usize,
     /// (frame, point) pairs given a position by temporal completion.
     pub completed: usize,
+    /// (frame, point) pairs given a position by neighbour propagation.
+    pub propagated: usize,
 }
 
 /// Refines `tracks` in place on `frames`, with the scene's cameras and
@@ -154,10 +180,15 @@ pub fn refine_in_place(
     let idx = |view: usize, f: usize, p: usize| (view * t + f) * n + p;
     let frames = frames.start.min(t)..frames.end.min(t);
     let len = frames.len();
+    // Triangulated position per point and frame of the range, and which
+    // views were confident there.
+    let mut known_all: Vec<Vec<Option<DVec3>>> = Vec::with_capacity(n);
+    // The same, limited to triangulations with enough views to propagate.
+    let mut strong_all: Vec<Vec<Option<DVec3>>> = Vec::with_capacity(n);
+    let mut confident_all: Vec<Vec<Vec<usize>>> = Vec::with_capacity(n);
     for p in 0..n {
-        // Triangulated position per frame of the range, and which views
-        // were confident there.
-        let mut known: Vec<Option<glam::DVec3>> = vec![None; len];
+        let mut known: Vec<Option<DVec3>> = vec![None; len];
+        let mut strong: Vec<Option<DVec3>> = vec![None; len];
         let mut confident: Vec<Vec<usize>> = vec![Vec::new(); len];
         for (k, f) in frames.clone().enumerate() {
             let mut cams: Vec<&PinholeCamera> = Vec::new();
@@ -181,6 +212,9 @@ pub fn refine_in_place(
             };
             stats.triangulated += 1;
             known[k] = Some(tri.point);
+            if tri.inlier_count() >= params.propagate_min_views {
+                strong[k] = Some(tri.point);
+            }
             let support = tri.inlier_count() as f32 / which.len() as f32;
             for view in 0..v {
                 let i = idx(view, f, p);
@@ -207,14 +241,58 @@ pub fn refine_in_place(
                 }
             }
         }
-        if params.max_gap == 0 || known.iter().all(|x| x.is_none()) {
+        known_all.push(known);
+        strong_all.push(strong);
+        confident_all.push(confident);
+    }
+    if params.max_gap == 0 && params.neighbours == 0 {
+        return Ok(stats);
+    }
+    for p in 0..n {
+        let (known, confident) = (&known_all[p], &confident_all[p]);
+        if known.iter().all(|x| x.is_none()) {
             continue;
         }
-        // Temporal completion of the frames without a triangulation.
         for k in 0..len {
             if known[k].is_some() {
                 continue;
             }
+            let f = frames.start + k;
+            if let Some(point) = propagate(&strong_all, p, k, params) {
+                // Onto the ray of the one confident view, if there is one.
+                let point = if let &[view] = confident[k].as_slice() {
+                    let i = idx(view, f, p);
+                    let uv =
+                        DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
+                    let cam = cameras.at(view, f);
+                    let z = cam.to_camera(point).z;
+                    if z > 1e-6 {
+                        cam.unproject(uv, z)
+                    } else {
+                        point
+                    }
+                } else {
+                    point
+                };
+                if point.is_finite() {
+                    stats.propagated += 1;
+                    for view in 0..v {
+                        if confident[k].contains(&view) {
+                            continue;
+                        }
+                        if let Some((uv, _)) = cameras.at(view, f).project(point) {
+                            let i = idx(view, f, p);
+                            stats.filled += 1;
+                            fill(tracks, i, uv, in_frame(uv), 0.4, params.keep_within);
+                        }
+                    }
+                    continue;
+                }
+            }
+            if params.max_gap == 0 {
+                continue;
+            }
+            // Temporal completion of the frames without a triangulation.
             let before = (0..k)
                 .rev()
                 .find(|&j| known[j].is_some())
@@ -225,7 +303,6 @@ pub fn refine_in_place(
             if before.is_none() && after.is_none() {
                 continue;
             }
-            let f = frames.start + k;
             // Interpolation weight of `after` (0 when only `before`).
             let mix = |a: f64, b: f64| match (before, after) {
                 (Some(i), Some(j)) => a + (b - a) * (k - i) as f64 / (j - i) as f64,
@@ -237,7 +314,7 @@ pub fn refine_in_place(
             let point = if confident[k].len() == 1 {
                 // Along the confident view's ray, at the interpolated depth.
                 let view = confident[k][0];
-                let depth_at = |jx: Option<(usize, glam::DVec3)>| {
+                let depth_at = |jx: Option<(usize, DVec3)>| {
                     jx.map(|(j, x)| cameras.at(view, frames.start + j).to_camera(x).z)
                 };
                 let (da, db) = (depth_at(xa), depth_at(xb));
@@ -251,7 +328,7 @@ pub fn refine_in_place(
             } else {
                 let a = xa.or(xb).map(|(_, x)| x).expect("one side known");
                 let b = xb.or(xa).map(|(_, x)| x).expect("one side known");
-                glam::DVec3::new(mix(a.x, b.x), mix(a.y, b.y), mix(a.z, b.z))
+                DVec3::new(mix(a.x, b.x), mix(a.y, b.y), mix(a.z, b.z))
             };
             if !point.is_finite() {
                 continue;
@@ -361,4 +438,122 @@ fn fill(tracks: &mut Tracks, i: usize, uv: DVec2, in_frame: bool, conf: f32, kee
     tracks.tracks[2 * i + 1] = uv.y as f32;
     let c = if in_frame { conf } else { conf.min(0.3) };
     tracks.confidence[i] = tracks.confidence[i].max(c).min(0.59);
+}
+
+/// The neighbour propagation of point `p` to frame index `k` (see
+/// [`RefineParams::neighbours`]): tries the point's triangulated frames
+/// nearest to `k` first and returns the first estimate found.
+fn propagate(
+    known: &[Vec<Option<DVec3>>],
+    p: usize,
+    k: usize,
+    params: &RefineParams,
+) -> Option<DVec3> {
+    if params.neighbours == 0 {
+        return None;
+    }
+    let own = &known[p];
+    let mut sources: Vec<usize> = (0..own.len()).filter(|&j| own[j].is_some()).collect();
+    sources.sort_by_key(|&j| j.abs_diff(k));
+    let r2 = params.neighbour_radius * params.neighbour_radius;
+    for j in sources {
+        let x0 = own[j]?;
+        let mut near: Vec<(f64, DVec3, DVec3)> = known
+            .iter()
+            .enumerate()
+            .filter(|&(q, _)| q != p)
+            .filter_map(|(_, kq)| match (kq[j], kq[k]) {
+                (Some(a), Some(b)) => {
+                    let d2 = (a - x0).length_squared();
+                    (d2 <= r2).then_some((d2, a, b))
+                }
+                _ => None,
+            })
+            .collect();
+        if near.is_empty() {
+            continue;
+        }
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        near.truncate(params.neighbours);
+        let pairs: Vec<(DVec3, DVec3)> = near.iter().map(|&(_, a, b)| (a, b)).collect();
+        if let Some(x) = motion_of(&pairs, x0) {
+            return Some(x);
+        }
+    }
+    None
+}
+
+/// Moves `x` by the motion of the `(from, to)` pairs: a rigid fit with 3
+/// or more pairs (when well conditioned), else their median translation.
+pub fn motion_of(pairs: &[(DVec3, DVec3)], x: DVec3) -> Option<DVec3> {
+    if pairs.is_empty() {
+        return None;
+    }
+    if pairs.len() >= 3 {
+        if let Some((rot, a, b)) = rigid_fit(pairs) {
+            let y = rot * (x - a) + b;
+            if y.is_finite() {
+                return Some(y);
+            }
+        }
+    }
+    let median = |f: fn(DVec3) -> f64| {
+        let mut d: Vec<f64> = pairs.iter().map(|&(a, b)| f(b - a)).collect();
+        d.sort_by(|a, b| a.total_cmp(b));
+        let m = d.len() / 2;
+        if d.len() % 2 == 1 {
+            d[m]
+        } else {
+            0.5 * (d[m - 1] + d[m])
+        }
+    };
+    let y = x + DVec3::new(median(|v| v.x), median(|v| v.y), median(|v| v.z));
+    y.is_finite().then_some(y)
+}
+
+/// Least-squares rotation between the centred point sets (Horn's
+/// quaternion method): `(R, source centroid, target centroid)` with
+/// `to ~ R (from - a) + b`. `None` when the source points are nearly
+/// collinear (the rotation is then ill-determined).
+#[allow(clippy::needless_range_loop)]
+pub fn rigid_fit(pairs: &[(DVec3, DVec3)]) -> Option<(DQuat, DVec3, DVec3)> {
+    let m = pairs.len() as f64;
+    let a = pairs.iter().map(|p| p.0).sum::<DVec3>() / m;
+    let b = pairs.iter().map(|p| p.1).sum::<DVec3>() / m;
+    let mut s = [[0.0f64; 3]; 3];
+    let mut spread = [[0.0f64; 3]; 3];
+    for &(u, w) in pairs {
+        let (u, w) = ((u - a).to_array(), (w - b).to_array());
+        for r in 0..3 {
+            for c in 0..3 {
+                s[r][c] += u[r] * w[c];
+                spread[r][c] += u[r] * u[c];
+            }
+        }
+    }
+    // Conditioning: the source points' second-smallest spread must not
+    // vanish next to the largest (a line of points fixes no roll).
+    let sp = [
+        [spread[0][0], spread[0][1], spread[0][2], 0.0],
+        [spread[1][0], spread[1][1], spread[1][2], 0.0],
+        [spread[2][0], spread[2][1], spread[2][2], 0.0],
+        [0.0, 0.0, 0.0, 0.0],
+    ];
+    let (mut ev, _) = super::triangulate::symmetric_eigen4(sp);
+    ev.sort_by(|x, y| y.total_cmp(x));
+    if !(ev[0] > 0.0 && ev[1] > 1e-2 * ev[0]) {
+        return None;
+    }
+    let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = s;
+    let nm = [
+        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
+        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
+        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
+        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
+    ];
+    let (vals, vecs) = super::triangulate::symmetric_eigen4(nm);
+    let best = (0..4).max_by(|&i, &j| vals[i].total_cmp(&vals[j]))?;
+    let q = vecs[best];
+    let rot = DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize();
+    rot.is_finite().then_some((rot, a, b))
 }
