@@ -348,8 +348,18 @@ fn propagation_moves_hidden_point_with_its_neighbours() {
             DVec3::new(0.4 * a.cos(), 0.4 * a.sin(), 0.05 * k as f64)
         })
         .collect();
+    // Six static points (the "ground") near the cloud: the rigidity test
+    // keeps them out of the moving point's neighbours.
+    let moving = local.len();
+    let local: Vec<DVec3> = local
+        .into_iter()
+        .chain((0..6).map(|k| DVec3::new(-0.5 - 0.1 * k as f64, 0.3 * k as f64 - 0.45, 0.0)))
+        .collect();
     let n = local.len();
-    let pose = |f: usize, x: DVec3| {
+    let pose = |f: usize, x: DVec3, p: usize| {
+        if p >= moving {
+            return x;
+        }
         let rot = glam::DQuat::from_rotation_z(0.06 * f as f64);
         rot * x + DVec3::new(0.05 * f as f64, -0.03 * f as f64, 0.3)
     };
@@ -367,14 +377,14 @@ fn propagation_moves_hidden_point_with_its_neighbours() {
     for view in 0..v {
         for f in 0..t {
             for (p, x) in local.iter().enumerate() {
-                let uv = cameras.at(view, f).project(pose(f, *x)).unwrap().0;
+                let uv = cameras.at(view, f).project(pose(f, *x, p)).unwrap().0;
                 let i = at(view, f, p);
                 truth[i] = uv;
                 tr.tracks[2 * i] = uv.x as f32;
                 tr.tracks[2 * i + 1] = uv.y as f32;
                 if hidden(f, p) {
                     // The tracker's hold: the last seen position, occluded.
-                    let held = cameras.at(view, 3).project(pose(3, *x)).unwrap().0;
+                    let held = cameras.at(view, 3).project(pose(3, *x, p)).unwrap().0;
                     tr.tracks[2 * i] = held.x as f32;
                     tr.tracks[2 * i + 1] = held.y as f32;
                     tr.visibility[i] = 0.0;
@@ -397,8 +407,11 @@ fn propagation_moves_hidden_point_with_its_neighbours() {
     let mut on = tr.clone();
     // keep_within 0: every hidden entry moves (by default a hold within
     // 4 px of the reprojection is kept).
+    // All 17 others as candidate neighbours, so the static ones compete.
     let params = RefineParams {
         keep_within: 0.0,
+        neighbours: 17,
+        neighbour_radius: 2.0,
         ..Default::default()
     };
     let stats = refine_in_place(&mut on, &cameras, 256, 256, 0..t, &params).unwrap();
@@ -412,6 +425,18 @@ fn propagation_moves_hidden_point_with_its_neighbours() {
             "a propagated fill stays occluded"
         );
     }
+    // Without the rigidity test the static neighbours spoil the motion.
+    let mut loose = tr.clone();
+    let params = RefineParams {
+        rigidity_tol: 0.0,
+        ..params
+    };
+    refine_in_place(&mut loose, &cameras, 256, 256, 0..t, &params).unwrap();
+    assert!(
+        worst(&loose) > 10.0 * after.max(0.01),
+        "{:.3}",
+        worst(&loose)
+    );
     // Off: the hidden frames keep the hold.
     let mut off = tr.clone();
     let params = RefineParams {

@@ -70,6 +70,12 @@ pub struct RefineParams {
     /// Least inlier views of a triangulation used by the propagation (as
     /// a source or a neighbour); two views only check the epipolar line.
     pub propagate_min_views: usize,
+    /// Rigidity test of the propagation's neighbours: a neighbour counts
+    /// only when the point and it are both triangulated at another frame
+    /// too and their distance there differs from the distance at the
+    /// source frame by at most this (world units), i.e. they seem to move
+    /// as one body. 0 turns the test off.
+    pub rigidity_tol: f64,
 }
 
 impl Default for RefineParams {
@@ -82,8 +88,9 @@ impl Default for RefineParams {
             max_gap: 0,
             keep_within: 4.0,
             neighbours: 6,
-            neighbour_radius: 0.5,
+            neighbour_radius: 1.5,
             propagate_min_views: 2,
+            rigidity_tol: 0.1,
         }
     }
 }
@@ -465,7 +472,7 @@ fn propagate(
             .filter_map(|(_, kq)| match (kq[j], kq[k]) {
                 (Some(a), Some(b)) => {
                     let d2 = (a - x0).length_squared();
-                    (d2 <= r2).then_some((d2, a, b))
+                    (d2 <= r2 && rigid_with(own, kq, j, params.rigidity_tol)).then_some((d2, a, b))
                 }
                 _ => None,
             })
@@ -475,12 +482,60 @@ fn propagate(
         }
         near.sort_by(|a, b| a.0.total_cmp(&b.0));
         near.truncate(params.neighbours);
-        let pairs: Vec<(DVec3, DVec3)> = near.iter().map(|&(_, a, b)| (a, b)).collect();
+        let mut pairs: Vec<(DVec3, DVec3)> = near.iter().map(|&(_, a, b)| (a, b)).collect();
+        trim_rigid(&mut pairs, params.rigidity_tol);
         if let Some(x) = motion_of(&pairs, x0) {
             return Some(x);
         }
     }
     None
+}
+
+/// Whether the tracks `a` and `b` (3D per frame) keep their distance of
+/// frame `j` within `tol` at every other frame where both are known, with
+/// at least one such frame (always true for `tol == 0`).
+fn rigid_with(a: &[Option<DVec3>], b: &[Option<DVec3>], j: usize, tol: f64) -> bool {
+    if tol <= 0.0 {
+        return true;
+    }
+    let (Some(aj), Some(bj)) = (a[j], b[j]) else {
+        return false;
+    };
+    let d = (aj - bj).length();
+    let mut common = 0;
+    for (x, y) in a.iter().zip(b) {
+        if let (Some(x), Some(y)) = (x, y) {
+            if ((*x - *y).length() - d).abs() > tol {
+                return false;
+            }
+            common += 1;
+        }
+    }
+    common >= 2
+}
+
+/// Drops, one at a time, the pair that fits the least-squares rigid motion
+/// of the pairs worst while its residual exceeds `tol` and more than 3
+/// pairs remain (`tol == 0`: nothing dropped).
+fn trim_rigid(pairs: &mut Vec<(DVec3, DVec3)>, tol: f64) {
+    while tol > 0.0 && pairs.len() > 3 {
+        let Some((rot, a, b)) = rigid_fit(pairs) else {
+            return;
+        };
+        let res = |&(u, w): &(DVec3, DVec3)| (rot * (u - a) + b - w).length();
+        let Some((worst, r)) = pairs
+            .iter()
+            .map(res)
+            .enumerate()
+            .max_by(|x, y| x.1.total_cmp(&y.1))
+        else {
+            return;
+        };
+        if r <= tol {
+            return;
+        }
+        pairs.swap_remove(worst);
+    }
 }
 
 /// Moves `x` by the motion of the `(from, to)` pairs: a rigid fit with 3
