@@ -29,6 +29,10 @@ use crate::error::{Error, Result};
 use crate::klt::{track_klt, track_klt_windowed, KltParams};
 use crate::tracker::{Scene, Tracks};
 
+/// A lone confident view whose estimate misses the propagated point by more
+/// than this many RANSAC thresholds is treated as an outlier.
+const OUTLIER_FACTOR: f64 = 4.0;
+
 /// Settings of the multi-view refinement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefineParams {
@@ -267,13 +271,22 @@ pub fn refine_in_place(
             let f = frames.start + k;
             if let Some(point) = propagate(&strong_all, p, k, params) {
                 // Onto the ray of the one confident view, if there is one.
+                // A confident view far from the propagated point (likely
+                // tracking an occluder) becomes an outlier instead.
+                let mut outlier = None;
                 let point = if let &[view] = confident[k].as_slice() {
                     let i = idx(view, f, p);
                     let uv =
                         DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
                     let cam = cameras.at(view, f);
                     let z = cam.to_camera(point).z;
-                    if z > 1e-6 {
+                    let far = cam.project(point).is_some_and(|(r, _)| {
+                        (r - uv).length() > OUTLIER_FACTOR * params.threshold_px
+                    });
+                    if far {
+                        outlier = Some(view);
+                        point
+                    } else if z > 1e-6 {
                         cam.unproject(uv, z)
                     } else {
                         point
@@ -284,11 +297,19 @@ pub fn refine_in_place(
                 if point.is_finite() {
                     stats.propagated += 1;
                     for view in 0..v {
-                        if confident[k].contains(&view) {
+                        let Some((uv, _)) = cameras.at(view, f).project(point) else {
                             continue;
-                        }
-                        if let Some((uv, _)) = cameras.at(view, f).project(point) {
-                            let i = idx(view, f, p);
+                        };
+                        let i = idx(view, f, p);
+                        if outlier == Some(view) {
+                            stats.outliers += 1;
+                            tracks.tracks[2 * i] = uv.x as f32;
+                            tracks.tracks[2 * i + 1] = uv.y as f32;
+                            if params.occlude_outliers {
+                                tracks.visibility[i] = 0.0;
+                            }
+                            tracks.confidence[i] = 0.4;
+                        } else if !confident[k].contains(&view) {
                             stats.filled += 1;
                             fill(tracks, i, uv, in_frame(uv), 0.4, params.keep_within);
                         }
