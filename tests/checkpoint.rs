@@ -154,97 +154,41 @@ fn f16_and_bf16_outputs_round_from_f32() {
     }
 }
 
-/// Frames of the fixture's `input.npz` video (V, T, H, W, 3) as f32.
-struct Video {
-    data: Vec<u8>,
-    t: usize,
-    h: usize,
-    w: usize,
-}
-
-impl mvtap::model::FrameSource for Video {
-    fn frame(&self, view: usize, t: usize, out: &mut [f32]) {
-        let n = self.h * self.w * 3;
-        let start = (view * self.t + t) * n;
-        for (o, &b) in out.iter_mut().zip(&self.data[start..start + n]) {
-            *o = b as f32;
-        }
-    }
-}
-
-/// Tracks the fixture scene with `store` (and its own configuration) and
-/// compares with `expected.npz` at the fixture README's tolerances.
+/// Tracks the fixture scene natively with `store` (and its own
+/// configuration) and compares with `expected.npz` at the fixture README's
+/// tolerances.
 fn track_fixture(store: &mvtap::weights::WeightStore) {
     use mvtap::io::npz::NpzReader;
-    use mvtap::model::camera::Camera;
-    use mvtap::model::{Model, ModelInput, NoObserver};
+    use mvtap::{Resolution, Scene, TrackOptions, Tracker};
     let config = store.config().unwrap();
     assert_eq!(config, case_config());
-    let mut input = NpzReader::open(fixture("input.npz")).unwrap();
-    let video = input.read_u8("video").unwrap();
-    let queries = input.read_f32("queries").unwrap();
-    let k = input.read_f64("intrinsics").unwrap();
-    let e = input.read_f64("extrinsics").unwrap();
-    let cams: Vec<Camera> = (0..k.data.len() / 9)
-        .map(|i| {
-            let kk = &k.data[i * 9..i * 9 + 9];
-            let m: [f64; 16] = e.data[i * 16..i * 16 + 16].try_into().unwrap();
-            Camera {
-                fx: kk[0],
-                fy: kk[4],
-                cx: kk[2],
-                cy: kk[5],
-                world_to_camera: glam::DMat4::from_cols_array(&m).transpose(),
-            }
-        })
-        .collect();
-    let [v, t, h, w, _]: [usize; 5] = video.shape.clone().try_into().unwrap();
-    let model = Model::load(store, &config).unwrap();
-    let frames = Video {
-        data: video.data,
-        t,
-        h,
-        w,
+    let scene = Scene::from_npz(&fixture("input.npz")).unwrap();
+    let options = TrackOptions {
+        iters: 4,
+        resolution: Resolution::Native,
     };
-    let iters = {
-        let text = std::fs::read_to_string(fixture("case.json")).unwrap();
-        serde_json::from_str::<serde_json::Value>(&text).unwrap()["iters"]
-            .as_u64()
-            .unwrap() as usize
-    };
-    let mi = ModelInput {
-        frames: &frames,
-        views: v,
-        num_frames: t,
-        height: h,
-        width: w,
-        queries: &queries.data,
-        num_points: queries.shape[1],
-        cameras: Some(&cams),
-        iters,
-    };
-    let out = model.forward(&mi, &mut NoObserver).unwrap();
+    let out = Tracker::with_config(store, &config)
+        .unwrap()
+        .track(&scene, &options)
+        .unwrap();
     let mut exp = NpzReader::open(fixture("expected.npz")).unwrap();
-    let sig = |x: &f32| 1.0 / (1.0 + (-x).exp());
     common::assert_close_abs(
         "tracks",
         &out.tracks,
         &exp.read_f32("tracks").unwrap().data,
-        2e-3,
+        common::TRACK_TOL,
     );
-    let vis: Vec<f32> = out.vis_logits.iter().map(sig).collect();
-    let conf: Vec<f32> = out.conf_logits.iter().map(sig).collect();
     common::assert_close_abs(
         "visibility",
-        &vis,
+        &out.visibility,
         &exp.read_f32("visibility").unwrap().data,
-        2e-4,
+        common::PROB_TOL,
     );
     common::assert_close_abs(
         "confidence",
-        &conf,
+        &out.confidence,
         &exp.read_f32("confidence").unwrap().data,
-        2e-4,
+        common::PROB_TOL,
     );
 }
 

@@ -1,77 +1,24 @@
-//! The golden fixtures, stage by stage and end to end, through the model at
-//! native resolution (the fixtures' inputs are used as given).
+//! The golden fixtures, stage by stage and end to end, through the public
+//! `Tracker` at native resolution (the fixtures' inputs are used as given).
 
 mod common;
 
 use common::*;
-use mvtap::io::npz::NpzReader;
-use mvtap::model::camera::Camera;
-use mvtap::model::{FrameSource, Model, ModelInput};
-
-struct Video {
-    data: Vec<u8>,
-    t: usize,
-    h: usize,
-    w: usize,
-}
-
-impl FrameSource for Video {
-    fn frame(&self, view: usize, t: usize, out: &mut [f32]) {
-        let n = self.h * self.w * 3;
-        let start = (view * self.t + t) * n;
-        for (o, &b) in out.iter_mut().zip(&self.data[start..start + n]) {
-            *o = b as f32;
-        }
-    }
-}
-
-fn cameras(input: &mut NpzReader) -> Vec<Camera> {
-    let k = input.read_f64("intrinsics").unwrap();
-    let e = input.read_f64("extrinsics").unwrap();
-    let n = k.data.len() / 9;
-    (0..n)
-        .map(|i| {
-            let kk = &k.data[i * 9..i * 9 + 9];
-            let m: [f64; 16] = e.data[i * 16..i * 16 + 16].try_into().unwrap();
-            Camera {
-                fx: kk[0],
-                fy: kk[4],
-                cx: kk[2],
-                cy: kk[5],
-                world_to_camera: glam::DMat4::from_cols_array(&m).transpose(),
-            }
-        })
-        .collect()
-}
+use mvtap::{Resolution, Scene, TrackOptions, Tracker};
 
 fn run_case(name: &str) {
     let mut case = load_case(name);
-    let mut input = NpzReader::open(fixture_dir(name).join("input.npz")).unwrap();
-    let video = input.read_u8("video").unwrap();
-    let queries = input.read_f32("queries").unwrap();
-    let cams = cameras(&mut input);
-    let [v, t, h, w, _]: [usize; 5] = video.shape.clone().try_into().unwrap();
-    let n = queries.shape[1];
-    let model = Model::load(&case.weights, &case.config).unwrap();
-    let frames = Video {
-        data: video.data,
-        t,
-        h,
-        w,
-    };
-    let mi = ModelInput {
-        frames: &frames,
-        views: v,
-        num_frames: t,
-        height: h,
-        width: w,
-        queries: &queries.data,
-        num_points: n,
-        cameras: Some(&cams),
+    let scene = Scene::from_npz(&fixture_dir(name).join("input.npz")).unwrap();
+    let (v, t) = (scene.views, scene.frames);
+    let tracker = Tracker::with_config(&case.weights, &case.config).unwrap();
+    let options = TrackOptions {
         iters: case.iters,
+        resolution: Resolution::Native,
     };
     let mut obs = Collector::default();
-    let out = model.forward(&mi, &mut obs).unwrap();
+    let out = tracker
+        .track_with_observer(&scene, &options, &mut obs)
+        .unwrap();
     let exp = &mut case.expected;
 
     // Encoder.
@@ -128,17 +75,15 @@ fn run_case(name: &str) {
         }
     }
     // End to end.
-    let sig = |x: &f32| 1.0 / (1.0 + (-x).exp());
-    let vis: Vec<f32> = out.vis_logits.iter().map(sig).collect();
-    let conf: Vec<f32> = out.conf_logits.iter().map(sig).collect();
+    let (vis, conf) = (&out.visibility, &out.confidence);
     let tracks = exp.read_f32("tracks").unwrap();
     let want_vis = exp.read_f32("visibility").unwrap();
     let want_conf = exp.read_f32("confidence").unwrap();
     eprintln!(
         "{name}: max |diff| tracks {:.3e} px, visibility {:.3e}, confidence {:.3e}",
         max_abs_diff("tracks", &out.tracks, &tracks.data),
-        max_abs_diff("visibility", &vis, &want_vis.data),
-        max_abs_diff("confidence", &conf, &want_conf.data),
+        max_abs_diff("visibility", vis, &want_vis.data),
+        max_abs_diff("confidence", conf, &want_conf.data),
     );
     assert_close_abs(
         &format!("{name} tracks"),
@@ -146,15 +91,10 @@ fn run_case(name: &str) {
         &tracks.data,
         TRACK_TOL,
     );
-    assert_close_abs(
-        &format!("{name} visibility"),
-        &vis,
-        &want_vis.data,
-        PROB_TOL,
-    );
+    assert_close_abs(&format!("{name} visibility"), vis, &want_vis.data, PROB_TOL);
     assert_close_abs(
         &format!("{name} confidence"),
-        &conf,
+        conf,
         &want_conf.data,
         PROB_TOL,
     );
