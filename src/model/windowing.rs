@@ -113,13 +113,12 @@ impl Model {
                     }
                 }
             }
-            let masked: Vec<bool> = (0..v_ * n_).map(|i| qframe[i] >= ind + s_).collect();
-            let mut feats = track_feats.clone();
-            for (i, m) in masked.iter().enumerate() {
-                if *m {
-                    feats[i * tf_len..(i + 1) * tf_len].fill(0.0);
-                }
-            }
+            // Feature masking: queries whose frame is at or past the window's
+            // end must correlate with zero track features. Those are exactly
+            // the queries whose features have not been sampled yet (they are
+            // sampled once `frame < ind + S`, which stays true for later
+            // windows), and their rows of `track_feats` are still zero.
+            debug_assert!((0..v_ * n_).all(|i| have_feats[i] == (qframe[i] < ind + s_)));
             let pyrs: Vec<&FramePyramid> = (0..v_)
                 .flat_map(|v| (0..s_).map(move |s| (v, (ind + s).min(t_ - 1))))
                 .map(|k| &cache[&k])
@@ -136,7 +135,7 @@ impl Model {
             };
             let ctx = WindowContext {
                 pyramids: &pyrs,
-                track_feats: &feats,
+                track_feats: &track_feats,
                 cameras: cams.as_deref(),
                 views: v_,
                 frames: s_,
