@@ -12,8 +12,8 @@
 use std::path::Path;
 
 use super::{
-    choose_views, expect_shape, layout, numbered_dirs, numbered_images, prepare, read_views,
-    repeat_frames, take_views, DatasetError, LoadOptions, Raw,
+    choose_views, expect_shape, layout, numbered_dirs, numbered_images, prepare, read_views_of,
+    repeat_frames, sequence_name, take_views, DatasetError, LoadOptions, Raw,
 };
 use crate::eval::scene::BenchmarkScene;
 use crate::io::npz::NpzReader;
@@ -72,19 +72,10 @@ pub fn load(seq: &Path, options: &LoadOptions) -> Result<BenchmarkScene, Dataset
         .iter()
         .map(|&v| numbered_images(&view_dirs[v].join("rgb"), "png"))
         .collect::<Result<_, _>>()?;
-    let (video, ft, h, w) = read_views(&frames)?;
-    if ft != t {
-        return Err(layout(
-            seq,
-            format!("views have {ft} frames but tracks_2d has {t}"),
-        ));
-    }
+    let (video, h, w) = read_views_of(seq, &frames, t, "tracks_2d has")?;
     let v = sel.len();
     let raw = Raw {
-        name: seq
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default(),
+        name: sequence_name(seq),
         video,
         views: v,
         frames: t,

@@ -23,7 +23,8 @@ use std::path::{Path, PathBuf};
 
 use super::{
     choose_views, dict_array, entries, expect_shape, layout, numbered_dirs, numbered_images,
-    prepare, read_views, repeat_frames, take_points, take_views, DatasetError, LoadOptions, Raw,
+    prepare, read_views_of, repeat_frames, sequence_name, take_points, take_views, DatasetError,
+    LoadOptions, Raw,
 };
 use crate::eval::pickle::read_npy_dict;
 use crate::eval::scene::BenchmarkScene;
@@ -162,18 +163,9 @@ pub fn load(seq: &Path, options: &LoadOptions) -> Result<BenchmarkScene, Dataset
         .iter()
         .map(|&i| numbered_images(&cams[i], "jpg"))
         .collect::<Result<_, _>>()?;
-    let (video, ft, h, w) = read_views(&frames)?;
-    if ft != t {
-        return Err(layout(
-            seq,
-            format!("views have {ft} frames but the annotations have {t}"),
-        ));
-    }
+    let (video, h, w) = read_views_of(seq, &frames, t, "the annotations have")?;
     let raw = Raw {
-        name: seq
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default(),
+        name: sequence_name(seq),
         video,
         views: v,
         frames: t,

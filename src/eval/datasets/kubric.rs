@@ -18,8 +18,8 @@
 use std::path::{Path, PathBuf};
 
 use super::{
-    choose_views, dict_array, draw_points, entries, expect_shape, layout, read_views, resize_raw,
-    take_points, take_views, DatasetError, LoadOptions, Raw,
+    choose_views, dict_array, draw_points, entries, expect_shape, layout, read_views_of,
+    resize_raw, sequence_name, take_points, take_views, DatasetError, LoadOptions, Raw,
 };
 use crate::eval::pickle::read_npy_dict;
 use crate::eval::scene::{BenchmarkScene, GroundTruth};
@@ -49,10 +49,7 @@ const KEYS: [&str; 6] = [
 /// Reads and prepares the sequence whose frames are in `seq`
 /// (`<root>/frames/<name>`).
 pub fn load(seq: &Path, options: &LoadOptions) -> Result<BenchmarkScene, DatasetError> {
-    let name = seq
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let name = sequence_name(seq);
     let root = seq
         .parent()
         .and_then(Path::parent)
@@ -136,13 +133,7 @@ pub fn load(seq: &Path, options: &LoadOptions) -> Result<BenchmarkScene, Dataset
             .collect();
         frames.push(imgs);
     }
-    let (video, ft, h, w) = read_views(&frames)?;
-    if ft != t {
-        return Err(layout(
-            seq,
-            format!("views have {ft} frames but the annotations have {t}"),
-        ));
-    }
+    let (video, h, w) = read_views_of(seq, &frames, t, "the annotations have")?;
 
     // Dynamic points, (V, T, N) layout.
     let dynamic: Vec<usize> = (0..n).filter(|&p| bd[p * bs[2]] == 0.0).collect();

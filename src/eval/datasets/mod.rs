@@ -294,6 +294,32 @@ pub(crate) fn read_views(
     Ok((video, t, h, w))
 }
 
+/// [`read_views`] for a sequence whose annotations cover `frames` frames:
+/// a different frame count is a layout error naming `seq`. `source` says
+/// what holds the annotations ("the annotations have", "tracks_2d has").
+pub(crate) fn read_views_of(
+    seq: &Path,
+    views: &[Vec<PathBuf>],
+    frames: usize,
+    source: &str,
+) -> Result<(Vec<u8>, usize, usize), DatasetError> {
+    let (video, ft, h, w) = read_views(views)?;
+    if ft != frames {
+        return Err(layout(
+            seq,
+            format!("views have {ft} frames but {source} {frames}"),
+        ));
+    }
+    Ok((video, h, w))
+}
+
+/// The sequence's name: its folder's last component.
+pub(crate) fn sequence_name(seq: &Path) -> String {
+    seq.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
 /// Lanczos-3 kernel.
 fn lanczos(x: f64) -> f64 {
     fn sinc(x: f64) -> f64 {
