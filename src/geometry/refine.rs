@@ -410,19 +410,8 @@ pub fn track_klt_triangulated(
 ) -> Result<Tracks> {
     params.validate()?;
     let cameras = SceneCameras::from_scene(scene)?;
-    match mode {
-        RefineMode::Final => {
-            let mut tracks = track_klt(scene, klt)?;
-            refine_in_place(
-                &mut tracks,
-                &cameras,
-                scene.width,
-                scene.height,
-                0..scene.frames,
-                params,
-            )?;
-            Ok(tracks)
-        }
+    let mut tracks = match mode {
+        RefineMode::Final => track_klt(scene, klt)?,
         RefineMode::Window(len) => {
             if len == 0 {
                 return Err(Error::Input(
@@ -437,21 +426,23 @@ pub fn track_klt_triangulated(
                     failure.get_or_insert(e);
                 }
             };
-            let mut tracks = track_klt_windowed(scene, klt, len, &mut correct)?;
+            let tracks = track_klt_windowed(scene, klt, len, &mut correct)?;
             if let Some(e) = failure {
                 return Err(e);
             }
-            refine_in_place(
-                &mut tracks,
-                &cameras,
-                scene.width,
-                scene.height,
-                0..scene.frames,
-                params,
-            )?;
-            Ok(tracks)
+            tracks
         }
-    }
+    };
+    // Both modes end with a pass over the whole video.
+    refine_in_place(
+        &mut tracks,
+        &cameras,
+        scene.width,
+        scene.height,
+        0..scene.frames,
+        params,
+    )?;
+    Ok(tracks)
 }
 
 /// Moves a non-confident entry to a reprojection; it stays below the 0.6
