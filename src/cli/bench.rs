@@ -73,17 +73,14 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     println!("  {:<12} {:>9.3} s", "total", total);
     let enc = t.0.get("encoder").copied().unwrap_or(0.0) / reps;
     // Every real frame is encoded once per run.
-    let flops = tracker_flops(&tracker, h, w) * (args.views * args.frames) as f64;
+    let per_frame = tracker.encoder_flops(h, w);
+    let flops = per_frame * (args.views * args.frames) as f64;
     println!(
         "  encoder      {:>9.1} GFLOP/s ({:.2} GFLOP per frame)",
         flops / enc / 1e9,
-        tracker_flops(&tracker, h, w) / 1e9
+        per_frame / 1e9
     );
     Ok(())
-}
-
-fn tracker_flops(tracker: &Tracker, h: usize, w: usize) -> f64 {
-    tracker.encoder_flops(h, w)
 }
 
 /// A deterministic textured scene with two cameras on a circle.

@@ -219,15 +219,11 @@ fn run_model(tracker: &Tracker, scene: &Scene, args: &TrackArgs) -> Result<Track
         iters: args.iters,
         resolution: args.resolution,
     };
-    let mut bar = Bar::new(expected_encodes(tracker, scene), args.quiet);
+    // The model encodes each real frame once.
+    let mut bar = Bar::new((scene.views * scene.frames) as u64, args.quiet);
     let tracks = tracker
         .track_with_observer(scene, &options, &mut bar)
         .map_err(|e| format!("tracking {}: {e}", args.input.display()))?;
     bar.finish();
     Ok(tracks)
-}
-
-/// Frames the encoder will see (MV-TAP encodes each real frame once).
-fn expected_encodes(_tracker: &Tracker, scene: &Scene) -> u64 {
-    (scene.views * scene.frames) as u64
 }
