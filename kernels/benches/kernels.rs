@@ -5,7 +5,8 @@ use std::time::Instant;
 
 use mvtap_kernels::attention::{attention, AttnInputs, AttnShape};
 use mvtap_kernels::conv::Conv2d;
-use mvtap_kernels::gemm::linear;
+use mvtap_kernels::activation::Activation;
+use mvtap_kernels::gemm::{gemm, matmul_faer, Epilogue, PackedB, RowMajor};
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
     f();
@@ -19,6 +20,25 @@ fn time<F: FnMut()>(mut f: F) -> f64 {
 
 fn main() {
     println!("threads: {}", rayon::current_num_threads());
+    println!(
+        "fp32 FMA peak: {:.1} GFLOP/s one thread, {:.1} GFLOP/s two",
+        mvtap_kernels::simd::peak::single_thread_gflops(),
+        mvtap_kernels::simd::peak::peak_gflops(2)
+    );
+    for &(m, k, n) in &[(96usize, 128usize, 64usize), (96, 128, 512), (960, 384, 384)] {
+        let x = vec![0.5f32; m * k];
+        let w = vec![0.25f32; n * k];
+        let packed = PackedB::from_weight(&w, n, k);
+        let mut out = vec![0f32; m * n];
+        let epi = Epilogue { bias: None, act: Activation::None, accumulate: false };
+        let reps = (2e9 / (2 * m * k * n) as f64) as usize + 1;
+        let s = time(|| {
+            for _ in 0..reps {
+                gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi)
+            }
+        });
+        println!("gemm {m}x{k}x{n} x{reps}: {:.1} GFLOP/s", 2.0 * (m * k * n * reps) as f64 / s / 1e9);
+    }
     for &(m, k, n, what) in &[
         (
             4096usize,
@@ -34,10 +54,20 @@ fn main() {
         let w = vec![0.25f32; n * k];
         let b = vec![0.0f32; n];
         let mut out = vec![0f32; m * n];
-        let s = time(|| linear(&x, &w, Some(&b), &mut out, m, k, n));
+        let packed = PackedB::from_weight(&w, n, k);
+        let epi = Epilogue {
+            bias: Some(&b),
+            act: Activation::None,
+            accumulate: false,
+        };
+        let s = time(|| gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi));
+        let wt: Vec<f32> = (0..k * n).map(|i| w[(i % n) * k + i / n]).collect();
+        let sf = time(|| matmul_faer(&x, &wt, &mut out, m, k, n, false));
         println!(
-            "linear {m}x{k}x{n} ({what}): {:.1} GFLOP/s",
-            2.0 * (m * k * n) as f64 / s / 1e9
+            "gemm {m}x{k}x{n} ({what}): {:.1} GFLOP/s (faer {:.1}), level {}",
+            2.0 * (m * k * n) as f64 / s / 1e9,
+            2.0 * (m * k * n) as f64 / sf / 1e9,
+            mvtap_kernels::simd::active().name()
         );
     }
     for &(lq, lk, batch, what) in &[

@@ -1,27 +1,106 @@
-//! Element-wise activations, in place.
+//! Element-wise activations, in place, SIMD through [`crate::simd`], each
+//! with a scalar reference.
+
+use crate::simd::{dispatch, math, Isa, SimdOp};
+
+/// Applies a vector function to every element of `x` (tail zero-padded).
+#[inline(always)]
+pub(crate) fn map_in_place<S: Isa>(s: S, x: &mut [f32], f: impl Fn(S, S::F) -> S::F) {
+    let mut chunks = x.chunks_exact_mut(S::LANES);
+    for c in &mut chunks {
+        let v = f(s, s.load(c));
+        s.store(c, v);
+    }
+    let tail = chunks.into_remainder();
+    if !tail.is_empty() {
+        let v = f(s, s.load_partial(tail));
+        s.store_partial(tail, v);
+    }
+}
+
+/// Which activation a kernel applies (also used by GEMM epilogues).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    /// Identity.
+    None,
+    /// max(x, 0).
+    Relu,
+    /// GELU, exact (erf) form.
+    GeluErf,
+    /// GELU, tanh form.
+    GeluTanh,
+}
+
+impl Activation {
+    /// The activation of one vector.
+    #[inline(always)]
+    pub(crate) fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
+        match self {
+            Activation::None => v,
+            Activation::Relu => s.max(v, s.zero()),
+            Activation::GeluErf => math::gelu_erf(s, v),
+            Activation::GeluTanh => math::gelu_tanh(s, v),
+        }
+    }
+
+    /// Scalar reference (f64 arithmetic where a transcendental is involved).
+    pub fn apply_scalar(self, v: f32) -> f32 {
+        match self {
+            Activation::None => v,
+            Activation::Relu => v.max(0.0),
+            // Both GELUs in forms free of the cancellation of 1 + erf / 1 + tanh
+            // for negative x (the same functions, f64).
+            Activation::GeluErf => {
+                let x = v as f64;
+                (0.5 * x * libm::erfc(-x * std::f64::consts::FRAC_1_SQRT_2)) as f32
+            }
+            Activation::GeluTanh => {
+                let x = v as f64;
+                let u = 0.797_884_560_802_865_4 * (x + 0.044715 * x * x * x);
+                (x / (1.0 + (-2.0 * u).exp())) as f32
+            }
+        }
+    }
+}
+
+struct Apply<'a>(&'a mut [f32], Activation);
+
+impl SimdOp for Apply<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        let act = self.1;
+        map_in_place(s, self.0, |s, v| act.apply(s, v));
+    }
+}
+
+/// Applies `act` to every element of `x`.
+pub fn activate(x: &mut [f32], act: Activation) {
+    if act != Activation::None {
+        dispatch(Apply(x, act));
+    }
+}
+
+/// Scalar reference for [`activate`].
+pub fn activate_scalar(x: &mut [f32], act: Activation) {
+    for v in x {
+        *v = act.apply_scalar(*v);
+    }
+}
 
 /// max(x, 0).
 pub fn relu(x: &mut [f32]) {
-    for v in x {
-        *v = v.max(0.0);
-    }
+    activate(x, Activation::Relu);
 }
 
 /// GELU, exact form: x/2 * (1 + erf(x / sqrt 2)) (PyTorch `approximate="none"`).
 pub fn gelu_erf(x: &mut [f32]) {
-    for v in x {
-        let xv = *v as f64;
-        *v = (0.5 * xv * (1.0 + libm::erf(xv * std::f64::consts::FRAC_1_SQRT_2))) as f32;
-    }
+    activate(x, Activation::GeluErf);
 }
 
 /// GELU, tanh form: x/2 * (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3))).
 pub fn gelu_tanh(x: &mut [f32]) {
-    const C: f32 = 0.797_884_6; // sqrt(2 / pi)
-    for v in x {
-        let xv = *v;
-        *v = 0.5 * xv * (1.0 + (C * (xv + 0.044715 * xv * xv * xv)).tanh());
-    }
+    activate(x, Activation::GeluTanh);
 }
 
 /// Logistic sigmoid of one value.

@@ -24,5 +24,6 @@ pub mod par;
 pub mod pool;
 pub mod resize;
 pub mod sample;
+pub mod simd;
 pub mod softmax;
 pub mod vec;

@@ -1,5 +1,76 @@
 //! Normalisations: instance norm (CHW planes), layer norm and L2 norm (rows).
-//! Means and variances accumulate in f64 so long planes stay exact.
+//! SIMD through [`crate::simd`]; two passes (mean, then centred variance),
+//! with f32 lane sums combined in f64 every `BLOCK` values so long planes
+//! stay exact. The `*_scalar` references accumulate in f64 throughout.
+
+use crate::activation::map_in_place;
+use crate::simd::{dispatch, Isa, SimdOp};
+
+/// Values summed in f32 lanes before the partial sum moves to f64.
+const BLOCK: usize = 1024;
+
+/// Sum of `x` (f32 lanes per block, blocks in f64).
+#[inline(always)]
+fn sum<S: Isa>(s: S, x: &[f32], f: impl Fn(S, S::F) -> S::F) -> f64 {
+    let mut total = 0f64;
+    for blk in x.chunks(BLOCK) {
+        let mut acc = s.zero();
+        let mut chunks = blk.chunks_exact(S::LANES);
+        for c in &mut chunks {
+            acc = s.add(acc, f(s, s.load(c)));
+        }
+        let mut t = s.reduce_add(acc) as f64;
+        for &v in chunks.remainder() {
+            t += s.reduce_add(f(s, s.load_partial(&[v]))) as f64;
+        }
+        total += t;
+    }
+    total
+}
+
+/// (mean, 1 / sqrt(biased var + eps)) of `x`.
+#[inline(always)]
+fn moments<S: Isa>(s: S, x: &[f32], eps: f32) -> (f32, f32) {
+    let n = x.len() as f64;
+    let mean = (sum(s, x, |_, v| v) / n) as f32;
+    let m = s.splat(mean);
+    // Lanes past a remainder are zero-padded: (0 - mean)^2 must not count.
+    let full = x.len() / S::LANES * S::LANES;
+    let mut var = sum(s, &x[..full], |s, v| {
+        let d = s.sub(v, m);
+        s.mul(d, d)
+    });
+    for &v in &x[full..] {
+        let d = (v - mean) as f64;
+        var += d * d;
+    }
+    let inv = (1.0 / (var / n + eps as f64).sqrt()) as f32;
+    (mean, inv)
+}
+
+struct InstanceNorm<'a> {
+    x: &'a mut [f32],
+    eps: f32,
+    relu: bool,
+}
+
+impl SimdOp for InstanceNorm<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        let (mean, inv) = moments(s, self.x, self.eps);
+        let (m, iv) = (s.splat(mean), s.splat(inv));
+        let relu = self.relu;
+        map_in_place(s, self.x, |s, v| {
+            let y = s.mul(s.sub(v, m), iv);
+            if relu {
+                s.max(y, s.zero())
+            } else {
+                y
+            }
+        });
+    }
+}
 
 /// Instance norm of each `hw`-long channel plane of `x` (CHW), in place:
 /// (x - mean) / sqrt(biased var + eps), no affine; then ReLU if `relu`.
@@ -8,6 +79,16 @@ pub fn instance_norm(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
         return;
     }
     crate::par::for_each_chunk(x, hw, |_, plane| {
+        dispatch(InstanceNorm { x: plane, eps, relu })
+    });
+}
+
+/// Scalar reference for [`instance_norm`].
+pub fn instance_norm_scalar(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
+    if hw == 0 {
+        return;
+    }
+    for plane in x.chunks_mut(hw) {
         let n = plane.len() as f64;
         let mean = plane.iter().map(|&v| v as f64).sum::<f64>() / n;
         let var = plane
@@ -20,7 +101,44 @@ pub fn instance_norm(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
             let y = ((*v as f64 - mean) * inv) as f32;
             *v = if relu { y.max(0.0) } else { y };
         }
-    });
+    }
+}
+
+struct LayerNorm<'a> {
+    x: &'a [f32],
+    out: &'a mut [f32],
+    cols: usize,
+    eps: f32,
+    affine: Option<(&'a [f32], &'a [f32])>,
+}
+
+impl SimdOp for LayerNorm<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        let cols = self.cols;
+        for (row, o) in self.x.chunks_exact(cols).zip(self.out.chunks_exact_mut(cols)) {
+            let (mean, inv) = moments(s, row, self.eps);
+            let (m, iv) = (s.splat(mean), s.splat(inv));
+            let full = cols / S::LANES * S::LANES;
+            let mut j = 0;
+            while j < full {
+                let mut y = s.mul(s.sub(s.load(&row[j..]), m), iv);
+                if let Some((g, b)) = self.affine {
+                    y = s.fma(y, s.load(&g[j..]), s.load(&b[j..]));
+                }
+                s.store(&mut o[j..], y);
+                j += S::LANES;
+            }
+            for j in full..cols {
+                let y = (row[j] - mean) * inv;
+                o[j] = match self.affine {
+                    Some((g, b)) => y * g[j] + b[j],
+                    None => y,
+                };
+            }
+        }
+    }
 }
 
 /// Layer norm of each `cols`-wide row of `x` into `out`: (x - mean) /
@@ -36,22 +154,46 @@ pub fn layer_norm(
     if cols == 0 {
         return;
     }
+    if let Some((g, b)) = affine {
+        assert!(g.len() == cols && b.len() == cols, "layer_norm: affine width");
+    }
+    // Rows per task: enough work to amortise scheduling.
+    let rows_per = (16384 / cols).max(1);
+    let chunk = rows_per * cols;
+    crate::par::for_each_chunk(out, chunk, |i, o| {
+        let xs = &x[i * chunk..i * chunk + o.len()];
+        dispatch(LayerNorm {
+            x: xs,
+            out: o,
+            cols,
+            eps,
+            affine,
+        })
+    });
+}
+
+/// Scalar reference for [`layer_norm`] (f64 arithmetic).
+pub fn layer_norm_scalar(
+    x: &[f32],
+    out: &mut [f32],
+    cols: usize,
+    eps: f32,
+    affine: Option<(&[f32], &[f32])>,
+) {
+    if cols == 0 {
+        return;
+    }
     for (row, o) in x.chunks_exact(cols).zip(out.chunks_exact_mut(cols)) {
         let n = cols as f64;
         let mean = row.iter().map(|&v| v as f64).sum::<f64>() / n;
         let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
         let inv = 1.0 / (var + eps as f64).sqrt();
-        match affine {
-            Some((g, b)) => {
-                for j in 0..cols {
-                    o[j] = ((row[j] as f64 - mean) * inv) as f32 * g[j] + b[j];
-                }
-            }
-            None => {
-                for j in 0..cols {
-                    o[j] = ((row[j] as f64 - mean) * inv) as f32;
-                }
-            }
+        for j in 0..cols {
+            let y = (row[j] as f64 - mean) * inv;
+            o[j] = match affine {
+                Some((g, b)) => (y * g[j] as f64 + b[j] as f64) as f32,
+                None => y as f32,
+            };
         }
     }
 }

@@ -1,4 +1,23 @@
-//! Row softmax.
+//! Row softmax and element-wise exp.
+
+use crate::activation::map_in_place;
+use crate::simd::{dispatch, math, Isa, SimdOp};
+
+struct Exp<'a>(&'a mut [f32]);
+
+impl SimdOp for Exp<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        map_in_place(s, self.0, math::exp);
+    }
+}
+
+/// e^x for every element, in place (0 where the result would be subnormal,
+/// x < -87.34).
+pub fn exp_in_place(x: &mut [f32]) {
+    dispatch(Exp(x));
+}
 
 /// Softmax of each `cols`-wide row of `x`, in place (max-subtracted).
 pub fn softmax_rows(x: &mut [f32], cols: usize) {
@@ -7,12 +26,11 @@ pub fn softmax_rows(x: &mut [f32], cols: usize) {
     }
     for row in x.chunks_exact_mut(cols) {
         let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let mut sum = 0.0f32;
         for v in row.iter_mut() {
-            *v = (*v - max).exp();
-            sum += *v;
+            *v -= max;
         }
-        let inv = 1.0 / sum;
+        exp_in_place(row);
+        let inv = 1.0 / row.iter().sum::<f32>();
         for v in row.iter_mut() {
             *v *= inv;
         }

@@ -1,7 +1,6 @@
 //! Every kernel against its scalar reference, on shapes that straddle the
 //! vector width and the GEMM tiles (1, odd, non-multiples of 8).
 
-use mvtap_kernels::attention::{attention, attention_scalar, AttnInputs, AttnShape};
 use mvtap_kernels::conv::{conv2d_scalar, Conv2d};
 use mvtap_kernels::gemm::{linear, linear_scalar, matmul_rm, matmul_scalar};
 use mvtap_kernels::sample::{bilinear_hwc, bilinear_hwc_scalar, Padding};
@@ -133,34 +132,6 @@ fn bilinear_sampling() {
     let mut a = vec![0.0; c];
     bilinear_hwc(&map, h, w, c, 100.0, 100.0, Padding::Border, &mut a);
     assert_eq!(a, &map[(h * w - 1) * c..]);
-}
-
-#[test]
-fn attention_heads() {
-    for &(lq, lk, heads, dh) in &[(1, 1, 1, 8), (3, 5, 2, 7), (16, 9, 3, 48), (8, 33, 1, 17)] {
-        let hd = heads * dh;
-        let q = values(lq * hd, 15);
-        let kv = values(lk * 2 * hd, 16);
-        let inp = AttnInputs {
-            q: &q,
-            q_stride: hd,
-            k: &kv,
-            v: &kv[hd..],
-            kv_stride: 2 * hd,
-        };
-        let s = AttnShape {
-            lq,
-            lk,
-            heads,
-            head_dim: dh,
-        };
-        let mut o1 = vec![0.0; lq * hd];
-        let mut o2 = vec![0.0; lq * hd];
-        let mut scratch = Vec::new();
-        attention(&inp, s, &mut o1, hd, &mut scratch);
-        attention_scalar(&inp, s, &mut o2, hd);
-        assert_close("attention", &o1, &o2, 1e-5);
-    }
 }
 
 mod lk {

@@ -1,0 +1,300 @@
+//! The packed GEMM: fixed row blocks per task, K blocks of `KC`, one panel
+//! of B at a time, `MR` x panel register tiles.
+
+use super::packed::{PackedB, PANEL};
+use crate::activation::{map_in_place, Activation};
+use crate::simd::{dispatch, Isa, SimdOp};
+
+/// Rows per register tile.
+pub const MR: usize = 6;
+/// Rows per task: the unit of threading. Fixed, so that the arithmetic of
+/// every output element is the same for any thread count.
+pub const MC: usize = 96;
+/// Depth of one K block: a panel's block (KC x PANEL f32 = 32 KiB) stays in L1.
+const KC: usize = 128;
+
+/// The left operand of [`gemm`]: anything that can pack `MR` rows of a
+/// K range.
+pub trait ASource: Sync {
+    /// Rows M.
+    fn rows(&self) -> usize;
+    /// Columns K.
+    fn depth(&self) -> usize;
+    /// Writes rows `r0..r0 + MR` (zero past [`ASource::rows`]) and columns
+    /// `k0..k0 + kc` to `dst[k * MR + r]`.
+    fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]);
+}
+
+/// A row-major matrix with row stride `ld` as an [`ASource`].
+pub struct RowMajor<'a> {
+    data: &'a [f32],
+    rows: usize,
+    cols: usize,
+    ld: usize,
+}
+
+impl<'a> RowMajor<'a> {
+    /// `rows` x `cols`, row `i` at `data[i * ld..]`.
+    pub fn new(data: &'a [f32], rows: usize, cols: usize, ld: usize) -> Self {
+        assert!(ld >= cols, "RowMajor: stride {ld} < {cols} columns");
+        if rows > 0 {
+            assert!(
+                data.len() >= (rows - 1) * ld + cols,
+                "RowMajor: {} values cannot hold {rows}x{cols} with stride {ld}",
+                data.len()
+            );
+        }
+        Self {
+            data,
+            rows,
+            cols,
+            ld,
+        }
+    }
+}
+
+impl ASource for RowMajor<'_> {
+    fn rows(&self) -> usize {
+        self.rows
+    }
+    fn depth(&self) -> usize {
+        self.cols
+    }
+    fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]) {
+        let dst = &mut dst[..kc * MR];
+        for r in 0..MR {
+            if r0 + r < self.rows {
+                let row = &self.data[(r0 + r) * self.ld + k0..][..kc];
+                for (k, &v) in row.iter().enumerate() {
+                    dst[k * MR + r] = v;
+                }
+            } else {
+                for k in 0..kc {
+                    dst[k * MR + r] = 0.0;
+                }
+            }
+        }
+    }
+}
+
+/// What [`gemm`] does around the product.
+#[derive(Clone, Copy, Debug)]
+pub struct Epilogue<'a> {
+    /// Added to every row (`[n]`).
+    pub bias: Option<&'a [f32]>,
+    /// Applied to `A B + bias`.
+    pub act: Activation,
+    /// Add the result to `out` instead of overwriting it (only with
+    /// `act == None`).
+    pub accumulate: bool,
+}
+
+/// `out[i][j] = act(sum_k A[i][k] B[k][j] + bias[j])` (+ old `out[i][j]`
+/// when accumulating) for the `A.rows()` rows of `out` (row stride `ldc`).
+pub fn gemm(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epilogue) {
+    let (m, k, n) = (a.rows(), a.depth(), b.n());
+    assert_eq!(k, b.k(), "gemm: A has {k} columns, B {} rows", b.k());
+    assert!(ldc >= n, "gemm: output stride {ldc} < {n} columns");
+    assert!(
+        !(epi.accumulate && epi.act != Activation::None),
+        "gemm: accumulate with an activation"
+    );
+    if let Some(bias) = epi.bias {
+        assert_eq!(bias.len(), n, "gemm: bias is not {n}");
+    }
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(
+        out.len() >= (m - 1) * ldc + n,
+        "gemm: output holds {} values, needs {m}x{n} with stride {ldc}",
+        out.len()
+    );
+    let out = &mut out[..(m - 1) * ldc + n];
+    crate::par::for_each_chunk(out, MC * ldc, |block, c| {
+        let r0 = block * MC;
+        dispatch(Task {
+            a,
+            b,
+            c,
+            ldc,
+            r0,
+            rows: MC.min(m - r0),
+            epi,
+        });
+    });
+}
+
+/// [`gemm`] at a given level (tests compare levels).
+pub fn gemm_at_level(
+    level: crate::simd::Level,
+    a: &impl ASource,
+    b: &PackedB,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+) {
+    crate::simd::with_level(level, || gemm(a, b, out, ldc, epi));
+}
+
+/// One row block of [`gemm`].
+struct Task<'a, 'b, A: ASource> {
+    a: &'a A,
+    b: &'a PackedB,
+    c: &'b mut [f32],
+    ldc: usize,
+    r0: usize,
+    rows: usize,
+    epi: Epilogue<'a>,
+}
+
+impl<A: ASource> SimdOp for Task<'_, '_, A> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        if S::LANES == 16 {
+            self.run_nv::<S, 4>(s)
+        } else {
+            self.run_nv::<S, 2>(s)
+        }
+    }
+}
+
+impl<A: ASource> Task<'_, '_, A> {
+    #[inline(always)]
+    fn run_nv<S: Isa, const NV: usize>(self, s: S) {
+        let Task {
+            a,
+            b,
+            c,
+            ldc,
+            r0,
+            rows,
+            epi,
+        } = self;
+        let (k, n) = (b.k(), b.n());
+        // Start every row from its bias (and old value when accumulating).
+        for i in 0..rows {
+            let row = &mut c[i * ldc..i * ldc + n];
+            match (epi.bias, epi.accumulate) {
+                (Some(bias), true) => row.iter_mut().zip(bias).for_each(|(o, b)| *o += b),
+                (Some(bias), false) => row.copy_from_slice(bias),
+                (None, true) => {}
+                (None, false) => row.fill(0.0),
+            }
+        }
+        let tiles = rows.div_ceil(MR);
+        let mut apack = vec![0f32; tiles * KC * MR];
+        let sub = NV * S::LANES;
+        let mut k0 = 0;
+        while k0 < k {
+            let kc = KC.min(k - k0);
+            for t in 0..tiles {
+                a.pack(r0 + t * MR, k0, kc, &mut apack[t * KC * MR..]);
+            }
+            for p in 0..b.panels() {
+                let bp = &b.panel(p)[k0 * PANEL..];
+                let cols = PANEL.min(n - p * PANEL);
+                for t in 0..tiles {
+                    let ap = &apack[t * KC * MR..][..kc * MR];
+                    let rows_t = MR.min(rows - t * MR);
+                    let c0 = t * MR * ldc + p * PANEL;
+                    if rows_t == MR && cols == PANEL {
+                        // Full tile, in place. The slice bounds the writes.
+                        let ct = &mut c[c0..c0 + (MR - 1) * ldc + PANEL];
+                        for j in (0..PANEL).step_by(sub) {
+                            // SAFETY: `ap` holds kc*MR values, `bp` kc rows of
+                            // PANEL, and `ct` MR rows of stride ldc reaching
+                            // column j + sub <= PANEL.
+                            unsafe {
+                                micro::<S, NV>(
+                                    s,
+                                    kc,
+                                    ap.as_ptr(),
+                                    bp.as_ptr().add(j),
+                                    ct.as_mut_ptr().add(j),
+                                    ldc,
+                                )
+                            };
+                        }
+                    } else {
+                        let mut tmp = [0f32; MR * PANEL];
+                        for r in 0..rows_t {
+                            tmp[r * PANEL..r * PANEL + cols]
+                                .copy_from_slice(&c[c0 + r * ldc..c0 + r * ldc + cols]);
+                        }
+                        for j in (0..PANEL).step_by(sub) {
+                            // SAFETY: as above with `tmp` (MR rows of PANEL).
+                            unsafe {
+                                micro::<S, NV>(
+                                    s,
+                                    kc,
+                                    ap.as_ptr(),
+                                    bp.as_ptr().add(j),
+                                    tmp.as_mut_ptr().add(j),
+                                    PANEL,
+                                )
+                            };
+                        }
+                        for r in 0..rows_t {
+                            c[c0 + r * ldc..c0 + r * ldc + cols]
+                                .copy_from_slice(&tmp[r * PANEL..r * PANEL + cols]);
+                        }
+                    }
+                }
+            }
+            k0 += kc;
+        }
+        if epi.act != Activation::None {
+            for i in 0..rows {
+                map_in_place(s, &mut c[i * ldc..i * ldc + n], |s, v| epi.act.apply(s, v));
+            }
+        }
+    }
+}
+
+/// `C[MR][NV*LANES] += A B` over `kc` steps: `a` is `[kc][MR]`, `b` rows of
+/// stride `PANEL`, `c` rows of stride `ldc`.
+///
+/// # Safety
+/// `a` readable for `kc * MR`, `b` for `(kc - 1) * PANEL + NV * LANES`, `c`
+/// readable and writable for `(MR - 1) * ldc + NV * LANES` values.
+#[inline(always)]
+unsafe fn micro<S: Isa, const NV: usize>(
+    s: S,
+    kc: usize,
+    a: *const f32,
+    b: *const f32,
+    c: *mut f32,
+    ldc: usize,
+) {
+    // SAFETY (whole body): every offset stays within the bounds the caller
+    // guarantees.
+    unsafe {
+        let mut acc = [[s.zero(); NV]; MR];
+        for (r, row) in acc.iter_mut().enumerate() {
+            for (v, x) in row.iter_mut().enumerate() {
+                *x = s.loadu(c.add(r * ldc + v * S::LANES));
+            }
+        }
+        for k in 0..kc {
+            let bk = b.add(k * PANEL);
+            let mut bv = [s.zero(); NV];
+            for (v, x) in bv.iter_mut().enumerate() {
+                *x = s.loadu(bk.add(v * S::LANES));
+            }
+            let ak = a.add(k * MR);
+            for (r, row) in acc.iter_mut().enumerate() {
+                let ar = s.splat(*ak.add(r));
+                for (x, &bvv) in row.iter_mut().zip(&bv) {
+                    *x = s.fma(ar, bvv, *x);
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            for (v, &x) in row.iter().enumerate() {
+                s.storeu(c.add(r * ldc + v * S::LANES), x);
+            }
+        }
+    }
+}

@@ -1,0 +1,247 @@
+//! Portable SIMD with one runtime dispatch point.
+//!
+//! Kernels are written once, generic over an [`Isa`] token, as a
+//! [`SimdOp`]. [`dispatch`] picks the best instruction set the CPU has (once,
+//! at first use) and runs the op inside a `#[target_feature]` trampoline, so
+//! the generic code is compiled for AVX-512 or AVX2+FMA even in a default
+//! build. A token can only be made where its CPU feature is present, which is
+//! what makes the `unsafe` intrinsics inside the implementations sound.
+//!
+//! - x86_64: [`Level::Avx512`] (AVX-512F, 16 lanes), [`Level::Avx2`] (AVX2 +
+//!   FMA, 8 lanes), [`Level::Portable`] otherwise.
+//! - wasm32 and every other target: [`Level::Portable`], `wide::f32x8`,
+//!   which uses `simd128` when the build enables it (compile time).
+//!
+//! The dispatch boundary is a whole loop (a GEMM, a batch of attention, a set
+//! of rows): never a single vector op.
+
+pub mod math;
+pub mod peak;
+mod portable;
+#[cfg(target_arch = "x86_64")]
+mod x86;
+
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::{Mutex, OnceLock};
+
+pub use portable::Portable;
+#[cfg(target_arch = "x86_64")]
+pub use x86::{Avx2, Avx512};
+
+/// An instruction-set level, ordered from weakest to strongest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Level {
+    /// `wide::f32x8` at the build's baseline (SSE2 on x86_64, simd128 on
+    /// wasm32 when enabled at compile time).
+    Portable = 0,
+    /// AVX2 with FMA, 8 lanes.
+    Avx2 = 1,
+    /// AVX-512F (+VL), 16 lanes.
+    Avx512 = 2,
+}
+
+impl Level {
+    /// Lower-case name (`portable`, `avx2`, `avx512`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::Portable => "portable",
+            Level::Avx2 => "avx2",
+            Level::Avx512 => "avx512",
+        }
+    }
+
+    fn from_u8(v: u8) -> Self {
+        match v {
+            2 => Level::Avx512,
+            1 => Level::Avx2,
+            _ => Level::Portable,
+        }
+    }
+
+    /// Parses a [`Level::name`].
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "portable" => Some(Level::Portable),
+            "avx2" => Some(Level::Avx2),
+            "avx512" => Some(Level::Avx512),
+            _ => None,
+        }
+    }
+}
+
+/// The best level this CPU supports (detected once).
+pub fn detected() -> Level {
+    static DETECTED: OnceLock<Level> = OnceLock::new();
+    *DETECTED.get_or_init(detect)
+}
+
+fn detect() -> Level {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            return Level::Avx512;
+        }
+        if std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            return Level::Avx2;
+        }
+    }
+    Level::Portable
+}
+
+/// Every level this CPU can run, weakest first.
+pub fn available() -> Vec<Level> {
+    [Level::Portable, Level::Avx2, Level::Avx512]
+        .into_iter()
+        .filter(|&l| l <= detected())
+        .collect()
+}
+
+const UNSET: u8 = u8::MAX;
+static ACTIVE: AtomicU8 = AtomicU8::new(UNSET);
+static OVERRIDE_LOCK: Mutex<()> = Mutex::new(());
+
+/// The level [`dispatch`] uses: the detected one, lowered by the environment
+/// variable `MVTAP_SIMD=portable|avx2|avx512` if set, or by [`with_level`].
+pub fn active() -> Level {
+    let v = ACTIVE.load(Ordering::Relaxed);
+    if v != UNSET {
+        return Level::from_u8(v);
+    }
+    let mut level = detected();
+    if let Some(want) = std::env::var("MVTAP_SIMD")
+        .ok()
+        .and_then(|s| Level::parse(s.trim()))
+    {
+        level = level.min(want);
+    }
+    ACTIVE.store(level as u8, Ordering::Relaxed);
+    level
+}
+
+/// Runs `f` with [`dispatch`] lowered to `level` (at most [`detected`]) for
+/// every thread; callers are serialised. For tests and benchmarks that
+/// compare levels.
+pub fn with_level<R>(level: Level, f: impl FnOnce() -> R) -> R {
+    let _guard = OVERRIDE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let before = active();
+    ACTIVE.store(level.min(detected()) as u8, Ordering::Relaxed);
+    struct Restore(Level);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            ACTIVE.store(self.0 as u8, Ordering::Relaxed);
+        }
+    }
+    let _restore = Restore(before);
+    f()
+}
+
+/// A vector instruction set: a token type whose values exist only where the
+/// CPU supports it. All methods are `#[inline(always)]` so they compile with
+/// the features of the trampoline they are inlined into.
+pub trait Isa: Copy + Send + Sync + 'static {
+    /// A vector of `LANES` f32.
+    type F: Copy;
+    /// f32 lanes per vector.
+    const LANES: usize;
+    /// Which level this is.
+    const LEVEL: Level;
+
+    fn splat(self, v: f32) -> Self::F;
+    fn zero(self) -> Self::F {
+        self.splat(0.0)
+    }
+    /// Loads `LANES` values from `p`.
+    ///
+    /// # Safety
+    /// `p` must be valid for reading `LANES` f32 (no alignment needed).
+    unsafe fn loadu(self, p: *const f32) -> Self::F;
+    /// Stores `LANES` values to `p`.
+    ///
+    /// # Safety
+    /// `p` must be valid for writing `LANES` f32 (no alignment needed).
+    unsafe fn storeu(self, p: *mut f32, v: Self::F);
+    fn add(self, a: Self::F, b: Self::F) -> Self::F;
+    fn sub(self, a: Self::F, b: Self::F) -> Self::F;
+    fn mul(self, a: Self::F, b: Self::F) -> Self::F;
+    fn div(self, a: Self::F, b: Self::F) -> Self::F;
+    /// `a * b + c`, fused where the ISA has FMA.
+    fn fma(self, a: Self::F, b: Self::F, c: Self::F) -> Self::F;
+    fn max(self, a: Self::F, b: Self::F) -> Self::F;
+    fn min(self, a: Self::F, b: Self::F) -> Self::F;
+    fn abs(self, a: Self::F) -> Self::F;
+    fn sqrt(self, a: Self::F) -> Self::F;
+    /// Round to nearest (ties to even).
+    fn round(self, a: Self::F) -> Self::F;
+    /// `2^n` for integer-valued `n` in [-126, 127].
+    fn pow2i(self, n: Self::F) -> Self::F;
+    /// Lane-wise `if a < b { x } else { y }`.
+    fn select_lt(self, a: Self::F, b: Self::F, x: Self::F, y: Self::F) -> Self::F;
+    /// `|mag|` with the sign of `sign`.
+    fn copysign(self, mag: Self::F, sign: Self::F) -> Self::F;
+    fn reduce_add(self, a: Self::F) -> f32;
+    fn reduce_max(self, a: Self::F) -> f32;
+
+    /// Loads `s[..LANES]`.
+    #[inline(always)]
+    fn load(self, s: &[f32]) -> Self::F {
+        assert!(s.len() >= Self::LANES, "simd load past the end");
+        // SAFETY: the assert guarantees LANES readable values.
+        unsafe { self.loadu(s.as_ptr()) }
+    }
+    /// Stores into `s[..LANES]`.
+    #[inline(always)]
+    fn store(self, s: &mut [f32], v: Self::F) {
+        assert!(s.len() >= Self::LANES, "simd store past the end");
+        // SAFETY: the assert guarantees LANES writable values.
+        unsafe { self.storeu(s.as_mut_ptr(), v) }
+    }
+    /// Loads `s` (fewer than `LANES` values), zero-filling the rest.
+    #[inline(always)]
+    fn load_partial(self, s: &[f32]) -> Self::F {
+        let mut buf = [0f32; 16];
+        let n = s.len().min(Self::LANES);
+        buf[..n].copy_from_slice(&s[..n]);
+        self.load(&buf)
+    }
+    /// Stores the first `s.len()` (< `LANES`) lanes of `v`.
+    #[inline(always)]
+    fn store_partial(self, s: &mut [f32], v: Self::F) {
+        let mut buf = [0f32; 16];
+        self.store(&mut buf, v);
+        let n = s.len().min(Self::LANES);
+        s[..n].copy_from_slice(&buf[..n]);
+    }
+}
+
+/// A kernel generic over the instruction set.
+pub trait SimdOp {
+    type Output;
+    /// Runs the kernel with `isa`. Implementations should be
+    /// `#[inline(always)]` so they inherit the trampoline's features.
+    fn run<S: Isa>(self, isa: S) -> Self::Output;
+}
+
+/// Runs `op` with the [`active`] level.
+#[inline]
+pub fn dispatch<O: SimdOp>(op: O) -> O::Output {
+    match active() {
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => {
+            // SAFETY: `active` never exceeds `detected`, so the CPU has
+            // AVX-512F/VL, AVX2 and FMA.
+            unsafe { x86::run_avx512(op) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => {
+            // SAFETY: as above, the CPU has AVX2 and FMA.
+            unsafe { x86::run_avx2(op) }
+        }
+        _ => op.run(Portable::new()),
+    }
+}

@@ -1,0 +1,194 @@
+//! The dispatched kernels at every SIMD level this CPU has, against their
+//! scalar references, on shapes that straddle the vector width and the GEMM
+//! tiles (MR = 6 rows, 64-column panels, K blocks of 128).
+
+use mvtap_kernels::activation::{activate, activate_scalar, Activation};
+use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
+use mvtap_kernels::gemm::{gemm, linear_scalar, Epilogue, PackedB, RowMajor};
+use mvtap_kernels::norm::{instance_norm, instance_norm_scalar, layer_norm, layer_norm_scalar};
+use mvtap_kernels::simd::{available, with_level, Level};
+
+fn values(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 40) as f32 / (1u64 << 23) as f32) - 1.0
+        })
+        .collect()
+}
+
+fn assert_close(name: &str, a: &[f32], b: &[f32], tol: f32) {
+    assert_eq!(a.len(), b.len(), "{name}: lengths");
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (x - y).abs() <= tol * (1.0 + y.abs()),
+            "{name}[{i}]: {x} vs {y}"
+        );
+    }
+}
+
+/// Runs `f` at every level, saying which ran.
+fn each_level(what: &str, f: impl Fn(Level)) {
+    let levels = available();
+    println!(
+        "{what}: levels {:?}",
+        levels.iter().map(|l| l.name()).collect::<Vec<_>>()
+    );
+    for l in levels {
+        with_level(l, || f(l));
+    }
+}
+
+#[test]
+fn gemm_matches_reference_with_every_epilogue() {
+    each_level("gemm", |level| {
+        for &m in &[1usize, 5, 6, 7, 97, 200] {
+            for &k in &[1usize, 3, 128, 129, 300] {
+                for &n in &[1usize, 2, 17, 64, 65, 130] {
+                    let x = values(m * k, 7);
+                    let w = values(n * k, 8);
+                    let b = values(n, 9);
+                    let packed = PackedB::from_weight(&w, n, k);
+                    let mut want = vec![0.0; m * n];
+                    linear_scalar(&x, &w, Some(&b), &mut want, m, k, n);
+                    for act in [Activation::None, Activation::GeluTanh, Activation::Relu] {
+                        // Output rows wider than n: only the first n change.
+                        let ldc = n + 3;
+                        let mut out = vec![7.0; (m - 1) * ldc + n];
+                        let epi = Epilogue {
+                            bias: Some(&b),
+                            act,
+                            accumulate: false,
+                        };
+                        gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, ldc, epi);
+                        let mut w2 = want.clone();
+                        activate_scalar(&mut w2, act);
+                        let got: Vec<f32> = (0..m * n).map(|i| out[i / n * ldc + i % n]).collect();
+                        assert_close(&format!("{level:?} gemm {m}x{k}x{n} {act:?}"), &got, &w2, 1e-4);
+                        for i in 0..m.saturating_sub(1) {
+                            assert!(out[i * ldc + n..(i + 1) * ldc].iter().all(|&v| v == 7.0));
+                        }
+                    }
+                    // Accumulate: out = old + x w^T + b.
+                    let old = values(m * n, 10);
+                    let mut out = old.clone();
+                    let epi = Epilogue {
+                        bias: Some(&b),
+                        act: Activation::None,
+                        accumulate: true,
+                    };
+                    gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi);
+                    let w3: Vec<f32> = want.iter().zip(&old).map(|(a, b)| a + b).collect();
+                    assert_close(&format!("{level:?} gemm acc {m}x{k}x{n}"), &out, &w3, 1e-4);
+                }
+            }
+        }
+    });
+}
+
+#[test]
+fn activations_match_reference() {
+    let mut x: Vec<f32> = (0..4001).map(|i| (i as f32 - 2000.0) * 0.006).collect();
+    x.extend([-30.0, -12.0, 0.0, -0.0, 1e-20, -1e-20, 15.0, 90.0]);
+    each_level("activations", |level| {
+        for act in [Activation::Relu, Activation::GeluErf, Activation::GeluTanh] {
+            let mut a = x.clone();
+            let mut b = x.clone();
+            activate(&mut a, act);
+            activate_scalar(&mut b, act);
+            for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+                // Left tails are conditioned by e^(c x^2): see tests/simd_math.rs.
+                let tol = if x[i] < -2.0 { 1e-5 * q.abs() + 1e-10 } else { 8.0 * f32::EPSILON * q.abs() };
+                assert!((p - q).abs() <= tol, "{level:?} {act:?} at {}: {p} vs {q}", x[i]);
+            }
+        }
+    });
+}
+
+#[test]
+fn norms_match_reference() {
+    each_level("norms", |level| {
+        for &cols in &[1usize, 7, 16, 33, 384] {
+            let x: Vec<f32> = values(5 * cols, 3).iter().map(|v| v * 3.0 + 1.5).collect();
+            let g = values(cols, 4);
+            let b = values(cols, 5);
+            for affine in [None, Some((&g[..], &b[..]))] {
+                let mut o1 = vec![0.0; x.len()];
+                let mut o2 = vec![0.0; x.len()];
+                layer_norm(&x, &mut o1, cols, 1e-6, affine);
+                layer_norm_scalar(&x, &mut o2, cols, 1e-6, affine);
+                assert_close(&format!("{level:?} layer_norm {cols}"), &o1, &o2, 2e-6);
+            }
+        }
+        for &hw in &[1usize, 9, 1024, 5000] {
+            let x: Vec<f32> = values(3 * hw, 6).iter().map(|v| v * 2.0 - 0.3).collect();
+            for relu in [false, true] {
+                let mut a = x.clone();
+                let mut b = x.clone();
+                instance_norm(&mut a, hw, 1e-5, relu);
+                instance_norm_scalar(&mut b, hw, 1e-5, relu);
+                assert_close(&format!("{level:?} instance_norm {hw}"), &a, &b, 2e-6);
+            }
+        }
+    });
+}
+
+#[test]
+fn attention_matches_reference_on_strided_sequences() {
+    each_level("attention", |level| {
+        for &(heads, dh) in &[(1usize, 8usize), (2, 7), (3, 48), (1, 17)] {
+            let hd = heads * dh;
+            // A [views=3][tokens=5][frames=4] token tensor; attend over time,
+            // over views, and from one token subset to another.
+            let (v_, t_, s_) = (3usize, 5usize, 4usize);
+            let rows = v_ * t_ * s_;
+            let q = values(rows * hd, 15);
+            let kv = values(rows * 2 * hd, 16);
+            let time = Seqs::contiguous(v_ * t_, s_);
+            let view = Seqs {
+                count: t_ * s_,
+                len: v_,
+                inner: t_ * s_,
+                outer_stride: 0,
+                inner_stride: 1,
+                offset: 0,
+                step: t_ * s_,
+            };
+            let space = |offset: usize, len: usize| Seqs {
+                count: v_ * s_,
+                len,
+                inner: s_,
+                outer_stride: t_ * s_,
+                inner_stride: 1,
+                offset,
+                step: s_,
+            };
+            for (name, qs, ks) in [
+                ("time", time, time),
+                ("view", view, view),
+                ("cross", space(3 * s_, 2), space(0, 3)),
+            ] {
+                let args = AttnArgs {
+                    q: &q,
+                    q_ld: hd,
+                    kv: &kv,
+                    kv_ld: 2 * hd,
+                    k_col: 0,
+                    v_col: hd,
+                    heads,
+                    head_dim: dh,
+                    q_seqs: qs,
+                    kv_seqs: ks,
+                };
+                let mut o1 = vec![5.0; rows * hd];
+                let mut o2 = vec![5.0; rows * hd];
+                attention(&args, &mut o1, hd);
+                attention_scalar(&args, &mut o2, hd);
+                assert_close(&format!("{level:?} attention {name} h{heads}x{dh}"), &o1, &o2, 1e-5);
+            }
+        }
+    });
+}
