@@ -3,9 +3,9 @@
 
 use std::time::Instant;
 
+use mvtap_kernels::activation::Activation;
 use mvtap_kernels::attention::{attention, AttnInputs, AttnShape};
 use mvtap_kernels::conv::Conv2d;
-use mvtap_kernels::activation::Activation;
 use mvtap_kernels::gemm::{gemm, matmul_faer, Epilogue, PackedB, RowMajor};
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
@@ -25,19 +25,30 @@ fn main() {
         mvtap_kernels::simd::peak::single_thread_gflops(),
         mvtap_kernels::simd::peak::peak_gflops(2)
     );
-    for &(m, k, n) in &[(96usize, 128usize, 64usize), (96, 128, 512), (960, 384, 384)] {
+    for &(m, k, n) in &[
+        (96usize, 128usize, 64usize),
+        (96, 128, 512),
+        (960, 384, 384),
+    ] {
         let x = vec![0.5f32; m * k];
         let w = vec![0.25f32; n * k];
         let packed = PackedB::from_weight(&w, n, k);
         let mut out = vec![0f32; m * n];
-        let epi = Epilogue { bias: None, act: Activation::None, accumulate: false };
+        let epi = Epilogue {
+            bias: None,
+            act: Activation::None,
+            accumulate: false,
+        };
         let reps = (2e9 / (2 * m * k * n) as f64) as usize + 1;
         let s = time(|| {
             for _ in 0..reps {
                 gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi)
             }
         });
-        println!("gemm {m}x{k}x{n} x{reps}: {:.1} GFLOP/s", 2.0 * (m * k * n * reps) as f64 / s / 1e9);
+        println!(
+            "gemm {m}x{k}x{n} x{reps}: {:.1} GFLOP/s",
+            2.0 * (m * k * n * reps) as f64 / s / 1e9
+        );
     }
     for &(m, k, n, what) in &[
         (

@@ -1,22 +1,7 @@
 //! Element-wise activations, in place, SIMD through [`crate::simd`], each
 //! with a scalar reference.
 
-use crate::simd::{dispatch, math, Isa, SimdOp};
-
-/// Applies a vector function to every element of `x` (tail zero-padded).
-#[inline(always)]
-pub(crate) fn map_in_place<S: Isa>(s: S, x: &mut [f32], f: impl Fn(S, S::F) -> S::F) {
-    let mut chunks = x.chunks_exact_mut(S::LANES);
-    for c in &mut chunks {
-        let v = f(s, s.load(c));
-        s.store(c, v);
-    }
-    let tail = chunks.into_remainder();
-    if !tail.is_empty() {
-        let v = f(s, s.load_partial(tail));
-        s.store_partial(tail, v);
-    }
-}
+use crate::simd::{dispatch, map_in_place, math, Isa, Lanewise, SimdOp};
 
 /// Which activation a kernel applies (also used by GEMM epilogues).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,10 +16,9 @@ pub enum Activation {
     GeluTanh,
 }
 
-impl Activation {
-    /// The activation of one vector.
+impl Lanewise for Activation {
     #[inline(always)]
-    pub(crate) fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
+    fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
         match self {
             Activation::None => v,
             Activation::Relu => s.max(v, s.zero()),
@@ -42,7 +26,9 @@ impl Activation {
             Activation::GeluTanh => math::gelu_tanh(s, v),
         }
     }
+}
 
+impl Activation {
     /// Scalar reference (f64 arithmetic where a transcendental is involved).
     pub fn apply_scalar(self, v: f32) -> f32 {
         match self {
@@ -70,7 +56,7 @@ impl SimdOp for Apply<'_> {
     #[inline(always)]
     fn run<S: Isa>(self, s: S) {
         let act = self.1;
-        map_in_place(s, self.0, |s, v| act.apply(s, v));
+        map_in_place(s, self.0, act);
     }
 }
 

@@ -91,23 +91,46 @@ pub struct AttnArgs<'a> {
 impl AttnArgs<'_> {
     fn check(&self, out_len: usize, out_ld: usize) {
         let width = self.heads * self.head_dim;
-        assert_eq!(self.q_seqs.count, self.kv_seqs.count, "attention: batch counts differ");
-        assert!(self.q_seqs.inner > 0 && self.kv_seqs.inner > 0, "attention: inner is 0");
-        assert!(self.q_ld >= width && out_ld >= width, "attention: row stride too small");
+        assert_eq!(
+            self.q_seqs.count, self.kv_seqs.count,
+            "attention: batch counts differ"
+        );
+        assert!(
+            self.q_seqs.inner > 0 && self.kv_seqs.inner > 0,
+            "attention: inner is 0"
+        );
+        assert!(
+            self.q_ld >= width && out_ld >= width,
+            "attention: row stride too small"
+        );
         assert!(
             self.kv_ld >= self.k_col.max(self.v_col) + width,
             "attention: kv stride too small"
         );
-        let need = |rows: usize, ld: usize, w: usize| if rows == 0 { 0 } else { (rows - 1) * ld + w };
-        assert!(self.q.len() >= need(self.q_seqs.rows_needed(), self.q_ld, width), "attention: q too short");
+        let need =
+            |rows: usize, ld: usize, w: usize| if rows == 0 { 0 } else { (rows - 1) * ld + w };
+        assert!(
+            self.q.len() >= need(self.q_seqs.rows_needed(), self.q_ld, width),
+            "attention: q too short"
+        );
         assert!(
             self.kv.len()
-                >= need(self.kv_seqs.rows_needed(), self.kv_ld, self.k_col.max(self.v_col) + width),
+                >= need(
+                    self.kv_seqs.rows_needed(),
+                    self.kv_ld,
+                    self.k_col.max(self.v_col) + width
+                ),
             "attention: kv too short"
         );
-        assert!(out_len >= need(self.q_seqs.rows_needed(), out_ld, width), "attention: out too short");
+        assert!(
+            out_len >= need(self.q_seqs.rows_needed(), out_ld, width),
+            "attention: out too short"
+        );
         assert!(self.q_seqs.is_injective(), "attention: query rows overlap");
-        assert!(self.kv_seqs.len > 0 || self.q_seqs.len == 0, "attention: no keys");
+        assert!(
+            self.kv_seqs.len > 0 || self.q_seqs.len == 0,
+            "attention: no keys"
+        );
     }
 }
 

@@ -3,25 +3,66 @@
 //! with f32 lane sums combined in f64 every `BLOCK` values so long planes
 //! stay exact. The `*_scalar` references accumulate in f64 throughout.
 
-use crate::activation::map_in_place;
-use crate::simd::{dispatch, Isa, SimdOp};
+use crate::simd::{dispatch, map_in_place, Isa, Lanewise, SimdOp};
 
 /// Values summed in f32 lanes before the partial sum moves to f64.
 const BLOCK: usize = 1024;
 
-/// Sum of `x` (f32 lanes per block, blocks in f64).
+#[derive(Clone, Copy)]
+struct Identity;
+
+impl Lanewise for Identity {
+    #[inline(always)]
+    fn apply<S: Isa>(self, _: S, v: S::F) -> S::F {
+        v
+    }
+}
+
+/// (x - mean)^2.
+#[derive(Clone, Copy)]
+struct SquaredDeviation(f32);
+
+impl Lanewise for SquaredDeviation {
+    #[inline(always)]
+    fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
+        let d = s.sub(v, s.splat(self.0));
+        s.mul(d, d)
+    }
+}
+
+/// (x - mean) * inv, then ReLU if asked.
+#[derive(Clone, Copy)]
+struct Standardize {
+    mean: f32,
+    inv: f32,
+    relu: bool,
+}
+
+impl Lanewise for Standardize {
+    #[inline(always)]
+    fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
+        let y = s.mul(s.sub(v, s.splat(self.mean)), s.splat(self.inv));
+        if self.relu {
+            s.max(y, s.zero())
+        } else {
+            y
+        }
+    }
+}
+
+/// Sum of `f(x)` (f32 lanes per block, blocks in f64).
 #[inline(always)]
-fn sum<S: Isa>(s: S, x: &[f32], f: impl Fn(S, S::F) -> S::F) -> f64 {
+fn sum<S: Isa, F: Lanewise>(s: S, x: &[f32], f: F) -> f64 {
     let mut total = 0f64;
     for blk in x.chunks(BLOCK) {
         let mut acc = s.zero();
         let mut chunks = blk.chunks_exact(S::LANES);
         for c in &mut chunks {
-            acc = s.add(acc, f(s, s.load(c)));
+            acc = s.add(acc, f.apply(s, s.load(c)));
         }
         let mut t = s.reduce_add(acc) as f64;
         for &v in chunks.remainder() {
-            t += s.reduce_add(f(s, s.load_partial(&[v]))) as f64;
+            t += s.reduce_add(f.apply(s, s.load_partial(&[v]))) as f64;
         }
         total += t;
     }
@@ -32,14 +73,10 @@ fn sum<S: Isa>(s: S, x: &[f32], f: impl Fn(S, S::F) -> S::F) -> f64 {
 #[inline(always)]
 fn moments<S: Isa>(s: S, x: &[f32], eps: f32) -> (f32, f32) {
     let n = x.len() as f64;
-    let mean = (sum(s, x, |_, v| v) / n) as f32;
-    let m = s.splat(mean);
+    let mean = (sum(s, x, Identity) / n) as f32;
     // Lanes past a remainder are zero-padded: (0 - mean)^2 must not count.
     let full = x.len() / S::LANES * S::LANES;
-    let mut var = sum(s, &x[..full], |s, v| {
-        let d = s.sub(v, m);
-        s.mul(d, d)
-    });
+    let mut var = sum(s, &x[..full], SquaredDeviation(mean));
     for &v in &x[full..] {
         let d = (v - mean) as f64;
         var += d * d;
@@ -59,16 +96,8 @@ impl SimdOp for InstanceNorm<'_> {
     #[inline(always)]
     fn run<S: Isa>(self, s: S) {
         let (mean, inv) = moments(s, self.x, self.eps);
-        let (m, iv) = (s.splat(mean), s.splat(inv));
         let relu = self.relu;
-        map_in_place(s, self.x, |s, v| {
-            let y = s.mul(s.sub(v, m), iv);
-            if relu {
-                s.max(y, s.zero())
-            } else {
-                y
-            }
-        });
+        map_in_place(s, self.x, Standardize { mean, inv, relu });
     }
 }
 
@@ -79,7 +108,11 @@ pub fn instance_norm(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
         return;
     }
     crate::par::for_each_chunk(x, hw, |_, plane| {
-        dispatch(InstanceNorm { x: plane, eps, relu })
+        dispatch(InstanceNorm {
+            x: plane,
+            eps,
+            relu,
+        })
     });
 }
 
@@ -117,7 +150,11 @@ impl SimdOp for LayerNorm<'_> {
     #[inline(always)]
     fn run<S: Isa>(self, s: S) {
         let cols = self.cols;
-        for (row, o) in self.x.chunks_exact(cols).zip(self.out.chunks_exact_mut(cols)) {
+        for (row, o) in self
+            .x
+            .chunks_exact(cols)
+            .zip(self.out.chunks_exact_mut(cols))
+        {
             let (mean, inv) = moments(s, row, self.eps);
             let (m, iv) = (s.splat(mean), s.splat(inv));
             let full = cols / S::LANES * S::LANES;
@@ -155,7 +192,10 @@ pub fn layer_norm(
         return;
     }
     if let Some((g, b)) = affine {
-        assert!(g.len() == cols && b.len() == cols, "layer_norm: affine width");
+        assert!(
+            g.len() == cols && b.len() == cols,
+            "layer_norm: affine width"
+        );
     }
     // Rows per task: enough work to amortise scheduling.
     let rows_per = (16384 / cols).max(1);

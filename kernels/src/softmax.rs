@@ -1,7 +1,16 @@
 //! Row softmax and element-wise exp.
 
-use crate::activation::map_in_place;
-use crate::simd::{dispatch, math, Isa, SimdOp};
+use crate::simd::{dispatch, map_in_place, math, Isa, Lanewise, SimdOp};
+
+#[derive(Clone, Copy)]
+struct ExpFn;
+
+impl Lanewise for ExpFn {
+    #[inline(always)]
+    fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
+        math::exp(s, v)
+    }
+}
 
 struct Exp<'a>(&'a mut [f32]);
 
@@ -9,7 +18,7 @@ impl SimdOp for Exp<'_> {
     type Output = ();
     #[inline(always)]
     fn run<S: Isa>(self, s: S) {
-        map_in_place(s, self.0, math::exp);
+        map_in_place(s, self.0, ExpFn);
     }
 }
 

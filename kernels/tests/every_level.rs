@@ -67,7 +67,12 @@ fn gemm_matches_reference_with_every_epilogue() {
                         let mut w2 = want.clone();
                         activate_scalar(&mut w2, act);
                         let got: Vec<f32> = (0..m * n).map(|i| out[i / n * ldc + i % n]).collect();
-                        assert_close(&format!("{level:?} gemm {m}x{k}x{n} {act:?}"), &got, &w2, 1e-4);
+                        assert_close(
+                            &format!("{level:?} gemm {m}x{k}x{n} {act:?}"),
+                            &got,
+                            &w2,
+                            1e-4,
+                        );
                         for i in 0..m.saturating_sub(1) {
                             assert!(out[i * ldc + n..(i + 1) * ldc].iter().all(|&v| v == 7.0));
                         }
@@ -101,8 +106,16 @@ fn activations_match_reference() {
             activate_scalar(&mut b, act);
             for (i, (p, q)) in a.iter().zip(&b).enumerate() {
                 // Left tails are conditioned by e^(c x^2): see tests/simd_math.rs.
-                let tol = if x[i] < -2.0 { 1e-5 * q.abs() + 1e-10 } else { 8.0 * f32::EPSILON * q.abs() };
-                assert!((p - q).abs() <= tol, "{level:?} {act:?} at {}: {p} vs {q}", x[i]);
+                let tol = if x[i] < -2.0 {
+                    1e-5 * q.abs() + 1e-10
+                } else {
+                    8.0 * f32::EPSILON * q.abs()
+                };
+                assert!(
+                    (p - q).abs() <= tol,
+                    "{level:?} {act:?} at {}: {p} vs {q}",
+                    x[i]
+                );
             }
         }
     });
@@ -187,7 +200,12 @@ fn attention_matches_reference_on_strided_sequences() {
                 let mut o2 = vec![5.0; rows * hd];
                 attention(&args, &mut o1, hd);
                 attention_scalar(&args, &mut o2, hd);
-                assert_close(&format!("{level:?} attention {name} h{heads}x{dh}"), &o1, &o2, 1e-5);
+                assert_close(
+                    &format!("{level:?} attention {name} h{heads}x{dh}"),
+                    &o1,
+                    &o2,
+                    1e-5,
+                );
             }
         }
     });

@@ -20,7 +20,9 @@ fn ulps(a: f32, b: f32) -> u32 {
 }
 
 fn grid(lo: f32, hi: f32, n: usize) -> Vec<f32> {
-    (0..=n).map(|i| lo + (hi - lo) * i as f32 / n as f32).collect()
+    (0..=n)
+        .map(|i| lo + (hi - lo) * i as f32 / n as f32)
+        .collect()
 }
 
 fn run(act: Activation, xs: &[f32]) -> (Vec<f32>, Vec<f32>) {
@@ -37,7 +39,12 @@ fn exp_and_gelu_accuracy() {
         with_level(level, || {
             for act in [Activation::GeluTanh, Activation::GeluErf] {
                 let (a, b) = run(act, &grid(-2.0, 12.0, 200_000));
-                let ulp = a.iter().zip(&b).map(|(p, q)| ulps(*p, *q)).max().unwrap_or(0);
+                let ulp = a
+                    .iter()
+                    .zip(&b)
+                    .map(|(p, q)| ulps(*p, *q))
+                    .max()
+                    .unwrap_or(0);
                 let (a, b) = run(act, &grid(-5.0, -2.0, 50_000));
                 let rel = a
                     .iter()
@@ -45,7 +52,11 @@ fn exp_and_gelu_accuracy() {
                     .map(|(p, q)| ((p - q) / q).abs())
                     .fold(0f32, f32::max);
                 let (a, b) = run(act, &grid(-30.0, -5.0, 20_000));
-                let abs = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max);
+                let abs = a
+                    .iter()
+                    .zip(&b)
+                    .map(|(p, q)| (p - q).abs())
+                    .fold(0f32, f32::max);
                 println!(
                     "{}: {act:?} {ulp} ulp on [-2, 12], relative {rel:.1e} on [-5, -2], absolute {abs:.1e} below -5",
                     level.name()
@@ -57,12 +68,20 @@ fn exp_and_gelu_accuracy() {
             let mut e = grid(-87.0, 88.0, 200_000);
             let want: Vec<f32> = e.iter().map(|&v| (v as f64).exp() as f32).collect();
             mvtap_kernels::softmax::exp_in_place(&mut e);
-            let worst = e.iter().zip(&want).map(|(p, q)| ulps(*p, *q)).max().unwrap_or(0);
+            let worst = e
+                .iter()
+                .zip(&want)
+                .map(|(p, q)| ulps(*p, *q))
+                .max()
+                .unwrap_or(0);
             println!("{}: exp {worst} ulp on [-87, 88]", level.name());
             assert!(worst <= 2, "exp at {level:?}: {worst} ulp");
             let mut tiny = vec![-88.0f32, -100.0, -1e30, f32::NEG_INFINITY];
             mvtap_kernels::softmax::exp_in_place(&mut tiny);
-            assert!(tiny.iter().all(|&v| v == 0.0), "subnormal results flush to 0");
+            assert!(
+                tiny.iter().all(|&v| v == 0.0),
+                "subnormal results flush to 0"
+            );
         });
     }
 }

@@ -1,15 +1,47 @@
-//! Transformer blocks of the refiner: attention, MLP, self- and
-//! cross-attention blocks. Activations are `[batch][len][hidden]`.
+//! Transformer blocks of the refiner. They work in place on one token
+//! tensor (`[rows][hidden]`): a block reads and updates the rows in its
+//! `ranges`, and attention finds each sequence's rows through a stride
+//! pattern ([`Seqs`]), so time, view and space blocks need no gathers.
 
-use kernels::activation::gelu_tanh;
-use kernels::attention::{attention, AttnInputs, AttnShape};
-use kernels::par::for_each_chunk;
-use kernels::vec::add_assign;
+use std::ops::Range;
 
-use super::layers::{layer_norm_plain, LayerNormAffine, Linear};
+use kernels::activation::Activation;
+use kernels::attention::{attention, AttnArgs, Seqs};
+use kernels::norm::layer_norm;
+
+use super::layers::{LayerNormAffine, Linear};
 use crate::config::HEAD_DIM;
 use crate::error::Result;
 use crate::weights::WeightPath;
+
+/// Rows per MLP chunk: bounds the 4x-wide hidden buffer and keeps it in cache.
+const MLP_CHUNK: usize = 1152;
+
+/// Scratch reused by every block of one refiner pass; each buffer is
+/// indexed by token row like the token tensor (except `mlp`).
+#[derive(Default)]
+pub struct Workspace {
+    h: Vec<f32>,
+    c: Vec<f32>,
+    q: Vec<f32>,
+    kv: Vec<f32>,
+    o: Vec<f32>,
+    mlp: Vec<f32>,
+}
+
+impl Workspace {
+    /// Sizes the buffers for `rows` token rows of width `hidden`.
+    pub fn resize(&mut self, rows: usize, hidden: usize, mlp_hidden: usize) {
+        for b in [&mut self.h, &mut self.c, &mut self.q, &mut self.o] {
+            b.resize(rows * hidden, 0.0);
+        }
+        self.kv.resize(rows * 2 * hidden, 0.0);
+        self.mlp.resize(MLP_CHUNK.min(rows) * mlp_hidden, 0.0);
+    }
+}
+
+/// Layer-norm epsilon of the blocks' own (non-affine) norms.
+const BLOCK_EPS: f32 = 1e-6;
 
 /// Multi-head attention (`to_q`, `to_kv` with k first, `to_out`).
 pub struct Attention {
@@ -32,46 +64,72 @@ impl Attention {
         })
     }
 
-    /// Attends `batch` sequences of `lq` rows of `x` to `lk` rows of `ctx`;
-    /// returns `to_out(attn)` as `[batch][lq][hidden]` in `out`.
-    pub fn forward(
+    /// Queries from `ws.h` at `q_rows`, keys and values from `ctx` (`ws.h`
+    /// or `ws.c`) at `kv_rows`; adds `to_out(attn)` to `x` at `q_rows`.
+    #[allow(clippy::too_many_arguments)]
+    fn forward(
         &self,
-        x: &[f32],
-        ctx: &[f32],
-        batch: usize,
-        lq: usize,
-        lk: usize,
-        out: &mut Vec<f32>,
+        x: &mut [f32],
+        ws: &mut Workspace,
+        ctx_is_c: bool,
+        q_rows: &[Range<usize>],
+        kv_rows: &[Range<usize>],
+        q_seqs: Seqs,
+        kv_seqs: Seqs,
     ) {
         let hd = self.hidden;
-        let mut q = Vec::new();
-        let mut kv = Vec::new();
-        self.to_q.forward(x, batch * lq, &mut q);
-        self.to_kv.forward(ctx, batch * lk, &mut kv);
-        let mut o = vec![0f32; batch * lq * hd];
-        let shape = AttnShape {
-            lq,
-            lk,
+        for r in q_rows {
+            let n = r.len();
+            self.to_q.forward_into(
+                &ws.h[r.start * hd..],
+                hd,
+                n,
+                &mut ws.q[r.start * hd..],
+                hd,
+                Activation::None,
+                false,
+            );
+        }
+        let ctx = if ctx_is_c { &ws.c } else { &ws.h };
+        for r in kv_rows {
+            self.to_kv.forward_into(
+                &ctx[r.start * hd..],
+                hd,
+                r.len(),
+                &mut ws.kv[r.start * 2 * hd..],
+                2 * hd,
+                Activation::None,
+                false,
+            );
+        }
+        let args = AttnArgs {
+            q: &ws.q,
+            q_ld: hd,
+            kv: &ws.kv,
+            kv_ld: 2 * hd,
+            k_col: 0,
+            v_col: hd,
             heads: self.heads,
             head_dim: HEAD_DIM,
+            q_seqs,
+            kv_seqs,
         };
-        for_each_chunk(&mut o, (lq * hd).max(1), |b, ob| {
-            let kvb = &kv[b * lk * 2 * hd..(b + 1) * lk * 2 * hd];
-            let inputs = AttnInputs {
-                q: &q[b * lq * hd..(b + 1) * lq * hd],
-                q_stride: hd,
-                k: kvb,
-                v: &kvb[hd..],
-                kv_stride: 2 * hd,
-            };
-            let mut scores = Vec::with_capacity(lk);
-            attention(&inputs, shape, ob, hd, &mut scores);
-        });
-        self.to_out.forward(&o, batch * lq, out);
+        attention(&args, &mut ws.o, hd);
+        for r in q_rows {
+            self.to_out.forward_into(
+                &ws.o[r.start * hd..],
+                hd,
+                r.len(),
+                &mut x[r.start * hd..],
+                hd,
+                Activation::None,
+                true,
+            );
+        }
     }
 }
 
-/// `fc1 -> GELU (tanh form) -> fc2`.
+/// `fc1 -> GELU (tanh form) -> fc2`, as a residual update.
 pub struct Mlp {
     fc1: Linear,
     fc2: Linear,
@@ -85,16 +143,38 @@ impl Mlp {
         })
     }
 
-    pub fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>) {
-        let mut h = Vec::new();
-        self.fc1.forward(x, rows, &mut h);
-        gelu_tanh(&mut h);
-        self.fc2.forward(&h, rows, out);
+    /// `x += mlp(LN(x))` on `rows`, a chunk at a time.
+    fn forward_residual(
+        &self,
+        x: &mut [f32],
+        ws: &mut Workspace,
+        rows: &[Range<usize>],
+        hd: usize,
+    ) {
+        let mh = self.fc1.out_features;
+        for r in rows {
+            let mut s = r.start;
+            while s < r.end {
+                let n = MLP_CHUNK.min(r.end - s);
+                let h = &mut ws.h[s * hd..(s + n) * hd];
+                layer_norm(&x[s * hd..(s + n) * hd], h, hd, BLOCK_EPS, None);
+                self.fc1
+                    .forward_into(h, hd, n, &mut ws.mlp, mh, Activation::GeluTanh, false);
+                self.fc2
+                    .forward_into(&ws.mlp, mh, n, &mut x[s * hd..], hd, Activation::None, true);
+                s += n;
+            }
+        }
     }
 }
 
-/// Layer-norm epsilon of the blocks' own (non-affine) norms.
-const BLOCK_EPS: f32 = 1e-6;
+/// Layer norm (no affine) of `rows` of `x` into the same rows of `out`.
+fn norm_rows(x: &[f32], out: &mut [f32], rows: &[Range<usize>], hd: usize) {
+    for r in rows {
+        let span = r.start * hd..r.end * hd;
+        layer_norm(&x[span.clone()], &mut out[span], hd, BLOCK_EPS, None);
+    }
+}
 
 /// Self-attention block: x += attn(LN(x)); x += mlp(LN(x)).
 pub struct AttnBlock {
@@ -112,17 +192,12 @@ impl AttnBlock {
         })
     }
 
-    /// Updates `x` (`[batch][len][hidden]`) in place.
-    pub fn forward(&self, x: &mut [f32], batch: usize, len: usize) {
-        let rows = batch * len;
-        let mut h = Vec::new();
-        let mut y = Vec::new();
-        layer_norm_plain(x, &mut h, self.hidden, BLOCK_EPS);
-        self.attn.forward(&h, &h, batch, len, len, &mut y);
-        add_assign(x, &y);
-        layer_norm_plain(x, &mut h, self.hidden, BLOCK_EPS);
-        self.mlp.forward(&h, rows, &mut y);
-        add_assign(x, &y);
+    /// Updates the `rows` of `x`; each sequence of `seqs` lies within them.
+    pub fn forward(&self, x: &mut [f32], ws: &mut Workspace, rows: &[Range<usize>], seqs: Seqs) {
+        let hd = self.hidden;
+        norm_rows(x, &mut ws.h, rows, hd);
+        self.attn.forward(x, ws, false, rows, rows, seqs, seqs);
+        self.mlp.forward_residual(x, ws, rows, hd);
     }
 }
 
@@ -144,17 +219,50 @@ impl CrossAttnBlock {
         })
     }
 
-    /// Updates `x` (`[batch][lq][hidden]`) attending to `ctx` (`[batch][lk][hidden]`).
-    pub fn forward(&self, x: &mut [f32], ctx: &[f32], batch: usize, lq: usize, lk: usize) {
-        let mut h = Vec::new();
-        let mut c = vec![0f32; ctx.len()];
-        let mut y = Vec::new();
-        layer_norm_plain(x, &mut h, self.hidden, BLOCK_EPS);
-        self.norm_context.forward(ctx, &mut c);
-        self.attn.forward(&h, &c, batch, lq, lk, &mut y);
-        add_assign(x, &y);
-        layer_norm_plain(x, &mut h, self.hidden, BLOCK_EPS);
-        self.mlp.forward(&h, batch * lq, &mut y);
-        add_assign(x, &y);
+    /// Updates `x` at `q_rows`, attending (sequences `q_seqs` to `kv_seqs`)
+    /// to the rows `kv_rows` of the same tensor, which must not overlap them.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward(
+        &self,
+        x: &mut [f32],
+        ws: &mut Workspace,
+        q_rows: &[Range<usize>],
+        kv_rows: &[Range<usize>],
+        q_seqs: Seqs,
+        kv_seqs: Seqs,
+    ) {
+        let hd = self.hidden;
+        norm_rows(x, &mut ws.h, q_rows, hd);
+        for r in kv_rows {
+            let span = r.start * hd..r.end * hd;
+            self.norm_context.forward(&x[span.clone()], &mut ws.c[span]);
+        }
+        self.attn
+            .forward(x, ws, true, q_rows, kv_rows, q_seqs, kv_seqs);
+        self.mlp.forward_residual(x, ws, q_rows, hd);
+    }
+
+    /// Bytes of packed weights held.
+    pub fn packed_bytes(&self) -> usize {
+        self.attn.packed_bytes() + self.mlp.packed_bytes()
+    }
+}
+
+impl AttnBlock {
+    /// Bytes of packed weights held.
+    pub fn packed_bytes(&self) -> usize {
+        self.attn.packed_bytes() + self.mlp.packed_bytes()
+    }
+}
+
+impl Attention {
+    fn packed_bytes(&self) -> usize {
+        self.to_q.packed_bytes() + self.to_kv.packed_bytes() + self.to_out.packed_bytes()
+    }
+}
+
+impl Mlp {
+    fn packed_bytes(&self) -> usize {
+        self.fc1.packed_bytes() + self.fc2.packed_bytes()
     }
 }

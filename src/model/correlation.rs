@@ -5,9 +5,9 @@
 //! Support grid order: index `a * (2r+1) + b` has x offset `a - r` and
 //! y offset `b - r` (the FIRST index moves x, as in the reference).
 
-use kernels::activation::gelu_erf;
+use kernels::activation::Activation;
+use kernels::gemm::{gemm, Epilogue, PackedB, RowMajor};
 use kernels::sample::Padding;
-use kernels::vec::dot;
 
 use super::features::FramePyramid;
 use super::layers::Linear;
@@ -39,14 +39,40 @@ pub fn sample_support(
     }
 }
 
-/// Fills the correlation volume (`[p][q]`, p the target grid index, q the
-/// query grid index; `side^4` values) from target and track support features.
-pub fn correlation_volume(target: &[f32], track: &[f32], c: usize, side: usize, out: &mut [f32]) {
-    let g = side * side;
+/// Fills the correlation volumes of one query in every frame: `out[f][p][q]`
+/// = <target[f][p], track[q]>, with `targets` `[frames][g][c]` (p the target
+/// grid index), `track` `[g][c]` (q the query grid index), `out` `[frames][g*g]`.
+/// One GEMM: the track features are packed once for all frames.
+pub fn correlation_volumes(targets: &[f32], track: &[f32], c: usize, g: usize, out: &mut [f32]) {
+    let frames = targets.len() / (g * c);
+    let packed = PackedB::from_fn(c, g, |k, q| track[q * c + k]);
+    let epi = Epilogue {
+        bias: None,
+        act: Activation::None,
+        accumulate: false,
+    };
+    gemm(
+        &RowMajor::new(targets, frames * g, c, c),
+        &packed,
+        out,
+        g,
+        epi,
+    );
+}
+
+/// Scalar reference for [`correlation_volumes`] (one frame).
+pub fn correlation_volume_scalar(
+    target: &[f32],
+    track: &[f32],
+    c: usize,
+    g: usize,
+    out: &mut [f32],
+) {
     for p in 0..g {
-        let t = &target[p * c..(p + 1) * c];
         for q in 0..g {
-            out[p * g + q] = dot(t, &track[q * c..(q + 1) * c]);
+            out[p * g + q] = (0..c)
+                .map(|k| target[p * c + k] as f64 * track[q * c + k] as f64)
+                .sum::<f64>() as f32;
         }
     }
 }
@@ -68,9 +94,17 @@ impl CorrMlp {
 
     /// Embeds `rows` volumes (`[rows][side^4]`) into `[rows][256]`.
     pub fn forward(&self, volumes: &[f32], rows: usize, out: &mut Vec<f32>) {
-        let mut h = Vec::new();
-        self.fc1.forward(volumes, rows, &mut h);
-        gelu_erf(&mut h);
+        let mut h = vec![0f32; rows * CORR_HIDDEN];
+        let n = self.fc1.in_features;
+        self.fc1.forward_into(
+            volumes,
+            n,
+            rows,
+            &mut h,
+            CORR_HIDDEN,
+            Activation::GeluErf,
+            false,
+        );
         self.fc2.forward(&h, rows, out);
     }
 }

@@ -5,7 +5,7 @@
 use kernels::par::for_each_chunk;
 
 use super::camera::{normalized_camera_to_world, plucker, Camera};
-use super::correlation::{correlation_volume, sample_support};
+use super::correlation::{correlation_volumes, sample_support};
 use super::embeddings::{motion_encoding, resample_time_embedding};
 use super::features::FramePyramid;
 use super::refiner::REFINER_OUT;
@@ -204,26 +204,33 @@ impl Model {
         let tf_len = cfg.corr_levels * g * c;
         let rows = v_ * n_ * s_;
         let padding = self.padding();
-        let mut volumes = vec![0f32; CORR_CHUNK_ROWS.min(rows) * vol];
+        // Whole runs of frames per chunk (rows are (v, n, s)).
+        let chunk_rows = (CORR_CHUNK_ROWS / s_).max(1) * s_;
+        let mut volumes = vec![0f32; chunk_rows.min(rows) * vol];
         let mut emb = Vec::new();
         for l in 0..cfg.corr_levels {
             let scale = 1.0 / (1u32 << l) as f32;
             let mut r0 = 0;
             while r0 < rows {
-                let nr = CORR_CHUNK_ROWS.min(rows - r0);
+                let nr = chunk_rows.min(rows - r0);
                 let vols = &mut volumes[..nr * vol];
-                for_each_chunk(vols, vol * 8, |chunk_i, chunk| {
-                    let mut target = vec![0f32; g * c];
-                    for (j, out) in chunk.chunks_exact_mut(vol).enumerate() {
-                        let r = r0 + chunk_i * 8 + j;
-                        let (v, n, s) = (r / (n_ * s_), (r / s_) % n_, r % s_);
+                // Rows are (v, n, s): each run of s_ rows shares one query's
+                // track features, so one GEMM per run (targets of every frame
+                // against the packed track features).
+                debug_assert_eq!(r0 % s_, 0);
+                for_each_chunk(vols, vol * s_, |run, chunk| {
+                    let r = r0 + run * s_;
+                    let (v, n) = (r / (n_ * s_), (r / s_) % n_);
+                    let mut targets = vec![0f32; s_ * g * c];
+                    for s in 0..s_ {
                         let o = (v * s_ + s) * n_ + n;
                         let pyr = ctx.pyramids[v * s_ + s];
                         let (cx, cy) = (coords[o * 2] * scale, coords[o * 2 + 1] * scale);
-                        sample_support(pyr, l, cx, cy, cfg.corr_radius, padding, &mut target);
-                        let tf = &ctx.track_feats[(v * n_ + n) * tf_len + l * g * c..][..g * c];
-                        correlation_volume(&target, tf, c, side, out);
+                        let t = &mut targets[s * g * c..(s + 1) * g * c];
+                        sample_support(pyr, l, cx, cy, cfg.corr_radius, padding, t);
                     }
+                    let tf = &ctx.track_feats[(v * n_ + n) * tf_len + l * g * c..][..g * c];
+                    correlation_volumes(&targets, tf, c, g, chunk);
                 });
                 self.corr_mlp.forward(vols, nr, &mut emb);
                 for j in 0..nr {

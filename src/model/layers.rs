@@ -1,14 +1,18 @@
-//! Linear layers and layer norms holding borrowed weights.
+//! Linear layers (weights packed once at load for the GEMM) and layer norms
+//! (weights borrowed from the store).
 
-use kernels::gemm::linear;
+use kernels::activation::Activation;
+use kernels::gemm::{gemm, Epilogue, PackedB, RowMajor};
 use kernels::norm::layer_norm;
 
 use crate::error::Result;
 use crate::weights::{Tensor, WeightPath};
 
-/// `nn.Linear`: y = x W^T + b, W stored `[out][in]`.
+/// `nn.Linear`: y = x W^T + b. W (`[out][in]` in the checkpoint) is packed
+/// once into GEMM panels, an owned copy the model counts in
+/// [`Linear::packed_bytes`]; the bias stays a view into the store.
 pub struct Linear {
-    weight: Tensor,
+    packed: PackedB,
     bias: Option<Tensor>,
     pub in_features: usize,
     pub out_features: usize,
@@ -17,8 +21,9 @@ pub struct Linear {
 impl Linear {
     /// Loads `{path}.weight` (`[out][in]`) and `{path}.bias` (`[out]`).
     pub fn load(path: &WeightPath, in_features: usize, out_features: usize) -> Result<Self> {
+        let weight = path.get("weight", &[out_features, in_features])?;
         Ok(Self {
-            weight: path.get("weight", &[out_features, in_features])?,
+            packed: PackedB::from_weight(weight.data(), out_features, in_features),
             bias: Some(path.get("bias", &[out_features])?),
             in_features,
             out_features,
@@ -29,15 +34,47 @@ impl Linear {
     /// (resized to `[rows][out]`).
     pub fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>) {
         out.resize(rows * self.out_features, 0.0);
-        linear(
+        self.forward_into(
             x,
-            self.weight.data(),
-            self.bias.as_ref().map(Tensor::data),
-            out,
-            rows,
             self.in_features,
+            rows,
+            out,
             self.out_features,
+            Activation::None,
+            false,
         );
+    }
+
+    /// `rows` rows of `x` (row stride `x_ld`) into `out` (row stride
+    /// `out_ld`): `act(x W^T + b)`, added to `out` when `accumulate`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_into(
+        &self,
+        x: &[f32],
+        x_ld: usize,
+        rows: usize,
+        out: &mut [f32],
+        out_ld: usize,
+        act: Activation,
+        accumulate: bool,
+    ) {
+        let epi = Epilogue {
+            bias: self.bias.as_ref().map(Tensor::data),
+            act,
+            accumulate,
+        };
+        gemm(
+            &RowMajor::new(x, rows, self.in_features, x_ld),
+            &self.packed,
+            out,
+            out_ld,
+            epi,
+        );
+    }
+
+    /// Bytes of the packed weight copy.
+    pub fn packed_bytes(&self) -> usize {
+        self.packed.bytes()
     }
 }
 

@@ -2,9 +2,15 @@
 //! over views (MV-TAP), and over space through virtual tracks.
 //!
 //! Token layout: `[views][tokens][frames][hidden]`, the `num_virtual_tracks`
-//! learned tokens after the N point tokens of every view.
+//! learned tokens after the N point tokens of every view. Every block works
+//! in place on this one tensor (see [`super::blocks`]).
 
-use super::blocks::{AttnBlock, CrossAttnBlock};
+use std::ops::Range;
+
+use kernels::activation::Activation;
+use kernels::attention::Seqs;
+
+use super::blocks::{AttnBlock, CrossAttnBlock, Workspace};
 use super::layers::Linear;
 use crate::config::ModelConfig;
 use crate::error::Result;
@@ -24,6 +30,7 @@ pub struct Refiner {
     flow_head: Linear,
     vis_conf_head: Linear,
     hidden: usize,
+    mlp_hidden: usize,
     num_virtual: usize,
 }
 
@@ -57,6 +64,7 @@ impl Refiner {
             flow_head: Linear::load(&path.pp("flow_head"), hd, 2)?,
             vis_conf_head: Linear::load(&path.pp("vis_conf_head"), hd, 2)?,
             hidden: hd,
+            mlp_hidden: mh,
             num_virtual: cfg.num_virtual_tracks,
         })
     }
@@ -65,112 +73,125 @@ impl Refiner {
     /// returns `[views][n][frames][4]` (dx, dy, dvis, dconf).
     pub fn forward(&self, x: &[f32], views: usize, n: usize, frames: usize) -> Vec<f32> {
         let hd = self.hidden;
-        let nt = n + self.num_virtual;
+        let nv = self.num_virtual;
+        let nt = n + nv;
         let (v_, s_) = (views, frames);
-        let mut proj = Vec::new();
-        self.input_transform.forward(x, v_ * n * s_, &mut proj);
-        let mut tokens = vec![0f32; v_ * nt * s_ * hd];
+        let view_rows = nt * s_;
+        let rows = v_ * view_rows;
+        let mut tokens = vec![0f32; rows * hd];
         let vt = self.virtual_tracks.data();
         for v in 0..v_ {
-            let dst = &mut tokens[v * nt * s_ * hd..(v + 1) * nt * s_ * hd];
-            dst[..n * s_ * hd].copy_from_slice(&proj[v * n * s_ * hd..(v + 1) * n * s_ * hd]);
-            for k in 0..self.num_virtual {
+            // Point tokens: input_transform straight into the view's rows.
+            self.input_transform.forward_into(
+                &x[v * n * s_ * self.input_transform.in_features..],
+                self.input_transform.in_features,
+                n * s_,
+                &mut tokens[v * view_rows * hd..],
+                hd,
+                Activation::None,
+                false,
+            );
+            for k in 0..nv {
                 for s in 0..s_ {
-                    let row = ((n + k) * s_ + s) * hd;
-                    dst[row..row + hd].copy_from_slice(&vt[k * hd..(k + 1) * hd]);
+                    let row = v * view_rows + (n + k) * s_ + s;
+                    tokens[row * hd..(row + 1) * hd].copy_from_slice(&vt[k * hd..(k + 1) * hd]);
                 }
             }
         }
-        let tok = |v: usize, t: usize, s: usize| ((v * nt + t) * s_ + s) * hd;
-        let mut gather = Vec::new();
-        let mut points = Vec::new();
-        let mut virt = Vec::new();
+        let mut ws = Workspace::default();
+        ws.resize(rows, hd, self.mlp_hidden);
+        let all = [0..rows];
+        let points: Vec<Range<usize>> = (0..v_)
+            .map(|v| v * view_rows..v * view_rows + n * s_)
+            .collect();
+        let virt: Vec<Range<usize>> = (0..v_)
+            .map(|v| v * view_rows + n * s_..(v + 1) * view_rows)
+            .collect();
+        // Time: each (view, token) is a contiguous run of frames.
+        let time = Seqs::contiguous(v_ * nt, s_);
+        // Views: for every (token, frame), the same row of each view.
+        let across_views = Seqs {
+            count: view_rows,
+            len: v_,
+            inner: view_rows,
+            outer_stride: 0,
+            inner_stride: 1,
+            offset: 0,
+            step: view_rows,
+        };
+        // Space: for every (view, frame), the point (or virtual) tokens.
+        let space = |offset: usize, len: usize| Seqs {
+            count: v_ * s_,
+            len,
+            inner: s_,
+            outer_stride: view_rows,
+            inner_stride: 1,
+            offset,
+            step: s_,
+        };
+        let (point_seqs, virt_seqs) = (space(0, n), space(n * s_, nv));
         for layer in 0..self.time_blocks.len() {
-            // Time: each (view, token) is a contiguous sequence of frames.
-            self.time_blocks[layer].forward(&mut tokens, v_ * nt, s_);
-
-            // Views: sequences over v for every (token, frame).
+            self.time_blocks[layer].forward(&mut tokens, &mut ws, &all, time);
             if let Some(block) = self.view_blocks.get(layer) {
-                gather.resize(nt * s_ * v_ * hd, 0.0);
-                for t in 0..nt {
-                    for s in 0..s_ {
-                        for v in 0..v_ {
-                            let g = ((t * s_ + s) * v_ + v) * hd;
-                            gather[g..g + hd]
-                                .copy_from_slice(&tokens[tok(v, t, s)..tok(v, t, s) + hd]);
-                        }
-                    }
-                }
-                block.forward(&mut gather, nt * s_, v_);
-                for t in 0..nt {
-                    for s in 0..s_ {
-                        for v in 0..v_ {
-                            let g = ((t * s_ + s) * v_ + v) * hd;
-                            tokens[tok(v, t, s)..tok(v, t, s) + hd]
-                                .copy_from_slice(&gather[g..g + hd]);
-                        }
-                    }
-                }
+                block.forward(&mut tokens, &mut ws, &all, across_views);
             }
-
-            // Space: per (view, frame), virtual <- points, virtual self, points <- virtual.
-            let nv = self.num_virtual;
-            points.resize(v_ * s_ * n * hd, 0.0);
-            virt.resize(v_ * s_ * nv * hd, 0.0);
-            for v in 0..v_ {
-                for s in 0..s_ {
-                    let b = v * s_ + s;
-                    for t in 0..nt {
-                        let src = &tokens[tok(v, t, s)..tok(v, t, s) + hd];
-                        if t < n {
-                            points[(b * n + t) * hd..(b * n + t + 1) * hd].copy_from_slice(src);
-                        } else {
-                            let k = t - n;
-                            virt[(b * nv + k) * hd..(b * nv + k + 1) * hd].copy_from_slice(src);
-                        }
-                    }
-                }
-            }
-            let batch = v_ * s_;
-            self.space_virtual2point_blocks[layer].forward(&mut virt, &points, batch, nv, n);
-            self.space_virtual_blocks[layer].forward(&mut virt, batch, nv);
-            self.space_point2virtual_blocks[layer].forward(&mut points, &virt, batch, n, nv);
-            for v in 0..v_ {
-                for s in 0..s_ {
-                    let b = v * s_ + s;
-                    for t in 0..nt {
-                        let dst = tok(v, t, s);
-                        if t < n {
-                            tokens[dst..dst + hd]
-                                .copy_from_slice(&points[(b * n + t) * hd..(b * n + t + 1) * hd]);
-                        } else {
-                            let k = t - n;
-                            tokens[dst..dst + hd]
-                                .copy_from_slice(&virt[(b * nv + k) * hd..(b * nv + k + 1) * hd]);
-                        }
-                    }
-                }
-            }
+            self.space_virtual2point_blocks[layer].forward(
+                &mut tokens,
+                &mut ws,
+                &virt,
+                &points,
+                virt_seqs,
+                point_seqs,
+            );
+            self.space_virtual_blocks[layer].forward(&mut tokens, &mut ws, &virt, virt_seqs);
+            self.space_point2virtual_blocks[layer].forward(
+                &mut tokens,
+                &mut ws,
+                &points,
+                &virt,
+                point_seqs,
+                virt_seqs,
+            );
         }
 
-        // Heads on the point tokens only.
-        let mut pt = vec![0f32; v_ * n * s_ * hd];
-        for v in 0..v_ {
-            pt[v * n * s_ * hd..(v + 1) * n * s_ * hd]
-                .copy_from_slice(&tokens[tok(v, 0, 0)..tok(v, 0, 0) + n * s_ * hd]);
-        }
-        let rows = v_ * n * s_;
-        let mut flow = Vec::new();
-        let mut visconf = Vec::new();
-        self.flow_head.forward(&pt, rows, &mut flow);
-        self.vis_conf_head.forward(&pt, rows, &mut visconf);
-        let mut out = vec![0f32; rows * REFINER_OUT];
-        for r in 0..rows {
-            out[r * 4] = flow[r * 2];
-            out[r * 4 + 1] = flow[r * 2 + 1];
-            out[r * 4 + 2] = visconf[r * 2];
-            out[r * 4 + 3] = visconf[r * 2 + 1];
+        // Heads on the point tokens only; rows (v, n, s) in order.
+        let mut out = vec![0f32; v_ * n * s_ * REFINER_OUT];
+        for (v, r) in points.iter().enumerate() {
+            let pt = &tokens[r.start * hd..r.end * hd];
+            let o = &mut out[v * n * s_ * REFINER_OUT..];
+            self.flow_head
+                .forward_into(pt, hd, n * s_, o, REFINER_OUT, Activation::None, false);
+            self.vis_conf_head.forward_into(
+                pt,
+                hd,
+                n * s_,
+                &mut o[2..],
+                REFINER_OUT,
+                Activation::None,
+                false,
+            );
         }
         out
+    }
+
+    /// Bytes of packed weights held.
+    pub fn packed_bytes(&self) -> usize {
+        let blocks: usize = self
+            .time_blocks
+            .iter()
+            .chain(&self.view_blocks)
+            .chain(&self.space_virtual_blocks)
+            .map(AttnBlock::packed_bytes)
+            .sum::<usize>()
+            + self
+                .space_virtual2point_blocks
+                .iter()
+                .chain(&self.space_point2virtual_blocks)
+                .map(CrossAttnBlock::packed_bytes)
+                .sum::<usize>();
+        blocks
+            + self.input_transform.packed_bytes()
+            + self.flow_head.packed_bytes()
+            + self.vis_conf_head.packed_bytes()
     }
 }

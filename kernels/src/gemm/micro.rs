@@ -2,8 +2,8 @@
 //! of B at a time, `MR` x panel register tiles.
 
 use super::packed::{PackedB, PANEL};
-use crate::activation::{map_in_place, Activation};
-use crate::simd::{dispatch, Isa, SimdOp};
+use crate::activation::Activation;
+use crate::simd::{dispatch, map_in_place, Isa, SimdOp};
 
 /// Rows per register tile.
 pub const MR: usize = 6;
@@ -62,6 +62,16 @@ impl ASource for RowMajor<'_> {
     }
     fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]) {
         let dst = &mut dst[..kc * MR];
+        if r0 + MR <= self.rows {
+            let src: [&[f32]; MR] =
+                std::array::from_fn(|r| &self.data[(r0 + r) * self.ld + k0..][..kc]);
+            for (k, d) in dst.chunks_exact_mut(MR).enumerate() {
+                for r in 0..MR {
+                    d[r] = src[r][k];
+                }
+            }
+            return;
+        }
         for r in 0..MR {
             if r0 + r < self.rows {
                 let row = &self.data[(r0 + r) * self.ld + k0..][..kc];
@@ -247,7 +257,7 @@ impl<A: ASource> Task<'_, '_, A> {
         }
         if epi.act != Activation::None {
             for i in 0..rows {
-                map_in_place(s, &mut c[i * ldc..i * ldc + n], |s, v| epi.act.apply(s, v));
+                map_in_place(s, &mut c[i * ldc..i * ldc + n], epi.act);
             }
         }
     }

@@ -85,8 +85,7 @@ fn detect() -> Level {
         {
             return Level::Avx512;
         }
-        if std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma")
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             return Level::Avx2;
         }
@@ -216,6 +215,28 @@ pub trait Isa: Copy + Send + Sync + 'static {
         self.store(&mut buf, v);
         let n = s.len().min(Self::LANES);
         s[..n].copy_from_slice(&buf[..n]);
+    }
+}
+
+/// A lane-wise vector function. A trait rather than a closure: closures
+/// cannot be forced inline, and one that is not inlined into the trampoline
+/// runs without its target features (intrinsics become calls).
+pub trait Lanewise: Copy {
+    fn apply<S: Isa>(self, s: S, v: S::F) -> S::F;
+}
+
+/// Applies `f` to every element of `x` (the tail zero-padded).
+#[inline(always)]
+pub fn map_in_place<S: Isa, F: Lanewise>(s: S, x: &mut [f32], f: F) {
+    let mut chunks = x.chunks_exact_mut(S::LANES);
+    for c in &mut chunks {
+        let v = f.apply(s, s.load(c));
+        s.store(c, v);
+    }
+    let tail = chunks.into_remainder();
+    if !tail.is_empty() {
+        let v = f.apply(s, s.load_partial(tail));
+        s.store_partial(tail, v);
     }
 }
 
