@@ -111,6 +111,11 @@ fn mvtap_tiny_noview() {
 }
 
 #[test]
+fn mvtap_tiny_zeros() {
+    run_case("mvtap_tiny_zeros");
+}
+
+#[test]
 fn mvtap_full() {
     run_case("mvtap_full");
 }

@@ -1,5 +1,10 @@
 //! Bilinear sampling of HWC feature maps, as `grid_sample` with
 //! `align_corners=True`: coordinate 0 is the centre of the first pixel.
+//!
+//! An axis of size 1 reads its only pixel at every coordinate, whatever the
+//! padding: the reference normalises by `2 / max(size - 1, 1)` and
+//! `grid_sample` scales back by `size - 1 = 0`, so such an axis is never
+//! out of range and zeros padding never applies along it.
 
 use crate::vec::{blend4, blend4_scalar};
 
@@ -15,6 +20,9 @@ pub enum Padding {
 /// Corner indices (into the pixel grid) and weights nw, ne, sw, se.
 #[inline]
 fn corners(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> ([usize; 4], [f32; 4]) {
+    // A size-1 axis maps every coordinate to index 0 (see the module docs).
+    let x = if w == 1 { 0.0 } else { x };
+    let y = if h == 1 { 0.0 } else { y };
     let (x, y) = match padding {
         Padding::Border => (x.clamp(0.0, (w - 1) as f32), y.clamp(0.0, (h - 1) as f32)),
         Padding::Zeros => (x, y),

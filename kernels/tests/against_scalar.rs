@@ -133,6 +133,46 @@ fn bilinear_sampling() {
     let mut a = vec![0.0; c];
     bilinear_hwc(&map, h, w, c, 100.0, 100.0, Padding::Border, &mut a);
     assert_eq!(a, &map[(h * w - 1) * c..]);
+    // Zeros padding: a sample half a pixel past the edge is half the edge.
+    bilinear_hwc(&map, h, w, c, 2.0, -0.5, Padding::Zeros, &mut a);
+    let half: Vec<f32> = map[2 * c..3 * c].iter().map(|v| 0.5 * v).collect();
+    assert_eq!(a, half);
+}
+
+#[test]
+fn bilinear_sampling_size_one_axes() {
+    // As grid_sample(align_corners=True) behind the reference's
+    // 2 / max(size - 1, 1) normalisation: a size-1 axis reads its only
+    // pixel at any coordinate, in both paddings; the other axis still pads.
+    let (w, c) = (6, 9);
+    let row = values(w * c, 17);
+    for &y in &[0.0, 0.4, -0.7, 2.5, -3.0, 40.0] {
+        for pad in [Padding::Border, Padding::Zeros] {
+            // One row: bilinear along x only.
+            let mut a = vec![0.0; c];
+            let mut b = vec![0.0; c];
+            bilinear_hwc(&row, 1, w, c, 2.25, y, pad, &mut a);
+            bilinear_hwc_scalar(&row, 1, w, c, 2.25, y, pad, &mut b);
+            assert_eq!(a, b, "y {y} {pad:?}");
+            let want: Vec<f32> = (0..c)
+                .map(|k| 0.75 * row[2 * c + k] + 0.25 * row[3 * c + k])
+                .collect();
+            assert_close(&format!("one row, y {y} {pad:?}"), &a, &want, 1e-6);
+            // One column (the same values stored as a 6x1 map).
+            bilinear_hwc(&row, w, 1, c, y, 2.25, pad, &mut b);
+            assert_eq!(a, b, "one column, x {y} {pad:?}");
+            // A 1x1 map reads its pixel everywhere.
+            bilinear_hwc(&row[..c], 1, 1, c, y, -y, pad, &mut a);
+            assert_eq!(a, &row[..c], "1x1, {y} {pad:?}");
+        }
+    }
+    // Along the other axis zeros padding still applies.
+    let mut a = vec![0.0; c];
+    bilinear_hwc(&row, 1, w, c, -0.5, 3.0, Padding::Zeros, &mut a);
+    let half: Vec<f32> = row[..c].iter().map(|v| 0.5 * v).collect();
+    assert_eq!(a, half);
+    bilinear_hwc(&row, 1, w, c, -1.0, 3.0, Padding::Zeros, &mut a);
+    assert!(a.iter().all(|&v| v == 0.0));
 }
 
 #[test]
