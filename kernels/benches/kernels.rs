@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use mvtap_kernels::activation::Activation;
 use mvtap_kernels::attention::{attention, AttnInputs, AttnShape};
-use mvtap_kernels::conv::Conv2d;
+use mvtap_kernels::conv::{Conv2d, PackedConv};
 use mvtap_kernels::gemm::{gemm, matmul_faer, Epilogue, PackedB, RowMajor};
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
@@ -142,7 +142,8 @@ fn main() {
         let x = vec![0.5f32; ci * h * w];
         let wt = vec![0.1f32; co * ci * k * k];
         let mut out = vec![0f32; co * ho * wo];
-        let s = time(|| cfg.forward(&x, h, w, &wt, None, &mut out));
+        let conv = PackedConv::new(cfg, &wt);
+        let s = time(|| conv.forward(&x, h, w, None, &mut out));
         let flops = 2.0 * (co * ci * k * k * ho * wo) as f64;
         println!(
             "conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): {:.1} GFLOP/s",

@@ -116,6 +116,116 @@ pub fn instance_norm(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
     });
 }
 
+/// Pixels per task of [`instance_norm_hwc`]; partial sums per task are
+/// combined in f64 in task order (deterministic for any thread count).
+const HWC_CHUNK: usize = 256;
+
+struct ChannelSums<'a> {
+    x: &'a [f32],
+    c: usize,
+    /// Subtract and square (the variance pass) when given.
+    mean: Option<&'a [f32]>,
+    out: &'a mut [f64],
+}
+
+impl SimdOp for ChannelSums<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        let c = self.c;
+        let mut acc = vec![0f32; c];
+        for px in self.x.chunks_exact(c) {
+            let mut j = 0;
+            while j + S::LANES <= c {
+                let mut v = s.load(&px[j..]);
+                if let Some(m) = self.mean {
+                    let d = s.sub(v, s.load(&m[j..]));
+                    v = s.mul(d, d);
+                }
+                let sum = s.add(s.load(&acc[j..]), v);
+                s.store(&mut acc[j..], sum);
+                j += S::LANES;
+            }
+            for jj in j..c {
+                let v = match self.mean {
+                    Some(m) => (px[jj] - m[jj]) * (px[jj] - m[jj]),
+                    None => px[jj],
+                };
+                acc[jj] += v;
+            }
+        }
+        for (o, a) in self.out.iter_mut().zip(&acc) {
+            *o = *a as f64;
+        }
+    }
+}
+
+/// Per-channel sums of an HWC map (of squared deviations from `mean` if given).
+fn channel_sums(x: &[f32], c: usize, mean: Option<&[f32]>) -> Vec<f64> {
+    let chunks = (x.len() / c).div_ceil(HWC_CHUNK);
+    let mut partial = vec![0f64; chunks * c];
+    crate::par::for_each_chunk(&mut partial, c, |i, out| {
+        let xs = &x[i * HWC_CHUNK * c..((i + 1) * HWC_CHUNK * c).min(x.len())];
+        dispatch(ChannelSums {
+            x: xs,
+            c,
+            mean,
+            out,
+        })
+    });
+    let mut total = vec![0f64; c];
+    for p in partial.chunks_exact(c) {
+        for (t, v) in total.iter_mut().zip(p) {
+            *t += v;
+        }
+    }
+    total
+}
+
+/// Instance norm of an HWC map (`hw` pixels of `c` channels), in place: per
+/// channel (x - mean) / sqrt(biased var + eps), no affine; then ReLU if
+/// `relu`.
+pub fn instance_norm_hwc(x: &mut [f32], hw: usize, c: usize, eps: f32, relu: bool) {
+    assert_eq!(x.len(), hw * c, "instance_norm_hwc: not {hw}x{c}");
+    if hw == 0 || c == 0 {
+        return;
+    }
+    let n = hw as f64;
+    let mean: Vec<f32> = channel_sums(x, c, None)
+        .iter()
+        .map(|s| (s / n) as f32)
+        .collect();
+    let inv: Vec<f32> = channel_sums(x, c, Some(&mean))
+        .iter()
+        .map(|v| (1.0 / (v / n + eps as f64).sqrt()) as f32)
+        .collect();
+    crate::par::for_each_chunk(x, HWC_CHUNK * c, |_, xs| {
+        for px in xs.chunks_exact_mut(c) {
+            for ((v, m), iv) in px.iter_mut().zip(&mean).zip(&inv) {
+                let y = (*v - m) * iv;
+                *v = if relu { y.max(0.0) } else { y };
+            }
+        }
+    });
+}
+
+/// Scalar reference for [`instance_norm_hwc`] (f64 throughout).
+pub fn instance_norm_hwc_scalar(x: &mut [f32], hw: usize, c: usize, eps: f32, relu: bool) {
+    for ch in 0..c {
+        let n = hw as f64;
+        let mean = (0..hw).map(|p| x[p * c + ch] as f64).sum::<f64>() / n;
+        let var = (0..hw)
+            .map(|p| (x[p * c + ch] as f64 - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        let inv = 1.0 / (var + eps as f64).sqrt();
+        for p in 0..hw {
+            let y = ((x[p * c + ch] as f64 - mean) * inv) as f32;
+            x[p * c + ch] = if relu { y.max(0.0) } else { y };
+        }
+    }
+}
+
 /// Scalar reference for [`instance_norm`].
 pub fn instance_norm_scalar(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
     if hw == 0 {

@@ -51,6 +51,52 @@ pub fn resize_bilinear_chw(
     });
 }
 
+/// Resizes an HWC map (`[h][w][c]`) to `ho` x `wo`, writing pixel (y, x)'s
+/// `c` values at `out[(y * wo + x) * ld + off..]` (so several maps can be
+/// concatenated along channels in place).
+#[allow(clippy::too_many_arguments)]
+pub fn resize_bilinear_hwc(
+    x: &[f32],
+    h: usize,
+    w: usize,
+    c: usize,
+    ho: usize,
+    wo: usize,
+    out: &mut [f32],
+    ld: usize,
+    off: usize,
+) {
+    assert_eq!(x.len(), h * w * c, "resize: input is not {h}x{w}x{c}");
+    assert!(
+        off + c <= ld,
+        "resize: channels {off}..{} past the stride {ld}",
+        off + c
+    );
+    assert_eq!(
+        out.len(),
+        ho * wo * ld,
+        "resize: output is not {ho}x{wo}x{ld}"
+    );
+    if ho * wo == 0 || h * w == 0 {
+        return;
+    }
+    let ty = taps(h, ho);
+    let tx = taps(w, wo);
+    crate::par::for_each_chunk(out, wo * ld, |oy, row| {
+        let (y0, y1, ly) = ty[oy];
+        for (ox, &(x0, x1, lx)) in tx.iter().enumerate() {
+            let px = |y: usize, xx: usize| &x[(y * w + xx) * c..(y * w + xx + 1) * c];
+            let (a, b, cc, d) = (px(y0, x0), px(y0, x1), px(y1, x0), px(y1, x1));
+            let o = &mut row[ox * ld + off..ox * ld + off + c];
+            for i in 0..c {
+                let top = (1.0 - lx) * a[i] + lx * b[i];
+                let bot = (1.0 - lx) * cc[i] + lx * d[i];
+                o[i] = (1.0 - ly) * top + ly * bot;
+            }
+        }
+    });
+}
+
 /// Resizes an 8-bit HWC image (`[h][w][c]`) to f32 `[ho][wo][c]` (values
 /// stay in 0..=255), so a frame is resized before anything holds it as float.
 pub fn resize_bilinear_u8_hwc(

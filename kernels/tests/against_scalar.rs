@@ -1,7 +1,7 @@
 //! Every kernel against its scalar reference, on shapes that straddle the
 //! vector width and the GEMM tiles (1, odd, non-multiples of 8).
 
-use mvtap_kernels::conv::{conv2d_scalar, Conv2d};
+use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d, PackedConv};
 use mvtap_kernels::gemm::{linear, linear_scalar, matmul_rm, matmul_scalar};
 use mvtap_kernels::sample::{bilinear_hwc, bilinear_hwc_scalar, Padding};
 use mvtap_kernels::vec::{axpy, axpy_scalar, blend4, blend4_scalar, dot, dot_scalar};
@@ -81,6 +81,7 @@ fn convolutions() {
         (5, 6, 3, 2, 1),
         (6, 4, 1, 2, 0),
         (7, 9, 1, 1, 0),
+        (70, 66, 3, 1, 1),
     ] {
         for &(h, w) in &[(1, 1), (5, 7), (9, 4), (16, 13)] {
             let cfg = Conv2d {
@@ -96,8 +97,8 @@ fn convolutions() {
             let b = values(co, 13);
             let mut o1 = vec![0.0; co * ho * wo];
             let mut o2 = vec![0.0; co * ho * wo];
-            cfg.forward(&x, h, w, &wt, Some(&b), &mut o1);
-            conv2d_scalar(&cfg, &x, h, w, &wt, Some(&b), &mut o2);
+            PackedConv::new(cfg, &wt).forward(&x, h, w, Some(&b), &mut o1);
+            conv2d_hwc_scalar(&cfg, &x, h, w, &wt, Some(&b), &mut o2);
             assert_close(
                 &format!("conv {ci}->{co} k{k} s{s} {h}x{w}"),
                 &o1,

@@ -1,19 +1,21 @@
 //! The CNN encoder (`fnet`, CoTracker's BasicEncoder): one frame in, a
-//! `latent_dim`-channel map at 1/4 resolution out.
+//! `latent_dim`-channel map at 1/4 resolution out. Activations are HWC
+//! (`[h][w][c]`) throughout: each convolution is one implicit GEMM over the
+//! output pixels, and the output is already in the layout sampling wants.
 
-use kernels::conv::Conv2d;
-use kernels::norm::instance_norm;
-use kernels::resize::resize_bilinear_chw;
+use kernels::conv::{Conv2d, PackedConv};
+use kernels::norm::instance_norm_hwc;
+use kernels::resize::resize_bilinear_hwc;
 
 use crate::error::Result;
 use crate::weights::{Tensor, WeightPath};
 
 const IN_EPS: f32 = 1e-5;
 
-/// A convolution with its weights.
+/// A convolution: filters packed once for the GEMM, bias borrowed.
 struct Conv {
     shape: Conv2d,
-    weight: Tensor,
+    packed: PackedConv,
     bias: Tensor,
 }
 
@@ -26,32 +28,33 @@ impl Conv {
         stride: usize,
         padding: usize,
     ) -> Result<Self> {
+        let shape = Conv2d {
+            in_channels: cin,
+            out_channels: cout,
+            kernel,
+            stride,
+            padding,
+        };
+        let weight = path.get("weight", &[cout, cin, kernel, kernel])?;
         Ok(Self {
-            shape: Conv2d {
-                in_channels: cin,
-                out_channels: cout,
-                kernel,
-                stride,
-                padding,
-            },
-            weight: path.get("weight", &[cout, cin, kernel, kernel])?,
+            shape,
+            packed: PackedConv::new(shape, weight.data()),
             bias: path.get("bias", &[cout])?,
         })
     }
 
-    /// Returns the output planes and their (h, w).
+    /// Returns the output `[ho][wo][out]` and (ho, wo).
     fn forward(&self, x: &[f32], h: usize, w: usize) -> (Vec<f32>, usize, usize) {
         let (ho, wo) = self.shape.output_size(h, w);
-        let mut out = vec![0f32; self.shape.out_channels * ho * wo];
-        self.shape.forward(
-            x,
-            h,
-            w,
-            self.weight.data(),
-            Some(self.bias.data()),
-            &mut out,
-        );
+        let co = self.shape.out_channels;
+        let mut out = vec![0f32; co * ho * wo];
+        self.packed
+            .forward(x, h, w, Some(self.bias.data()), &mut out);
         (out, ho, wo)
+    }
+
+    fn packed_bytes(&self) -> usize {
+        self.packed.packed_bytes()
     }
 }
 
@@ -84,14 +87,15 @@ impl ResidualBlock {
     }
 
     fn forward(&self, x: &[f32], h: usize, w: usize) -> (Vec<f32>, usize, usize) {
+        let c = self.conv1.shape.out_channels;
         let (mut y, ho, wo) = self.conv1.forward(x, h, w);
-        instance_norm(&mut y, ho * wo, IN_EPS, true);
+        instance_norm_hwc(&mut y, ho * wo, c, IN_EPS, true);
         let (mut y, _, _) = self.conv2.forward(&y, ho, wo);
-        instance_norm(&mut y, ho * wo, IN_EPS, true);
+        instance_norm_hwc(&mut y, ho * wo, c, IN_EPS, true);
         match &self.downsample {
             Some(d) => {
                 let (mut s, _, _) = d.forward(x, h, w);
-                instance_norm(&mut s, ho * wo, IN_EPS, false);
+                instance_norm_hwc(&mut s, ho * wo, c, IN_EPS, false);
                 for (a, b) in y.iter_mut().zip(&s) {
                     *a = (*a + b).max(0.0);
                 }
@@ -146,16 +150,26 @@ impl Encoder {
         })
     }
 
+    /// Bytes of packed filters held.
+    pub fn packed_bytes(&self) -> usize {
+        let blocks: usize = self
+            .layers
+            .iter()
+            .flatten()
+            .map(|b| {
+                b.conv1.packed_bytes()
+                    + b.conv2.packed_bytes()
+                    + b.downsample.as_ref().map_or(0, Conv::packed_bytes)
+            })
+            .sum();
+        blocks + self.conv1.packed_bytes() + self.conv2.packed_bytes() + self.conv3.packed_bytes()
+    }
+
     /// Multiply-adds x 2 of all convolutions on one `h` x `w` frame.
     pub fn flops(&self, h: usize, w: usize) -> f64 {
         let conv = |c: &Conv, h: usize, w: usize| -> (f64, usize, usize) {
             let (ho, wo) = c.shape.output_size(h, w);
-            let k = c.shape.kernel;
-            (
-                2.0 * (c.shape.out_channels * c.shape.in_channels * k * k * ho * wo) as f64,
-                ho,
-                wo,
-            )
+            (c.shape.flops(h, w), ho, wo)
         };
         let (mut total, mut hh, mut ww) = conv(&self.conv1, h, w);
         for layer in &self.layers {
@@ -174,12 +188,12 @@ impl Encoder {
         total + conv(&self.conv2, h4, w4).0 + conv(&self.conv3, h4, w4).0
     }
 
-    /// Encodes one frame (`[3][h][w]`, values in [-1, 1]) into
-    /// `[latent_dim][h/4][w/4]`.
+    /// Encodes one frame (`[h][w][3]`, values in [-1, 1]) into
+    /// `[h/4][w/4][latent_dim]`.
     pub fn forward(&self, frame: &[f32], h: usize, w: usize) -> Vec<f32> {
         let (h4, w4) = (h / self.stride, w / self.stride);
         let (mut x, mut hh, mut ww) = self.conv1.forward(frame, h, w);
-        instance_norm(&mut x, hh * ww, IN_EPS, true);
+        instance_norm_hwc(&mut x, hh * ww, self.conv1.shape.out_channels, IN_EPS, true);
         let cat_c: usize = self.layer_channels.iter().sum();
         let mut cat = vec![0f32; cat_c * h4 * w4];
         let mut c0 = 0;
@@ -190,13 +204,12 @@ impl Encoder {
                 hh = ho;
                 ww = wo;
             }
-            let dst = &mut cat[c0 * h4 * w4..(c0 + ch) * h4 * w4];
-            resize_bilinear_chw(&x, ch, hh, ww, h4, w4, dst);
+            resize_bilinear_hwc(&x, hh, ww, ch, h4, w4, &mut cat, cat_c, c0);
             c0 += ch;
         }
         let (mut y, _, _) = self.conv2.forward(&cat, h4, w4);
-        instance_norm(&mut y, h4 * w4, IN_EPS, true);
-        let (out, _, _) = self.conv3.forward(&y, h4, w4);
-        out
+        let c2 = self.conv2.shape.out_channels;
+        instance_norm_hwc(&mut y, h4 * w4, c2, IN_EPS, true);
+        self.conv3.forward(&y, h4, w4).0
     }
 }

@@ -27,14 +27,15 @@ pub struct FramePyramid {
 }
 
 impl FramePyramid {
-    /// Builds the pyramid from an encoder output `[c][h][w]`.
-    pub fn new(chw: &[f32], c: usize, h: usize, w: usize, levels: usize, guard: L2Guard) -> Self {
-        let mut hwc = vec![0f32; c * h * w];
-        for ch in 0..c {
-            for p in 0..h * w {
-                hwc[p * c + ch] = chw[ch * h * w + p];
-            }
-        }
+    /// Builds the pyramid from an encoder output `[h][w][c]` (consumed).
+    pub fn from_hwc(
+        mut hwc: Vec<f32>,
+        c: usize,
+        h: usize,
+        w: usize,
+        levels: usize,
+        guard: L2Guard,
+    ) -> Self {
         l2_normalize_rows(&mut hwc, c, guard);
         let mut maps = vec![FeatureMap { data: hwc, h, w, c }];
         for _ in 1..levels {

@@ -53,7 +53,8 @@ pub trait Observer {
     fn wants_stages(&self) -> bool {
         false
     }
-    /// The raw encoder output `[C][H/4][W/4]` of frame `frame` of `view`.
+    /// The raw encoder output `[C][H/4][W/4]` of frame `frame` of `view`
+    /// (called only when [`Observer::wants_stages`]).
     fn encoder_output(&mut self, _view: usize, _frame: usize, _shape: [usize; 3], _data: &[f32]) {}
     /// A stage tensor; `first_view` is the first view it covers (CoTracker3
     /// runs views one at a time).
@@ -180,21 +181,26 @@ impl Model {
         let (h, w) = (input.height, input.width);
         let mut hwc = vec![0f32; h * w * 3];
         input.frames.frame(view, t, &mut hwc);
-        let mut chw = vec![0f32; 3 * h * w];
-        for p in 0..h * w {
-            for c in 0..3 {
-                chw[c * h * w + p] = 2.0 * (hwc[p * 3 + c] / 255.0) - 1.0;
-            }
+        for v in hwc.iter_mut() {
+            *v = 2.0 * (*v / 255.0) - 1.0;
         }
-        let out = timed(obs, "encoder", || self.encoder.forward(&chw, h, w));
+        let out = timed(obs, "encoder", || self.encoder.forward(&hwc, h, w));
         let (c, h4, w4) = (
             self.config.latent_dim,
             h / self.config.stride,
             w / self.config.stride,
         );
-        obs.encoder_output(view, t, [c, h4, w4], &out);
+        if obs.wants_stages() {
+            let mut chw = vec![0f32; out.len()];
+            for p in 0..h4 * w4 {
+                for ch in 0..c {
+                    chw[ch * h4 * w4 + p] = out[p * c + ch];
+                }
+            }
+            obs.encoder_output(view, t, [c, h4, w4], &chw);
+        }
         obs.progress(Progress::FrameEncoded);
-        FramePyramid::new(&out, c, h4, w4, self.config.corr_levels, self.l2_guard())
+        FramePyramid::from_hwc(out, c, h4, w4, self.config.corr_levels, self.l2_guard())
     }
 
     /// Tracks every query through the video.
