@@ -244,6 +244,12 @@ impl Tracker {
         self.model.encoder_flops(h, w)
     }
 
+    /// Bytes of weight copies packed for the kernels at load (counted in
+    /// memory figures; f32 weights themselves stay memory-mapped).
+    pub fn packed_bytes(&self) -> usize {
+        self.model.packed_bytes()
+    }
+
     /// The model family.
     pub fn family(&self) -> Family {
         self.model.config.family

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use mvtap_kernels::activation::Activation;
-use mvtap_kernels::attention::{attention, AttnInputs, AttnShape};
+use mvtap_kernels::attention::{attention, AttnArgs, Seqs};
 use mvtap_kernels::conv::{Conv2d, PackedConv};
 use mvtap_kernels::gemm::{gemm, matmul_faer, Epilogue, PackedB, RowMajor};
 
@@ -88,31 +88,25 @@ fn main() {
     ] {
         let (heads, dh) = (8, 48);
         let hd = heads * dh;
-        let q = vec![0.01f32; lq * hd];
-        let kv = vec![0.02f32; lk * 2 * hd];
-        let mut out = vec![0f32; lq * hd];
-        let mut scratch = Vec::new();
-        let shape = AttnShape {
-            lq,
-            lk,
+        let q = vec![0.01f32; batch * lq * hd];
+        let kv = vec![0.02f32; batch * lk * 2 * hd];
+        let mut out = vec![0f32; batch * lq * hd];
+        let args = AttnArgs {
+            q: &q,
+            q_ld: hd,
+            kv: &kv,
+            kv_ld: 2 * hd,
+            k_col: 0,
+            v_col: hd,
             heads,
             head_dim: dh,
+            q_seqs: Seqs::contiguous(batch, lq),
+            kv_seqs: Seqs::contiguous(batch, lk),
         };
-        let s = time(|| {
-            for _ in 0..batch {
-                let inp = AttnInputs {
-                    q: &q,
-                    q_stride: hd,
-                    k: &kv,
-                    v: &kv[hd..],
-                    kv_stride: 2 * hd,
-                };
-                attention(&inp, shape, &mut out, hd, &mut scratch);
-            }
-        });
+        let s = time(|| attention(&args, &mut out, hd));
         let flops = 4.0 * (batch * heads * lq * lk * dh) as f64;
         println!(
-            "attention {what} {batch}x{lq}x{lk} (one thread): {:.2} ms, {:.1} GFLOP/s",
+            "attention {what} {batch}x{lq}x{lk}: {:.2} ms, {:.1} GFLOP/s",
             s * 1e3,
             flops / s / 1e9
         );

@@ -194,13 +194,25 @@ impl SimdOp for Batch<'_, '_> {
                 for i in 0..lq {
                     let qr = a.q_seqs.row(b, i);
                     let q = &a.q[qr * a.q_ld + col..][..dh];
-                    // Scores, a vector of keys at a time.
-                    for j0 in (0..lkp).step_by(S::LANES) {
-                        let mut sv = s.zero();
+                    // Scores, up to four vectors of keys at a time.
+                    let mut j0 = 0;
+                    while j0 < lkp {
+                        let nv = ((lkp - j0) / S::LANES).min(4);
+                        let mut sv = [s.zero(); 4];
                         for (d, &qd) in q.iter().enumerate() {
-                            sv = s.fma(s.splat(qd), s.load(&kt[d * lkp + j0..]), sv);
+                            let qv = s.splat(qd);
+                            let row = &kt[d * lkp + j0..];
+                            for (u, acc) in sv.iter_mut().enumerate().take(nv) {
+                                *acc = s.fma(qv, s.load(&row[u * S::LANES..]), *acc);
+                            }
                         }
-                        s.store(&mut scores[j0..], s.mul(sv, s.splat(scale)));
+                        for (u, acc) in sv.iter().enumerate().take(nv) {
+                            s.store(
+                                &mut scores[j0 + u * S::LANES..],
+                                s.mul(*acc, s.splat(scale)),
+                            );
+                        }
+                        j0 += nv * S::LANES;
                     }
                     scores[lk..].fill(f32::NEG_INFINITY);
                     let mut mv = s.splat(f32::NEG_INFINITY);
@@ -215,21 +227,33 @@ impl SimdOp for Batch<'_, '_> {
                         s.store(c, e);
                     }
                     let inv = 1.0 / s.reduce_add(sum);
-                    // Weighted sum of values.
-                    acc.fill(0.0);
-                    for (j, &p) in scores[..lk].iter().enumerate() {
-                        let vr = a.kv_seqs.row(b, j) * a.kv_ld + a.v_col + col;
-                        let vrow = &a.kv[vr..vr + dh];
-                        let pv = s.splat(p);
-                        let mut d = 0;
-                        while d + S::LANES <= dh {
-                            let o = s.fma(pv, s.load(&vrow[d..]), s.load(&acc[d..]));
-                            s.store(&mut acc[d..], o);
-                            d += S::LANES;
+                    // Weighted sum of values, up to four vectors of channels
+                    // held in registers across all keys.
+                    let mut d0 = 0;
+                    while d0 + S::LANES <= dh {
+                        let nv = ((dh - d0) / S::LANES).min(4);
+                        let mut av = [s.zero(); 4];
+                        for (j, &p) in scores[..lk].iter().enumerate() {
+                            let vr = a.kv_seqs.row(b, j) * a.kv_ld + a.v_col + col + d0;
+                            let vrow = &a.kv[vr..vr + nv * S::LANES];
+                            let pv = s.splat(p);
+                            for (u, x) in av.iter_mut().enumerate().take(nv) {
+                                *x = s.fma(pv, s.load(&vrow[u * S::LANES..]), *x);
+                            }
                         }
-                        for dd in d..dh {
-                            acc[dd] += p * vrow[dd];
+                        for (u, x) in av.iter().enumerate().take(nv) {
+                            s.store(&mut acc[d0 + u * S::LANES..], *x);
                         }
+                        d0 += nv * S::LANES;
+                    }
+                    for (dd, slot) in acc.iter_mut().enumerate().skip(d0) {
+                        *slot = scores[..lk]
+                            .iter()
+                            .enumerate()
+                            .map(|(j, &p)| {
+                                p * a.kv[a.kv_seqs.row(b, j) * a.kv_ld + a.v_col + col + dd]
+                            })
+                            .sum();
                     }
                     let orow = qr * self.out_ld + col;
                     for (d, &v) in acc.iter().enumerate() {

@@ -119,13 +119,10 @@ impl ASource for Patches<'_> {
             padding,
             ..
         } = self.shape;
-        let dst = &mut dst[..kc * MR];
-        for r in 0..MR {
+        for (r, dst) in dst[..kc * MR].chunks_exact_mut(kc).enumerate() {
             let row = r0 + r;
             if row >= self.rows() {
-                for d in 0..kc {
-                    dst[d * MR + r] = 0.0;
-                }
+                dst.fill(0.0);
                 continue;
             }
             let (oy, ox) = (row / self.wo, row % self.wo);
@@ -136,16 +133,12 @@ impl ASource for Patches<'_> {
                 let run = (ci - c0).min(k0 + kc - d);
                 let iy = (oy * stride + tap / k) as isize - padding as isize;
                 let ix = (ox * stride + tap % k) as isize - padding as isize;
-                let inside = iy >= 0 && ix >= 0 && (iy as usize) < self.h && (ix as usize) < self.w;
-                if inside {
+                let out = &mut dst[d - k0..d - k0 + run];
+                if iy >= 0 && ix >= 0 && (iy as usize) < self.h && (ix as usize) < self.w {
                     let base = (iy as usize * self.w + ix as usize) * ci + c0;
-                    for (j, &v) in self.x[base..base + run].iter().enumerate() {
-                        dst[(d - k0 + j) * MR + r] = v;
-                    }
+                    out.copy_from_slice(&self.x[base..base + run]);
                 } else {
-                    for j in 0..run {
-                        dst[(d - k0 + j) * MR + r] = 0.0;
-                    }
+                    out.fill(0.0);
                 }
                 d += run;
             }

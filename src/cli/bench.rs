@@ -10,75 +10,134 @@ use mvtap::model::Observer;
 use mvtap::weights::formula::formula_store;
 use mvtap::{Resolution, Scene, TrackOptions, Tracker};
 
+/// The fixed workloads of the speed goals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Workload {
+    /// 2 views, 16 frames, 192x256, 64 points.
+    W1,
+    /// 4 views, 24 frames, 384x512, 300 points.
+    W2,
+}
+
 #[derive(Args)]
 pub struct BenchArgs {
-    #[arg(long, default_value_t = 2)]
-    pub views: usize,
-    #[arg(long, default_value_t = 16)]
-    pub frames: usize,
+    /// Which workload (its sizes; the flags below override them).
+    #[arg(long, value_enum, default_value = "w1")]
+    pub workload: Workload,
+    #[arg(long)]
+    pub views: Option<usize>,
+    #[arg(long)]
+    pub frames: Option<usize>,
     /// Frame size HxW (run natively).
-    #[arg(long, default_value = "192x256")]
-    pub size: String,
-    #[arg(long, default_value_t = 64)]
-    pub points: usize,
+    #[arg(long)]
+    pub size: Option<String>,
+    #[arg(long)]
+    pub points: Option<usize>,
     #[arg(long, default_value_t = 4)]
     pub iters: usize,
-    /// Timed repetitions (after one warm-up run).
+    /// Timed repetitions (after one warm-up run); the fastest is reported.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
 }
 
 #[derive(Default)]
-struct Timings(BTreeMap<&'static str, f64>);
+struct Timings {
+    seconds: BTreeMap<&'static str, f64>,
+    flops: BTreeMap<&'static str, f64>,
+}
 
 impl Observer for Timings {
     fn timing(&mut self, stage: &'static str, seconds: f64) {
-        *self.0.entry(stage).or_default() += seconds;
+        *self.seconds.entry(stage).or_default() += seconds;
+    }
+    fn work(&mut self, stage: &'static str, flops: f64) {
+        *self.flops.entry(stage).or_default() += flops;
     }
 }
 
+/// Peak resident memory of this process so far (VmHWM), in bytes.
+fn peak_rss() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 pub fn run(args: BenchArgs) -> Result<(), String> {
-    let (h, w) = args
-        .size
+    let (dv, dt, ds, dn) = match args.workload {
+        Workload::W1 => (2, 16, "192x256", 64),
+        Workload::W2 => (4, 24, "384x512", 300),
+    };
+    let views = args.views.unwrap_or(dv);
+    let frames = args.frames.unwrap_or(dt);
+    let points = args.points.unwrap_or(dn);
+    let size = args.size.clone().unwrap_or_else(|| ds.to_string());
+    let (h, w) = size
         .split_once('x')
         .and_then(|(h, w)| Some((h.parse::<usize>().ok()?, w.parse::<usize>().ok()?)))
-        .ok_or_else(|| format!("--size `{}` is not HxW", args.size))?;
+        .ok_or_else(|| format!("--size `{size}` is not HxW"))?;
+    let threads = rayon::current_num_threads();
+    let peak = kernels::simd::peak::peak_gflops(threads);
     let cfg = ModelConfig::mvtap_released();
     let store = formula_store(&cfg).map_err(|e| e.to_string())?;
     let tracker = Tracker::new(&store).map_err(|e| e.to_string())?;
-    let scene = synthetic_scene(args.views, args.frames, h, w, args.points);
+    let scene = synthetic_scene(views, frames, h, w, points);
     let opts = TrackOptions {
         iters: args.iters,
         resolution: Resolution::Native,
     };
     tracker.track(&scene, &opts).map_err(|e| e.to_string())?;
-    let mut t = Timings::default();
-    let start = Instant::now();
+    let mut best: Option<(f64, Timings)> = None;
     for _ in 0..args.repeat.max(1) {
+        let mut t = Timings::default();
+        let start = Instant::now();
         tracker
             .track_with_observer(&scene, &opts, &mut t)
             .map_err(|e| e.to_string())?;
+        let total = start.elapsed().as_secs_f64();
+        if best.as_ref().is_none_or(|(b, _)| total < *b) {
+            best = Some((total, t));
+        }
     }
-    let reps = args.repeat.max(1) as f64;
-    let total = start.elapsed().as_secs_f64() / reps;
-    let threads = rayon::current_num_threads();
+    let (total, t) = best.expect("at least one run");
     println!(
-        "mvtap bench: MV-TAP released config, formula weights, V={} T={} {}x{} N={} iters={} ({threads} threads)",
-        args.views, args.frames, h, w, args.points, args.iters
+        "mvtap bench {:?}: MV-TAP released config, formula weights, V={views} T={frames} {h}x{w} N={points} iters={} ({threads} threads, simd {})",
+        args.workload,
+        args.iters,
+        kernels::simd::active().name()
     );
-    for stage in ["encoder", "correlation", "camera", "refiner"] {
-        let s = t.0.get(stage).copied().unwrap_or(0.0) / reps;
-        println!("  {stage:<12} {:>9.3} s  {:>5.1}%", s, 100.0 * s / total);
-    }
-    println!("  {:<12} {:>9.3} s", "total", total);
-    let enc = t.0.get("encoder").copied().unwrap_or(0.0) / reps;
-    // Every real frame is encoded once per run.
-    let per_frame = tracker.encoder_flops(h, w);
-    let flops = per_frame * (args.views * args.frames) as f64;
+    println!("  measured fp32 FMA peak: {peak:.0} GFLOP/s ({threads} threads)");
     println!(
-        "  encoder      {:>9.1} GFLOP/s ({:.2} GFLOP per frame)",
-        flops / enc / 1e9,
-        per_frame / 1e9
+        "  {:<12} {:>9} {:>6} {:>11} {:>8}",
+        "stage", "seconds", "share", "GFLOP/s", "of peak"
+    );
+    let mut all_flops = 0.0;
+    for stage in ["encoder", "correlation", "camera", "refiner"] {
+        let s = t.seconds.get(stage).copied().unwrap_or(0.0);
+        let f = t.flops.get(stage).copied().unwrap_or(0.0);
+        all_flops += f;
+        let (rate, frac) = if f > 0.0 && s > 0.0 {
+            let r = f / s / 1e9;
+            (format!("{r:.1}"), format!("{:.0}%", 100.0 * r / peak))
+        } else {
+            ("-".into(), "-".into())
+        };
+        println!(
+            "  {stage:<12} {s:>9.3} {:>5.1}% {rate:>11} {frac:>8}",
+            100.0 * s / total
+        );
+    }
+    let rate = all_flops / total / 1e9;
+    println!(
+        "  {:<12} {total:>9.3} {:>6} {rate:>11.1} {:>7.0}%",
+        "total",
+        "",
+        100.0 * rate / peak
+    );
+    println!(
+        "  peak RSS {} (packed weight copies {:.1} MB)",
+        peak_rss().map_or("unknown".into(), |b| format!("{:.0} MB", b as f64 / 1e6)),
+        tracker.packed_bytes() as f64 / 1e6
     );
     Ok(())
 }

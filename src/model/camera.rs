@@ -113,6 +113,11 @@ impl CameraEmbedding {
         })
     }
 
+    /// Bytes of packed weights held.
+    pub fn packed_bytes(&self) -> usize {
+        self.cam_proj.packed_bytes()
+    }
+
     /// Embeds `rows` Plücker rays (`[rows][6]`) into `[rows][dim]`.
     pub fn forward(&self, rays: &[f32], rows: usize) -> Vec<f32> {
         let mut p = Vec::new();

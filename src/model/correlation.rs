@@ -92,6 +92,18 @@ impl CorrMlp {
         })
     }
 
+    /// FLOPs of one (row, level): the volume and both layers.
+    pub fn flops_per_volume(&self, c: usize) -> f64 {
+        let vol = self.fc1.in_features;
+        let g = (vol as f64).sqrt();
+        2.0 * (g * g * c as f64) + 2.0 * (vol * CORR_HIDDEN + CORR_HIDDEN * CORR_EMB) as f64
+    }
+
+    /// Bytes of packed weights held.
+    pub fn packed_bytes(&self) -> usize {
+        self.fc1.packed_bytes() + self.fc2.packed_bytes()
+    }
+
     /// Embeds `rows` volumes (`[rows][side^4]`) into `[rows][256]`.
     pub fn forward(&self, volumes: &[f32], rows: usize, out: &mut Vec<f32>) {
         let mut h = vec![0f32; rows * CORR_HIDDEN];

@@ -70,6 +70,10 @@ impl Model {
             timed(obs, "correlation", || {
                 self.correlation_features(ctx, st.coords, &mut x)
             });
+            obs.work(
+                "correlation",
+                (rows * cfg.corr_levels) as f64 * self.corr_mlp.flops_per_volume(cfg.latent_dim),
+            );
             // vis, conf logits and motion features; rows are (v, n, s).
             let (mw, mh) = (
                 (cfg.model_resolution[1] / cfg.stride) as f64,
@@ -146,6 +150,7 @@ impl Model {
                 );
             }
             let delta = timed(obs, "refiner", || self.refiner.forward(&x, v_, n_, s_));
+            obs.work("refiner", self.refiner.flops(v_, n_, s_));
             if stages {
                 obs.stage(
                     &format!("refiner_out_w{w}_i{it}"),

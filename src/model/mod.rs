@@ -64,6 +64,9 @@ pub trait Observer {
     /// Wall time spent in one stage (`encoder`, `correlation`, `camera`,
     /// `refiner`), reported after each call of that stage.
     fn timing(&mut self, _stage: &'static str, _seconds: f64) {}
+    /// Floating-point operations (2 per multiply-add) one call of a stage
+    /// performed, reported with its timing.
+    fn work(&mut self, _stage: &'static str, _flops: f64) {}
 }
 
 /// Measures `f` and reports it to `obs` as `stage`.
@@ -148,6 +151,18 @@ impl Model {
         self.encoder.flops(h, w)
     }
 
+    /// Bytes of weight copies packed for the kernels (the store's own
+    /// tensors stay memory-mapped or borrowed).
+    pub fn packed_bytes(&self) -> usize {
+        self.encoder.packed_bytes()
+            + self.corr_mlp.packed_bytes()
+            + self
+                .camera
+                .as_ref()
+                .map_or(0, CameraEmbedding::packed_bytes)
+            + self.refiner.packed_bytes()
+    }
+
     /// How samples outside a feature map read. CoTracker3's sampler always
     /// clamps to the border; only MV-TAP honours `padding_mode`.
     fn padding(&self) -> Padding {
@@ -185,6 +200,7 @@ impl Model {
             *v = 2.0 * (*v / 255.0) - 1.0;
         }
         let out = timed(obs, "encoder", || self.encoder.forward(&hwc, h, w));
+        obs.work("encoder", self.encoder.flops(h, w));
         let (c, h4, w4) = (
             self.config.latent_dim,
             h / self.config.stride,

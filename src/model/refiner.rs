@@ -174,6 +174,35 @@ impl Refiner {
         out
     }
 
+    /// FLOPs of one [`Refiner::forward`] on `views` x `n` points x `frames`
+    /// (linear layers and attention products; 2 per multiply-add).
+    pub fn flops(&self, views: usize, n: usize, frames: usize) -> f64 {
+        let (hd, mh) = (self.hidden as f64, self.mlp_hidden as f64);
+        let p = (views * n * frames) as f64;
+        let q = (views * self.num_virtual * frames) as f64;
+        let all = p + q;
+        // Projections of a block: q on `xr` rows, kv on `cr` rows, out and
+        // MLP on `xr` rows.
+        let block =
+            |xr: f64, cr: f64| 2.0 * hd * (xr * hd + cr * 2.0 * hd + xr * hd + 2.0 * xr * mh);
+        let attn = |seqs: f64, lq: f64, lk: f64| 4.0 * seqs * lq * lk * hd;
+        let (v, s, nt) = (views as f64, frames as f64, (n + self.num_virtual) as f64);
+        let nv = self.num_virtual as f64;
+        let time = block(all, all) + attn(v * nt, s, s);
+        let view = block(all, all) + attn(nt * s, v, v);
+        let space = block(q, p)
+            + attn(v * s, nv, n as f64)
+            + block(q, q)
+            + attn(v * s, nv, nv)
+            + block(p, q)
+            + attn(v * s, n as f64, nv);
+        let layers = self.time_blocks.len() as f64;
+        2.0 * p * self.input_transform.in_features as f64 * hd
+            + layers * (time + space)
+            + self.view_blocks.len() as f64 * view
+            + 2.0 * p * hd * 4.0
+    }
+
     /// Bytes of packed weights held.
     pub fn packed_bytes(&self) -> usize {
         let blocks: usize = self

@@ -21,7 +21,8 @@ pub trait ASource: Sync {
     /// Columns K.
     fn depth(&self) -> usize;
     /// Writes rows `r0..r0 + MR` (zero past [`ASource::rows`]) and columns
-    /// `k0..k0 + kc` to `dst[k * MR + r]`.
+    /// `k0..k0 + kc` to `dst[r * kc + k]` (row-major, so sources copy
+    /// contiguous runs).
     fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]);
 }
 
@@ -61,27 +62,11 @@ impl ASource for RowMajor<'_> {
         self.cols
     }
     fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]) {
-        let dst = &mut dst[..kc * MR];
-        if r0 + MR <= self.rows {
-            let src: [&[f32]; MR] =
-                std::array::from_fn(|r| &self.data[(r0 + r) * self.ld + k0..][..kc]);
-            for (k, d) in dst.chunks_exact_mut(MR).enumerate() {
-                for r in 0..MR {
-                    d[r] = src[r][k];
-                }
-            }
-            return;
-        }
-        for r in 0..MR {
+        for (r, d) in dst[..kc * MR].chunks_exact_mut(kc).enumerate() {
             if r0 + r < self.rows {
-                let row = &self.data[(r0 + r) * self.ld + k0..][..kc];
-                for (k, &v) in row.iter().enumerate() {
-                    dst[k * MR + r] = v;
-                }
+                d.copy_from_slice(&self.data[(r0 + r) * self.ld + k0..][..kc]);
             } else {
-                for k in 0..kc {
-                    dst[k * MR + r] = 0.0;
-                }
+                d.fill(0.0);
             }
         }
     }
@@ -263,7 +248,7 @@ impl<A: ASource> Task<'_, '_, A> {
     }
 }
 
-/// `C[MR][NV*LANES] += A B` over `kc` steps: `a` is `[kc][MR]`, `b` rows of
+/// `C[MR][NV*LANES] += A B` over `kc` steps: `a` is `[MR][kc]`, `b` rows of
 /// stride `PANEL`, `c` rows of stride `ldc`.
 ///
 /// # Safety
@@ -293,9 +278,9 @@ unsafe fn micro<S: Isa, const NV: usize>(
             for (v, x) in bv.iter_mut().enumerate() {
                 *x = s.loadu(bk.add(v * S::LANES));
             }
-            let ak = a.add(k * MR);
+            let ak = a.add(k);
             for (r, row) in acc.iter_mut().enumerate() {
-                let ar = s.splat(*ak.add(r));
+                let ar = s.splat(*ak.add(r * kc));
                 for (x, &bvv) in row.iter_mut().zip(&bv) {
                     *x = s.fma(ar, bvv, *x);
                 }
