@@ -133,7 +133,7 @@ impl ModelConfig {
                 self.hidden_size, HEAD_DIM, self.num_heads
             ));
         }
-        if self.latent_dim < 4 || self.latent_dim % 4 != 0 {
+        if self.latent_dim < 4 || !self.latent_dim.is_multiple_of(4) {
             return bad(format!(
                 "latent_dim {} must be a positive multiple of 4",
                 self.latent_dim
@@ -227,7 +227,7 @@ impl ModelConfig {
                 "corr_mlp.fc1.weight has {corr_in} inputs, not (2r+1)^4"
             ))
         })?;
-        if input_dim < 2 + MOTION_DIM || (input_dim - 2 - MOTION_DIM) % CORR_EMB != 0 {
+        if input_dim < 2 + MOTION_DIM || !(input_dim - 2 - MOTION_DIM).is_multiple_of(CORR_EMB) {
             return Err(Error::WeightFormat(format!(
                 "updateformer.input_transform.weight has {input_dim} inputs, not 86 + 256 x levels"
             )));

@@ -103,7 +103,7 @@ pub fn lift_queries(
             "lift: view {view} does not exist (V = {v})"
         )));
     }
-    if params.window < 3 || params.window % 2 == 0 {
+    if params.window < 3 || params.window.is_multiple_of(2) {
         return Err(Error::Input(format!(
             "lift: window must be odd and at least 3, got {}",
             params.window

@@ -26,7 +26,11 @@ fn assert_bit_identical(name: &str) {
     for threads in [2, 3] {
         let many = track_with_threads(name, threads);
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&one.tracks), bits(&many.tracks), "{name}: tracks, {threads} threads");
+        assert_eq!(
+            bits(&one.tracks),
+            bits(&many.tracks),
+            "{name}: tracks, {threads} threads"
+        );
         assert_eq!(
             bits(&one.visibility),
             bits(&many.visibility),

@@ -337,7 +337,7 @@ fn write_npy_dict(path: &Path, entries: &[(&str, Entry<'_>)]) {
     p.0.push(b'.');
     let header = "{'descr': '|O', 'fortran_order': False, 'shape': (), }";
     let mut h = header.to_string();
-    while (10 + h.len() + 1) % 64 != 0 {
+    while !(10 + h.len() + 1).is_multiple_of(64) {
         h.push(' ');
     }
     h.push('\n');

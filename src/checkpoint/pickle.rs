@@ -587,7 +587,7 @@ impl<'a> Machine<'a> {
     }
 
     fn set_items(&mut self, target: Value, vals: Vec<Value>) -> PResult<()> {
-        if vals.len() % 2 != 0 {
+        if !vals.len().is_multiple_of(2) {
             return invalid("SETITEMS with an odd number of values");
         }
         self.count_items(vals.len())?;

@@ -69,7 +69,7 @@ impl fmt::Display for Sampling {
 /// Camera centres `C = -R^T t`, (V, 3), from world-to-camera matrices given
 /// row-major as (V, 4, 4) (`per = 16`) or (V, 3, 4) (`per = 12`).
 pub fn camera_centers(extrinsics: &[f64], per: usize) -> Result<Vec<[f64; 3]>, ViewSamplingError> {
-    if (per != 16 && per != 12) || extrinsics.len() % per != 0 {
+    if (per != 16 && per != 12) || !extrinsics.len().is_multiple_of(per) {
         return Err(ViewSamplingError::Shape {
             len: extrinsics.len(),
             per,

@@ -88,7 +88,7 @@ impl KltParams {
     /// Checks the ranges; errors are [`Error::Input`].
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Input(format!("klt: {m}")));
-        if self.window < 3 || self.window % 2 == 0 {
+        if self.window < 3 || self.window.is_multiple_of(2) {
             return bad(format!(
                 "window must be odd and at least 3, got {}",
                 self.window

@@ -18,11 +18,12 @@ use crate::weights::WeightPath;
 const MLP_CHUNK: usize = 1152;
 
 /// Scratch reused by every block of one refiner pass; each buffer is
-/// indexed by token row like the token tensor (except `mlp`).
+/// indexed by token row like the token tensor (except `mlp`). `h` holds the
+/// normalised queries' rows and, in cross blocks, the normalised context's
+/// rows (the two sets are disjoint).
 #[derive(Default)]
 pub struct Workspace {
     h: Vec<f32>,
-    c: Vec<f32>,
     q: Vec<f32>,
     kv: Vec<f32>,
     o: Vec<f32>,
@@ -32,7 +33,7 @@ pub struct Workspace {
 impl Workspace {
     /// Sizes the buffers for `rows` token rows of width `hidden`.
     pub fn resize(&mut self, rows: usize, hidden: usize, mlp_hidden: usize) {
-        for b in [&mut self.h, &mut self.c, &mut self.q, &mut self.o] {
+        for b in [&mut self.h, &mut self.q, &mut self.o] {
             b.resize(rows * hidden, 0.0);
         }
         self.kv.resize(rows * 2 * hidden, 0.0);
@@ -64,14 +65,13 @@ impl Attention {
         })
     }
 
-    /// Queries from `ws.h` at `q_rows`, keys and values from `ctx` (`ws.h`
-    /// or `ws.c`) at `kv_rows`; adds `to_out(attn)` to `x` at `q_rows`.
+    /// Queries from `ws.h` at `q_rows`, keys and values from `ws.h` at
+    /// `kv_rows`; adds `to_out(attn)` to `x` at `q_rows`.
     #[allow(clippy::too_many_arguments)]
     fn forward(
         &self,
         x: &mut [f32],
         ws: &mut Workspace,
-        ctx_is_c: bool,
         q_rows: &[Range<usize>],
         kv_rows: &[Range<usize>],
         q_seqs: Seqs,
@@ -90,10 +90,9 @@ impl Attention {
                 false,
             );
         }
-        let ctx = if ctx_is_c { &ws.c } else { &ws.h };
         for r in kv_rows {
             self.to_kv.forward_into(
-                &ctx[r.start * hd..],
+                &ws.h[r.start * hd..],
                 hd,
                 r.len(),
                 &mut ws.kv[r.start * 2 * hd..],
@@ -196,7 +195,7 @@ impl AttnBlock {
     pub fn forward(&self, x: &mut [f32], ws: &mut Workspace, rows: &[Range<usize>], seqs: Seqs) {
         let hd = self.hidden;
         norm_rows(x, &mut ws.h, rows, hd);
-        self.attn.forward(x, ws, false, rows, rows, seqs, seqs);
+        self.attn.forward(x, ws, rows, rows, seqs, seqs);
         self.mlp.forward_residual(x, ws, rows, hd);
     }
 }
@@ -220,7 +219,8 @@ impl CrossAttnBlock {
     }
 
     /// Updates `x` at `q_rows`, attending (sequences `q_seqs` to `kv_seqs`)
-    /// to the rows `kv_rows` of the same tensor, which must not overlap them.
+    /// to the rows `kv_rows` of the same tensor, which must not overlap them
+    /// (both sets' normalised rows share `ws.h`).
     #[allow(clippy::too_many_arguments)]
     pub fn forward(
         &self,
@@ -235,10 +235,9 @@ impl CrossAttnBlock {
         norm_rows(x, &mut ws.h, q_rows, hd);
         for r in kv_rows {
             let span = r.start * hd..r.end * hd;
-            self.norm_context.forward(&x[span.clone()], &mut ws.c[span]);
+            self.norm_context.forward(&x[span.clone()], &mut ws.h[span]);
         }
-        self.attn
-            .forward(x, ws, true, q_rows, kv_rows, q_seqs, kv_seqs);
+        self.attn.forward(x, ws, q_rows, kv_rows, q_seqs, kv_seqs);
         self.mlp.forward_residual(x, ws, q_rows, hd);
     }
 

@@ -100,7 +100,8 @@ impl Refiner {
         }
         let mut ws = Workspace::default();
         ws.resize(rows, hd, self.mlp_hidden);
-        let all = [0..rows];
+        let every_row = 0..rows;
+        let all = std::slice::from_ref(&every_row);
         let points: Vec<Range<usize>> = (0..v_)
             .map(|v| v * view_rows..v * view_rows + n * s_)
             .collect();
@@ -131,9 +132,9 @@ impl Refiner {
         };
         let (point_seqs, virt_seqs) = (space(0, n), space(n * s_, nv));
         for layer in 0..self.time_blocks.len() {
-            self.time_blocks[layer].forward(&mut tokens, &mut ws, &all, time);
+            self.time_blocks[layer].forward(&mut tokens, &mut ws, all, time);
             if let Some(block) = self.view_blocks.get(layer) {
-                block.forward(&mut tokens, &mut ws, &all, across_views);
+                block.forward(&mut tokens, &mut ws, all, across_views);
             }
             self.space_virtual2point_blocks[layer].forward(
                 &mut tokens,

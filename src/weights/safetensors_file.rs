@@ -108,8 +108,8 @@ fn fill(buffer: &[u8], mapped: Option<&Arc<Storage>>) -> Result<WeightStore> {
         let tensor = match mapped {
             Some(storage)
                 if dtype == DType::F32
-                    && byte_offset % 4 == 0
-                    && (buffer.as_ptr() as usize) % 4 == 0 =>
+                    && byte_offset.is_multiple_of(4)
+                    && (buffer.as_ptr() as usize).is_multiple_of(4) =>
             {
                 Tensor::view(storage.clone(), byte_offset / 4, shape)?
             }

@@ -30,7 +30,7 @@ pub fn exp<S: Isa>(s: S, x: S::F) -> S::F {
     p = s.fma(p, r, s.splat(8.333_452e-3));
     p = s.fma(p, r, s.splat(4.166_579_6e-2));
     p = s.fma(p, r, s.splat(1.666_666_5e-1));
-    p = s.fma(p, r, s.splat(5.000_000_1e-1));
+    p = s.fma(p, r, s.splat(0.5));
     let r2 = s.mul(r, r);
     let e = s.add(s.fma(p, r2, r), s.splat(1.0));
     let y = s.mul(e, s.pow2i(n));
@@ -59,7 +59,7 @@ pub fn erfc_nonneg<S: Isa>(s: S, z: S::F) -> S::F {
     for c in [
         -0.822_152_23,
         1.488_515_9,
-        -1.135_203_98,
+        -1.135_204,
         0.278_868_07,
         -0.186_288_06,
         0.096_784_18,

@@ -16,6 +16,7 @@
 //! of rows): never a single vector op.
 
 pub mod math;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod peak;
 mod portable;
 #[cfg(target_arch = "x86_64")]
