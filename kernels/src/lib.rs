@@ -1,15 +1,17 @@
 //! Numeric primitives for mvtap. Nothing here knows about the model.
 //!
 //! Layouts (all buffers are contiguous row-major f32):
-//! - images and conv activations: CHW (channel planes), one frame at a time;
-//! - feature maps for sampling: HWC (a pixel's C values contiguous), so a
-//!   bilinear sample reads four contiguous vectors;
+//! - images, conv activations and feature maps: HWC (a pixel's C values
+//!   contiguous), one frame at a time, so a convolution is a GEMM over
+//!   pixels and a bilinear sample reads four contiguous vectors;
 //! - matrices: row-major `[rows][cols]`; linear-layer weights `[out][in]` as
-//!   PyTorch stores them.
+//!   PyTorch stores them, packed once into [`gemm::PackedB`] panels.
 //!
-//! Every SIMD kernel has a scalar reference (`*_scalar`) that the tests
-//! compare against. Threading goes through [`par`], which is sequential when
-//! the `threads` feature is off (wasm32).
+//! SIMD goes through one dispatch point, [`simd::dispatch`] (AVX-512,
+//! AVX2+FMA or portable, chosen at run time). Every SIMD kernel has a scalar
+//! reference (`*_scalar`) that the tests compare against at every level the
+//! CPU has. Threading goes through [`par`], which is sequential when the
+//! `threads` feature is off (wasm32).
 
 // Kernels take explicit dimensions and index by position on purpose.
 #![allow(clippy::too_many_arguments, clippy::needless_range_loop)]

@@ -1,9 +1,9 @@
-//! Normalisations: instance norm (CHW planes), layer norm and L2 norm (rows).
+//! Normalisations: instance norm (HWC maps), layer norm and L2 norm (rows).
 //! SIMD through [`crate::simd`]; two passes (mean, then centred variance),
 //! with f32 lane sums combined in f64 every `BLOCK` values so long planes
 //! stay exact. The `*_scalar` references accumulate in f64 throughout.
 
-use crate::simd::{dispatch, map_in_place, Isa, Lanewise, SimdOp};
+use crate::simd::{dispatch, Isa, Lanewise, SimdOp};
 
 /// Values summed in f32 lanes before the partial sum moves to f64.
 const BLOCK: usize = 1024;
@@ -27,26 +27,6 @@ impl Lanewise for SquaredDeviation {
     fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
         let d = s.sub(v, s.splat(self.0));
         s.mul(d, d)
-    }
-}
-
-/// (x - mean) * inv, then ReLU if asked.
-#[derive(Clone, Copy)]
-struct Standardize {
-    mean: f32,
-    inv: f32,
-    relu: bool,
-}
-
-impl Lanewise for Standardize {
-    #[inline(always)]
-    fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
-        let y = s.mul(s.sub(v, s.splat(self.mean)), s.splat(self.inv));
-        if self.relu {
-            s.max(y, s.zero())
-        } else {
-            y
-        }
     }
 }
 
@@ -83,37 +63,6 @@ fn moments<S: Isa>(s: S, x: &[f32], eps: f32) -> (f32, f32) {
     }
     let inv = (1.0 / (var / n + eps as f64).sqrt()) as f32;
     (mean, inv)
-}
-
-struct InstanceNorm<'a> {
-    x: &'a mut [f32],
-    eps: f32,
-    relu: bool,
-}
-
-impl SimdOp for InstanceNorm<'_> {
-    type Output = ();
-    #[inline(always)]
-    fn run<S: Isa>(self, s: S) {
-        let (mean, inv) = moments(s, self.x, self.eps);
-        let relu = self.relu;
-        map_in_place(s, self.x, Standardize { mean, inv, relu });
-    }
-}
-
-/// Instance norm of each `hw`-long channel plane of `x` (CHW), in place:
-/// (x - mean) / sqrt(biased var + eps), no affine; then ReLU if `relu`.
-pub fn instance_norm(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
-    if hw == 0 {
-        return;
-    }
-    crate::par::for_each_chunk(x, hw, |_, plane| {
-        dispatch(InstanceNorm {
-            x: plane,
-            eps,
-            relu,
-        })
-    });
 }
 
 /// Pixels per task of [`instance_norm_hwc`]; partial sums per task are
@@ -222,27 +171,6 @@ pub fn instance_norm_hwc_scalar(x: &mut [f32], hw: usize, c: usize, eps: f32, re
         for p in 0..hw {
             let y = ((x[p * c + ch] as f64 - mean) * inv) as f32;
             x[p * c + ch] = if relu { y.max(0.0) } else { y };
-        }
-    }
-}
-
-/// Scalar reference for [`instance_norm`].
-pub fn instance_norm_scalar(x: &mut [f32], hw: usize, eps: f32, relu: bool) {
-    if hw == 0 {
-        return;
-    }
-    for plane in x.chunks_mut(hw) {
-        let n = plane.len() as f64;
-        let mean = plane.iter().map(|&v| v as f64).sum::<f64>() / n;
-        let var = plane
-            .iter()
-            .map(|&v| (v as f64 - mean).powi(2))
-            .sum::<f64>()
-            / n;
-        let inv = 1.0 / (var + eps as f64).sqrt();
-        for v in plane.iter_mut() {
-            let y = ((*v as f64 - mean) * inv) as f32;
-            *v = if relu { y.max(0.0) } else { y };
         }
     }
 }

@@ -18,39 +18,6 @@ fn taps(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
         .collect()
 }
 
-/// Resizes each of the `c` planes of `x` (`[c][h][w]`) to `[c][ho][wo]`.
-pub fn resize_bilinear_chw(
-    x: &[f32],
-    c: usize,
-    h: usize,
-    w: usize,
-    ho: usize,
-    wo: usize,
-    out: &mut [f32],
-) {
-    assert_eq!(x.len(), c * h * w, "resize: input is not {c}x{h}x{w}");
-    assert_eq!(
-        out.len(),
-        c * ho * wo,
-        "resize: output is not {c}x{ho}x{wo}"
-    );
-    if ho * wo == 0 || h * w == 0 {
-        return;
-    }
-    let ty = taps(h, ho);
-    let tx = taps(w, wo);
-    crate::par::for_each_chunk(out, ho * wo, |ch, o| {
-        let p = &x[ch * h * w..(ch + 1) * h * w];
-        for (oy, &(y0, y1, ly)) in ty.iter().enumerate() {
-            for (ox, &(x0, x1, lx)) in tx.iter().enumerate() {
-                let top = (1.0 - lx) * p[y0 * w + x0] + lx * p[y0 * w + x1];
-                let bot = (1.0 - lx) * p[y1 * w + x0] + lx * p[y1 * w + x1];
-                o[oy * wo + ox] = (1.0 - ly) * top + ly * bot;
-            }
-        }
-    });
-}
-
 /// Resizes an HWC map (`[h][w][c]`) to `ho` x `wo`, writing pixel (y, x)'s
 /// `c` values at `out[(y * wo + x) * ld + off..]` (so several maps can be
 /// concatenated along channels in place).

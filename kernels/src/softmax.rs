@@ -1,4 +1,4 @@
-//! Row softmax and element-wise exp.
+//! Element-wise exp (the softmax of attention is fused in `attention`).
 
 use crate::simd::{dispatch, map_in_place, math, Isa, Lanewise, SimdOp};
 
@@ -26,22 +26,4 @@ impl SimdOp for Exp<'_> {
 /// x < -87.34).
 pub fn exp_in_place(x: &mut [f32]) {
     dispatch(Exp(x));
-}
-
-/// Softmax of each `cols`-wide row of `x`, in place (max-subtracted).
-pub fn softmax_rows(x: &mut [f32], cols: usize) {
-    if cols == 0 {
-        return;
-    }
-    for row in x.chunks_exact_mut(cols) {
-        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        for v in row.iter_mut() {
-            *v -= max;
-        }
-        exp_in_place(row);
-        let inv = 1.0 / row.iter().sum::<f32>();
-        for v in row.iter_mut() {
-            *v *= inv;
-        }
-    }
 }

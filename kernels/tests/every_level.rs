@@ -5,7 +5,9 @@
 use mvtap_kernels::activation::{activate, activate_scalar, Activation};
 use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
 use mvtap_kernels::gemm::{gemm, linear_scalar, Epilogue, PackedB, RowMajor};
-use mvtap_kernels::norm::{instance_norm, instance_norm_scalar, layer_norm, layer_norm_scalar};
+use mvtap_kernels::norm::{
+    instance_norm_hwc, instance_norm_hwc_scalar, layer_norm, layer_norm_scalar,
+};
 use mvtap_kernels::simd::{available, with_level, Level};
 
 fn values(n: usize, seed: u64) -> Vec<f32> {
@@ -136,14 +138,16 @@ fn norms_match_reference() {
                 assert_close(&format!("{level:?} layer_norm {cols}"), &o1, &o2, 2e-6);
             }
         }
-        for &hw in &[1usize, 9, 1024, 5000] {
-            let x: Vec<f32> = values(3 * hw, 6).iter().map(|v| v * 2.0 - 0.3).collect();
-            for relu in [false, true] {
-                let mut a = x.clone();
-                let mut b = x.clone();
-                instance_norm(&mut a, hw, 1e-5, relu);
-                instance_norm_scalar(&mut b, hw, 1e-5, relu);
-                assert_close(&format!("{level:?} instance_norm {hw}"), &a, &b, 2e-6);
+        for &hw in &[1usize, 9, 255, 257, 5000] {
+            for &c in &[1usize, 3, 16, 67] {
+                let x: Vec<f32> = values(c * hw, 6).iter().map(|v| v * 2.0 - 0.3).collect();
+                for relu in [false, true] {
+                    let mut a = x.clone();
+                    let mut b = x.clone();
+                    instance_norm_hwc(&mut a, hw, c, 1e-5, relu);
+                    instance_norm_hwc_scalar(&mut b, hw, c, 1e-5, relu);
+                    assert_close(&format!("{level:?} instance_norm {hw}x{c}"), &a, &b, 2e-6);
+                }
             }
         }
     });

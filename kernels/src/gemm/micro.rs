@@ -120,18 +120,6 @@ pub fn gemm(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epi
     });
 }
 
-/// [`gemm`] at a given level (tests compare levels).
-pub fn gemm_at_level(
-    level: crate::simd::Level,
-    a: &impl ASource,
-    b: &PackedB,
-    out: &mut [f32],
-    ldc: usize,
-    epi: Epilogue,
-) {
-    crate::simd::with_level(level, || gemm(a, b, out, ldc, epi));
-}
-
 /// One row block of [`gemm`].
 struct Task<'a, 'b, A: ASource> {
     a: &'a A,

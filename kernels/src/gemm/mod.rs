@@ -15,7 +15,7 @@ mod micro;
 mod packed;
 
 pub use faer_gemm::{matmul_faer, matmul_scalar};
-pub use micro::{gemm, gemm_at_level, ASource, Epilogue, RowMajor, MC, MR};
+pub use micro::{gemm, ASource, Epilogue, RowMajor, MC, MR};
 pub use packed::{PackedB, PANEL};
 
 /// `out[m][n] = sum_k a[m][k] * b[k][n]` (+ `out` when `accumulate`).
