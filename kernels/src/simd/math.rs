@@ -1,10 +1,11 @@
 //! Transcendental functions on vectors, written once over [`Isa`].
 //!
-//! Accuracy against the correctly rounded result (measured by
-//! `kernels/tests/simd_math.rs`, which prints the figures): `exp` <= 2 ulp
-//! on [-87, 88] (0 below -87.34, where the true value is subnormal);
-//! `gelu_tanh` and `gelu_erf` <= 4 ulp where |result| >= 1e-30 (the
-//! reference forms lose more than that to cancellation: see each function).
+//! Accuracy against f64 references (measured at every level by
+//! `kernels/tests/simd_math.rs`, which prints the figures): `exp` 1 ulp on
+//! [-87, 88], and 0 below -87.34 where the true value is subnormal;
+//! `gelu_tanh` and `gelu_erf` at most 8 ulp on [-2, 12], 1e-5 relative on
+//! [-5, -2] and 1e-10 absolute further left, where any f32 evaluation of
+//! e^(c x^2) inherits |c x^2| ulp from its argument.
 
 use super::Isa;
 
