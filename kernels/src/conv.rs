@@ -126,20 +126,27 @@ impl ASource for Patches<'_> {
                 continue;
             }
             let (oy, ox) = (row / self.wo, row % self.wo);
-            // Walk the depth range one run of contiguous channels at a time.
+            // Walk the depth range one contiguous run at a time: the taps
+            // (ky, kx..) of one kernel row read consecutive input pixels, so
+            // a run spans every in-image tap left in that row.
             let mut d = k0;
             while d < k0 + kc {
                 let (tap, c0) = (d / ci, d % ci);
-                let run = (ci - c0).min(k0 + kc - d);
+                let kx = tap % k;
                 let iy = (oy * stride + tap / k) as isize - padding as isize;
-                let ix = (ox * stride + tap % k) as isize - padding as isize;
-                let out = &mut dst[d - k0..d - k0 + run];
-                if iy >= 0 && ix >= 0 && (iy as usize) < self.h && (ix as usize) < self.w {
-                    let base = (iy as usize * self.w + ix as usize) * ci + c0;
-                    out.copy_from_slice(&self.x[base..base + run]);
-                } else {
-                    out.fill(0.0);
+                let ix = (ox * stride + kx) as isize - padding as isize;
+                let out_of_image =
+                    iy < 0 || ix < 0 || iy as usize >= self.h || ix as usize >= self.w;
+                if out_of_image {
+                    let run = (ci - c0).min(k0 + kc - d);
+                    dst[d - k0..d - k0 + run].fill(0.0);
+                    d += run;
+                    continue;
                 }
+                let taps = (k - kx).min(self.w - ix as usize);
+                let run = (taps * ci - c0).min(k0 + kc - d);
+                let base = (iy as usize * self.w + ix as usize) * ci + c0;
+                dst[d - k0..d - k0 + run].copy_from_slice(&self.x[base..base + run]);
                 d += run;
             }
         }
