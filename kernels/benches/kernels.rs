@@ -6,7 +6,7 @@ use std::time::Instant;
 use mvtap_kernels::activation::Activation;
 use mvtap_kernels::attention::{attention, AttnArgs, Seqs};
 use mvtap_kernels::conv::{Conv2d, PackedConv};
-use mvtap_kernels::gemm::{gemm, matmul_faer, Epilogue, PackedB, RowMajor};
+use mvtap_kernels::gemm::{gemm, Epilogue, PackedB, RowMajor};
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
     f();
@@ -16,6 +16,23 @@ fn time<F: FnMut()>(mut f: F) -> f64 {
         f();
     }
     start.elapsed().as_secs_f64() / reps as f64
+}
+
+/// faer's GEMM on the same row-major operands, for comparison.
+fn matmul_faer(a: &[f32], b: &[f32], out: &mut [f32], m: usize, k: usize, n: usize) {
+    use faer::{Accum, MatMut, MatRef, Par};
+    let par = match rayon::current_num_threads() {
+        1 => Par::Seq,
+        t => Par::rayon(t),
+    };
+    faer::linalg::matmul::matmul(
+        MatMut::from_row_major_slice_mut(out, m, n),
+        Accum::Replace,
+        MatRef::from_row_major_slice(a, m, k),
+        MatRef::from_row_major_slice(b, k, n),
+        1.0f32,
+        par,
+    );
 }
 
 fn main() {
@@ -73,7 +90,7 @@ fn main() {
         };
         let s = time(|| gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi));
         let wt: Vec<f32> = (0..k * n).map(|i| w[(i % n) * k + i / n]).collect();
-        let sf = time(|| matmul_faer(&x, &wt, &mut out, m, k, n, false));
+        let sf = time(|| matmul_faer(&x, &wt, &mut out, m, k, n));
         println!(
             "gemm {m}x{k}x{n} ({what}): {:.1} GFLOP/s (faer {:.1}), level {}",
             2.0 * (m * k * n) as f64 / s / 1e9,

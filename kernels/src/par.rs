@@ -1,17 +1,5 @@
 //! The threading switch: rayon with the `threads` feature, sequential without.
 
-/// The faer parallelism to use for one GEMM.
-pub fn gemm_par() -> faer::Par {
-    #[cfg(feature = "threads")]
-    {
-        let n = rayon::current_num_threads();
-        if n > 1 {
-            return faer::Par::rayon(n);
-        }
-    }
-    faer::Par::Seq
-}
-
 /// Calls `f(index, chunk)` for each `chunk`-sized piece of `data` (the last
 /// may be shorter), in parallel when threads are enabled.
 pub fn for_each_chunk<T: Send>(

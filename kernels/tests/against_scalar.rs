@@ -2,9 +2,8 @@
 //! vector width and the GEMM tiles (1, odd, non-multiples of 8).
 
 use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d, PackedConv};
-use mvtap_kernels::gemm::{linear, linear_scalar, matmul_rm, matmul_scalar};
 use mvtap_kernels::sample::{bilinear_hwc, bilinear_hwc_scalar, Padding};
-use mvtap_kernels::vec::{axpy, axpy_scalar, blend4, blend4_scalar, dot, dot_scalar};
+use mvtap_kernels::vec::{blend4, blend4_scalar};
 
 /// Deterministic values in [-1, 1).
 fn values(n: usize, seed: u64) -> Vec<f32> {
@@ -36,40 +35,12 @@ fn vector_ops() {
     for &n in &SIZES {
         let a = values(n, 1);
         let b = values(n, 2);
-        assert!((dot(&a, &b) - dot_scalar(&a, &b)).abs() < 1e-5);
-        let mut y1 = values(n, 3);
-        let mut y2 = y1.clone();
-        axpy(0.7, &a, &mut y1);
-        axpy_scalar(0.7, &a, &mut y2);
-        assert_close("axpy", &y1, &y2, 1e-6);
         let (c, d) = (values(n, 4), values(n, 5));
         let mut o1 = vec![0.0; n];
         let mut o2 = vec![0.0; n];
         blend4(&mut o1, &a, 0.1, &b, 0.2, &c, 0.3, &d, 0.4);
         blend4_scalar(&mut o2, &a, 0.1, &b, 0.2, &c, 0.3, &d, 0.4);
         assert_eq!(o1, o2);
-    }
-}
-
-#[test]
-fn linear_and_matmul() {
-    for &m in &[1usize, 3, 17, 64, 130] {
-        for &k in &[1usize, 5, 16, 33, 300] {
-            for &n in &[1usize, 2, 9, 48, 97] {
-                let x = values(m * k, 7);
-                let w = values(n * k, 8);
-                let b = values(n, 9);
-                let mut o1 = vec![0.0; m * n];
-                let mut o2 = vec![0.0; m * n];
-                linear(&x, &w, Some(&b), &mut o1, m, k, n);
-                linear_scalar(&x, &w, Some(&b), &mut o2, m, k, n);
-                assert_close(&format!("linear {m}x{k}x{n}"), &o1, &o2, 1e-4);
-                let bm = values(k * n, 10);
-                matmul_rm(&x, &bm, &mut o1, m, k, n, true);
-                matmul_scalar(&x, &bm, &mut o2, m, k, n, true);
-                assert_close(&format!("matmul {m}x{k}x{n}"), &o1, &o2, 1e-4);
-            }
-        }
     }
 }
 

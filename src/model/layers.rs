@@ -106,9 +106,3 @@ impl LayerNormAffine {
         );
     }
 }
-
-/// Layer norm without affine parameters.
-pub fn layer_norm_plain(x: &[f32], out: &mut Vec<f32>, cols: usize, eps: f32) {
-    out.resize(x.len(), 0.0);
-    layer_norm(x, out, cols, eps, None);
-}
