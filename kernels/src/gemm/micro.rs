@@ -168,7 +168,6 @@ impl<A: ASource> Task<'_, '_, A> {
         }
         let tiles = rows.div_ceil(MR);
         let mut apack = vec![0f32; tiles * KC * MR];
-        let sub = NV * S::LANES;
         let mut k0 = 0;
         while k0 < k {
             let kc = KC.min(k - k0);
@@ -185,40 +184,22 @@ impl<A: ASource> Task<'_, '_, A> {
                     if rows_t == MR && cols == PANEL {
                         // Full tile, in place. The slice bounds the writes.
                         let ct = &mut c[c0..c0 + (MR - 1) * ldc + PANEL];
-                        for j in (0..PANEL).step_by(sub) {
-                            // SAFETY: `ap` holds kc*MR values, `bp` kc rows of
-                            // PANEL, and `ct` MR rows of stride ldc reaching
-                            // column j + sub <= PANEL.
-                            unsafe {
-                                micro::<S, NV>(
-                                    s,
-                                    kc,
-                                    ap.as_ptr(),
-                                    bp.as_ptr().add(j),
-                                    ct.as_mut_ptr().add(j),
-                                    ldc,
-                                )
-                            };
-                        }
+                        // SAFETY: `ap` holds kc*MR values, `bp` kc rows of
+                        // PANEL, `ct` MR rows of stride ldc and PANEL columns.
+                        unsafe {
+                            tile::<S, NV>(s, kc, ap.as_ptr(), bp.as_ptr(), ct.as_mut_ptr(), ldc)
+                        };
                     } else {
+                        // Edge tile: through a full-size copy.
                         let mut tmp = [0f32; MR * PANEL];
                         for r in 0..rows_t {
                             tmp[r * PANEL..r * PANEL + cols]
                                 .copy_from_slice(&c[c0 + r * ldc..c0 + r * ldc + cols]);
                         }
-                        for j in (0..PANEL).step_by(sub) {
-                            // SAFETY: as above with `tmp` (MR rows of PANEL).
-                            unsafe {
-                                micro::<S, NV>(
-                                    s,
-                                    kc,
-                                    ap.as_ptr(),
-                                    bp.as_ptr().add(j),
-                                    tmp.as_mut_ptr().add(j),
-                                    PANEL,
-                                )
-                            };
-                        }
+                        // SAFETY: as above with `tmp` (MR rows of PANEL).
+                        unsafe {
+                            tile::<S, NV>(s, kc, ap.as_ptr(), bp.as_ptr(), tmp.as_mut_ptr(), PANEL)
+                        };
                         for r in 0..rows_t {
                             c[c0 + r * ldc..c0 + r * ldc + cols]
                                 .copy_from_slice(&tmp[r * PANEL..r * PANEL + cols]);
@@ -233,6 +214,27 @@ impl<A: ASource> Task<'_, '_, A> {
                 map_in_place(s, &mut c[i * ldc..i * ldc + n], epi.act);
             }
         }
+    }
+}
+
+/// `C[MR][PANEL] += A B` over `kc` steps, as `PANEL / (NV * LANES)`
+/// microkernel calls side by side.
+///
+/// # Safety
+/// `a` readable for `kc * MR`, `b` for `kc * PANEL`, `c` readable and
+/// writable for `(MR - 1) * ldc + PANEL` values.
+#[inline(always)]
+unsafe fn tile<S: Isa, const NV: usize>(
+    s: S,
+    kc: usize,
+    a: *const f32,
+    b: *const f32,
+    c: *mut f32,
+    ldc: usize,
+) {
+    for j in (0..PANEL).step_by(NV * S::LANES) {
+        // SAFETY: column j + NV * LANES <= PANEL, within the caller's bounds.
+        unsafe { micro::<S, NV>(s, kc, a, b.add(j), c.add(j), ldc) };
     }
 }
 
