@@ -78,29 +78,10 @@ impl Attention {
         kv_seqs: Seqs,
     ) {
         let hd = self.hidden;
-        for r in q_rows {
-            let n = r.len();
-            self.to_q.forward_into(
-                &ws.h[r.start * hd..],
-                hd,
-                n,
-                &mut ws.q[r.start * hd..],
-                hd,
-                Activation::None,
-                false,
-            );
-        }
-        for r in kv_rows {
-            self.to_kv.forward_into(
-                &ws.h[r.start * hd..],
-                hd,
-                r.len(),
-                &mut ws.kv[r.start * 2 * hd..],
-                2 * hd,
-                Activation::None,
-                false,
-            );
-        }
+        self.to_q
+            .forward_rows(&ws.h, q_rows, &mut ws.q, Activation::None, false);
+        self.to_kv
+            .forward_rows(&ws.h, kv_rows, &mut ws.kv, Activation::None, false);
         let args = AttnArgs {
             q: &ws.q,
             q_ld: hd,
@@ -114,17 +95,12 @@ impl Attention {
             kv_seqs,
         };
         attention(&args, &mut ws.o, hd);
-        for r in q_rows {
-            self.to_out.forward_into(
-                &ws.o[r.start * hd..],
-                hd,
-                r.len(),
-                &mut x[r.start * hd..],
-                hd,
-                Activation::None,
-                true,
-            );
-        }
+        self.to_out
+            .forward_rows(&ws.o, q_rows, x, Activation::None, true);
+    }
+
+    fn packed_bytes(&self) -> usize {
+        self.to_q.packed_bytes() + self.to_kv.packed_bytes() + self.to_out.packed_bytes()
     }
 }
 
@@ -165,6 +141,10 @@ impl Mlp {
             }
         }
     }
+
+    fn packed_bytes(&self) -> usize {
+        self.fc1.packed_bytes() + self.fc2.packed_bytes()
+    }
 }
 
 /// Layer norm (no affine) of `rows` of `x` into the same rows of `out`.
@@ -197,6 +177,11 @@ impl AttnBlock {
         norm_rows(x, &mut ws.h, rows, hd);
         self.attn.forward(x, ws, rows, rows, seqs, seqs);
         self.mlp.forward_residual(x, ws, rows, hd);
+    }
+
+    /// Bytes of packed weights held.
+    pub fn packed_bytes(&self) -> usize {
+        self.attn.packed_bytes() + self.mlp.packed_bytes()
     }
 }
 
@@ -244,24 +229,5 @@ impl CrossAttnBlock {
     /// Bytes of packed weights held.
     pub fn packed_bytes(&self) -> usize {
         self.attn.packed_bytes() + self.mlp.packed_bytes()
-    }
-}
-
-impl AttnBlock {
-    /// Bytes of packed weights held.
-    pub fn packed_bytes(&self) -> usize {
-        self.attn.packed_bytes() + self.mlp.packed_bytes()
-    }
-}
-
-impl Attention {
-    fn packed_bytes(&self) -> usize {
-        self.to_q.packed_bytes() + self.to_kv.packed_bytes() + self.to_out.packed_bytes()
-    }
-}
-
-impl Mlp {
-    fn packed_bytes(&self) -> usize {
-        self.fc1.packed_bytes() + self.fc2.packed_bytes()
     }
 }

@@ -1,6 +1,8 @@
 //! Linear layers (weights packed once at load for the GEMM) and layer norms
 //! (weights borrowed from the store).
 
+use std::ops::Range;
+
 use kernels::activation::Activation;
 use kernels::gemm::{gemm, Epilogue, PackedB, RowMajor};
 use kernels::norm::layer_norm;
@@ -70,6 +72,30 @@ impl Linear {
             out_ld,
             epi,
         );
+    }
+
+    /// The same rows of `x` (`[rows][in]`) and `out` (`[rows][out]`), one
+    /// GEMM per range: `act(x W^T + b)`, added to `out` when `accumulate`.
+    pub fn forward_rows(
+        &self,
+        x: &[f32],
+        rows: &[Range<usize>],
+        out: &mut [f32],
+        act: Activation,
+        accumulate: bool,
+    ) {
+        let (i, o) = (self.in_features, self.out_features);
+        for r in rows {
+            self.forward_into(
+                &x[r.start * i..],
+                i,
+                r.len(),
+                &mut out[r.start * o..],
+                o,
+                act,
+                accumulate,
+            );
+        }
     }
 
     /// Bytes of the packed weight copy.
