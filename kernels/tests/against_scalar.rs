@@ -1,32 +1,13 @@
 //! Every kernel against its scalar reference, on shapes that straddle the
 //! vector width and the GEMM tiles (1, odd, non-multiples of 8).
 
+mod common;
+
+use common::{assert_close, values};
+
 use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d, PackedConv};
 use mvtap_kernels::sample::{bilinear_hwc, bilinear_hwc_scalar, Padding};
 use mvtap_kernels::vec::{blend4, blend4_scalar};
-
-/// Deterministic values in [-1, 1).
-fn values(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
-    (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            ((s >> 40) as f32 / (1u64 << 23) as f32) - 1.0
-        })
-        .collect()
-}
-
-fn assert_close(name: &str, a: &[f32], b: &[f32], tol: f32) {
-    assert_eq!(a.len(), b.len(), "{name}: lengths");
-    for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        assert!(
-            (x - y).abs() <= tol * (1.0 + y.abs()),
-            "{name}[{i}]: {x} vs {y}"
-        );
-    }
-}
 
 const SIZES: [usize; 9] = [1, 2, 3, 7, 8, 9, 15, 17, 33];
 

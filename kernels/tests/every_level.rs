@@ -2,6 +2,10 @@
 //! scalar references, on shapes that straddle the vector width and the GEMM
 //! tiles (MR = 6 rows, 64-column panels, K blocks of 128).
 
+mod common;
+
+use common::{assert_close, values};
+
 use mvtap_kernels::activation::{activate, activate_scalar, Activation};
 use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
 use mvtap_kernels::gemm::{gemm, linear_scalar, Epilogue, PackedB, RowMajor};
@@ -9,28 +13,6 @@ use mvtap_kernels::norm::{
     instance_norm_hwc, instance_norm_hwc_scalar, layer_norm, layer_norm_scalar,
 };
 use mvtap_kernels::simd::{available, with_level, Level};
-
-fn values(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
-    (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            ((s >> 40) as f32 / (1u64 << 23) as f32) - 1.0
-        })
-        .collect()
-}
-
-fn assert_close(name: &str, a: &[f32], b: &[f32], tol: f32) {
-    assert_eq!(a.len(), b.len(), "{name}: lengths");
-    for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        assert!(
-            (x - y).abs() <= tol * (1.0 + y.abs()),
-            "{name}[{i}]: {x} vs {y}"
-        );
-    }
-}
 
 /// Runs `f` at every level, saying which ran.
 fn each_level(what: &str, f: impl Fn(Level)) {
