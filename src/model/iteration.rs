@@ -8,7 +8,7 @@ use super::camera::{normalized_camera_to_world, plucker, Camera};
 use super::correlation::{correlation_volumes, sample_support};
 use super::embeddings::{motion_encoding, resample_time_embedding};
 use super::features::FramePyramid;
-use super::refiner::REFINER_OUT;
+use super::refiner::{RefinerScratch, REFINER_OUT};
 use super::{timed, Model, Observer};
 use crate::config::{CORR_EMB, MOTION_DIM};
 use crate::error::Result;
@@ -66,6 +66,7 @@ impl Model {
         }
         let rows = v_ * n_ * s_;
         let mut x = vec![0f32; rows * d];
+        let mut scratch = RefinerScratch::default();
         for it in 0..iters {
             timed(obs, "correlation", || {
                 self.correlation_features(ctx, st.coords, &mut x)
@@ -149,7 +150,9 @@ impl Model {
                     &x,
                 );
             }
-            let delta = timed(obs, "refiner", || self.refiner.forward(&x, v_, n_, s_));
+            let delta = timed(obs, "refiner", || {
+                self.refiner.forward(&x, v_, n_, s_, &mut scratch)
+            });
             obs.work("refiner", self.refiner.flops(v_, n_, s_));
             if stages {
                 obs.stage(

@@ -16,6 +16,13 @@ use crate::config::ModelConfig;
 use crate::error::Result;
 use crate::weights::{Tensor, WeightPath};
 
+/// The refiner's token tensor and block workspace, kept between calls.
+#[derive(Default)]
+pub struct RefinerScratch {
+    tokens: Vec<f32>,
+    ws: Workspace,
+}
+
 /// Output channels per point token and frame: dx, dy (feature units), dvis, dconf.
 pub const REFINER_OUT: usize = 4;
 
@@ -70,15 +77,27 @@ impl Refiner {
     }
 
     /// Runs the transformer on `x` (`[views][n][frames][input_dim]`) and
-    /// returns `[views][n][frames][4]` (dx, dy, dvis, dconf).
-    pub fn forward(&self, x: &[f32], views: usize, n: usize, frames: usize) -> Vec<f32> {
+    /// returns `[views][n][frames][4]` (dx, dy, dvis, dconf). `scratch` is
+    /// reused across calls of the same size (a window's iterations), so its
+    /// buffers are allocated once.
+    pub fn forward(
+        &self,
+        x: &[f32],
+        views: usize,
+        n: usize,
+        frames: usize,
+        scratch: &mut RefinerScratch,
+    ) -> Vec<f32> {
         let hd = self.hidden;
         let nv = self.num_virtual;
         let nt = n + nv;
         let (v_, s_) = (views, frames);
         let view_rows = nt * s_;
         let rows = v_ * view_rows;
-        let mut tokens = vec![0f32; rows * hd];
+        let RefinerScratch { tokens, ws } = scratch;
+        // Every row is overwritten below: point rows by input_transform,
+        // virtual rows by their learned tokens.
+        tokens.resize(rows * hd, 0.0);
         let vt = self.virtual_tracks.data();
         for v in 0..v_ {
             // Point tokens: input_transform straight into the view's rows.
@@ -98,7 +117,6 @@ impl Refiner {
                 }
             }
         }
-        let mut ws = Workspace::default();
         ws.resize(rows, hd, self.mlp_hidden);
         let every_row = 0..rows;
         let all = std::slice::from_ref(&every_row);
@@ -132,27 +150,15 @@ impl Refiner {
         };
         let (point_seqs, virt_seqs) = (space(0, n), space(n * s_, nv));
         for layer in 0..self.time_blocks.len() {
-            self.time_blocks[layer].forward(&mut tokens, &mut ws, all, time);
+            self.time_blocks[layer].forward(tokens, ws, all, time);
             if let Some(block) = self.view_blocks.get(layer) {
-                block.forward(&mut tokens, &mut ws, all, across_views);
+                block.forward(tokens, ws, all, across_views);
             }
-            self.space_virtual2point_blocks[layer].forward(
-                &mut tokens,
-                &mut ws,
-                &virt,
-                &points,
-                virt_seqs,
-                point_seqs,
-            );
-            self.space_virtual_blocks[layer].forward(&mut tokens, &mut ws, &virt, virt_seqs);
-            self.space_point2virtual_blocks[layer].forward(
-                &mut tokens,
-                &mut ws,
-                &points,
-                &virt,
-                point_seqs,
-                virt_seqs,
-            );
+            self.space_virtual2point_blocks[layer]
+                .forward(tokens, ws, &virt, &points, virt_seqs, point_seqs);
+            self.space_virtual_blocks[layer].forward(tokens, ws, &virt, virt_seqs);
+            self.space_point2virtual_blocks[layer]
+                .forward(tokens, ws, &points, &virt, point_seqs, virt_seqs);
         }
 
         // Heads on the point tokens only; rows (v, n, s) in order.
