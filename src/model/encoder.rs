@@ -14,7 +14,6 @@ const IN_EPS: f32 = 1e-5;
 
 /// A convolution: filters packed once for the GEMM, bias borrowed.
 struct Conv {
-    shape: Conv2d,
     packed: PackedConv,
     bias: Tensor,
 }
@@ -37,7 +36,6 @@ impl Conv {
         };
         let weight = path.get("weight", &[cout, cin, kernel, kernel])?;
         Ok(Self {
-            shape,
             packed: PackedConv::new(shape, weight.data()),
             bias: path.get("bias", &[cout])?,
         })
@@ -45,12 +43,16 @@ impl Conv {
 
     /// Returns the output `[ho][wo][out]` and (ho, wo).
     fn forward(&self, x: &[f32], h: usize, w: usize) -> (Vec<f32>, usize, usize) {
-        let (ho, wo) = self.shape.output_size(h, w);
-        let co = self.shape.out_channels;
+        let (ho, wo) = self.shape().output_size(h, w);
+        let co = self.shape().out_channels;
         let mut out = vec![0f32; co * ho * wo];
         self.packed
             .forward(x, h, w, Some(self.bias.data()), &mut out);
         (out, ho, wo)
+    }
+
+    fn shape(&self) -> &Conv2d {
+        &self.packed.shape
     }
 
     fn packed_bytes(&self) -> usize {
@@ -87,7 +89,7 @@ impl ResidualBlock {
     }
 
     fn forward(&self, x: &[f32], h: usize, w: usize) -> (Vec<f32>, usize, usize) {
-        let c = self.conv1.shape.out_channels;
+        let c = self.conv1.shape().out_channels;
         let (mut y, ho, wo) = self.conv1.forward(x, h, w);
         instance_norm_hwc(&mut y, ho * wo, c, IN_EPS, true);
         let (mut y, _, _) = self.conv2.forward(&y, ho, wo);
@@ -168,8 +170,8 @@ impl Encoder {
     /// Multiply-adds x 2 of all convolutions on one `h` x `w` frame.
     pub fn flops(&self, h: usize, w: usize) -> f64 {
         let conv = |c: &Conv, h: usize, w: usize| -> (f64, usize, usize) {
-            let (ho, wo) = c.shape.output_size(h, w);
-            (c.shape.flops(h, w), ho, wo)
+            let (ho, wo) = c.shape().output_size(h, w);
+            (c.shape().flops(h, w), ho, wo)
         };
         let (mut total, mut hh, mut ww) = conv(&self.conv1, h, w);
         for layer in &self.layers {
@@ -193,7 +195,13 @@ impl Encoder {
     pub fn forward(&self, frame: &[f32], h: usize, w: usize) -> Vec<f32> {
         let (h4, w4) = (h / self.stride, w / self.stride);
         let (mut x, mut hh, mut ww) = self.conv1.forward(frame, h, w);
-        instance_norm_hwc(&mut x, hh * ww, self.conv1.shape.out_channels, IN_EPS, true);
+        instance_norm_hwc(
+            &mut x,
+            hh * ww,
+            self.conv1.shape().out_channels,
+            IN_EPS,
+            true,
+        );
         let cat_c: usize = self.layer_channels.iter().sum();
         let mut cat = vec![0f32; cat_c * h4 * w4];
         let mut c0 = 0;
@@ -208,7 +216,7 @@ impl Encoder {
             c0 += ch;
         }
         let (mut y, _, _) = self.conv2.forward(&cat, h4, w4);
-        let c2 = self.conv2.shape.out_channels;
+        let c2 = self.conv2.shape().out_channels;
         instance_norm_hwc(&mut y, h4 * w4, c2, IN_EPS, true);
         self.conv3.forward(&y, h4, w4).0
     }
