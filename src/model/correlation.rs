@@ -120,3 +120,41 @@ impl CorrMlp {
         self.fc2.forward(&h, rows, out);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn volumes_match_the_scalar_reference() {
+        // Shapes around the GEMM's 6-row tiles and 64-column panel.
+        for &(frames, g, c) in &[
+            (1usize, 1usize, 1usize),
+            (3, 49, 128),
+            (2, 9, 13),
+            (5, 70, 7),
+        ] {
+            let val = |i: usize| ((i * 37 % 101) as f32 - 50.0) / 50.0;
+            let targets: Vec<f32> = (0..frames * g * c).map(val).collect();
+            let track: Vec<f32> = (0..g * c).map(|i| val(i + 7)).collect();
+            let mut got = vec![0f32; frames * g * g];
+            correlation_volumes(&targets, &track, c, g, &mut got);
+            let mut want = vec![0f32; g * g];
+            for f in 0..frames {
+                correlation_volume_scalar(
+                    &targets[f * g * c..(f + 1) * g * c],
+                    &track,
+                    c,
+                    g,
+                    &mut want,
+                );
+                for (a, b) in got[f * g * g..(f + 1) * g * g].iter().zip(&want) {
+                    assert!(
+                        (a - b).abs() <= 1e-4 * (1.0 + b.abs()),
+                        "{frames}x{g}x{c}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+}
