@@ -118,13 +118,24 @@ impl CameraEmbedding {
         self.cam_proj.packed_bytes()
     }
 
-    /// Embeds `rows` Plücker rays (`[rows][6]`) into `[rows][dim]`.
-    pub fn forward(&self, rays: &[f32], rows: usize) -> Vec<f32> {
+    /// Adds the embedding of `rows` Plücker rays (`[rows][6]`) to `x`
+    /// (`[rows][dim]`), a chunk of rows at a time so that no rows x dim
+    /// temporary is held.
+    pub fn add_to(&self, rays: &[f32], rows: usize, x: &mut [f32]) {
+        const CHUNK: usize = 1024;
+        let d = self.dim;
         let mut p = Vec::new();
-        self.cam_proj.forward(rays, rows, &mut p);
-        l2_normalize_rows(&mut p, self.dim, L2Guard::MaxNorm(1e-12));
-        let mut out = vec![0f32; p.len()];
-        self.cam_norm.forward(&p, &mut out);
-        out
+        let mut out = vec![0f32; CHUNK.min(rows) * d];
+        for r0 in (0..rows).step_by(CHUNK) {
+            let n = CHUNK.min(rows - r0);
+            self.cam_proj
+                .forward(&rays[r0 * 6..(r0 + n) * 6], n, &mut p);
+            l2_normalize_rows(&mut p, d, L2Guard::MaxNorm(1e-12));
+            let out = &mut out[..n * d];
+            self.cam_norm.forward(&p, out);
+            for (a, b) in x[r0 * d..(r0 + n) * d].iter_mut().zip(out.iter()) {
+                *a += b;
+            }
+        }
     }
 }

@@ -135,10 +135,7 @@ impl Model {
                         &rays,
                     );
                 }
-                let emb = cam.forward(&rays, rows);
-                for (a, b) in x.iter_mut().zip(&emb) {
-                    *a += b;
-                }
+                cam.add_to(&rays, rows, &mut x);
                 #[cfg(not(target_arch = "wasm32"))]
                 obs.timing("camera", cam_start.elapsed().as_secs_f64());
             }
