@@ -6,7 +6,7 @@ use std::time::Instant;
 use mvtap_kernels::activation::Activation;
 use mvtap_kernels::attention::{attention, AttnArgs, Seqs};
 use mvtap_kernels::conv::{Conv2d, PackedConv};
-use mvtap_kernels::gemm::{gemm, Epilogue, PackedB, RowMajor};
+use mvtap_kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
     f();
@@ -59,7 +59,14 @@ fn main() {
         let reps = (2e9 / (2 * m * k * n) as f64) as usize + 1;
         let s = time(|| {
             for _ in 0..reps {
-                gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi)
+                gemm(
+                    &RowMajor::new(&x, m, k, k),
+                    &packed,
+                    &mut out,
+                    n,
+                    epi,
+                    Precision::Exact,
+                )
             }
         });
         println!(
@@ -88,14 +95,27 @@ fn main() {
             act: Activation::None,
             accumulate: false,
         };
-        let s = time(|| gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi));
+        let s = time(|| {
+            gemm(
+                &RowMajor::new(&x, m, k, k),
+                &packed,
+                &mut out,
+                n,
+                epi,
+                Precision::Exact,
+            )
+        });
         let wt: Vec<f32> = (0..k * n).map(|i| w[(i % n) * k + i / n]).collect();
         let sf = time(|| matmul_faer(&x, &wt, &mut out, m, k, n));
+        let fast = Precision::Fast;
+        let sb = time(|| gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi, fast));
         println!(
-            "gemm {m}x{k}x{n} ({what}): {:.1} GFLOP/s (faer {:.1}), level {}",
+            "gemm {m}x{k}x{n} ({what}): {:.1} GFLOP/s (faer {:.1}), level {}; fast {:.1} GFLOP/s on {}",
             2.0 * (m * k * n) as f64 / s / 1e9,
             2.0 * (m * k * n) as f64 / sf / 1e9,
-            mvtap_kernels::simd::active().name()
+            mvtap_kernels::simd::active().name(),
+            2.0 * (m * k * n) as f64 / sb / 1e9,
+            mvtap_kernels::gemm::fast_unit().unwrap_or("f32 (no bf16 unit)")
         );
     }
     for &(lq, lk, batch, what) in &[
@@ -154,8 +174,13 @@ fn main() {
         let wt = vec![0.1f32; co * ci * k * k];
         let mut out = vec![0f32; co * ho * wo];
         let conv = PackedConv::new(cfg, &wt);
-        let s = time(|| conv.forward(&x, h, w, None, &mut out));
+        let s = time(|| conv.forward(&x, h, w, None, &mut out, Precision::Exact));
+        let sb = time(|| conv.forward(&x, h, w, None, &mut out, Precision::Fast));
         let flops = 2.0 * (co * ci * k * k * ho * wo) as f64;
+        println!(
+            "conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): fast {:.1} GFLOP/s",
+            flops / sb / 1e9
+        );
         println!(
             "conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): {:.1} GFLOP/s",
             flops / s / 1e9

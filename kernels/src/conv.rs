@@ -4,7 +4,7 @@
 //! buffer); filters are packed once ([`PackedConv::new`]), bias fused.
 
 use crate::activation::Activation;
-use crate::gemm::{gemm, ASource, Epilogue, PackedB, MR};
+use crate::gemm::{gemm, ASource, Epilogue, PackedB, Precision};
 
 /// Shape of a convolution: input channels, kernel, stride and zero padding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,7 +54,8 @@ impl PackedConv {
         self.packed.bytes()
     }
 
-    /// Convolves `input` (`[h][w][in]`) into `out` (`[ho][wo][out]`, bias added).
+    /// Convolves `input` (`[h][w][in]`) into `out` (`[ho][wo][out]`, bias
+    /// added), at `precision`.
     pub fn forward(
         &self,
         input: &[f32],
@@ -62,6 +63,7 @@ impl PackedConv {
         w: usize,
         bias: Option<&[f32]>,
         out: &mut [f32],
+        precision: Precision,
     ) {
         let s = self.shape;
         let (ho, wo) = s.output_size(h, w);
@@ -90,7 +92,7 @@ impl PackedConv {
             act: Activation::None,
             accumulate: false,
         };
-        gemm(&src, &self.packed, out, s.out_channels, epi);
+        gemm(&src, &self.packed, out, s.out_channels, epi, precision);
     }
 }
 
@@ -111,7 +113,7 @@ impl ASource for Patches<'_> {
     fn depth(&self) -> usize {
         self.shape.kernel * self.shape.kernel * self.shape.in_channels
     }
-    fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]) {
+    fn pack(&self, r0: usize, rows: usize, k0: usize, kc: usize, dst: &mut [f32]) {
         let Conv2d {
             in_channels: ci,
             kernel: k,
@@ -119,7 +121,7 @@ impl ASource for Patches<'_> {
             padding,
             ..
         } = self.shape;
-        for (r, dst) in dst[..kc * MR].chunks_exact_mut(kc).enumerate() {
+        for (r, dst) in dst[..kc * rows].chunks_exact_mut(kc).enumerate() {
             let row = r0 + r;
             if row >= self.rows() {
                 dst.fill(0.0);

@@ -6,6 +6,7 @@ mod common;
 use common::{assert_close, values};
 
 use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d, PackedConv};
+use mvtap_kernels::gemm::Precision;
 use mvtap_kernels::sample::{bilinear_hwc, bilinear_hwc_scalar, Padding};
 use mvtap_kernels::vec::{blend4, blend4_scalar};
 
@@ -49,7 +50,7 @@ fn convolutions() {
             let b = values(co, 13);
             let mut o1 = vec![0.0; co * ho * wo];
             let mut o2 = vec![0.0; co * ho * wo];
-            PackedConv::new(cfg, &wt).forward(&x, h, w, Some(&b), &mut o1);
+            PackedConv::new(cfg, &wt).forward(&x, h, w, Some(&b), &mut o1, Precision::Exact);
             conv2d_hwc_scalar(&cfg, &x, h, w, &wt, Some(&b), &mut o2);
             assert_close(
                 &format!("conv {ci}->{co} k{k} s{s} {h}x{w}"),

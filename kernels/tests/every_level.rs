@@ -8,7 +8,7 @@ use common::{assert_close, values};
 
 use mvtap_kernels::activation::{activate, activate_scalar, Activation};
 use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
-use mvtap_kernels::gemm::{gemm, linear_scalar, Epilogue, PackedB, RowMajor};
+use mvtap_kernels::gemm::{gemm, linear_scalar, Epilogue, PackedB, Precision, RowMajor};
 use mvtap_kernels::norm::{
     instance_norm_hwc, instance_norm_hwc_scalar, layer_norm, layer_norm_scalar,
 };
@@ -47,7 +47,14 @@ fn gemm_matches_reference_with_every_epilogue() {
                             act,
                             accumulate: false,
                         };
-                        gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, ldc, epi);
+                        gemm(
+                            &RowMajor::new(&x, m, k, k),
+                            &packed,
+                            &mut out,
+                            ldc,
+                            epi,
+                            Precision::Exact,
+                        );
                         let mut w2 = want.clone();
                         activate_scalar(&mut w2, act);
                         let got: Vec<f32> = (0..m * n).map(|i| out[i / n * ldc + i % n]).collect();
@@ -69,7 +76,14 @@ fn gemm_matches_reference_with_every_epilogue() {
                         act: Activation::None,
                         accumulate: true,
                     };
-                    gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi);
+                    gemm(
+                        &RowMajor::new(&x, m, k, k),
+                        &packed,
+                        &mut out,
+                        n,
+                        epi,
+                        Precision::Exact,
+                    );
                     let w3: Vec<f32> = want.iter().zip(&old).map(|(a, b)| a + b).collect();
                     assert_close(&format!("{level:?} gemm acc {m}x{k}x{n}"), &out, &w3, 1e-4);
                 }

@@ -2,6 +2,7 @@
 //! of B at a time, `MR` x panel register tiles.
 
 use super::packed::{PackedB, PANEL};
+use super::Precision;
 use crate::activation::Activation;
 use crate::simd::{dispatch, map_in_place, Isa, SimdOp};
 
@@ -20,10 +21,10 @@ pub trait ASource: Sync {
     fn rows(&self) -> usize;
     /// Columns K.
     fn depth(&self) -> usize;
-    /// Writes rows `r0..r0 + MR` (zero past [`ASource::rows`]) and columns
-    /// `k0..k0 + kc` to `dst[r * kc + k]` (row-major, so sources copy
-    /// contiguous runs).
-    fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]);
+    /// Writes rows `r0..r0 + rows` (zero past [`ASource::rows`]) and
+    /// columns `k0..k0 + kc` to `dst[r * kc + k]` (row-major, so sources
+    /// copy contiguous runs).
+    fn pack(&self, r0: usize, rows: usize, k0: usize, kc: usize, dst: &mut [f32]);
 }
 
 /// A row-major matrix with row stride `ld` as an [`ASource`].
@@ -61,8 +62,8 @@ impl ASource for RowMajor<'_> {
     fn depth(&self) -> usize {
         self.cols
     }
-    fn pack(&self, r0: usize, k0: usize, kc: usize, dst: &mut [f32]) {
-        for (r, d) in dst[..kc * MR].chunks_exact_mut(kc).enumerate() {
+    fn pack(&self, r0: usize, rows: usize, k0: usize, kc: usize, dst: &mut [f32]) {
+        for (r, d) in dst[..kc * rows].chunks_exact_mut(kc).enumerate() {
             if r0 + r < self.rows {
                 d.copy_from_slice(&self.data[(r0 + r) * self.ld + k0..][..kc]);
             } else {
@@ -85,8 +86,17 @@ pub struct Epilogue<'a> {
 }
 
 /// `out[i][j] = act(sum_k A[i][k] B[k][j] + bias[j])` (+ old `out[i][j]`
-/// when accumulating) for the `A.rows()` rows of `out` (row stride `ldc`).
-pub fn gemm(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epilogue) {
+/// when accumulating) for the `A.rows()` rows of `out` (row stride `ldc`),
+/// in f32 or, with [`Precision::Fast`] where [`super::fast_unit`] has a
+/// unit, with bf16 operands.
+pub fn gemm(
+    a: &impl ASource,
+    b: &PackedB,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+    precision: Precision,
+) {
     let (m, k, n) = (a.rows(), a.depth(), b.n());
     assert_eq!(k, b.k(), "gemm: A has {k} columns, B {} rows", b.k());
     assert!(ldc >= n, "gemm: output stride {ldc} < {n} columns");
@@ -105,6 +115,11 @@ pub fn gemm(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epi
         "gemm: output holds {} values, needs {m}x{n} with stride {ldc}",
         out.len()
     );
+    #[cfg(target_arch = "x86_64")]
+    if precision == Precision::Fast && k > 0 && super::fast_unit().is_some() {
+        return super::amx::gemm(a, b.bf16(), out, ldc, epi);
+    }
+    let _ = precision;
     let out = &mut out[..(m - 1) * ldc + n];
     crate::par::for_each_chunk(out, MC * ldc, |block, c| {
         let r0 = block * MC;
@@ -172,7 +187,7 @@ impl<A: ASource> Task<'_, '_, A> {
         while k0 < k {
             let kc = KC.min(k - k0);
             for t in 0..tiles {
-                a.pack(r0 + t * MR, k0, kc, &mut apack[t * KC * MR..]);
+                a.pack(r0 + t * MR, MR, k0, kc, &mut apack[t * KC * MR..]);
             }
             for p in 0..b.panels() {
                 let bp = &b.panel(p)[k0 * PANEL..];

@@ -7,13 +7,64 @@
 //!   microkernels generic over the ISA ([`crate::simd`]), rows split across
 //!   threads in fixed blocks, so the result is bit-identical for any thread
 //!   count.
-//! - [`linear_scalar`]: a naive f64 reference for tests.
+//!   [`Precision::Fast`] runs the same product with bf16 operands and f32
+//!   accumulation on the CPU's matrix units ([`fast_unit`]), and exactly
+//!   where it has none.
+//! - [`linear_scalar`], [`bf16::gemm_bf16_scalar`]: naive f64 references for
+//!   tests.
 
+#[cfg(target_arch = "x86_64")]
+mod amx;
+pub mod bf16;
 mod micro;
 mod packed;
 
 pub use micro::{gemm, ASource, Epilogue, RowMajor, MC, MR};
 pub use packed::{PackedB, PANEL};
+
+/// How a GEMM multiplies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum Precision {
+    /// f32 operands, f32 accumulation: the reference arithmetic.
+    #[default]
+    Exact,
+    /// Operands rounded to bf16 (nearest even), f32 accumulation, on bf16
+    /// matrix units ([`fast_unit`]); the same as [`Precision::Exact`] on a
+    /// CPU without them.
+    Fast,
+}
+
+impl Precision {
+    /// Lower-case name (`exact`, `fast`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::Exact => "exact",
+            Precision::Fast => "fast",
+        }
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "exact" => Ok(Precision::Exact),
+            "fast" => Ok(Precision::Fast),
+            _ => Err(format!("precision `{s}` is not exact or fast")),
+        }
+    }
+}
+
+/// The bf16 unit [`Precision::Fast`] runs on here (`"amx"`), or `None` when
+/// this CPU (or the dispatch level chosen with `MVTAP_SIMD`) has none and
+/// the fast mode computes exactly.
+pub fn fast_unit() -> Option<&'static str> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::active() == crate::simd::Level::Avx512 && amx::available() {
+        return Some("amx");
+    }
+    None
+}
 
 /// Naive linear layer, `out[m][n] = x[m][k] w[n][k]^T + bias[n]` with `w`
 /// in PyTorch's `[out][in]` layout (f64 accumulation): the reference the

@@ -1,17 +1,23 @@
 //! The right-hand operand of [`super::gemm`], packed once into column panels.
 
+use std::sync::OnceLock;
+
+use super::bf16::PackedBf16;
+
 /// Columns per packed panel. Every ISA's microkernel covers a panel with
 /// whole tiles (AVX-512: one 64-wide tile, 8-lane ISAs: four 16-wide ones),
 /// so one packing serves every dispatch level.
 pub const PANEL: usize = 64;
 
 /// B (`k` x `n`) in `PANEL`-column panels: panel `p` holds columns
-/// `p*PANEL ..` as `[k][PANEL]` rows, zero-padded past `n`.
+/// `p*PANEL ..` as `[k][PANEL]` rows, zero-padded past `n`. The fast mode's
+/// bf16 copy is made from it on first use (only where the CPU runs it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PackedB {
     data: Vec<f32>,
     k: usize,
     n: usize,
+    bf16: OnceLock<PackedBf16>,
 }
 
 impl PackedB {
@@ -27,7 +33,12 @@ impl PackedB {
                 }
             }
         }
-        Self { data, k, n }
+        Self {
+            data,
+            k,
+            n,
+            bf16: OnceLock::new(),
+        }
     }
 
     /// Packs a linear layer's weight `w` (`[n][k]`, PyTorch's `[out][in]`):
@@ -58,9 +69,20 @@ impl PackedB {
         self.n
     }
 
-    /// Bytes held by the packed copy.
+    /// Bytes held by the packed copies (f32, and bf16 once the fast mode
+    /// made it).
     pub fn bytes(&self) -> usize {
-        self.data.len() * std::mem::size_of::<f32>()
+        self.data.len() * std::mem::size_of::<f32>() + self.bf16.get().map_or(0, PackedBf16::bytes)
+    }
+
+    /// Element (`kk`, `j`) of B.
+    pub(crate) fn at(&self, kk: usize, j: usize) -> f32 {
+        self.panel(j / PANEL)[kk * PANEL + j % PANEL]
+    }
+
+    /// The bf16 copy, made on first call.
+    pub(crate) fn bf16(&self) -> &PackedBf16 {
+        self.bf16.get_or_init(|| PackedBf16::from_packed(self))
     }
 
     /// Panel `p`, `[k][PANEL]`.

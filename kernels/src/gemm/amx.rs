@@ -1,0 +1,257 @@
+//! The bf16 GEMM on AMX tiles (Sapphire Rapids and later): `tdpbf16ps` on
+//! 16x32 bf16 A tiles and 16x(16 pairs) B tiles into 16x16 f32 tiles.
+//!
+//! Register blocking: a 32x32 block of C in four tiles (tmm0-3), two A tiles
+//! (tmm4-5) and two B tiles (tmm6-7) per 32-deep step. Every output element
+//! is one full-depth accumulation in a fixed order, so the result does not
+//! depend on the thread count. Stable Rust has no AMX intrinsics: the tile
+//! instructions are `asm!`; the conversions and the epilogue use AVX-512.
+//!
+//! Linux hands out the tile state only to a process that asks for it
+//! (`arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA)`), once.
+
+use std::arch::asm;
+use std::arch::x86_64::*;
+use std::sync::OnceLock;
+
+use super::bf16::{PackedBf16, BF16_DEPTH, BF16_PANEL};
+use super::micro::{ASource, Epilogue, MC};
+use crate::activation::{activate, Activation};
+
+/// Rows of A (and C) per register block.
+const BLOCK_ROWS: usize = 32;
+
+/// Whether the CPU has AMX-BF16 (with AVX512-BF16 for the conversions) and
+/// the OS granted this process the tile state. Checked once.
+pub fn available() -> bool {
+    static AVAILABLE: OnceLock<bool> = OnceLock::new();
+    *AVAILABLE.get_or_init(|| cpu_has_amx() && request_tile_permission())
+}
+
+fn cpu_has_amx() -> bool {
+    // CPUID leaf 7, sub-leaf 0: EDX bit 22 AMX-BF16, bit 24 AMX-TILE.
+    let leaf = __cpuid_count(7, 0);
+    let amx = (leaf.edx >> 22) & 1 == 1 && (leaf.edx >> 24) & 1 == 1;
+    amx && std::is_x86_feature_detected!("avx512f")
+        && std::is_x86_feature_detected!("avx512bf16")
+        && std::is_x86_feature_detected!("avx512bw")
+}
+
+#[cfg(target_os = "linux")]
+fn request_tile_permission() -> bool {
+    const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
+    const XFEATURE_XTILEDATA: libc::c_long = 18;
+    // SAFETY: arch_prctl with ARCH_REQ_XCOMP_PERM only changes this
+    // process's permission to use the AMX state; it reads no memory.
+    let r = unsafe {
+        libc::syscall(
+            libc::SYS_arch_prctl,
+            ARCH_REQ_XCOMP_PERM,
+            XFEATURE_XTILEDATA,
+        )
+    };
+    r == 0
+}
+
+#[cfg(not(target_os = "linux"))]
+fn request_tile_permission() -> bool {
+    // Other systems need no request (or have no AMX support we know of):
+    // stay on the f32 path rather than fault.
+    false
+}
+
+/// The tile configuration: palette 1, all eight tiles 16 rows x 64 bytes.
+#[repr(C, align(64))]
+struct TileConfig([u8; 64]);
+
+impl TileConfig {
+    fn all_16x64() -> Self {
+        let mut c = [0u8; 64];
+        c[0] = 1; // palette
+        for t in 0..8 {
+            c[16 + 2 * t] = 64; // bytes per row (u16, little-endian)
+            c[48 + t] = 16; // rows
+        }
+        Self(c)
+    }
+}
+
+/// `out = act(A B + bias)` (+ old `out` when accumulating), `A` rounded to
+/// bf16, for the `a.rows()` rows of `out` (stride `ldc`). Callers check
+/// [`available`] first.
+pub(crate) fn gemm(a: &impl ASource, b: &PackedBf16, out: &mut [f32], ldc: usize, epi: Epilogue) {
+    assert!(available(), "amx::gemm without AMX");
+    let m = a.rows();
+    let n = b.n();
+    crate::par::for_each_chunk(&mut out[..(m - 1) * ldc + n], MC * ldc, |block, c| {
+        let r0 = block * MC;
+        // SAFETY: `available()` holds: the CPU has AMX-BF16, AVX512-BF16,
+        // AVX-512F/BW and the process may use the tile state.
+        unsafe { task(a, b, c, ldc, r0, MC.min(m - r0), epi) };
+    });
+}
+
+/// One row block (`rows` rows from `r0`) of [`gemm`].
+///
+/// # Safety
+/// The CPU has AMX-BF16, AVX512-BF16 and AVX-512F/BW, and the process holds
+/// the tile permission.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+unsafe fn task(
+    a: &impl ASource,
+    b: &PackedBf16,
+    c: &mut [f32],
+    ldc: usize,
+    r0: usize,
+    rows: usize,
+    epi: Epilogue,
+) {
+    let (k, n) = (a.depth(), b.n());
+    let blocks = b.blocks();
+    let config = TileConfig::all_16x64();
+    // SAFETY: the config is a valid palette-1 configuration, 64-byte aligned.
+    unsafe { asm!("ldtilecfg [{}]", in(reg) config.0.as_ptr(), options(nostack, readonly)) };
+    let mut af = vec![0f32; BLOCK_ROWS * k];
+    let mut ab = vec![0u16; blocks * BLOCK_ROWS * BF16_DEPTH];
+    let mut acc = Scratch([0f32; BLOCK_ROWS * BF16_PANEL]);
+    for mt in (0..rows).step_by(BLOCK_ROWS) {
+        let rt = BLOCK_ROWS.min(rows - mt);
+        a.pack(r0 + mt, BLOCK_ROWS, 0, k, &mut af);
+        // SAFETY: AVX512-BF16 is present (caller).
+        unsafe { pack_a_bf16(&af, k, blocks, &mut ab) };
+        for p in 0..b.panels() {
+            let bp = b.panel(p);
+            // SAFETY: `ab` holds `blocks` steps of 32 rows x 32 values,
+            // `bp` `blocks` steps of two 16x32 halves, `acc` 32x32 f32; the
+            // tile configuration is loaded.
+            unsafe { block_32x32(blocks, ab.as_ptr(), bp.as_ptr(), acc.0.as_mut_ptr()) };
+            let cols = BF16_PANEL.min(n - p * BF16_PANEL);
+            for r in 0..rt {
+                let o = &mut c[(mt + r) * ldc + p * BF16_PANEL..][..cols];
+                let s = &acc.0[r * BF16_PANEL..][..cols];
+                store_row(
+                    o,
+                    s,
+                    epi.bias.map(|b| &b[p * BF16_PANEL..][..cols]),
+                    epi.accumulate,
+                );
+            }
+        }
+        if epi.act != Activation::None {
+            for r in 0..rt {
+                activate(&mut c[(mt + r) * ldc..][..n], epi.act);
+            }
+        }
+    }
+    // SAFETY: returns the tiles to their initial state (no operands).
+    unsafe { asm!("tilerelease", options(nostack, nomem)) };
+}
+
+/// A 64-byte aligned 32x32 f32 accumulator.
+#[repr(C, align(64))]
+struct Scratch([f32; BLOCK_ROWS * BF16_PANEL]);
+
+/// `out = sum (+ bias) (+ out when accumulating)`.
+#[inline(always)]
+fn store_row(out: &mut [f32], sum: &[f32], bias: Option<&[f32]>, accumulate: bool) {
+    match (bias, accumulate) {
+        (Some(b), true) => {
+            for ((o, s), b) in out.iter_mut().zip(sum).zip(b) {
+                *o += s + b;
+            }
+        }
+        (Some(b), false) => {
+            for ((o, s), b) in out.iter_mut().zip(sum).zip(b) {
+                *o = s + b;
+            }
+        }
+        (None, true) => out.iter_mut().zip(sum).for_each(|(o, s)| *o += s),
+        (None, false) => out.copy_from_slice(sum),
+    }
+}
+
+/// Rounds 32 rows of `af` (`[32][k]` f32) to bf16 in the A tile layout
+/// `ab[block][row][32]`, zero past `k`.
+///
+/// # Safety
+/// The CPU has AVX512-BF16 and AVX-512F/BW.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+unsafe fn pack_a_bf16(af: &[f32], k: usize, blocks: usize, ab: &mut [u16]) {
+    assert!(af.len() >= BLOCK_ROWS * k && ab.len() >= blocks * BLOCK_ROWS * BF16_DEPTH);
+    for r in 0..BLOCK_ROWS {
+        let row = &af[r * k..(r + 1) * k];
+        for kb in 0..blocks {
+            let k0 = kb * BF16_DEPTH;
+            let len = BF16_DEPTH.min(k - k0);
+            let lo_mask: __mmask16 = if len >= 16 { 0xffff } else { (1u16 << len) - 1 };
+            let hi_mask: __mmask16 = if len >= 32 {
+                0xffff
+            } else if len > 16 {
+                (1u16 << (len - 16)) - 1
+            } else {
+                0
+            };
+            let dst = &mut ab[(kb * BLOCK_ROWS + r) * BF16_DEPTH..][..BF16_DEPTH];
+            // SAFETY: the masks keep the loads within `row[k0..k0 + len]`;
+            // `dst` holds 32 u16 (64 bytes).
+            unsafe {
+                let src = row.as_ptr().add(k0);
+                let lo = _mm512_maskz_loadu_ps(lo_mask, src);
+                let hi = _mm512_maskz_loadu_ps(hi_mask, src.add(16));
+                let v = _mm512_cvtne2ps_pbh(hi, lo);
+                _mm512_storeu_si512(
+                    dst.as_mut_ptr().cast(),
+                    std::mem::transmute::<__m512bh, __m512i>(v),
+                );
+            }
+        }
+    }
+}
+
+/// `acc[32][32] = A B` over `blocks` depth steps: `a` is `[blocks][32][32]`
+/// bf16, `b` `[blocks][2][16][32]`.
+///
+/// # Safety
+/// The tile configuration of [`TileConfig::all_16x64`] is loaded; `a` and
+/// `b` are readable for `blocks * 1024` u16 each, `acc` writable for 1024
+/// f32; `blocks >= 1`.
+#[inline(always)]
+unsafe fn block_32x32(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) {
+    // A: 32 rows of 64 bytes per step (rows 16.. at +1024 bytes); B: two
+    // halves of 16 pair-rows of 64 bytes (the second at +1024); C: 32 rows
+    // of 128 bytes (columns 16.. at +64 bytes, rows 16.. at +2048).
+    // SAFETY: the caller's bounds; the loop reads `blocks` steps of 2048
+    // bytes from each of `a` and `b`.
+    unsafe {
+        asm!(
+            "tilezero tmm0",
+            "tilezero tmm1",
+            "tilezero tmm2",
+            "tilezero tmm3",
+            "2:",
+            "tileloadd tmm4, [{a} + {s64}*1]",
+            "tileloadd tmm5, [{a} + {s64}*1 + 1024]",
+            "tileloadd tmm6, [{b} + {s64}*1]",
+            "tileloadd tmm7, [{b} + {s64}*1 + 1024]",
+            "tdpbf16ps tmm0, tmm4, tmm6",
+            "tdpbf16ps tmm1, tmm4, tmm7",
+            "tdpbf16ps tmm2, tmm5, tmm6",
+            "tdpbf16ps tmm3, tmm5, tmm7",
+            "add {a}, 2048",
+            "add {b}, 2048",
+            "dec {n}",
+            "jnz 2b",
+            "tilestored [{c} + {s128}*1], tmm0",
+            "tilestored [{c} + {s128}*1 + 64], tmm1",
+            "tilestored [{c} + {s128}*1 + 2048], tmm2",
+            "tilestored [{c} + {s128}*1 + 2112], tmm3",
+            a = inout(reg) a => _,
+            b = inout(reg) b => _,
+            n = inout(reg) blocks => _,
+            c = in(reg) acc,
+            s64 = in(reg) 64usize,
+            s128 = in(reg) 128usize,
+            options(nostack),
+        );
+    }
+}

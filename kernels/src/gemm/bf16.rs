@@ -1,0 +1,134 @@
+//! bf16 operands with f32 accumulation: the fast mode's GEMM.
+//!
+//! B is packed (once, from the f32 packing) into the pair-interleaved tile
+//! layout that both AMX (`tdpbf16ps`) and AVX512-BF16 (`vdpbf16ps`) read;
+//! A is rounded to bf16 (round to nearest, ties to even) as it is packed.
+//! Products of two bf16 values are exact in f32, so the only roundings are
+//! the two input roundings and the f32 accumulation.
+
+use super::packed::PackedB;
+use crate::activation::Activation;
+
+/// Columns per bf16 panel: two 16-column tiles.
+pub const BF16_PANEL: usize = 32;
+/// Depth per block: one 64-byte tile row holds 32 bf16 values.
+pub const BF16_DEPTH: usize = 32;
+/// Values in one 16-column half of a panel's depth block
+/// (`[16 pairs][16 columns][2]`).
+const HALF: usize = 16 * 16 * 2;
+
+/// `x` rounded to bf16 (nearest, ties to even), as its bit pattern. NaN stays
+/// a (quiet) NaN; infinities and signed zeros are kept.
+#[inline]
+pub fn to_bf16(x: f32) -> u16 {
+    let bits = x.to_bits();
+    if x.is_nan() {
+        return ((bits >> 16) as u16) | 0x0040;
+    }
+    let round = 0x7fff + ((bits >> 16) & 1);
+    (bits.wrapping_add(round) >> 16) as u16
+}
+
+/// The f32 value of a bf16 bit pattern (exact).
+#[inline]
+pub fn bf16_to_f32(b: u16) -> f32 {
+    f32::from_bits((b as u32) << 16)
+}
+
+/// `x` rounded through bf16 and back.
+#[inline]
+pub fn round_bf16(x: f32) -> f32 {
+    bf16_to_f32(to_bf16(x))
+}
+
+/// B (`k` x `n`) as bf16 in [`BF16_PANEL`]-column panels of
+/// [`BF16_DEPTH`]-deep blocks; each block holds two 16-column halves laid out
+/// `[k / 2][16 columns][2]` (the two values of a depth pair side by side, as
+/// the dot-product instructions want them). Zero-padded in `k` and `n`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PackedBf16 {
+    data: Vec<u16>,
+    k: usize,
+    n: usize,
+}
+
+impl PackedBf16 {
+    /// Packs B given element-wise: `at(k, n)` (rounded to bf16).
+    pub fn from_fn(k: usize, n: usize, at: impl Fn(usize, usize) -> f32) -> Self {
+        let (panels, blocks) = (n.div_ceil(BF16_PANEL), k.div_ceil(BF16_DEPTH));
+        let mut data = vec![0u16; panels * blocks * 2 * HALF];
+        for kk in 0..k {
+            let (kb, pair, e) = (kk / BF16_DEPTH, (kk % BF16_DEPTH) / 2, kk % 2);
+            for j in 0..n {
+                let (p, h, c) = (j / BF16_PANEL, (j % BF16_PANEL) / 16, j % 16);
+                let at_block = ((p * blocks + kb) * 2 + h) * HALF;
+                data[at_block + pair * 32 + c * 2 + e] = to_bf16(at(kk, j));
+            }
+        }
+        Self { data, k, n }
+    }
+
+    /// The bf16 copy of an f32 packing.
+    pub fn from_packed(b: &PackedB) -> Self {
+        Self::from_fn(b.k(), b.n(), |kk, j| b.at(kk, j))
+    }
+
+    /// Inner dimension (rows of B).
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Columns of B.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Depth blocks per panel.
+    pub fn blocks(&self) -> usize {
+        self.k.div_ceil(BF16_DEPTH)
+    }
+
+    /// Number of panels.
+    pub fn panels(&self) -> usize {
+        self.n.div_ceil(BF16_PANEL)
+    }
+
+    /// Panel `p`: `blocks()` depth blocks of two halves.
+    pub fn panel(&self, p: usize) -> &[u16] {
+        let len = self.blocks() * 2 * HALF;
+        &self.data[p * len..(p + 1) * len]
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.data.len() * std::mem::size_of::<u16>()
+    }
+}
+
+/// The reference the bf16 kernels are held against:
+/// `out[i][j] = act(sum_k bf16(a[i][k]) bf16(b(k, j)) + bias[j])` (+ old
+/// `out` when accumulating), products and sums in f64. `a` is `[m][k]`,
+/// `out` `[m][n]`.
+pub fn gemm_bf16_scalar(
+    a: &[f32],
+    b: impl Fn(usize, usize) -> f32,
+    m: usize,
+    k: usize,
+    n: usize,
+    bias: Option<&[f32]>,
+    act: Activation,
+    accumulate: bool,
+    out: &mut [f32],
+) {
+    for i in 0..m {
+        for j in 0..n {
+            let mut s = bias.map_or(0.0, |b| b[j] as f64);
+            for p in 0..k {
+                s += round_bf16(a[i * k + p]) as f64 * round_bf16(b(p, j)) as f64;
+            }
+            let v = act.apply_scalar(s as f32);
+            let o = &mut out[i * n + j];
+            *o = if accumulate { *o + v } else { v };
+        }
+    }
+}
