@@ -18,4 +18,4 @@ pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
-pub use tracker::{Resolution, Scene, TrackOptions, Tracker, Tracks};
+pub use tracker::{fast_unit, Precision, Resolution, Scene, TrackOptions, Tracker, Tracks};

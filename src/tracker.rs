@@ -13,6 +13,7 @@ use crate::error::{Error, Result};
 use crate::model::camera::Camera;
 use crate::model::{FrameSource, Model, ModelInput, NoObserver, Observer};
 use crate::weights::WeightStore;
+pub use kernels::gemm::{fast_unit, Precision};
 
 /// A multi-view video with its cameras and query points.
 #[derive(Debug, Clone)]
@@ -91,6 +92,13 @@ pub struct TrackOptions {
     /// Refinement iterations per window (the released models use 4).
     pub iters: usize,
     pub resolution: Resolution,
+    /// [`Precision::Exact`] (default): f32 throughout, the reference
+    /// arithmetic. [`Precision::Fast`]: the encoder's convolutions, the
+    /// correlation MLP and the refiner's transformer multiply bf16 operands
+    /// with f32 accumulation on the CPU's bf16 matrix units
+    /// ([`crate::fast_unit`]); everything else (sampling, norms, softmax,
+    /// coordinates, cameras) stays f32. Runs exactly where there is no unit.
+    pub precision: Precision,
 }
 
 impl Default for TrackOptions {
@@ -98,6 +106,7 @@ impl Default for TrackOptions {
         Self {
             iters: 4,
             resolution: Resolution::Model,
+            precision: Precision::Exact,
         }
     }
 }
@@ -221,6 +230,7 @@ impl Tracker {
                 None
             },
             iters: options.iters,
+            precision: options.precision,
         };
         let out = self.model.forward(&input, observer)?;
         let mut tracks = out.tracks;

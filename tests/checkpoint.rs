@@ -166,6 +166,7 @@ fn track_fixture(store: &mvtap::weights::WeightStore) {
     let options = TrackOptions {
         iters: 4,
         resolution: Resolution::Native,
+        ..Default::default()
     };
     let out = Tracker::with_config(store, &config)
         .unwrap()

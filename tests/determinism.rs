@@ -13,6 +13,7 @@ fn track_with_threads(name: &str, threads: usize) -> mvtap::Tracks {
     let options = TrackOptions {
         iters: case.iters,
         resolution: Resolution::Native,
+        ..Default::default()
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)

@@ -14,6 +14,7 @@ fn run_case(name: &str) {
     let options = TrackOptions {
         iters: case.iters,
         resolution: Resolution::Native,
+        ..Default::default()
     };
     let mut obs = Collector::default();
     let out = tracker

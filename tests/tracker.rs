@@ -17,7 +17,7 @@ fn native() -> TrackOptions {
     TrackOptions {
         iters: 4,
         resolution: Resolution::Native,
-    }
+    }..Default::default()
 }
 
 fn input_error(scene: &Scene) -> String {
@@ -103,6 +103,7 @@ fn frames_too_small_for_the_pyramid_are_rejected() {
                 height: 28,
                 width: 64,
             },
+            ..Default::default()
         },
     );
     match r {
@@ -115,6 +116,7 @@ fn frames_too_small_for_the_pyramid_are_rejected() {
             height: 32,
             width: 32,
         },
+        ..Default::default()
     };
     assert!(tiny_tracker().track(&s, &ok).is_ok());
 }
@@ -133,6 +135,7 @@ fn fixed_resolution_equal_to_native_is_native() {
                     height: 64,
                     width: 64,
                 },
+                ..Default::default()
             },
         )
         .unwrap();

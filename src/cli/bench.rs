@@ -8,7 +8,7 @@ use clap::Args;
 use mvtap::config::ModelConfig;
 use mvtap::model::Observer;
 use mvtap::weights::formula::formula_store;
-use mvtap::{Resolution, Scene, TrackOptions, Tracker};
+use mvtap::{Precision, Resolution, Scene, TrackOptions, Tracker};
 
 /// The fixed workloads of the speed goals.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -35,6 +35,9 @@ pub struct BenchArgs {
     pub points: Option<usize>,
     #[arg(long, default_value_t = 4)]
     pub iters: usize,
+    /// exact (f32) or fast (bf16 matrix units with f32 accumulation).
+    #[arg(long, default_value = "exact")]
+    pub precision: Precision,
     /// Timed repetitions (after one warm-up run); the fastest is reported.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
@@ -85,7 +88,9 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let opts = TrackOptions {
         iters: args.iters,
         resolution: Resolution::Native,
+        precision: args.precision,
     };
+    super::note_precision(args.precision);
     tracker.track(&scene, &opts).map_err(|e| e.to_string())?;
     let mut best: Option<(f64, Timings)> = None;
     for _ in 0..args.repeat.max(1) {
@@ -101,10 +106,16 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     }
     let (total, t) = best.expect("at least one run");
     println!(
-        "mvtap bench {:?}: MV-TAP released config, formula weights, V={views} T={frames} {h}x{w} N={points} iters={} ({threads} threads, simd {})",
+        "mvtap bench {:?}: MV-TAP released config, formula weights, V={views} T={frames} {h}x{w} N={points} iters={} ({threads} threads, simd {}, precision {}{})",
         args.workload,
         args.iters,
-        kernels::simd::active().name()
+        kernels::simd::active().name(),
+        args.precision.name(),
+        match (args.precision, mvtap::fast_unit()) {
+            (Precision::Fast, Some(unit)) => format!(" on {unit}"),
+            (Precision::Fast, None) => " (no bf16 unit: ran exact)".to_string(),
+            _ => String::new(),
+        }
     );
     println!("  measured fp32 FMA peak: {peak:.0} GFLOP/s ({threads} threads)");
     println!(

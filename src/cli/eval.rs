@@ -374,7 +374,11 @@ fn load_tracker(
     }
     Ok(Box::new(EngineTracker {
         tracker,
-        options: TrackOptions { iters, resolution },
+        options: TrackOptions {
+            iters,
+            resolution,
+            ..TrackOptions::default()
+        },
         name: method.to_string(),
     }))
 }

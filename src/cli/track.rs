@@ -11,7 +11,7 @@ use clap::{Args, ValueEnum};
 use mvtap::config::Family;
 use mvtap::geometry::refine::{refine_tracks, track_klt_triangulated, RefineMode, RefineParams};
 use mvtap::klt::{track_klt, KltParams};
-use mvtap::{Resolution, Scene, TrackOptions, Tracker, Tracks};
+use mvtap::{Precision, Resolution, Scene, TrackOptions, Tracker, Tracks};
 
 use super::progress::Bar;
 
@@ -92,6 +92,10 @@ pub struct TrackArgs {
     /// model (resize to the weights' resolution), native, or HxW (mvtap, cotracker3).
     #[arg(long, default_value = "model")]
     pub resolution: Resolution,
+    /// exact (f32) or fast (bf16 matrix units, f32 accumulation; mvtap,
+    /// cotracker3). Fast falls back to exact where the CPU has no bf16 unit.
+    #[arg(long, default_value = "exact")]
+    pub precision: Precision,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -218,7 +222,9 @@ fn run_model(tracker: &Tracker, scene: &Scene, args: &TrackArgs) -> Result<Track
     let options = TrackOptions {
         iters: args.iters,
         resolution: args.resolution,
+        precision: args.precision,
     };
+    super::note_precision(args.precision);
     // The model encodes each real frame once.
     let mut bar = Bar::new((scene.views * scene.frames) as u64, args.quiet);
     let tracks = tracker

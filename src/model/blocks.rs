@@ -7,6 +7,7 @@ use std::ops::Range;
 
 use kernels::activation::Activation;
 use kernels::attention::{attention, AttnArgs, Seqs};
+use kernels::gemm::Precision;
 use kernels::norm::layer_norm;
 
 use super::layers::{LayerNormAffine, Linear};
@@ -28,6 +29,8 @@ pub struct Workspace {
     kv: Vec<f32>,
     o: Vec<f32>,
     mlp: Vec<f32>,
+    /// How the blocks' linear layers multiply.
+    pub precision: Precision,
 }
 
 impl Workspace {
@@ -78,10 +81,22 @@ impl Attention {
         kv_seqs: Seqs,
     ) {
         let hd = self.hidden;
-        self.to_q
-            .forward_rows(&ws.h, q_rows, &mut ws.q, Activation::None, false);
-        self.to_kv
-            .forward_rows(&ws.h, kv_rows, &mut ws.kv, Activation::None, false);
+        self.to_q.forward_rows(
+            &ws.h,
+            q_rows,
+            &mut ws.q,
+            Activation::None,
+            false,
+            ws.precision,
+        );
+        self.to_kv.forward_rows(
+            &ws.h,
+            kv_rows,
+            &mut ws.kv,
+            Activation::None,
+            false,
+            ws.precision,
+        );
         let args = AttnArgs {
             q: &ws.q,
             q_ld: hd,
@@ -96,7 +111,7 @@ impl Attention {
         };
         attention(&args, &mut ws.o, hd);
         self.to_out
-            .forward_rows(&ws.o, q_rows, x, Activation::None, true);
+            .forward_rows(&ws.o, q_rows, x, Activation::None, true, ws.precision);
     }
 
     fn packed_bytes(&self) -> usize {
@@ -133,10 +148,26 @@ impl Mlp {
                 let n = MLP_CHUNK.min(r.end - s);
                 let h = &mut ws.h[s * hd..(s + n) * hd];
                 layer_norm(&x[s * hd..(s + n) * hd], h, hd, BLOCK_EPS, None);
-                self.fc1
-                    .forward_into(h, hd, n, &mut ws.mlp, mh, Activation::GeluTanh, false);
-                self.fc2
-                    .forward_into(&ws.mlp, mh, n, &mut x[s * hd..], hd, Activation::None, true);
+                self.fc1.forward_into(
+                    h,
+                    hd,
+                    n,
+                    &mut ws.mlp,
+                    mh,
+                    Activation::GeluTanh,
+                    false,
+                    ws.precision,
+                );
+                self.fc2.forward_into(
+                    &ws.mlp,
+                    mh,
+                    n,
+                    &mut x[s * hd..],
+                    hd,
+                    Activation::None,
+                    true,
+                    ws.precision,
+                );
                 s += n;
             }
         }

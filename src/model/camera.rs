@@ -7,6 +7,7 @@
 //! Geometry is in f64.
 
 use glam::{DMat4, DVec3, DVec4};
+use kernels::gemm::Precision;
 use kernels::norm::{l2_normalize_rows, L2Guard};
 
 use super::layers::{LayerNormAffine, Linear};
@@ -129,7 +130,7 @@ impl CameraEmbedding {
         for r0 in (0..rows).step_by(CHUNK) {
             let n = CHUNK.min(rows - r0);
             self.cam_proj
-                .forward(&rays[r0 * 6..(r0 + n) * 6], n, &mut p);
+                .forward(&rays[r0 * 6..(r0 + n) * 6], n, &mut p, Precision::Exact);
             l2_normalize_rows(&mut p, d, L2Guard::MaxNorm(1e-12));
             let out = &mut out[..n * d];
             self.cam_norm.forward(&p, out);

@@ -6,7 +6,7 @@
 //! y offset `b - r` (the FIRST index moves x, as in the reference).
 
 use kernels::activation::Activation;
-use kernels::gemm::{gemm, Epilogue, PackedB, RowMajor};
+use kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
 use kernels::sample::Padding;
 
 use super::features::FramePyramid;
@@ -57,6 +57,9 @@ pub fn correlation_volumes(targets: &[f32], track: &[f32], c: usize, g: usize, o
         out,
         g,
         epi,
+        // Exact in either mode: the fast mode's bf16 applies to the learned
+        // layers (the MLP below), not to the feature matching itself.
+        Precision::Exact,
     );
 }
 
@@ -104,8 +107,9 @@ impl CorrMlp {
         self.fc1.packed_bytes() + self.fc2.packed_bytes()
     }
 
-    /// Embeds `rows` volumes (`[rows][side^4]`) into `[rows][256]`.
-    pub fn forward(&self, volumes: &[f32], rows: usize, out: &mut Vec<f32>) {
+    /// Embeds `rows` volumes (`[rows][side^4]`) into `[rows][256]`, at
+    /// `precision`.
+    pub fn forward(&self, volumes: &[f32], rows: usize, out: &mut Vec<f32>, precision: Precision) {
         let mut h = vec![0f32; rows * CORR_HIDDEN];
         let n = self.fc1.in_features;
         self.fc1.forward_into(
@@ -116,8 +120,9 @@ impl CorrMlp {
             CORR_HIDDEN,
             Activation::GeluErf,
             false,
+            precision,
         );
-        self.fc2.forward(&h, rows, out);
+        self.fc2.forward(&h, rows, out, precision);
     }
 }
 

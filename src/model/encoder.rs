@@ -4,6 +4,7 @@
 //! output pixels, and the output is already in the layout sampling wants.
 
 use kernels::conv::{Conv2d, PackedConv};
+use kernels::gemm::Precision;
 use kernels::norm::instance_norm_hwc;
 use kernels::resize::resize_bilinear_hwc;
 
@@ -42,12 +43,12 @@ impl Conv {
     }
 
     /// Returns the output `[ho][wo][out]` and (ho, wo).
-    fn forward(&self, x: &[f32], h: usize, w: usize) -> (Vec<f32>, usize, usize) {
+    fn forward(&self, x: &[f32], h: usize, w: usize, p: Precision) -> (Vec<f32>, usize, usize) {
         let (ho, wo) = self.shape().output_size(h, w);
         let co = self.shape().out_channels;
         let mut out = vec![0f32; co * ho * wo];
         self.packed
-            .forward(x, h, w, Some(self.bias.data()), &mut out);
+            .forward(x, h, w, Some(self.bias.data()), &mut out, p);
         (out, ho, wo)
     }
 
@@ -88,15 +89,15 @@ impl ResidualBlock {
         })
     }
 
-    fn forward(&self, x: &[f32], h: usize, w: usize) -> (Vec<f32>, usize, usize) {
+    fn forward(&self, x: &[f32], h: usize, w: usize, p: Precision) -> (Vec<f32>, usize, usize) {
         let c = self.conv1.shape().out_channels;
-        let (mut y, ho, wo) = self.conv1.forward(x, h, w);
+        let (mut y, ho, wo) = self.conv1.forward(x, h, w, p);
         instance_norm_hwc(&mut y, ho * wo, c, IN_EPS, true);
-        let (mut y, _, _) = self.conv2.forward(&y, ho, wo);
+        let (mut y, _, _) = self.conv2.forward(&y, ho, wo, p);
         instance_norm_hwc(&mut y, ho * wo, c, IN_EPS, true);
         match &self.downsample {
             Some(d) => {
-                let (mut s, _, _) = d.forward(x, h, w);
+                let (mut s, _, _) = d.forward(x, h, w, p);
                 instance_norm_hwc(&mut s, ho * wo, c, IN_EPS, false);
                 for (a, b) in y.iter_mut().zip(&s) {
                     *a = (*a + b).max(0.0);
@@ -191,10 +192,10 @@ impl Encoder {
     }
 
     /// Encodes one frame (`[h][w][3]`, values in [-1, 1]) into
-    /// `[h/4][w/4][latent_dim]`.
-    pub fn forward(&self, frame: &[f32], h: usize, w: usize) -> Vec<f32> {
+    /// `[h/4][w/4][latent_dim]`, the convolutions at `p`.
+    pub fn forward(&self, frame: &[f32], h: usize, w: usize, p: Precision) -> Vec<f32> {
         let (h4, w4) = (h / self.stride, w / self.stride);
-        let (mut x, mut hh, mut ww) = self.conv1.forward(frame, h, w);
+        let (mut x, mut hh, mut ww) = self.conv1.forward(frame, h, w, p);
         instance_norm_hwc(
             &mut x,
             hh * ww,
@@ -207,7 +208,7 @@ impl Encoder {
         let mut c0 = 0;
         for (layer, &ch) in self.layers.iter().zip(&self.layer_channels) {
             for block in layer {
-                let (y, ho, wo) = block.forward(&x, hh, ww);
+                let (y, ho, wo) = block.forward(&x, hh, ww, p);
                 x = y;
                 hh = ho;
                 ww = wo;
@@ -215,9 +216,9 @@ impl Encoder {
             resize_bilinear_hwc(&x, hh, ww, ch, h4, w4, &mut cat, cat_c, c0);
             c0 += ch;
         }
-        let (mut y, _, _) = self.conv2.forward(&cat, h4, w4);
+        let (mut y, _, _) = self.conv2.forward(&cat, h4, w4, p);
         let c2 = self.conv2.shape().out_channels;
         instance_norm_hwc(&mut y, h4 * w4, c2, IN_EPS, true);
-        self.conv3.forward(&y, h4, w4).0
+        self.conv3.forward(&y, h4, w4, p).0
     }
 }

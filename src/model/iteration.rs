@@ -2,6 +2,7 @@
 //! time embeddings, the camera embedding, the refiner, and the update of
 //! coordinates and logits.
 
+use kernels::gemm::Precision;
 use kernels::par::for_each_chunk;
 
 use super::camera::{normalized_camera_to_world, plucker, Camera};
@@ -29,6 +30,8 @@ pub(super) struct WindowContext<'a> {
     pub(super) points: usize,
     pub(super) index: usize,
     pub(super) first_view: usize,
+    /// How the correlation MLP and the refiner multiply.
+    pub(super) precision: Precision,
 }
 
 /// What the iterations update: `[V][S][N][2]` feature-unit coordinates and
@@ -148,7 +151,8 @@ impl Model {
                 );
             }
             let delta = timed(obs, "refiner", || {
-                self.refiner.forward(&x, v_, n_, s_, &mut scratch)
+                self.refiner
+                    .forward(&x, v_, n_, s_, &mut scratch, ctx.precision)
             });
             obs.work("refiner", self.refiner.flops(v_, n_, s_));
             if stages {
@@ -237,7 +241,7 @@ impl Model {
                     let tf = &ctx.track_feats[(v * n_ + n) * tf_len + l * g * c..][..g * c];
                     correlation_volumes(&targets, tf, c, g, chunk);
                 });
-                self.corr_mlp.forward(vols, nr, &mut emb);
+                self.corr_mlp.forward(vols, nr, &mut emb, ctx.precision);
                 for j in 0..nr {
                     let r = r0 + j;
                     let dst = &mut x[r * d + 2 + l * CORR_EMB..r * d + 2 + (l + 1) * CORR_EMB];

@@ -4,7 +4,7 @@
 use std::ops::Range;
 
 use kernels::activation::Activation;
-use kernels::gemm::{gemm, Epilogue, PackedB, RowMajor};
+use kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
 use kernels::norm::layer_norm;
 
 use crate::error::Result;
@@ -33,8 +33,8 @@ impl Linear {
     }
 
     /// Applies the layer to `rows` rows of `x` (`[rows][in]`), into `out`
-    /// (resized to `[rows][out]`).
-    pub fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>) {
+    /// (resized to `[rows][out]`), at `precision`.
+    pub fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, precision: Precision) {
         out.resize(rows * self.out_features, 0.0);
         self.forward_into(
             x,
@@ -44,11 +44,13 @@ impl Linear {
             self.out_features,
             Activation::None,
             false,
+            precision,
         );
     }
 
     /// `rows` rows of `x` (row stride `x_ld`) into `out` (row stride
-    /// `out_ld`): `act(x W^T + b)`, added to `out` when `accumulate`.
+    /// `out_ld`): `act(x W^T + b)`, added to `out` when `accumulate`, at
+    /// `precision`.
     #[allow(clippy::too_many_arguments)]
     pub fn forward_into(
         &self,
@@ -59,6 +61,7 @@ impl Linear {
         out_ld: usize,
         act: Activation,
         accumulate: bool,
+        precision: Precision,
     ) {
         let epi = Epilogue {
             bias: self.bias.as_ref().map(Tensor::data),
@@ -71,11 +74,13 @@ impl Linear {
             out,
             out_ld,
             epi,
+            precision,
         );
     }
 
     /// The same rows of `x` (`[rows][in]`) and `out` (`[rows][out]`), one
-    /// GEMM per range: `act(x W^T + b)`, added to `out` when `accumulate`.
+    /// GEMM per range: `act(x W^T + b)`, added to `out` when `accumulate`,
+    /// at `precision`.
     pub fn forward_rows(
         &self,
         x: &[f32],
@@ -83,6 +88,7 @@ impl Linear {
         out: &mut [f32],
         act: Activation,
         accumulate: bool,
+        precision: Precision,
     ) {
         let (i, o) = (self.in_features, self.out_features);
         for r in rows {
@@ -94,6 +100,7 @@ impl Linear {
                 o,
                 act,
                 accumulate,
+                precision,
             );
         }
     }

@@ -19,6 +19,7 @@ pub mod params;
 pub mod refiner;
 pub mod windowing;
 
+use kernels::gemm::Precision;
 use kernels::norm::L2Guard;
 use kernels::sample::Padding;
 
@@ -103,6 +104,8 @@ pub struct ModelInput<'a> {
     /// `[V][T]` cameras (view-major), required when the camera embedding is on.
     pub cameras: Option<&'a [Camera]>,
     pub iters: usize,
+    /// How the encoder, correlation MLP and refiner multiply.
+    pub precision: Precision,
 }
 
 /// Raw results: pixels and logits.
@@ -199,7 +202,9 @@ impl Model {
         for v in hwc.iter_mut() {
             *v = 2.0 * (*v / 255.0) - 1.0;
         }
-        let out = timed(obs, "encoder", || self.encoder.forward(&hwc, h, w));
+        let out = timed(obs, "encoder", || {
+            self.encoder.forward(&hwc, h, w, input.precision)
+        });
         obs.work("encoder", self.encoder.flops(h, w));
         let (c, h4, w4) = (
             self.config.latent_dim,

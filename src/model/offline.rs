@@ -50,6 +50,7 @@ impl Model {
                 points: n_,
                 index: 0,
                 first_view: v,
+                precision: input.precision,
             };
             let mut state = WindowState {
                 coords: &mut coords,

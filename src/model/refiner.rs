@@ -9,6 +9,7 @@ use std::ops::Range;
 
 use kernels::activation::Activation;
 use kernels::attention::Seqs;
+use kernels::gemm::Precision;
 
 use super::blocks::{AttnBlock, CrossAttnBlock, Workspace};
 use super::layers::Linear;
@@ -79,7 +80,9 @@ impl Refiner {
     /// Runs the transformer on `x` (`[views][n][frames][input_dim]`) and
     /// returns `[views][n][frames][4]` (dx, dy, dvis, dconf). `scratch` is
     /// reused across calls of the same size (a window's iterations), so its
-    /// buffers are allocated once.
+    /// buffers are allocated once. The transformer's linear layers multiply
+    /// at `precision`; the two heads, which produce the coordinate and logit
+    /// updates, stay exact.
     pub fn forward(
         &self,
         x: &[f32],
@@ -87,6 +90,7 @@ impl Refiner {
         n: usize,
         frames: usize,
         scratch: &mut RefinerScratch,
+        precision: Precision,
     ) -> Vec<f32> {
         let hd = self.hidden;
         let nv = self.num_virtual;
@@ -109,6 +113,7 @@ impl Refiner {
                 hd,
                 Activation::None,
                 false,
+                precision,
             );
             for k in 0..nv {
                 for s in 0..s_ {
@@ -118,6 +123,7 @@ impl Refiner {
             }
         }
         ws.resize(rows, hd, self.mlp_hidden);
+        ws.precision = precision;
         let every_row = 0..rows;
         let all = std::slice::from_ref(&every_row);
         let points: Vec<Range<usize>> = (0..v_)
@@ -166,8 +172,16 @@ impl Refiner {
         for (v, r) in points.iter().enumerate() {
             let pt = &tokens[r.start * hd..r.end * hd];
             let o = &mut out[v * n * s_ * REFINER_OUT..];
-            self.flow_head
-                .forward_into(pt, hd, n * s_, o, REFINER_OUT, Activation::None, false);
+            self.flow_head.forward_into(
+                pt,
+                hd,
+                n * s_,
+                o,
+                REFINER_OUT,
+                Activation::None,
+                false,
+                Precision::Exact,
+            );
             self.vis_conf_head.forward_into(
                 pt,
                 hd,
@@ -176,6 +190,7 @@ impl Refiner {
                 REFINER_OUT,
                 Activation::None,
                 false,
+                Precision::Exact,
             );
         }
         out

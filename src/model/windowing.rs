@@ -142,6 +142,7 @@ impl Model {
                 points: n_,
                 index: w,
                 first_view: 0,
+                precision: input.precision,
             };
             self.run_window(&ctx, &mut state, input.iters, obs)?;
             for v in 0..v_ {
