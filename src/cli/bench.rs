@@ -6,7 +6,10 @@ use std::time::Instant;
 
 use clap::Args;
 use mvtap::config::ModelConfig;
+use mvtap::eval::Agreement;
+use mvtap::klt::quality::scene_of;
 use mvtap::model::Observer;
+use mvtap::synth::{generate, SynthParams};
 use mvtap::weights::formula::formula_store;
 use mvtap::{Precision, Resolution, Scene, TrackOptions, Tracker};
 
@@ -41,6 +44,11 @@ pub struct BenchArgs {
     /// Timed repetitions (after one warm-up run); the fastest is reported.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
+    /// Also track this many `mvtap synth` scenes (seeds 1..=N, the
+    /// workload's sizes) in both precisions and print how far the fast mode
+    /// lands from the exact one.
+    #[arg(long, default_value_t = 0)]
+    pub accuracy_scenes: u64,
 }
 
 #[derive(Default)]
@@ -149,6 +157,56 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         "  peak RSS {} (packed weight copies {:.1} MB)",
         peak_rss().map_or("unknown".into(), |b| format!("{:.0} MB", b as f64 / 1e6)),
         tracker.packed_bytes() as f64 / 1e6
+    );
+    if args.accuracy_scenes > 0 {
+        let sizes = (views, frames, h, w, points);
+        accuracy(&tracker, sizes, args.iters, args.accuracy_scenes)?;
+    }
+    Ok(())
+}
+
+/// Fast against exact on `scenes` synthetic scenes of the given sizes.
+fn accuracy(
+    tracker: &Tracker,
+    (views, frames, height, width, points): (usize, usize, usize, usize, usize),
+    iters: usize,
+    scenes: u64,
+) -> Result<(), String> {
+    println!(
+        "  fast ({}) vs exact on {scenes} `mvtap synth` scenes (seeds 1..={scenes}):",
+        mvtap::fast_unit().unwrap_or("no bf16 unit: exact")
+    );
+    let (mut worst_median, mut worst_p95, mut worst_same) = (0f64, 0f64, 1f64);
+    for seed in 1..=scenes {
+        let params = SynthParams {
+            seed,
+            views,
+            frames,
+            height,
+            width,
+            points,
+            ..SynthParams::default()
+        };
+        let synth = generate(&params).map_err(|e| format!("synth seed {seed}: {e}"))?;
+        let scene = scene_of(&synth);
+        let run = |precision| {
+            let options = TrackOptions {
+                iters,
+                resolution: Resolution::Native,
+                precision,
+            };
+            tracker.track(&scene, &options).map_err(|e| e.to_string())
+        };
+        let (exact, fast) = (run(Precision::Exact)?, run(Precision::Fast)?);
+        let a = Agreement::between(&exact, &fast).ok_or("tracks of different shapes")?;
+        println!("    seed {seed}: {a}");
+        worst_median = worst_median.max(a.median_px);
+        worst_p95 = worst_p95.max(a.p95_px);
+        worst_same = worst_same.min(a.same_visible);
+    }
+    println!(
+        "    worst: median {worst_median:.4} px, p95 {worst_p95:.4} px, same visible decision {:.2}%",
+        100.0 * worst_same
     );
     Ok(())
 }

@@ -3,11 +3,13 @@
 //!
 //! * [`metrics`]: pure functions on slices, matching the reference
 //!   `compute_tapvid_metrics` / `eval_batch`;
+//! * [`agreement`]: how far two runs on one scene land apart (fast vs exact);
 //! * [`view_sampling`]: `fps`, `nearest` and `random` choice of K views;
 //! * [`scene`] (feature `npz`): ground truth and predictions as npz files;
 //! * [`datasets`] (feature `datasets`): DexYCB, Panoptic Studio, Harmony4D,
 //!   Kubric and `mvtap synth` folders turned into [`scene::BenchmarkScene`]s.
 
+pub mod agreement;
 pub mod metrics;
 pub mod pickle;
 pub mod view_sampling;
@@ -20,5 +22,6 @@ pub mod datasets;
 #[cfg(feature = "npz")]
 pub mod scene;
 
+pub use agreement::Agreement;
 pub use metrics::{evaluate, evaluate_scene, EvalInput, MetricOptions, Metrics, SceneReport};
 pub use view_sampling::{sample_views, Sampling};
