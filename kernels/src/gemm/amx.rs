@@ -111,36 +111,38 @@ unsafe fn task(
     let config = TileConfig::all_16x64();
     // SAFETY: the config is a valid palette-1 configuration, 64-byte aligned.
     unsafe { asm!("ldtilecfg [{}]", in(reg) config.0.as_ptr(), options(nostack, readonly)) };
+    // A of the whole task, rounded, one 32-row block after another; then
+    // panel by panel, so that a panel of B is read from memory once per
+    // task and stays in L1 for the task's row blocks.
+    let row_blocks = rows.div_ceil(BLOCK_ROWS);
+    let block_len = blocks * BLOCK_ROWS * BF16_DEPTH;
     let mut af = vec![0f32; BLOCK_ROWS * k];
-    let mut ab = vec![0u16; blocks * BLOCK_ROWS * BF16_DEPTH];
-    let mut acc = Scratch([0f32; BLOCK_ROWS * BF16_PANEL]);
-    for mt in (0..rows).step_by(BLOCK_ROWS) {
-        let rt = BLOCK_ROWS.min(rows - mt);
-        a.pack(r0 + mt, BLOCK_ROWS, 0, k, &mut af);
+    let mut ab = vec![0u16; row_blocks * block_len];
+    for (mb, dst) in ab.chunks_exact_mut(block_len).enumerate() {
+        a.pack(r0 + mb * BLOCK_ROWS, BLOCK_ROWS, 0, k, &mut af);
         // SAFETY: AVX512-BF16 is present (caller).
-        unsafe { pack_a_bf16(&af, k, blocks, &mut ab) };
-        for p in 0..b.panels() {
-            let bp = b.panel(p);
-            // SAFETY: `ab` holds `blocks` steps of 32 rows x 32 values,
+        unsafe { pack_a_bf16(&af, k, blocks, dst) };
+    }
+    let mut acc = Scratch([0f32; BLOCK_ROWS * BF16_PANEL]);
+    for p in 0..b.panels() {
+        let bp = b.panel(p);
+        let cols = BF16_PANEL.min(n - p * BF16_PANEL);
+        let bias = epi.bias.map(|b| &b[p * BF16_PANEL..][..cols]);
+        for (mb, ap) in ab.chunks_exact(block_len).enumerate() {
+            // SAFETY: `ap` holds `blocks` steps of 32 rows x 32 values,
             // `bp` `blocks` steps of two 16x32 halves, `acc` 32x32 f32; the
             // tile configuration is loaded.
-            unsafe { block_32x32(blocks, ab.as_ptr(), bp.as_ptr(), acc.0.as_mut_ptr()) };
-            let cols = BF16_PANEL.min(n - p * BF16_PANEL);
-            for r in 0..rt {
+            unsafe { block_32x32(blocks, ap.as_ptr(), bp.as_ptr(), acc.0.as_mut_ptr()) };
+            let mt = mb * BLOCK_ROWS;
+            for r in 0..BLOCK_ROWS.min(rows - mt) {
                 let o = &mut c[(mt + r) * ldc + p * BF16_PANEL..][..cols];
-                let s = &acc.0[r * BF16_PANEL..][..cols];
-                store_row(
-                    o,
-                    s,
-                    epi.bias.map(|b| &b[p * BF16_PANEL..][..cols]),
-                    epi.accumulate,
-                );
+                store_row(o, &acc.0[r * BF16_PANEL..][..cols], bias, epi.accumulate);
             }
         }
-        if epi.act != Activation::None {
-            for r in 0..rt {
-                activate(&mut c[(mt + r) * ldc..][..n], epi.act);
-            }
+    }
+    if epi.act != Activation::None {
+        for r in 0..rows {
+            activate(&mut c[r * ldc..][..n], epi.act);
         }
     }
     // SAFETY: returns the tiles to their initial state (no operands).
@@ -229,12 +231,15 @@ unsafe fn block_32x32(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32
             "tilezero tmm2",
             "tilezero tmm3",
             "2:",
+            // Loads interleaved with the products that need them, so the
+            // next load overlaps the products still running (tile
+            // registers are not renamed).
             "tileloadd tmm4, [{a} + {s64}*1]",
-            "tileloadd tmm5, [{a} + {s64}*1 + 1024]",
             "tileloadd tmm6, [{b} + {s64}*1]",
-            "tileloadd tmm7, [{b} + {s64}*1 + 1024]",
             "tdpbf16ps tmm0, tmm4, tmm6",
+            "tileloadd tmm7, [{b} + {s64}*1 + 1024]",
             "tdpbf16ps tmm1, tmm4, tmm7",
+            "tileloadd tmm5, [{a} + {s64}*1 + 1024]",
             "tdpbf16ps tmm2, tmm5, tmm6",
             "tdpbf16ps tmm3, tmm5, tmm7",
             "add {a}, 2048",
