@@ -6,7 +6,7 @@ use std::time::Instant;
 use mvtap_kernels::activation::Activation;
 use mvtap_kernels::attention::{attention, AttnArgs, Seqs};
 use mvtap_kernels::conv::{Conv2d, PackedConv};
-use mvtap_kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
+use mvtap_kernels::gemm::{gemm, gemm_on, Epilogue, FastUnit, PackedB, Precision, RowMajor};
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
     f();
@@ -117,6 +117,17 @@ fn main() {
             2.0 * (m * k * n) as f64 / sb / 1e9,
             mvtap_kernels::gemm::fast_unit().unwrap_or("f32 (no bf16 unit)")
         );
+        for unit in [FastUnit::Amx, FastUnit::Avx512Bf16] {
+            if unit.available() {
+                let su =
+                    time(|| gemm_on(unit, &RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi));
+                println!(
+                    "  bf16 on {}: {:.1} GFLOP/s",
+                    unit.name(),
+                    2.0 * (m * k * n) as f64 / su / 1e9
+                );
+            }
+        }
     }
     for &(lq, lk, batch, what) in &[
         (16usize, 16usize, 256usize, "time"),

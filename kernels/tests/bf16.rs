@@ -9,7 +9,9 @@ use common::values;
 use mvtap_kernels::activation::Activation;
 use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d, PackedConv};
 use mvtap_kernels::gemm::bf16::{bf16_to_f32, gemm_bf16_scalar, round_bf16, to_bf16};
-use mvtap_kernels::gemm::{fast_unit, gemm, Epilogue, PackedB, Precision, RowMajor};
+use mvtap_kernels::gemm::{
+    fast_unit, gemm, gemm_on, Epilogue, FastUnit, PackedB, Precision, RowMajor,
+};
 
 #[test]
 fn rounding_is_nearest_even() {
@@ -30,6 +32,18 @@ fn rounding_is_nearest_even() {
         let r = round_bf16(x);
         assert!((r - x).abs() <= x.abs() / 256.0, "{x} -> {r}");
     }
+}
+
+/// The units this CPU has, each announced.
+fn units() -> Vec<FastUnit> {
+    let all = [FastUnit::Amx, FastUnit::Avx512Bf16];
+    let have: Vec<FastUnit> = all.into_iter().filter(|u| u.available()).collect();
+    for u in all {
+        if !have.contains(&u) {
+            eprintln!("no {} on this CPU: its kernel was not run", u.name());
+        }
+    }
+    have
 }
 
 fn report_unit() {
@@ -90,13 +104,13 @@ fn fast_gemm_matches_the_bf16_reference() {
                 let with_bias = ai != 1;
                 let b = with_bias.then_some(&bias[..]);
                 let start = values(m * n, 53 + si as u64);
-                let mut fast = start.clone();
                 let mut reference = start.clone();
                 let epi = Epilogue {
                     bias: b,
                     act,
                     accumulate,
                 };
+                let mut fast = start.clone();
                 gemm(
                     &RowMajor::new(&x, m, k, k),
                     &packed,
@@ -105,6 +119,12 @@ fn fast_gemm_matches_the_bf16_reference() {
                     epi,
                     Precision::Fast,
                 );
+                let mut per_unit = Vec::new();
+                for unit in units() {
+                    let mut o = start.clone();
+                    gemm_on(unit, &RowMajor::new(&x, m, k, k), &packed, &mut o, n, epi);
+                    per_unit.push((unit.name(), o));
+                }
                 if fast_unit().is_some() {
                     gemm_bf16_scalar(
                         &x,
@@ -120,11 +140,14 @@ fn fast_gemm_matches_the_bf16_reference() {
                     // f32 accumulation of exact bf16 products: a few ulps
                     // of the magnitude summed, growing with the depth.
                     let bound = 4.0 * (k as f64).sqrt().max(1.0) * f32::EPSILON as f64;
-                    let worst = worst_relative(&fast, &reference, &x, &w, m, k, n);
-                    assert!(
-                        worst <= bound,
-                        "{m}x{k}x{n} {act:?} acc={accumulate}: {worst:e} > {bound:e}"
-                    );
+                    per_unit.push(("Precision::Fast", fast));
+                    for (unit, out) in &per_unit {
+                        let worst = worst_relative(out, &reference, &x, &w, m, k, n);
+                        assert!(
+                            worst <= bound,
+                            "{unit} {m}x{k}x{n} {act:?} acc={accumulate}: {worst:e} > {bound:e}"
+                        );
+                    }
                 } else {
                     gemm(
                         &RowMajor::new(&x, m, k, k),

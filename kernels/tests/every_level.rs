@@ -210,3 +210,29 @@ fn attention_matches_reference_on_strided_sequences() {
         }
     });
 }
+
+#[test]
+fn fast_mode_is_exact_below_avx512() {
+    // The bf16 units need the AVX-512 level: lowered (MVTAP_SIMD=avx2), the
+    // fast mode computes exactly.
+    let (m, k, n) = (40, 70, 50);
+    let x = values(m * k, 12);
+    let w = values(n * k, 13);
+    let packed = PackedB::from_weight(&w, n, k);
+    let epi = Epilogue {
+        bias: None,
+        act: Activation::None,
+        accumulate: false,
+    };
+    let run = |p| {
+        let mut out = vec![0f32; m * n];
+        gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi, p);
+        out
+    };
+    // (Here, where every test holds the level lock, so no other test sees
+    // the lowered level.)
+    with_level(Level::Avx2, || {
+        assert_eq!(mvtap_kernels::gemm::fast_unit(), None);
+        assert_eq!(run(Precision::Fast), run(Precision::Exact));
+    });
+}

@@ -87,8 +87,8 @@ pub struct Epilogue<'a> {
 
 /// `out[i][j] = act(sum_k A[i][k] B[k][j] + bias[j])` (+ old `out[i][j]`
 /// when accumulating) for the `A.rows()` rows of `out` (row stride `ldc`),
-/// in f32 or, with [`Precision::Fast`] where [`super::fast_unit`] has a
-/// unit, with bf16 operands.
+/// in f32 or, with [`Precision::Fast`] where [`super::fast_unit_kind`] finds
+/// a unit, with bf16 operands.
 pub fn gemm(
     a: &impl ASource,
     b: &PackedB,
@@ -97,6 +97,22 @@ pub fn gemm(
     epi: Epilogue,
     precision: Precision,
 ) {
+    if !check(a, b, out, ldc, epi) {
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if precision == Precision::Fast && a.depth() > 0 {
+        if let Some(unit) = super::fast_unit_kind() {
+            return super::bf16_x86::gemm(unit, a, b.bf16(), out, ldc, epi);
+        }
+    }
+    let _ = precision;
+    gemm_f32(a, b, out, ldc, epi);
+}
+
+/// Checks the shapes [`gemm`] documents (panics on a mismatch); false when
+/// there is nothing to compute.
+pub(super) fn check(a: &impl ASource, b: &PackedB, out: &[f32], ldc: usize, epi: Epilogue) -> bool {
     let (m, k, n) = (a.rows(), a.depth(), b.n());
     assert_eq!(k, b.k(), "gemm: A has {k} columns, B {} rows", b.k());
     assert!(ldc >= n, "gemm: output stride {ldc} < {n} columns");
@@ -108,18 +124,19 @@ pub fn gemm(
         assert_eq!(bias.len(), n, "gemm: bias is not {n}");
     }
     if m == 0 || n == 0 {
-        return;
+        return false;
     }
     assert!(
         out.len() >= (m - 1) * ldc + n,
         "gemm: output holds {} values, needs {m}x{n} with stride {ldc}",
         out.len()
     );
-    #[cfg(target_arch = "x86_64")]
-    if precision == Precision::Fast && k > 0 && super::fast_unit().is_some() {
-        return super::amx::gemm(a, b.bf16(), out, ldc, epi);
-    }
-    let _ = precision;
+    true
+}
+
+/// The f32 product, after [`check`].
+pub(super) fn gemm_f32(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epilogue) {
+    let (m, n) = (a.rows(), b.n());
     let out = &mut out[..(m - 1) * ldc + n];
     crate::par::for_each_chunk(out, MC * ldc, |block, c| {
         let r0 = block * MC;

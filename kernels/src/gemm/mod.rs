@@ -13,14 +13,34 @@
 //! - [`linear_scalar`], [`bf16::gemm_bf16_scalar`]: naive f64 references for
 //!   tests.
 
-#[cfg(target_arch = "x86_64")]
-mod amx;
 pub mod bf16;
+#[cfg(target_arch = "x86_64")]
+mod bf16_x86;
 mod micro;
 mod packed;
 
 pub use micro::{gemm, ASource, Epilogue, RowMajor, MC, MR};
 pub use packed::{PackedB, PANEL};
+
+#[cfg(target_arch = "x86_64")]
+pub use bf16_x86::FastUnit;
+
+/// The bf16 units of a CPU without any (every target but x86_64).
+#[cfg(not(target_arch = "x86_64"))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FastUnit {}
+
+#[cfg(not(target_arch = "x86_64"))]
+impl FastUnit {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {}
+    }
+    /// Never: there are none.
+    pub fn available(self) -> bool {
+        match self {}
+    }
+}
 
 /// How a GEMM multiplies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
@@ -55,15 +75,53 @@ impl std::str::FromStr for Precision {
     }
 }
 
-/// The bf16 unit [`Precision::Fast`] runs on here (`"amx"`), or `None` when
-/// this CPU (or the dispatch level chosen with `MVTAP_SIMD`) has none and
-/// the fast mode computes exactly.
-pub fn fast_unit() -> Option<&'static str> {
+/// The bf16 unit [`Precision::Fast`] runs on here: AMX where the CPU has
+/// it, else AVX512-BF16; `None` when this CPU (or the dispatch level chosen
+/// with `MVTAP_SIMD`, which must be `avx512`) has neither, and the fast mode
+/// computes exactly.
+pub fn fast_unit_kind() -> Option<FastUnit> {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::active() == crate::simd::Level::Avx512 && amx::available() {
-        return Some("amx");
+    if crate::simd::active() == crate::simd::Level::Avx512 {
+        return [FastUnit::Amx, FastUnit::Avx512Bf16]
+            .into_iter()
+            .find(|u| u.available());
     }
     None
+}
+
+/// [`fast_unit_kind`]'s name (`"amx"`, `"avx512bf16"`), or `None`.
+pub fn fast_unit() -> Option<&'static str> {
+    fast_unit_kind().map(FastUnit::name)
+}
+
+/// [`gemm`] with bf16 operands on a chosen unit (tests and benchmarks
+/// compare the units; the model uses [`gemm`] with [`Precision::Fast`]).
+///
+/// # Panics
+/// When `unit` is not [`FastUnit::available`] or the shapes disagree as
+/// [`gemm`] documents.
+pub fn gemm_on(
+    unit: FastUnit,
+    a: &impl ASource,
+    b: &PackedB,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+) {
+    if !micro::check(a, b, out, ldc, epi) {
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        assert!(unit.available(), "gemm_on: this CPU has no {}", unit.name());
+        if a.depth() == 0 {
+            // Nothing to round: the sum is empty.
+            return micro::gemm_f32(a, b, out, ldc, epi);
+        }
+        bf16_x86::gemm(unit, a, b.bf16(), out, ldc, epi)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    match unit {}
 }
 
 /// Naive linear layer, `out[m][n] = x[m][k] w[n][k]^T + bias[n]` with `w`

@@ -1,11 +1,18 @@
-//! The bf16 GEMM on AMX tiles (Sapphire Rapids and later): `tdpbf16ps` on
-//! 16x32 bf16 A tiles and 16x(16 pairs) B tiles into 16x16 f32 tiles.
+//! The bf16 GEMM on x86_64's bf16 units, computed a 32x32 block of C at a
+//! time from the same packed operands:
 //!
-//! Register blocking: a 32x32 block of C in four tiles (tmm0-3), two A tiles
-//! (tmm4-5) and two B tiles (tmm6-7) per 32-deep step. Every output element
-//! is one full-depth accumulation in a fixed order, so the result does not
-//! depend on the thread count. Stable Rust has no AMX intrinsics: the tile
-//! instructions are `asm!`; the conversions and the epilogue use AVX-512.
+//! - [`FastUnit::Amx`] (Sapphire Rapids and later): `tdpbf16ps` on 16x32
+//!   bf16 A tiles and 16x(16 pairs) B tiles into 16x16 f32 tiles; four C
+//!   tiles (tmm0-3), two A tiles (tmm4-5) and two B tiles (tmm6-7) per
+//!   32-deep step. Stable Rust has no AMX intrinsics: the tile instructions
+//!   are `asm!`.
+//! - [`FastUnit::Avx512Bf16`] (Cooper Lake, Zen 4 and later): `vdpbf16ps`,
+//!   a broadcast pair of A against 16 columns' pairs of B, 8 rows x 32
+//!   columns of accumulators at a time.
+//!
+//! Every output element is one full-depth accumulation in a fixed order, so
+//! the result does not depend on the thread count. The conversions to bf16
+//! and the epilogue use AVX-512.
 //!
 //! Linux hands out the tile state only to a process that asks for it
 //! (`arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA)`), once.
@@ -21,20 +28,47 @@ use crate::activation::{activate, Activation};
 /// Rows of A (and C) per register block.
 const BLOCK_ROWS: usize = 32;
 
-/// Whether the CPU has AMX-BF16 (with AVX512-BF16 for the conversions) and
-/// the OS granted this process the tile state. Checked once.
-pub fn available() -> bool {
-    static AVAILABLE: OnceLock<bool> = OnceLock::new();
-    *AVAILABLE.get_or_init(|| cpu_has_amx() && request_tile_permission())
+/// A bf16 unit the fast mode can run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FastUnit {
+    /// AMX-BF16 tiles.
+    Amx,
+    /// AVX512-BF16 dot products.
+    Avx512Bf16,
+}
+
+impl FastUnit {
+    /// Lower-case name (`amx`, `avx512bf16`).
+    pub fn name(self) -> &'static str {
+        match self {
+            FastUnit::Amx => "amx",
+            FastUnit::Avx512Bf16 => "avx512bf16",
+        }
+    }
+
+    /// Whether this CPU (and, for AMX, the OS) lets the unit run. Checked
+    /// once; independent of the dispatch level chosen with `MVTAP_SIMD`.
+    pub fn available(self) -> bool {
+        static AVX512_BF16: OnceLock<bool> = OnceLock::new();
+        static AMX: OnceLock<bool> = OnceLock::new();
+        let bf16 = *AVX512_BF16.get_or_init(|| {
+            std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512bw")
+                && std::is_x86_feature_detected!("avx512bf16")
+        });
+        match self {
+            FastUnit::Avx512Bf16 => bf16,
+            FastUnit::Amx => {
+                bf16 && *AMX.get_or_init(|| cpu_has_amx() && request_tile_permission())
+            }
+        }
+    }
 }
 
 fn cpu_has_amx() -> bool {
     // CPUID leaf 7, sub-leaf 0: EDX bit 22 AMX-BF16, bit 24 AMX-TILE.
     let leaf = __cpuid_count(7, 0);
-    let amx = (leaf.edx >> 22) & 1 == 1 && (leaf.edx >> 24) & 1 == 1;
-    amx && std::is_x86_feature_detected!("avx512f")
-        && std::is_x86_feature_detected!("avx512bf16")
-        && std::is_x86_feature_detected!("avx512bw")
+    (leaf.edx >> 22) & 1 == 1 && (leaf.edx >> 24) & 1 == 1
 }
 
 #[cfg(target_os = "linux")]
@@ -77,27 +111,42 @@ impl TileConfig {
 }
 
 /// `out = act(A B + bias)` (+ old `out` when accumulating), `A` rounded to
-/// bf16, for the `a.rows()` rows of `out` (stride `ldc`). Callers check
-/// [`available`] first.
-pub(crate) fn gemm(a: &impl ASource, b: &PackedBf16, out: &mut [f32], ldc: usize, epi: Epilogue) {
-    assert!(available(), "amx::gemm without AMX");
+/// bf16, for the `a.rows()` rows of `out` (stride `ldc`) on `unit`.
+///
+/// # Panics
+/// When `unit` is not [`FastUnit::available`], or `a` has no columns.
+pub(crate) fn gemm(
+    unit: FastUnit,
+    a: &impl ASource,
+    b: &PackedBf16,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+) {
+    assert!(
+        unit.available(),
+        "bf16 GEMM on {}, which this CPU lacks",
+        unit.name()
+    );
+    assert!(a.depth() > 0, "bf16 GEMM with no depth");
     let m = a.rows();
     let n = b.n();
     crate::par::for_each_chunk(&mut out[..(m - 1) * ldc + n], MC * ldc, |block, c| {
         let r0 = block * MC;
-        // SAFETY: `available()` holds: the CPU has AMX-BF16, AVX512-BF16,
-        // AVX-512F/BW and the process may use the tile state.
-        unsafe { task(a, b, c, ldc, r0, MC.min(m - r0), epi) };
+        // SAFETY: `unit.available()` holds: the CPU has AVX512-BF16 and
+        // AVX-512F/BW, and for AMX also AMX-BF16 and the tile permission.
+        unsafe { task(unit, a, b, c, ldc, r0, MC.min(m - r0), epi) };
     });
 }
 
 /// One row block (`rows` rows from `r0`) of [`gemm`].
 ///
 /// # Safety
-/// The CPU has AMX-BF16, AVX512-BF16 and AVX-512F/BW, and the process holds
-/// the tile permission.
+/// `unit` is available (the CPU has AVX512-BF16 and AVX-512F/BW, and for
+/// AMX also AMX-BF16, and the process holds the tile permission).
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 unsafe fn task(
+    unit: FastUnit,
     a: &impl ASource,
     b: &PackedBf16,
     c: &mut [f32],
@@ -108,9 +157,11 @@ unsafe fn task(
 ) {
     let (k, n) = (a.depth(), b.n());
     let blocks = b.blocks();
-    let config = TileConfig::all_16x64();
-    // SAFETY: the config is a valid palette-1 configuration, 64-byte aligned.
-    unsafe { asm!("ldtilecfg [{}]", in(reg) config.0.as_ptr(), options(nostack, readonly)) };
+    if unit == FastUnit::Amx {
+        let config = TileConfig::all_16x64();
+        // SAFETY: a valid palette-1 configuration, 64-byte aligned.
+        unsafe { asm!("ldtilecfg [{}]", in(reg) config.0.as_ptr(), options(nostack, readonly)) };
+    }
     // A of the whole task, rounded, one 32-row block after another; then
     // panel by panel, so that a panel of B is read from memory once per
     // task and stays in L1 for the task's row blocks.
@@ -129,10 +180,16 @@ unsafe fn task(
         let cols = BF16_PANEL.min(n - p * BF16_PANEL);
         let bias = epi.bias.map(|b| &b[p * BF16_PANEL..][..cols]);
         for (mb, ap) in ab.chunks_exact(block_len).enumerate() {
+            let (ap, bp, out) = (ap.as_ptr(), bp.as_ptr(), acc.0.as_mut_ptr());
             // SAFETY: `ap` holds `blocks` steps of 32 rows x 32 values,
-            // `bp` `blocks` steps of two 16x32 halves, `acc` 32x32 f32; the
-            // tile configuration is loaded.
-            unsafe { block_32x32(blocks, ap.as_ptr(), bp.as_ptr(), acc.0.as_mut_ptr()) };
+            // `bp` `blocks` steps of two 16x32 halves, `acc` 32x32 f32; for
+            // AMX the tile configuration is loaded; the unit is available.
+            unsafe {
+                match unit {
+                    FastUnit::Amx => block_amx(blocks, ap, bp, out),
+                    FastUnit::Avx512Bf16 => block_dpbf16(blocks, ap, bp, out),
+                }
+            }
             let mt = mb * BLOCK_ROWS;
             for r in 0..BLOCK_ROWS.min(rows - mt) {
                 let o = &mut c[(mt + r) * ldc + p * BF16_PANEL..][..cols];
@@ -145,8 +202,10 @@ unsafe fn task(
             activate(&mut c[r * ldc..][..n], epi.act);
         }
     }
-    // SAFETY: returns the tiles to their initial state (no operands).
-    unsafe { asm!("tilerelease", options(nostack, nomem)) };
+    if unit == FastUnit::Amx {
+        // SAFETY: returns the tiles to their initial state (no operands).
+        unsafe { asm!("tilerelease", options(nostack, nomem)) };
+    }
 }
 
 /// A 64-byte aligned 32x32 f32 accumulator.
@@ -218,7 +277,7 @@ unsafe fn pack_a_bf16(af: &[f32], k: usize, blocks: usize, ab: &mut [u16]) {
 /// `b` are readable for `blocks * 1024` u16 each, `acc` writable for 1024
 /// f32; `blocks >= 1`.
 #[inline(always)]
-unsafe fn block_32x32(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) {
+unsafe fn block_amx(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) {
     // A: 32 rows of 64 bytes per step (rows 16.. at +1024 bytes); B: two
     // halves of 16 pair-rows of 64 bytes (the second at +1024); C: 32 rows
     // of 128 bytes (columns 16.. at +64 bytes, rows 16.. at +2048).
@@ -258,5 +317,46 @@ unsafe fn block_32x32(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32
             s128 = in(reg) 128usize,
             options(nostack),
         );
+    }
+}
+
+/// [`block_amx`]'s product with `vdpbf16ps`: 8 rows x 32 columns of f32
+/// accumulators per pass, each step a broadcast pair of A (two bf16 of one
+/// row) against one 16-column half of B's pair row.
+///
+/// # Safety
+/// The CPU has AVX512-BF16 and AVX-512F; `a` and `b` are readable for
+/// `blocks * 1024` u16 each, `acc` writable for 1024 f32.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+#[inline]
+unsafe fn block_dpbf16(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) {
+    const ROWS: usize = 8;
+    // SAFETY (whole body): offsets stay within `blocks` steps of 1024 u16
+    // (A: row r, pair p of step kb at kb*1024 + r*32 + 2p; B: half h, pair
+    // p at kb*1024 + h*512 + p*32, 32 u16) and 1024 f32 of `acc`.
+    unsafe {
+        for g in (0..BLOCK_ROWS).step_by(ROWS) {
+            let mut c = [[_mm512_setzero_ps(); 2]; ROWS];
+            for kb in 0..blocks {
+                let ak = a.add(kb * 1024 + g * 32);
+                let bk = b.add(kb * 1024);
+                for p in 0..16 {
+                    let b0: __m512bh =
+                        std::mem::transmute(_mm512_loadu_si512(bk.add(p * 32).cast()));
+                    let b1: __m512bh =
+                        std::mem::transmute(_mm512_loadu_si512(bk.add(512 + p * 32).cast()));
+                    for (r, cr) in c.iter_mut().enumerate() {
+                        let pair = ak.add(r * 32 + 2 * p).cast::<i32>().read_unaligned();
+                        let av: __m512bh = std::mem::transmute(_mm512_set1_epi32(pair));
+                        cr[0] = _mm512_dpbf16_ps(cr[0], av, b0);
+                        cr[1] = _mm512_dpbf16_ps(cr[1], av, b1);
+                    }
+                }
+            }
+            for (r, cr) in c.iter().enumerate() {
+                _mm512_storeu_ps(acc.add((g + r) * BF16_PANEL), cr[0]);
+                _mm512_storeu_ps(acc.add((g + r) * BF16_PANEL + 16), cr[1]);
+            }
+        }
     }
 }
