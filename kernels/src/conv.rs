@@ -4,7 +4,8 @@
 //! buffer); filters are packed once ([`PackedConv::new`]), bias fused.
 
 use crate::activation::Activation;
-use crate::gemm::{gemm, ASource, Epilogue, PackedB, Precision};
+use crate::gemm::bf16::{to_bf16_slice, BF16_DEPTH};
+use crate::gemm::{fast_unit_kind, gemm, ASource, Epilogue, PackedB, Precision};
 
 /// Shape of a convolution: input channels, kernel, stride and zero padding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,8 +80,16 @@ impl PackedConv {
             "conv: output is not {ho}x{wo}x{}",
             s.out_channels
         );
+        // The fast mode rounds the input once (each value feeds k^2 taps)
+        // and gathers bf16 patches straight into the GEMM's tiles.
+        let rounded = (precision == Precision::Fast && fast_unit_kind().is_some()).then(|| {
+            let mut xb = vec![0u16; input.len()];
+            to_bf16_slice(input, &mut xb);
+            xb
+        });
         let src = Patches {
             x: input,
+            x_bf16: rounded.as_deref(),
             h,
             w,
             ho,
@@ -99,11 +108,58 @@ impl PackedConv {
 /// The implicit im2col matrix: row = output pixel, column = (ky, kx, ci).
 struct Patches<'a> {
     x: &'a [f32],
+    /// `x` rounded to bf16, for the fast mode's GEMM.
+    x_bf16: Option<&'a [u16]>,
     h: usize,
     w: usize,
     ho: usize,
     wo: usize,
     shape: Conv2d,
+}
+
+impl Patches<'_> {
+    /// Walks row `row`'s depth range `k0..k0 + kc` one contiguous run at a
+    /// time: `f(offset from k0, Some(input index) or None for zero padding,
+    /// length)`. The taps (ky, kx..) of one kernel row read consecutive
+    /// input pixels, so a run spans every in-image tap left in that row.
+    fn runs(
+        &self,
+        row: usize,
+        k0: usize,
+        kc: usize,
+        mut f: impl FnMut(usize, Option<usize>, usize),
+    ) {
+        let Conv2d {
+            in_channels: ci,
+            kernel: k,
+            stride,
+            padding,
+            ..
+        } = self.shape;
+        let (oy, ox) = (row / self.wo, row % self.wo);
+        let mut d = k0;
+        while d < k0 + kc {
+            let (tap, c0) = (d / ci, d % ci);
+            let kx = tap % k;
+            let iy = (oy * stride + tap / k) as isize - padding as isize;
+            let ix = (ox * stride + kx) as isize - padding as isize;
+            let out_of_image = iy < 0 || ix < 0 || iy as usize >= self.h || ix as usize >= self.w;
+            if out_of_image {
+                let run = (ci - c0).min(k0 + kc - d);
+                f(d - k0, None, run);
+                d += run;
+                continue;
+            }
+            let taps = (k - kx).min(self.w - ix as usize);
+            let run = (taps * ci - c0).min(k0 + kc - d);
+            f(
+                d - k0,
+                Some((iy as usize * self.w + ix as usize) * ci + c0),
+                run,
+            );
+            d += run;
+        }
+    }
 }
 
 impl ASource for Patches<'_> {
@@ -114,44 +170,41 @@ impl ASource for Patches<'_> {
         self.shape.kernel * self.shape.kernel * self.shape.in_channels
     }
     fn pack(&self, r0: usize, rows: usize, k0: usize, kc: usize, dst: &mut [f32]) {
-        let Conv2d {
-            in_channels: ci,
-            kernel: k,
-            stride,
-            padding,
-            ..
-        } = self.shape;
         for (r, dst) in dst[..kc * rows].chunks_exact_mut(kc).enumerate() {
-            let row = r0 + r;
-            if row >= self.rows() {
+            if r0 + r >= self.rows() {
                 dst.fill(0.0);
                 continue;
             }
-            let (oy, ox) = (row / self.wo, row % self.wo);
-            // Walk the depth range one contiguous run at a time: the taps
-            // (ky, kx..) of one kernel row read consecutive input pixels, so
-            // a run spans every in-image tap left in that row.
-            let mut d = k0;
-            while d < k0 + kc {
-                let (tap, c0) = (d / ci, d % ci);
-                let kx = tap % k;
-                let iy = (oy * stride + tap / k) as isize - padding as isize;
-                let ix = (ox * stride + kx) as isize - padding as isize;
-                let out_of_image =
-                    iy < 0 || ix < 0 || iy as usize >= self.h || ix as usize >= self.w;
-                if out_of_image {
-                    let run = (ci - c0).min(k0 + kc - d);
-                    dst[d - k0..d - k0 + run].fill(0.0);
-                    d += run;
-                    continue;
-                }
-                let taps = (k - kx).min(self.w - ix as usize);
-                let run = (taps * ci - c0).min(k0 + kc - d);
-                let base = (iy as usize * self.w + ix as usize) * ci + c0;
-                dst[d - k0..d - k0 + run].copy_from_slice(&self.x[base..base + run]);
-                d += run;
-            }
+            self.runs(r0 + r, k0, kc, |at, src, len| match src {
+                Some(i) => dst[at..at + len].copy_from_slice(&self.x[i..i + len]),
+                None => dst[at..at + len].fill(0.0),
+            });
         }
+    }
+    fn pack_bf16(&self, r0: usize, dst: &mut [u16]) -> bool {
+        let Some(xb) = self.x_bf16 else {
+            return false;
+        };
+        let depth = self.depth();
+        let blocks = depth.div_ceil(BF16_DEPTH);
+        dst[..blocks * 32 * BF16_DEPTH].fill(0);
+        for r in 0..32.min(self.rows().saturating_sub(r0)) {
+            self.runs(r0 + r, 0, depth, |at, src, len| {
+                let Some(i) = src else {
+                    return; // zero padding: already zero
+                };
+                // Split the run at the 32-deep block boundaries.
+                let mut done = 0;
+                while done < len {
+                    let k = at + done;
+                    let seg = (BF16_DEPTH - k % BF16_DEPTH).min(len - done);
+                    let o = (k / BF16_DEPTH) * 32 * BF16_DEPTH + r * BF16_DEPTH + k % BF16_DEPTH;
+                    dst[o..o + seg].copy_from_slice(&xb[i + done..i + done + seg]);
+                    done += seg;
+                }
+            });
+        }
+        true
     }
 }
 

@@ -272,3 +272,18 @@ fn fast_conv_matches_a_bf16_rounded_reference() {
         }
     }
 }
+
+#[test]
+fn slice_rounding_matches_the_scalar_rounding() {
+    use mvtap_kernels::gemm::bf16::to_bf16_slice;
+    for len in [0usize, 1, 15, 16, 17, 31, 32, 33, 100] {
+        let src: Vec<f32> = values(len, len as u64 + 1)
+            .iter()
+            .map(|v| v * 1000.0)
+            .collect();
+        let mut got = vec![0xffffu16; len];
+        to_bf16_slice(&src, &mut got);
+        let want: Vec<u16> = src.iter().map(|&v| to_bf16(v)).collect();
+        assert_eq!(got, want, "length {len}");
+    }
+}

@@ -35,6 +35,20 @@ pub fn bf16_to_f32(b: u16) -> f32 {
     f32::from_bits((b as u32) << 16)
 }
 
+/// Rounds `src` to bf16 into `dst` (the same length), as [`to_bf16`] does
+/// (vectorised where the CPU has AVX512-BF16, which also flushes subnormal
+/// inputs to zero, as the bf16 units themselves do).
+pub fn to_bf16_slice(src: &[f32], dst: &mut [u16]) {
+    assert_eq!(src.len(), dst.len(), "to_bf16_slice: lengths differ");
+    #[cfg(target_arch = "x86_64")]
+    if super::bf16_x86::round_slice(src, dst) {
+        return;
+    }
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = to_bf16(s);
+    }
+}
+
 /// `x` rounded through bf16 and back.
 #[inline]
 pub fn round_bf16(x: f32) -> f32 {

@@ -167,12 +167,15 @@ unsafe fn task(
     // task and stays in L1 for the task's row blocks.
     let row_blocks = rows.div_ceil(BLOCK_ROWS);
     let block_len = blocks * BLOCK_ROWS * BF16_DEPTH;
-    let mut af = vec![0f32; BLOCK_ROWS * k];
+    let mut af = Vec::new();
     let mut ab = vec![0u16; row_blocks * block_len];
     for (mb, dst) in ab.chunks_exact_mut(block_len).enumerate() {
-        a.pack(r0 + mb * BLOCK_ROWS, BLOCK_ROWS, 0, k, &mut af);
-        // SAFETY: AVX512-BF16 is present (caller).
-        unsafe { pack_a_bf16(&af, k, blocks, dst) };
+        if !a.pack_bf16(r0 + mb * BLOCK_ROWS, dst) {
+            af.resize(BLOCK_ROWS * k, 0f32);
+            a.pack(r0 + mb * BLOCK_ROWS, BLOCK_ROWS, 0, k, &mut af);
+            // SAFETY: AVX512-BF16 is present (caller).
+            unsafe { pack_a_bf16(&af, k, blocks, dst) };
+        }
     }
     let mut acc = Scratch([0f32; BLOCK_ROWS * BF16_PANEL]);
     for p in 0..b.panels() {
@@ -228,6 +231,55 @@ fn store_row(out: &mut [f32], sum: &[f32], bias: Option<&[f32]>, accumulate: boo
         }
         (None, true) => out.iter_mut().zip(sum).for_each(|(o, s)| *o += s),
         (None, false) => out.copy_from_slice(sum),
+    }
+}
+
+/// Rounds `src` to bf16 into `dst` (the same length) with
+/// `vcvtne2ps2bf16`; false, with nothing written, where the CPU lacks
+/// AVX512-BF16.
+pub(crate) fn round_slice(src: &[f32], dst: &mut [u16]) -> bool {
+    assert_eq!(src.len(), dst.len(), "round_slice: lengths differ");
+    if !FastUnit::Avx512Bf16.available() {
+        return false;
+    }
+    // SAFETY: AVX512-BF16 and AVX-512F/BW are present (checked above).
+    unsafe { round_slice_avx512(src, dst) };
+    true
+}
+
+/// [`round_slice`]'s loop.
+///
+/// # Safety
+/// The CPU has AVX512-BF16 and AVX-512F/BW.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+unsafe fn round_slice_avx512(src: &[f32], dst: &mut [u16]) {
+    let n = src.len().min(dst.len());
+    let mut i = 0;
+    while i < n {
+        let len = (n - i).min(32);
+        let lo_mask: __mmask16 = if len >= 16 { 0xffff } else { (1u16 << len) - 1 };
+        let hi_mask: __mmask16 = if len >= 32 {
+            0xffff
+        } else if len > 16 {
+            (1u16 << (len - 16)) - 1
+        } else {
+            0
+        };
+        // SAFETY: the masks keep every access within `src[i..i + len]` and
+        // `dst[i..i + len]`.
+        unsafe {
+            let s = src.as_ptr().add(i);
+            let lo = _mm512_maskz_loadu_ps(lo_mask, s);
+            let hi = _mm512_maskz_loadu_ps(hi_mask, s.add(16));
+            let v: __m512i = std::mem::transmute(_mm512_cvtne2ps_pbh(hi, lo));
+            let mask: __mmask32 = if len >= 32 {
+                u32::MAX
+            } else {
+                (1u32 << len) - 1
+            };
+            _mm512_mask_storeu_epi16(dst.as_mut_ptr().add(i).cast(), mask, v);
+        }
+        i += 32;
     }
 }
 

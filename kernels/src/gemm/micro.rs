@@ -25,6 +25,16 @@ pub trait ASource: Sync {
     /// columns `k0..k0 + kc` to `dst[r * kc + k]` (row-major, so sources
     /// copy contiguous runs).
     fn pack(&self, r0: usize, rows: usize, k0: usize, kc: usize, dst: &mut [f32]);
+
+    /// For the bf16 GEMM: writes rows `r0..r0 + 32` already rounded to bf16
+    /// in its A layout (row `r`, column `k` at
+    /// `dst[(k / 32) * 1024 + r * 32 + k % 32]`, zero past the rows and the
+    /// depth) and returns true; or returns false, and the GEMM packs f32
+    /// rows with [`ASource::pack`] and rounds them itself. Sources that hold
+    /// bf16 copies of their data skip that pass.
+    fn pack_bf16(&self, _r0: usize, _dst: &mut [u16]) -> bool {
+        false
+    }
 }
 
 /// A row-major matrix with row stride `ld` as an [`ASource`].
