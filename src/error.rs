@@ -36,7 +36,7 @@ pub enum Error {
     Input(String),
     /// A PyTorch checkpoint could not be read.
     #[error("checkpoint: {0}")]
-    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    Checkpoint(#[from] crate::io::torch::CheckpointError),
     /// An npz archive could not be read or written.
     #[cfg(feature = "npz")]
     #[error(transparent)]

@@ -129,7 +129,7 @@ impl Tracker {
     /// `.pt`, `.ckpt`) and builds the tracker.
     #[cfg(feature = "mmap")]
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        Self::new(&crate::weights::load_any(path)?)
+        Self::new(&crate::checkpoint::load_any(path)?)
     }
 
     /// The configuration in use.

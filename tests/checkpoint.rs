@@ -8,11 +8,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use mvtap::checkpoint::pickle::{self, PickleErrorKind};
 use mvtap::checkpoint::{
     write_safetensors, CheckpointError, ConfigOverrides, Layout, Limits, OutDType, TorchCheckpoint,
 };
 use mvtap::config::{Family, ModelConfig};
+use mvtap::io::pickle::{self, PickleErrorKind};
 use safetensors::SafeTensors;
 
 fn fixture(name: &str) -> PathBuf {
@@ -103,7 +103,7 @@ fn bare_pth_converts_bit_for_bit() {
 fn fixture_tensors_are_mapped_in_place_and_equal() {
     let reference = mvtap::weights::load_safetensors_file(&fixture("weights.safetensors")).unwrap();
     for file in ["checkpoint.ckpt", "checkpoint.pth"] {
-        let store = mvtap::weights::load_any(&fixture(file)).unwrap();
+        let store = mvtap::checkpoint::load_any(&fixture(file)).unwrap();
         assert_eq!(store.len(), reference.len(), "{file}");
         for name in reference.names() {
             let (a, b) = (store.get(name).unwrap(), reference.get(name).unwrap());
@@ -195,7 +195,7 @@ fn track_fixture(store: &mvtap::weights::WeightStore) {
 #[test]
 fn tracking_from_the_lightning_ckpt_matches_expected() {
     // The configuration (model resolution included) comes from the checkpoint.
-    track_fixture(&mvtap::weights::load_any(&fixture("checkpoint.ckpt")).unwrap());
+    track_fixture(&mvtap::checkpoint::load_any(&fixture("checkpoint.ckpt")).unwrap());
 }
 
 #[test]
@@ -213,7 +213,9 @@ fn tracking_from_the_bare_pth_matches_expected() {
         model_resolution: Some([96, 128]),
         ..Default::default()
     };
-    track_fixture(&mvtap::weights::load_any_with(&fixture("checkpoint.pth"), &overrides).unwrap());
+    track_fixture(
+        &mvtap::checkpoint::load_any_with(&fixture("checkpoint.pth"), &overrides).unwrap(),
+    );
 }
 
 // ------------------------------------------------------- hand-made files
@@ -465,7 +467,7 @@ fn aligned_stored_entries_are_viewed_in_place() {
         archive(&pkl, &[("0", f32_bytes(&[9.0, 1.0, 2.0, 3.0]))], false, &[]),
     )
     .unwrap();
-    let store = mvtap::weights::load_any(&path).unwrap();
+    let store = mvtap::checkpoint::load_any(&path).unwrap();
     let t = store.get("w").unwrap();
     assert!(t.is_mapped());
     assert_eq!(t.data(), &[1.0, 2.0, 3.0]);
@@ -534,7 +536,7 @@ fn bad_crc_is_detected() {
     // The same through a memory map.
     let path = tmp("badcrc.pth");
     std::fs::write(&path, &bytes).unwrap();
-    let e = mvtap::weights::load_any(&path).err().expect("an error");
+    let e = mvtap::checkpoint::load_any(&path).err().expect("an error");
     assert!(
         matches!(e, mvtap::Error::Checkpoint(CheckpointError::Crc { .. })),
         "{e:?}"
@@ -952,7 +954,7 @@ fn hostile_safetensors_headers() {
 fn errors_convert_into_the_library_error() {
     let path = tmp("garbage.pth");
     std::fs::write(&path, b"PK\x03\x04 not really a zip").unwrap();
-    let e = mvtap::weights::load_any(&path).err().expect("an error");
+    let e = mvtap::checkpoint::load_any(&path).err().expect("an error");
     assert!(
         matches!(e, mvtap::Error::Checkpoint(CheckpointError::Zip(_))),
         "{e:?}"

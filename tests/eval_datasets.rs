@@ -7,9 +7,9 @@ use mvtap::eval::datasets::harmony4d::filter_points;
 use mvtap::eval::datasets::{
     list_sequences, load_sequence, resize_frames, DatasetKind, LoadOptions,
 };
-use mvtap::eval::pickle::{read_npy_dict, Value};
 use mvtap::eval::view_sampling::Sampling;
 use mvtap::io::npz::NpzWriter;
+use mvtap::io::pickle::numpy::{read_npy_dict, Value};
 
 fn temp_dir(tag: &str) -> PathBuf {
     static N: AtomicUsize = AtomicUsize::new(0);

@@ -4,12 +4,11 @@
 
 use std::collections::HashMap;
 
-use safetensors::tensor::{Dtype as StDtype, TensorView};
-
-use super::pickle::ElemType;
 use super::TorchCheckpoint;
 use crate::config::ModelConfig;
 use crate::error::{Error, Result};
+use crate::io::pickle::ElemType;
+use crate::io::safetensors::{write_file, DType};
 
 /// Element type of the written file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -102,9 +101,9 @@ pub fn write_safetensors(
     config: &ModelConfig,
 ) -> Result<usize> {
     let st_dtype = match dtype {
-        OutDType::F32 => StDtype::F32,
-        OutDType::F16 => StDtype::F16,
-        OutDType::BF16 => StDtype::BF16,
+        OutDType::F32 => DType::F32,
+        OutDType::F16 => DType::F16,
+        OutDType::BF16 => DType::BF16,
     };
     let encoded: Vec<Encoded<'_>> = ckpt
         .weights()
@@ -116,15 +115,12 @@ pub fn write_safetensors(
             )
         })
         .collect();
-    let mut views = Vec::with_capacity(encoded.len());
-    for (name, shape, data) in &encoded {
-        let view = TensorView::new(st_dtype, shape.clone(), data)
-            .map_err(|e| Error::WeightFormat(format!("tensor `{name}`: {e}")))?;
-        views.push((name.to_string(), view));
-    }
+    let tensors: Vec<_> = encoded
+        .iter()
+        .map(|(name, shape, data)| (*name, st_dtype, shape.clone(), &data[..]))
+        .collect();
     let json = serde_json::to_string(config).map_err(|e| Error::Config(e.to_string()))?;
     let meta = HashMap::from([("config".to_string(), json)]);
-    safetensors::serialize_to_file(views, Some(meta), path)
-        .map_err(|e| Error::WeightFormat(format!("{}: {e}", path.display())))?;
+    write_file(path, &tensors, meta).map_err(|e| Error::WeightFormat(e.to_string()))?;
     Ok(encoded.len())
 }

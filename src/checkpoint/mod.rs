@@ -1,174 +1,36 @@
-//! PyTorch checkpoints read without Python: `torch.save` zip archives
-//! (`.pth`, `.pt`, `.ckpt`) as the MV-TAP and CoTracker3 releases ship them.
+//! What a PyTorch checkpoint means to mvtap: the layout mapping from a
+//! parsed [`TorchCheckpoint`] (the file format, in [`crate::io::torch`]) to
+//! a [`WeightStore`] and a [`ModelConfig`], writing it as safetensors, and
+//! [`load_any`], which tells the two weight formats apart.
 //!
-//! * [`pickle`]: a restricted unpickler that never imports or runs anything.
-//! * `torch_zip`: archive entries, storages, strides, byte order.
-//! * `convert`: writing the weights as safetensors with `config` metadata.
-//!
-//! Three layouts are recognised ([`Layout`]): a bare state dict, a
-//! Lightning checkpoint (`state_dict`, names prefixed `model.`), and a dict
-//! with `model` (CoTracker). The configuration is inferred from the tensor
-//! shapes ([`ModelConfig::infer`]), completed by what Lightning's
+//! The configuration is inferred from the tensor shapes
+//! ([`ModelConfig::infer`]), completed by what Lightning's
 //! `hyper_parameters` say about the things shapes cannot tell (model
 //! resolution, padding), and can be overridden ([`ConfigOverrides`]).
 
-pub mod pickle;
-
 #[cfg(feature = "torch")]
 mod convert;
-#[cfg(feature = "torch")]
-mod torch_zip;
 
 #[cfg(feature = "torch")]
 pub use convert::{write_safetensors, OutDType};
 
-use std::path::PathBuf;
+#[cfg(feature = "torch")]
+use std::sync::Arc;
 
 use crate::config::{Family, ModelConfig, PaddingMode};
-use pickle::{ElemType, PickleError};
+#[cfg(feature = "mmap")]
+use crate::error::Error;
+use crate::error::Result;
 #[cfg(feature = "torch")]
-use pickle::{Object, Unpickled, Value};
-
-/// Everything that can be wrong with a checkpoint file.
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The cause.
-        #[source]
-        source: std::io::Error,
-    },
-    /// A raw pickle (pre-1.6 `torch.save` without `_use_new_zipfile_serialization`).
-    #[error("legacy (non-zip) torch.save format; re-save it with torch >= 1.6")]
-    LegacyFormat,
-    /// Neither a zip archive nor a safetensors file.
-    #[error("not a torch.save zip archive")]
-    NotAnArchive,
-    /// The zip structure is broken (truncated, bad headers, bad sizes).
-    #[error("zip: {0}")]
-    Zip(String),
-    /// An entry's data does not match its CRC-32.
-    #[error("zip: CRC-32 mismatch in `{entry}`")]
-    Crc {
-        /// The entry.
-        entry: String,
-    },
-    /// A required archive entry is absent.
-    #[error("archive entry `{0}` is missing")]
-    MissingEntry(String),
-    /// The pickle is malformed or exceeds a limit.
-    #[error("data.pkl: {0}")]
-    Pickle(#[from] PickleError),
-    /// A declared size exceeds a limit.
-    #[error("{what} of {size} bytes exceeds the limit of {limit}")]
-    TooLarge {
-        /// What was too large.
-        what: &'static str,
-        /// Its declared size.
-        size: u64,
-        /// The bound.
-        limit: u64,
-    },
-    /// A storage's declared element count disagrees with its entry's size.
-    #[error("storage `{key}` declares {declared} elements of {elem_size} bytes, its entry holds {actual} bytes")]
-    StorageSize {
-        /// The storage key.
-        key: String,
-        /// Elements declared by the persistent id.
-        declared: u64,
-        /// Bytes per element.
-        elem_size: u64,
-        /// Bytes in the entry.
-        actual: u64,
-    },
-    /// A tensor's offset, shape and stride reach past its storage.
-    #[error("tensor `{name}` needs {needed} storage elements, the storage has {available}")]
-    OutOfStorage {
-        /// The tensor.
-        name: String,
-        /// Elements the view reaches (u64::MAX when the arithmetic overflows).
-        needed: u64,
-        /// Elements in the storage.
-        available: u64,
-    },
-    /// The checkpoint holds no state dict this reader recognises.
-    #[error("layout: {0}")]
-    Layout(String),
-    /// Anything else that is inconsistent.
-    #[error("{0}")]
-    Invalid(String),
-}
-
-/// How many non-tensor state-dict entries are listed by name.
-pub const MAX_SKIPPED_LISTED: usize = 10_000;
-
-/// The key object's id, for [`TorchCheckpoint::parse`]'s index.
+use crate::io::pickle::ElemType;
 #[cfg(feature = "torch")]
-fn k_id(v: Value) -> Option<pickle::ObjId> {
-    match v {
-        Value::Obj(id) => Some(id),
-        _ => None,
-    }
-}
-
-/// Resource bounds for reading one checkpoint.
-#[derive(Debug, Clone, Copy)]
-pub struct Limits {
-    /// Bounds of the unpickler (its `max_input` bounds `data.pkl`).
-    pub pickle: pickle::Limits,
-    /// Most entries in the archive.
-    pub max_entries: usize,
-    /// Largest storage entry, in bytes (also bounds what is inflated).
-    pub max_entry_bytes: u64,
-    /// Most bytes copied to make non-contiguous tensors contiguous, in all.
-    pub max_gather_bytes: u64,
-    /// Longest tensor name.
-    pub max_name_len: usize,
-    /// Bytes of all state-dict tensors together, at most this many times
-    /// the archive's bytes (stored plus inflated) plus `max_gather_bytes`
-    /// (views of one storage under many names).
-    pub max_view_factor: u64,
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Self {
-            pickle: pickle::Limits::default(),
-            max_entries: 1 << 20,
-            max_entry_bytes: 16 << 30,
-            max_gather_bytes: 4 << 30,
-            max_name_len: 4096,
-            max_view_factor: 4,
-        }
-    }
-}
-
-/// Where the state dict was found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Layout {
-    /// The pickle is the state dict (`torch.save(model.state_dict())`).
-    Bare,
-    /// A Lightning checkpoint: `state_dict`, with the leading `model.` stripped.
-    LightningStateDict,
-    /// A dict with the state dict under `model` (CoTracker releases).
-    ModelKey,
-}
-
-impl Layout {
-    /// A short description for listings.
-    pub fn describe(self) -> &'static str {
-        match self {
-            Layout::Bare => "bare state dict",
-            Layout::LightningStateDict => {
-                "Lightning checkpoint (state_dict, `model.` prefix stripped)"
-            }
-            Layout::ModelKey => "dict with `model` (CoTracker)",
-        }
-    }
-}
+use crate::io::safetensors::{convert_to_f32, DType};
+pub use crate::io::torch::{CheckpointError, CheckpointTensor, Layout, Limits, TorchCheckpoint};
+#[cfg(feature = "mmap")]
+use crate::weights::load_safetensors_file;
+use crate::weights::WeightStore;
+#[cfg(feature = "torch")]
+use crate::weights::{Storage, Tensor};
 
 /// What overrides the configuration inferred from a checkpoint.
 #[derive(Debug, Clone, Default)]
@@ -181,325 +43,25 @@ pub struct ConfigOverrides {
     pub model_resolution: Option<[usize; 2]>,
 }
 
-/// One tensor of the state dict.
-#[derive(Debug, Clone)]
-pub struct CheckpointTensor {
-    /// State-dict name (prefix stripped).
-    pub name: String,
-    /// Element type.
-    pub elem: ElemType,
-    /// Extent of each axis.
-    pub shape: Vec<usize>,
-    #[cfg(feature = "torch")]
-    data: torch_zip::TensorBytes,
-}
-
-/// A parsed checkpoint: the state dict's tensors (not yet converted) and
-/// what else was found.
-pub struct TorchCheckpoint {
-    /// The memory map the in-place tensors point into.
-    #[cfg(feature = "torch")]
-    map: Option<std::sync::Arc<crate::weights::Storage>>,
-    archive: String,
-    little_endian: bool,
-    layout: Layout,
-    tensors: Vec<CheckpointTensor>,
-    skipped: Vec<(String, String)>,
-    skipped_more: usize,
-    hparams: Option<serde_json::Value>,
-}
-
-impl std::fmt::Debug for TorchCheckpoint {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TorchCheckpoint")
-            .field("layout", &self.layout)
-            .field("tensors", &self.tensors.len())
-            .field("skipped", &self.skipped.len())
-            .finish()
-    }
-}
-
-/// Describes a pickle value in a few words (for skipped entries).
-#[cfg(feature = "torch")]
-fn kind_of(u: &Unpickled, v: Value) -> String {
-    match v {
-        Value::None => "None".into(),
-        Value::Bool(_) => "bool".into(),
-        Value::Int(_) => "int".into(),
-        Value::Float(_) => "float".into(),
-        Value::Obj(id) => match u.get(id) {
-            None => "?".into(),
-            Some(Object::Str(_)) => "str".into(),
-            Some(Object::Bytes(_)) => "bytes".into(),
-            Some(Object::BigInt(_)) => "int".into(),
-            Some(Object::Tuple(_)) => "tuple".into(),
-            Some(Object::List(_)) => "list".into(),
-            Some(Object::Dict(_)) => "dict".into(),
-            Some(Object::Set(_)) => "set".into(),
-            Some(Object::Global(_)) => "global".into(),
-            Some(Object::Storage(_)) => "storage".into(),
-            Some(Object::Tensor(_)) => "tensor".into(),
-            Some(Object::Opaque(o)) => format!("opaque {}", o.class),
-        },
-    }
-}
-
-/// Plain data of a pickle value as JSON, reading OmegaConf containers and
-/// nodes through their `BUILD` state. `budget` bounds the nodes visited
-/// (shared references are expanded), `depth` the nesting.
-#[cfg(feature = "torch")]
-fn to_json(u: &Unpickled, v: Value, depth: usize, budget: &mut usize) -> serde_json::Value {
-    use serde_json::Value as J;
-    if depth == 0 || *budget == 0 {
-        return J::Null;
-    }
-    *budget -= 1;
-    match v {
-        Value::None => J::Null,
-        Value::Bool(b) => J::Bool(b),
-        Value::Int(i) => J::from(i),
-        Value::Float(f) => serde_json::Number::from_f64(f).map_or(J::Null, J::Number),
-        Value::Obj(id) => match u.get(id) {
-            None => J::Null,
-            Some(Object::Str(s)) => {
-                // Strings cost their length: shared references to a long
-                // string must not multiply memory.
-                if s.len() > *budget {
-                    return J::Null;
-                }
-                *budget -= s.len();
-                J::String(s.clone())
-            }
-            Some(Object::Tuple(items) | Object::List(items)) => J::Array(
-                items
-                    .iter()
-                    .map(|&x| to_json(u, x, depth - 1, budget))
-                    .collect(),
-            ),
-            Some(Object::Dict(entries)) => {
-                let mut m = serde_json::Map::new();
-                for &(k, x) in entries {
-                    let key = match k {
-                        Value::Int(i) => i.to_string(),
-                        _ => match u.as_str(k) {
-                            Some(s) => s.to_string(),
-                            None => continue,
-                        },
-                    };
-                    m.insert(key, to_json(u, x, depth - 1, budget));
-                }
-                J::Object(m)
-            }
-            Some(Object::Opaque(o)) if o.class.starts_with("omegaconf.") => {
-                let Some(state) = o.state else { return J::Null };
-                // Containers keep their items in `_content`, nodes in `_val`;
-                // some pickles wrap the state dict in a (dict, slots) pair.
-                let state = match u.object(state) {
-                    Some(Object::Tuple(t)) if !t.is_empty() => t[0],
-                    _ => state,
-                };
-                let inner = u
-                    .dict_get(state, "_content")
-                    .or_else(|| u.dict_get(state, "_val"));
-                match inner {
-                    Some(x) => to_json(u, x, depth - 1, budget),
-                    None => J::Null,
-                }
-            }
-            _ => J::Null,
-        },
-    }
-}
-
+// The layout mapping is written as methods of the format's type, so that a
+// caller reads `checkpoint.config(..)`; the format module knows none of it.
 #[cfg(feature = "torch")]
 impl TorchCheckpoint {
-    /// Parses the archive in `bytes`. With `map`, `bytes` is that map and
-    /// stored tensors stay in place; otherwise every tensor is copied out.
-    fn parse(
-        bytes: &[u8],
-        map: Option<std::sync::Arc<crate::weights::Storage>>,
-        limits: &Limits,
-    ) -> Result<Self, CheckpointError> {
-        let mut zip = torch_zip::TorchZip::open(bytes, *limits, map.is_some())?;
-        let pkl = zip.pickle()?;
-        let u = pickle::unpickle(&pkl, &limits.pickle)?;
-        let root = u.root();
-        if u.as_dict(root).is_none() {
-            return Err(CheckpointError::Layout(format!(
-                "the pickled object is a {}, not a dict",
-                kind_of(&u, root)
-            )));
-        }
-        let (layout, sd) = match (u.dict_get(root, "state_dict"), u.dict_get(root, "model")) {
-            (Some(sd), _) if u.as_dict(sd).is_some() => (Layout::LightningStateDict, sd),
-            (_, Some(sd)) if u.as_dict(sd).is_some() => (Layout::ModelKey, sd),
-            _ => (Layout::Bare, root),
-        };
-        let hparams = u.dict_get(root, "hyper_parameters").map(|h| {
-            let mut budget = 1 << 20;
-            to_json(&u, h, 32, &mut budget)
-        });
-        let mut tensors: Vec<CheckpointTensor> = Vec::new();
-        // Tensor index by name, and by key object (a memoised key repeated
-        // is found without hashing its text again).
-        let mut index = std::collections::HashMap::new();
-        let mut by_key = std::collections::HashMap::new();
-        let mut skipped = Vec::new();
-        let mut skipped_more = 0usize;
-        let mut total_bytes = 0u64;
-        for &(k, v) in u.as_dict(sd).unwrap_or(&[]) {
-            let mut skip = |name: &dyn Fn() -> String| {
-                if skipped.len() < MAX_SKIPPED_LISTED {
-                    skipped.push((name(), kind_of(&u, v)));
-                } else {
-                    skipped_more += 1;
-                }
-            };
-            let Some(name) = u.as_str(k) else {
-                skip(&|| format!("<{} key>", kind_of(&u, k)));
-                continue;
-            };
-            if name.len() > limits.max_name_len {
-                return Err(CheckpointError::TooLarge {
-                    what: "tensor name",
-                    size: name.len() as u64,
-                    limit: limits.max_name_len as u64,
-                });
-            }
-            let name = match layout {
-                Layout::LightningStateDict => name.strip_prefix("model.").unwrap_or(name),
-                _ => name,
-            };
-            let Some(Object::Tensor(meta)) = u.object(v) else {
-                skip(&|| name.to_string());
-                continue;
-            };
-            let data = zip.tensor(name, meta)?;
-            // Views of one storage under many names would multiply what the
-            // weight store converts: bound the total against the archive.
-            total_bytes = total_bytes.saturating_add(data.len() as u64);
-            let max_total = limits
-                .max_view_factor
-                .saturating_mul(bytes.len() as u64 + zip.inflated())
-                .saturating_add(limits.max_gather_bytes);
-            if total_bytes > max_total {
-                return Err(CheckpointError::TooLarge {
-                    what: "tensor data (views of shared storages)",
-                    size: total_bytes,
-                    limit: max_total,
-                });
-            }
-            let elem = meta.storage.elem;
-            // Each extent is at most the storage's element count or the
-            // gather limit, both of which fit in memory.
-            let shape: Vec<usize> = meta.shape.iter().map(|&d| d as usize).collect();
-            let slot = match by_key.get(&k_id(k)) {
-                Some(&i) => Some(i),
-                None => index.get(name).copied(),
-            };
-            let i = match slot {
-                Some(i) => {
-                    let t: &mut CheckpointTensor = &mut tensors[i];
-                    (t.elem, t.shape, t.data) = (elem, shape, data);
-                    i
-                }
-                None => {
-                    index.insert(name.to_string(), tensors.len());
-                    tensors.push(CheckpointTensor {
-                        name: name.to_string(),
-                        elem,
-                        shape,
-                        data,
-                    });
-                    tensors.len() - 1
-                }
-            };
-            by_key.insert(k_id(k), i);
-        }
-        if tensors.is_empty() {
-            return Err(CheckpointError::Layout(format!(
-                "no tensors in the {} ({} other entries)",
-                layout.describe(),
-                skipped.len()
-            )));
-        }
-        Ok(Self {
-            map,
-            archive: zip.prefix().to_string(),
-            little_endian: zip.little_endian(),
-            layout,
-            tensors,
-            skipped,
-            skipped_more,
-            hparams,
-        })
-    }
-
-    /// Reads a checkpoint held in memory (every tensor is copied).
-    pub fn from_bytes(bytes: &[u8], limits: &Limits) -> Result<Self, CheckpointError> {
-        Self::parse(bytes, None, limits)
-    }
-
-    /// Memory-maps and reads the checkpoint at `path`; f32 tensors of stored
-    /// entries stay in the map.
-    #[cfg(feature = "mmap")]
-    pub fn open(path: &std::path::Path, limits: &Limits) -> Result<Self, CheckpointError> {
-        use crate::weights::Storage;
-        let io = |source| CheckpointError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = std::fs::File::open(path).map_err(io)?;
-        // SAFETY: the map is read-only and private to this process; mvtap
-        // never writes checkpoints, and a file truncated by another process
-        // while mapped is outside what any mmap-based reader can defend against.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
-        let storage = std::sync::Arc::new(Storage::Mmap(map));
-        let Storage::Mmap(m) = &*storage else {
-            return Err(CheckpointError::Invalid("memory map lost".into()));
-        };
-        Self::parse(m, Some(storage.clone()), limits)
-    }
-
-    /// The raw little-endian bytes of `t`.
-    pub fn bytes<'a>(&'a self, t: &'a CheckpointTensor) -> &'a [u8] {
-        match &t.data {
-            torch_zip::TensorBytes::Owned(v) => v,
-            torch_zip::TensorBytes::Shared { buf, start, len } => &buf[*start..*start + *len],
-            torch_zip::TensorBytes::InPlace { start, len } => {
-                // In-place data only exists with a map (see `parse`), whose
-                // bounds were checked against these offsets.
-                #[cfg(feature = "mmap")]
-                if let Some(crate::weights::Storage::Mmap(m)) = self.map.as_deref() {
-                    return &m[*start..*start + *len];
-                }
-                let _ = (start, len);
-                &[]
-            }
-        }
-    }
-
-    /// Whether `t` is read in place from the memory map.
-    pub fn is_in_place(&self, t: &CheckpointTensor) -> bool {
-        matches!(t.data, torch_zip::TensorBytes::InPlace { .. }) && self.map.is_some()
-    }
-
     /// Converts the floating-point tensors into a [`WeightStore`]
     /// (int64 / bool tensors are left out), with the resolved configuration
     /// set when it can be resolved.
-    pub fn to_weight_store(
-        &self,
-        overrides: &ConfigOverrides,
-    ) -> crate::Result<crate::weights::WeightStore> {
-        use crate::weights::{DType, Tensor, WeightStore};
+    pub fn to_weight_store(&self, overrides: &ConfigOverrides) -> Result<WeightStore> {
         let mut store = WeightStore::new();
+        // One storage for every tensor read in place from the map.
+        let mut mapped: Option<Arc<Storage>> = None;
         for t in self.weights() {
             let bytes = self.bytes(t);
-            let tensor = match (&t.data, &self.map) {
-                (torch_zip::TensorBytes::InPlace { start, .. }, Some(map))
-                    if t.elem == ElemType::F32 && start % 4 == 0 =>
-                {
-                    Tensor::view(map.clone(), start / 4, t.shape.clone())?
+            let tensor = match self.in_place(t) {
+                Some((map, start)) if t.elem == ElemType::F32 && start % 4 == 0 => {
+                    let storage = mapped
+                        .get_or_insert_with(|| Arc::new(Storage::Mapped(map.clone())))
+                        .clone();
+                    Tensor::view(storage, start / 4, t.shape.clone())?
                 }
                 _ => {
                     let dtype = match t.elem {
@@ -508,10 +70,7 @@ impl TorchCheckpoint {
                         ElemType::BF16 => DType::BF16,
                         _ => DType::F64,
                     };
-                    Tensor::from_vec(
-                        t.shape.clone(),
-                        crate::weights::convert_to_f32(dtype, bytes),
-                    )?
+                    Tensor::from_vec(t.shape.clone(), convert_to_f32(dtype, bytes))?
                 }
             };
             store.insert(t.name.clone(), tensor);
@@ -523,64 +82,23 @@ impl TorchCheckpoint {
     }
 
     /// [`Self::to_weight_store`] with the inferred configuration.
-    pub fn into_store(self) -> crate::Result<crate::weights::WeightStore> {
+    pub fn into_store(self) -> Result<WeightStore> {
         self.to_weight_store(&ConfigOverrides::default())
     }
 }
 
 impl TorchCheckpoint {
-    /// The archive's top folder (`archive` for plain `torch.save`).
-    pub fn archive_name(&self) -> &str {
-        &self.archive
-    }
-
-    /// Whether the storages were little-endian (big-endian ones are swapped).
-    pub fn little_endian(&self) -> bool {
-        self.little_endian
-    }
-
-    /// Where the state dict was found.
-    pub fn layout(&self) -> Layout {
-        self.layout
-    }
-
-    /// Every tensor of the state dict, in file order.
-    pub fn tensors(&self) -> &[CheckpointTensor] {
-        &self.tensors
-    }
-
-    /// The floating-point tensors (the weights).
-    pub fn weights(&self) -> impl Iterator<Item = &CheckpointTensor> {
-        self.tensors.iter().filter(|t| t.elem.is_float())
-    }
-
-    /// State-dict entries that are not tensors: (name, what they are), the
-    /// first [`MAX_SKIPPED_LISTED`] of them.
-    pub fn skipped(&self) -> &[(String, String)] {
-        &self.skipped
-    }
-
-    /// How many more non-tensor entries there were than [`Self::skipped`] lists.
-    pub fn skipped_unlisted(&self) -> usize {
-        self.skipped_more
-    }
-
-    /// Lightning's `hyper_parameters` as plain JSON, if present.
-    pub fn hyper_parameters(&self) -> Option<&serde_json::Value> {
-        self.hparams.as_ref()
-    }
-
     /// The configuration: `overrides.config` if given; otherwise inferred
     /// from the weights' shapes, the family from `overrides.family`, else the
     /// hyper-parameters, else the tensor names; model resolution, stride and
     /// padding from the hyper-parameters where they say, then
     /// `overrides.model_resolution`.
-    pub fn config(&self, overrides: &ConfigOverrides) -> crate::Result<ModelConfig> {
+    pub fn config(&self, overrides: &ConfigOverrides) -> Result<ModelConfig> {
         if let Some(c) = &overrides.config {
             c.validate()?;
             return Ok(c.clone());
         }
-        let hp = self.hparams.as_ref().and_then(find_model_hparams);
+        let hp = self.hyper_parameters().and_then(find_model_hparams);
         let hp_family = hp
             .and_then(|h| h.get("family"))
             .and_then(|f| serde_json::from_value::<Family>(f.clone()).ok());
@@ -657,39 +175,24 @@ pub fn load_torch_checkpoint(path: &std::path::Path) -> Result<TorchCheckpoint, 
     TorchCheckpoint::open(path, &Limits::default())
 }
 
-/// Whether the file at `path` starts like a zip archive (a torch checkpoint).
-#[cfg(feature = "mmap")]
-fn is_zip(path: &std::path::Path) -> crate::Result<bool> {
-    use std::io::Read;
-    let mut magic = [0u8; 4];
-    let mut f = std::fs::File::open(path).map_err(|source| crate::Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let n = f.read(&mut magic).map_err(|source| crate::Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    Ok(n == 4 && &magic == b"PK\x03\x04")
-}
-
 /// Loads weights from a safetensors file or a torch checkpoint, told apart
 /// by their first bytes, with the configuration as `overrides` say.
 #[cfg(feature = "mmap")]
-pub fn load_any_with(
-    path: &std::path::Path,
-    overrides: &ConfigOverrides,
-) -> crate::Result<crate::weights::WeightStore> {
-    if is_zip(path)? {
+pub fn load_any_with(path: &std::path::Path, overrides: &ConfigOverrides) -> Result<WeightStore> {
+    let zip = crate::io::file_is_zip(path).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if zip {
         #[cfg(feature = "torch")]
         return TorchCheckpoint::open(path, &Limits::default())?.to_weight_store(overrides);
         #[cfg(not(feature = "torch"))]
-        return Err(crate::Error::WeightFormat(format!(
+        return Err(Error::WeightFormat(format!(
             "{}: torch checkpoints need the `torch` feature",
             path.display()
         )));
     }
-    let mut store = crate::weights::load_safetensors_file(path)?;
+    let mut store = load_safetensors_file(path)?;
     if overrides.config.is_some()
         || overrides.family.is_some()
         || overrides.model_resolution.is_some()
@@ -723,6 +226,6 @@ pub fn load_any_with(
 /// Loads weights from a safetensors file or a torch checkpoint (`.pth`,
 /// `.pt`, `.ckpt`), told apart by their first bytes.
 #[cfg(feature = "mmap")]
-pub fn load_any(path: &std::path::Path) -> crate::Result<crate::weights::WeightStore> {
+pub fn load_any(path: &std::path::Path) -> Result<WeightStore> {
     load_any_with(path, &ConfigOverrides::default())
 }

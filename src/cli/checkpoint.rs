@@ -119,16 +119,6 @@ fn read_safetensors_header(path: &Path) -> Result<serde_json::Value, String> {
     serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn is_zip(path: &Path) -> Result<bool, String> {
-    use std::io::Read;
-    let mut f = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut magic = [0u8; 4];
-    let n = f
-        .read(&mut magic)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(n == 4 && &magic == b"PK\x03\x04")
-}
-
 /// Runs `mvtap convert`.
 pub fn convert(args: ConvertArgs) -> Result<(), String> {
     let ckpt = open_checkpoint(&args.input)?;
@@ -169,7 +159,7 @@ pub fn convert(args: ConvertArgs) -> Result<(), String> {
 /// Runs `mvtap inspect`.
 pub fn inspect(args: InspectArgs) -> Result<(), String> {
     let overrides = args.config.overrides()?;
-    if is_zip(&args.file)? {
+    if mvtap::io::file_is_zip(&args.file).map_err(|e| format!("{}: {e}", args.file.display()))? {
         let ckpt = open_checkpoint(&args.file)?;
         println!("file: {}", args.file.display());
         println!(
@@ -215,7 +205,8 @@ pub fn inspect(args: InspectArgs) -> Result<(), String> {
         }
         return Ok(());
     }
-    let store = mvtap::weights::load_any_with(&args.file, &overrides).map_err(|e| e.to_string())?;
+    let store =
+        mvtap::checkpoint::load_any_with(&args.file, &overrides).map_err(|e| e.to_string())?;
     // The header lists dtypes; the store (validated above) the rest.
     let header = read_safetensors_header(&args.file)?;
     println!("file: {}", args.file.display());

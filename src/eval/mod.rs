@@ -9,7 +9,6 @@
 //!   Kubric and `mvtap synth` folders turned into [`scene::BenchmarkScene`]s.
 
 pub mod metrics;
-pub mod pickle;
 pub mod view_sampling;
 
 #[cfg(feature = "datasets")]

@@ -8,8 +8,6 @@
 //! prediction file holds `tracks` (V, T, N, 2) in pixels, `visibility` and,
 //! optionally, `confidence` (V, T, N) probabilities.
 
-use std::fs::File;
-use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 
 use crate::io::npz::{NpzError, NpzReader, NpzWriter};
@@ -111,86 +109,6 @@ fn shape_err(path: &Path, array: &str, found: &[usize], expected: String) -> Sce
     }
 }
 
-/// Shape of an array in an npz archive, read from its `.npy` header alone
-/// (the data, e.g. a large video, is not decompressed past the header).
-pub fn npz_array_shape(path: &Path, name: &str) -> Result<Vec<usize>, NpzError> {
-    let io = |source| NpzError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let zip_err = |reason: String| NpzError::Zip {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let file = File::open(path).map_err(io)?;
-    let mut zip = zip::ZipArchive::new(BufReader::new(file)).map_err(|e| zip_err(e.to_string()))?;
-    let found = zip
-        .file_names()
-        .map(|n| n.trim_end_matches(".npy").to_string())
-        .collect::<Vec<_>>()
-        .join(", ");
-    let mut entry = match zip.by_name(&format!("{name}.npy")) {
-        Ok(e) => e,
-        Err(zip::result::ZipError::FileNotFound) => {
-            return Err(NpzError::Missing {
-                path: path.to_path_buf(),
-                array: name.to_string(),
-                found,
-            })
-        }
-        Err(e) => return Err(zip_err(e.to_string())),
-    };
-    let fmt = |reason: &str| NpzError::Format {
-        path: path.to_path_buf(),
-        array: name.to_string(),
-        reason: reason.to_string(),
-    };
-    let mut head = [0u8; 12];
-    entry
-        .read_exact(&mut head[..10])
-        .map_err(|_| fmt("truncated .npy header"))?;
-    if &head[..6] != b"\x93NUMPY" {
-        return Err(fmt("not an .npy entry"));
-    }
-    let (len, _) = match head[6] {
-        1 => (u16::from_le_bytes([head[8], head[9]]) as usize, 10),
-        2 | 3 => {
-            entry
-                .read_exact(&mut head[10..12])
-                .map_err(|_| fmt("truncated .npy header"))?;
-            (
-                u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize,
-                12,
-            )
-        }
-        _ => return Err(fmt("unknown .npy version")),
-    };
-    if len > 1 << 20 {
-        return Err(fmt("oversized .npy header"));
-    }
-    let mut dict = vec![0u8; len];
-    entry
-        .read_exact(&mut dict)
-        .map_err(|_| fmt("truncated .npy header"))?;
-    let dict = String::from_utf8_lossy(&dict);
-    let start = dict
-        .find("'shape'")
-        .ok_or_else(|| fmt("header has no shape"))?;
-    let rest = &dict[start..];
-    let open = rest.find('(').ok_or_else(|| fmt("bad shape in header"))?;
-    let close = rest.find(')').ok_or_else(|| fmt("bad shape in header"))?;
-    rest[open + 1..close]
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| {
-            s.trim_end_matches('L')
-                .parse::<usize>()
-                .map_err(|_| fmt("bad shape in header"))
-        })
-        .collect()
-}
-
 /// Reads a scene's ground truth: `queries`, `gt_tracks`, `gt_visibility`,
 /// and H, W from the shape of `video` (or from scalar arrays `height` and
 /// `width` when the file has no video).
@@ -225,8 +143,7 @@ pub fn load_ground_truth(path: &Path) -> Result<GroundTruth, SceneError> {
         ));
     }
     let (height, width) = if npz.contains("video") {
-        drop(npz);
-        let shape = npz_array_shape(path, "video")?;
+        let shape = npz.shape("video")?;
         if shape.len() != 5 || shape[0] != v || shape[1] != t {
             return Err(shape_err(
                 path,

@@ -1,4 +1,54 @@
-//! File formats: npz scenes and predictions.
+//! File formats, independent of the model: NumPy `.npy` / `.npz`, the
+//! restricted pickle machine (and the pickled NumPy dicts read with it),
+//! PyTorch `torch.save` archives, safetensors, and read-only file mappings.
+//!
+//! Nothing here knows what a tensor means; `weights` and `checkpoint` build
+//! on these readers. Each format has its own error type.
 
+pub mod npy;
 #[cfg(feature = "npz")]
 pub mod npz;
+pub mod pickle;
+pub mod safetensors;
+pub mod torch;
+
+#[cfg(feature = "mmap")]
+pub(crate) mod mmap;
+
+/// A read-only file mapping (feature `mmap`).
+#[cfg(feature = "mmap")]
+pub use mmap::Mapped;
+
+/// A read-only file mapping; without the `mmap` feature there is none.
+#[cfg(not(feature = "mmap"))]
+#[derive(Debug)]
+pub enum Mapped {}
+
+#[cfg(not(feature = "mmap"))]
+impl std::ops::Deref for Mapped {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match *self {}
+    }
+}
+
+/// Whether `bytes` start like a zip archive (`PK\x03\x04`: npz files and
+/// `torch.save` checkpoints).
+pub fn is_zip(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"PK\x03\x04")
+}
+
+/// Whether the file at `path` starts like a zip archive ([`is_zip`]).
+pub fn file_is_zip(path: &std::path::Path) -> std::io::Result<bool> {
+    use std::io::Read;
+    let mut magic = [0u8; 4];
+    let mut f = std::fs::File::open(path)?;
+    let mut n = 0;
+    while n < 4 {
+        match f.read(&mut magic[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(is_zip(&magic[..n]))
+}

@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 
 use npyz::{DType, TypeStr, WriterBuilder};
 
+use super::npy::{decode_bool, decode_f64};
+
 /// A row-major n-dimensional array.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Array<T> {
@@ -107,30 +109,32 @@ impl<R: Read + Seek> NpzReader<R> {
         }
     }
 
+    /// The archive entry of array `name`.
+    fn entry(&mut self, name: &str) -> Result<zip::read::ZipFile<'_, R>, NpzError> {
+        let found = self.names().join(", ");
+        let path = self.path.clone();
+        match self.zip.by_name(&format!("{name}.npy")) {
+            Ok(f) => Ok(f),
+            Err(zip::result::ZipError::FileNotFound) => Err(NpzError::Missing {
+                path,
+                array: name.to_string(),
+                found,
+            }),
+            Err(e) => Err(NpzError::Zip {
+                path,
+                reason: e.to_string(),
+            }),
+        }
+    }
+
     /// Reads the raw `.npy` bytes of `name`.
     fn raw(&mut self, name: &str) -> Result<Vec<u8>, NpzError> {
-        let entry = format!("{name}.npy");
-        let found = self.names().join(", ");
-        let mut file = match self.zip.by_name(&entry) {
-            Ok(f) => f,
-            Err(zip::result::ZipError::FileNotFound) => {
-                return Err(NpzError::Missing {
-                    path: self.path.clone(),
-                    array: name.to_string(),
-                    found,
-                })
-            }
-            Err(e) => {
-                return Err(NpzError::Zip {
-                    path: self.path.clone(),
-                    reason: e.to_string(),
-                })
-            }
-        };
+        let path = self.path.clone();
+        let mut file = self.entry(name)?;
         let mut bytes = Vec::new();
         file.read_to_end(&mut bytes).map_err(|e| NpzError::Zip {
-            path: self.path.clone(),
-            reason: format!("{entry}: {e}"),
+            path,
+            reason: format!("{name}.npy: {e}"),
         })?;
         Ok(bytes)
     }
@@ -138,78 +142,72 @@ impl<R: Read + Seek> NpzReader<R> {
     fn read_with<T>(
         &mut self,
         name: &str,
-        convert: impl Fn(&[u8], &str) -> Option<Vec<T>>,
+        convert: impl Fn(&[u8], &str, usize) -> Option<Vec<T>>,
     ) -> Result<Array<T>, NpzError> {
         let bytes = self.raw(name)?;
-        let npy = npyz::NpyFile::new(&bytes[..])
-            .map_err(|e| self.format_err(name, format!("bad .npy header: {e}")))?;
-        if npy.order() == npyz::Order::Fortran {
+        let header =
+            super::npy::parse_header(&bytes).map_err(|e| self.format_err(name, e.to_string()))?;
+        if header.fortran_order {
             return Err(self.format_err(name, "Fortran-ordered arrays are not supported"));
         }
-        let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-        let descr = npy.dtype().descr();
-        // `descr()` renders the Python literal, quotes included.
-        let dtype = descr.trim_matches('\'');
-        drop(npy);
-        let data = convert(&bytes, dtype).ok_or_else(|| {
-            self.format_err(name, format!("unsupported dtype {dtype} for this array"))
-        })?;
-        if data.len() != shape.iter().product::<usize>() {
+        let count = header
+            .elements()
+            .ok_or_else(|| self.format_err(name, "shape overflows"))?;
+        let data = &bytes[header.data_offset.min(bytes.len())..];
+        let dtype = header.descr.as_str();
+        let size = match dtype.get(2..) {
+            Some(n) if dtype.len() == 3 => n.parse::<usize>().ok(),
+            _ => None,
+        };
+        if size.is_some_and(|s| count.checked_mul(s).is_none_or(|n| n > data.len())) {
             return Err(self.format_err(name, "data is shorter than its shape"));
         }
-        Ok(Array { shape, data })
-    }
-
-    /// Reads `name` as f32; f64, f16 and integer arrays are converted.
-    pub fn read_f32(&mut self, name: &str) -> Result<Array<f32>, NpzError> {
-        self.read_with(name, |npy, d| {
-            read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x as f32).collect())
+        let values = convert(data, dtype, count).ok_or_else(|| {
+            self.format_err(name, format!("unsupported dtype {dtype} for this array"))
+        })?;
+        Ok(Array {
+            shape: header.shape,
+            data: values,
         })
     }
 
-    /// Reads `name` as f64; f32, f16 and integer arrays are converted.
+    /// Reads `name` as f32; f64 and integer arrays are converted.
+    pub fn read_f32(&mut self, name: &str) -> Result<Array<f32>, NpzError> {
+        self.read_with(name, |data, d, n| {
+            decode_f64(data, d, n).map(|v| v.into_iter().map(|x| x as f32).collect())
+        })
+    }
+
+    /// Reads `name` as f64; f32 and integer arrays are converted.
     pub fn read_f64(&mut self, name: &str) -> Result<Array<f64>, NpzError> {
-        self.read_with(name, read_as_f64)
+        self.read_with(name, decode_f64)
     }
 
     /// Reads `name`, which must be a uint8 array.
     pub fn read_u8(&mut self, name: &str) -> Result<Array<u8>, NpzError> {
-        self.read_with(name, |npy, d| match d {
-            "|u1" | "<u1" => npy_vec::<u8>(npy),
+        self.read_with(name, |data, d, n| match d {
+            "|u1" | "<u1" => data.get(..n).map(<[u8]>::to_vec),
             _ => None,
         })
     }
 
     /// Reads `name` as booleans: bool arrays as they are, numbers as `!= 0`.
     pub fn read_bool(&mut self, name: &str) -> Result<Array<bool>, NpzError> {
-        self.read_with(name, |npy, d| match d {
-            "|b1" => npy_vec::<bool>(npy),
-            _ => read_as_f64(npy, d).map(|v| v.into_iter().map(|x| x != 0.0).collect()),
+        self.read_with(name, |data, d, n| match d {
+            "|b1" => decode_bool(data, n),
+            _ => decode_f64(data, d, n).map(|v| v.into_iter().map(|x| x != 0.0).collect()),
         })
     }
-}
 
-fn npy_vec<T: npyz::Deserialize>(npy: &[u8]) -> Option<Vec<T>> {
-    npyz::NpyFile::new(npy).ok()?.into_vec::<T>().ok()
-}
-
-fn read_as_f64(npy: &[u8], descr: &str) -> Option<Vec<f64>> {
-    fn cast<T: npyz::Deserialize + Into<f64>>(npy: &[u8]) -> Option<Vec<f64>> {
-        npy_vec::<T>(npy).map(|v| v.into_iter().map(Into::into).collect())
-    }
-    match descr {
-        "<f8" => npy_vec::<f64>(npy),
-        "<f4" => cast::<f32>(npy),
-        "|u1" | "<u1" => cast::<u8>(npy),
-        "|i1" | "<i1" => cast::<i8>(npy),
-        "<i2" => cast::<i16>(npy),
-        "<u2" => cast::<u16>(npy),
-        "<i4" => cast::<i32>(npy),
-        "<u4" => cast::<u32>(npy),
-        "<i8" => npy_vec::<i64>(npy).map(|v| v.into_iter().map(|x| x as f64).collect()),
-        "<u8" => npy_vec::<u64>(npy).map(|v| v.into_iter().map(|x| x as f64).collect()),
-        "|b1" => npy_vec::<bool>(npy).map(|v| v.into_iter().map(|b| b as u8 as f64).collect()),
-        _ => None,
+    /// The shape of `name`, read from its `.npy` header alone (the data,
+    /// e.g. a large video, is not decompressed past the header).
+    pub fn shape(&mut self, name: &str) -> Result<Vec<usize>, NpzError> {
+        let mut file = self.entry(name)?;
+        let header = super::npy::read_header(&mut file);
+        drop(file);
+        header
+            .map(|h| h.shape)
+            .map_err(|e| self.format_err(name, e.to_string()))
     }
 }
 

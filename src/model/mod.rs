@@ -15,7 +15,6 @@ pub mod features;
 mod iteration;
 pub mod layers;
 mod offline;
-pub mod params;
 pub mod refiner;
 pub mod windowing;
 

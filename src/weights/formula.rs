@@ -65,7 +65,7 @@ pub fn sincos_table(dim: usize, window_len: usize) -> Vec<f32> {
 /// `time_emb` the sin-cos table, as the fixtures' "formula" cases.
 pub fn formula_store(cfg: &crate::config::ModelConfig) -> crate::error::Result<super::WeightStore> {
     let mut store = super::WeightStore::new();
-    for (name, shape) in crate::model::params::parameter_shapes(cfg) {
+    for (name, shape) in crate::config::params::parameter_shapes(cfg) {
         let data = parameter(&name, &shape);
         store.insert(name, super::Tensor::from_vec(shape, data)?);
     }

@@ -9,9 +9,8 @@ pub mod formula;
 mod safetensors_file;
 mod store;
 
-#[cfg(feature = "mmap")]
-pub use crate::checkpoint::{load_any, load_any_with};
+pub use safetensors_file::load_safetensors_bytes;
 #[cfg(feature = "mmap")]
 pub use safetensors_file::load_safetensors_file;
-pub use safetensors_file::{convert_to_f32, load_safetensors_bytes, DType};
-pub use store::{Storage, Tensor, WeightPath, WeightStore};
+pub(crate) use store::Storage;
+pub use store::{Tensor, WeightPath, WeightStore};

@@ -5,25 +5,21 @@ use crate::config::ModelConfig;
 use crate::error::{Error, Result};
 
 /// Where a tensor's f32 values live. Tensors are views into one of these.
-pub enum Storage {
+pub(crate) enum Storage {
     /// A read-only memory map of a weight file (f32 data used in place).
-    #[cfg(feature = "mmap")]
-    Mmap(memmap2::Mmap),
+    #[cfg_attr(not(feature = "mmap"), allow(dead_code))]
+    Mapped(Arc<crate::io::Mapped>),
     /// Values owned by the store (converted from f16/bf16/f64, or unaligned).
     Owned(Vec<f32>),
-    /// Values compiled into the program.
-    Static(&'static [f32]),
 }
 
 impl Storage {
     fn as_f32(&self) -> &[f32] {
         match self {
-            #[cfg(feature = "mmap")]
-            // The map was checked to be 4-byte aligned where tensors start
-            // (see `Tensor::mapped`); only whole f32 ranges are viewed.
-            Storage::Mmap(m) => bytemuck::cast_slice(&m[..m.len() / 4 * 4]),
+            // A map starts on a page boundary, so its bytes are 4-byte
+            // aligned; only whole f32 ranges are viewed.
+            Storage::Mapped(m) => bytemuck::cast_slice(&m[..m.len() / 4 * 4]),
             Storage::Owned(v) => v,
-            Storage::Static(s) => s,
         }
     }
 }
@@ -61,7 +57,7 @@ impl Tensor {
     }
 
     /// A view of `shape` starting `offset` f32 elements into `storage`.
-    pub fn view(storage: Arc<Storage>, offset: usize, shape: Vec<usize>) -> Result<Self> {
+    pub(crate) fn view(storage: Arc<Storage>, offset: usize, shape: Vec<usize>) -> Result<Self> {
         let n: usize = shape.iter().product();
         let len = storage.as_f32().len();
         if offset.checked_add(n).is_none_or(|end| end > len) {
@@ -89,11 +85,7 @@ impl Tensor {
 
     /// Whether the values are read in place from a memory-mapped file.
     pub fn is_mapped(&self) -> bool {
-        #[cfg(feature = "mmap")]
-        if matches!(*self.storage, Storage::Mmap(_)) {
-            return true;
-        }
-        false
+        matches!(*self.storage, Storage::Mapped(_))
     }
 }
 

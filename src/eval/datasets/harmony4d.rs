@@ -7,7 +7,7 @@
 //! <root>/<category>/<scene>/camXX/*.jpg       views sorted by the number after `cam`
 //! ```
 //!
-//! The pickle is read by [`crate::eval::pickle`], which interprets plain
+//! The pickle is read by [`crate::io::pickle::numpy`], which interprets plain
 //! NumPy data only and executes nothing. An `annotations.npz` with the same
 //! keys is read instead when present.
 //!
@@ -26,9 +26,9 @@ use super::{
     prepare, read_views_of, repeat_frames, sequence_name, take_points, take_views, DatasetError,
     LoadOptions, Raw,
 };
-use crate::eval::pickle::read_npy_dict;
 use crate::eval::scene::BenchmarkScene;
 use crate::io::npz::NpzReader;
+use crate::io::pickle::numpy::read_npy_dict;
 
 /// `<category>/<scene>` folders: categories sorted by name (upstream takes
 /// the file system's order), scenes sorted by name within each.

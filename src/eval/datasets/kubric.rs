@@ -21,9 +21,9 @@ use super::{
     choose_views, dict_array, draw_points, entries, expect_shape, layout, read_views_of,
     resize_raw, sequence_name, take_points, take_views, DatasetError, LoadOptions, Raw,
 };
-use crate::eval::pickle::read_npy_dict;
 use crate::eval::scene::{BenchmarkScene, GroundTruth};
 use crate::io::npz::NpzReader;
+use crate::io::pickle::numpy::read_npy_dict;
 
 /// `<root>/frames/<seq>` folders, sorted by name.
 pub fn list(root: &Path) -> Result<Vec<PathBuf>, DatasetError> {

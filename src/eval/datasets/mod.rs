@@ -25,12 +25,12 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::eval::pickle::{PickleError, Value};
 use crate::eval::scene::{BenchmarkScene, GroundTruth, SceneError};
 use crate::eval::view_sampling::{
     camera_centers, sample_views, Sampling, SplitMix64, ViewSamplingError,
 };
 use crate::io::npz::NpzError;
+use crate::io::pickle::numpy::{PickleError, Value};
 
 pub mod dexycb;
 pub mod harmony4d;

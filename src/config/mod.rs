@@ -1,6 +1,8 @@
 //! Model configuration: the fields of a fixture's `case.json` `config`, the
 //! JSON stored under the safetensors metadata key `config`.
 
+pub mod params;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};

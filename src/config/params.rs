@@ -1,7 +1,7 @@
 //! The state dict a configuration implies: every parameter's name and shape
 //! (buffers excluded). Used to build formula weights and to check files.
 
-use crate::config::{ModelConfig, CORR_EMB, CORR_HIDDEN, HEAD_DIM};
+use super::{ModelConfig, CORR_EMB, CORR_HIDDEN, HEAD_DIM};
 
 /// (name, shape) of every learned parameter, in state-dict naming.
 pub fn parameter_shapes(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {

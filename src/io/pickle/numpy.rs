@@ -3,7 +3,7 @@
 //! `annotations.npy`, Kubric's `tracks.npy`).
 //!
 //! Nothing is executed. The pickle stream is parsed by the project's one
-//! restricted unpickler, [`crate::checkpoint::pickle`], which turns every
+//! restricted unpickler, [`super`] (`io::pickle`), which turns every
 //! call into plain data (an opaque object with its class name, arguments
 //! and `BUILD` state). This module then refuses any pickle that names a
 //! global other than the few NumPy data ones, and rebuilds those as data:
@@ -14,7 +14,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use crate::checkpoint::pickle::{self as raw, Global, Object, Opaque, Unpickled};
+use super::{self as raw, Global, Object, Opaque, Unpickled};
 
 /// Errors reading a pickled `.npy` file.
 #[derive(Debug, thiserror::Error)]
@@ -450,7 +450,7 @@ fn array_state(mut a: NdArray, mut s: Vec<Value>) -> Result<NdArray, String> {
 }
 
 /// Interprets a pickle stream (no `.npy` header) with
-/// [`crate::checkpoint::pickle::unpickle`], refusing every global but the
+/// [`super::unpickle`], refusing every global but the
 /// NumPy data ones, and rebuilds the NumPy objects it describes.
 pub fn unpickle(bytes: &[u8]) -> Result<Value, String> {
     let u = raw::unpickle(bytes, &limits()).map_err(|e| e.to_string())?;
@@ -476,30 +476,14 @@ pub fn read_npy_dict(path: &Path) -> Result<HashMap<String, Value>, PickleError>
         path: path.to_path_buf(),
         source,
     })?;
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(fail("not an .npy file".into()));
-    }
-    let (len, start): (usize, usize) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        _ => return Err(fail("unknown .npy version".into())),
-    };
-    let end = start
-        .checked_add(len)
-        .ok_or_else(|| fail("truncated .npy header".into()))?;
-    let header = bytes
-        .get(start..end)
-        .ok_or_else(|| fail("truncated .npy header".into()))?;
-    let header = String::from_utf8_lossy(header);
-    if !header.contains("'|O'") {
+    let header = crate::io::npy::parse_header(&bytes).map_err(|e| fail(e.to_string()))?;
+    if header.descr != "|O" {
         return Err(fail(format!(
-            "expected a pickled object array, found header {}",
-            header.trim()
+            "expected a pickled object array, found dtype {}",
+            header.descr
         )));
     }
+    let end = header.data_offset;
     let value = unpickle(&bytes[end..]).map_err(fail)?;
     let dict = match value {
         Value::Array(NdArray {
@@ -523,106 +507,5 @@ pub fn read_npy_dict(path: &Path) -> Result<HashMap<String, Value>, PickleError>
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn text(out: &mut Vec<u8>, s: &str) {
-        out.push(b'X');
-        out.extend_from_slice(&(s.len() as u32).to_le_bytes());
-        out.extend_from_slice(s.as_bytes());
-    }
-
-    fn refused(p: &[u8], name: &str) {
-        let e = unpickle(p).unwrap_err();
-        assert!(e.contains("refusing") && e.contains(name), "{e}");
-    }
-
-    #[test]
-    fn refuses_non_numpy_globals_however_named() {
-        refused(
-            b"\x80\x02cos\nsystem\nX\x01\x00\x00\x00a\x85R.",
-            "os.system",
-        );
-        // Named but never called.
-        refused(b"\x80\x02cos\nsystem\n0N.", "os.system");
-        // INST names its class inline.
-        refused(b"(X\x02\x00\x00\x00lsios\nsystem\n.", "os.system");
-        // Globals the checkpoint reader understands are not NumPy data.
-        refused(b"ccollections\nOrderedDict\n)R.", "OrderedDict");
-        refused(b"cbuiltins\ndict\n)R.", "builtins.dict");
-        refused(
-            b"ctorch._utils\n_rebuild_tensor_v2\n.",
-            "_rebuild_tensor_v2",
-        );
-        // Persistent ids are a torch mechanism.
-        refused(b"X\x01\x00\x00\x00aQ.", "persistent id");
-    }
-
-    #[test]
-    fn self_reference_and_blowup_are_errors() {
-        // A list that contains itself.
-        let e = unpickle(b"]q\x00h\x00a.").unwrap_err();
-        assert!(e.contains("nest"), "{e}");
-        // 40 doublings through the memo: 2^40 values if unfolded.
-        let mut p = b"N\x85q\x00".to_vec();
-        for _ in 0..40 {
-            p.extend_from_slice(b"h\x00h\x00\x86q\x000");
-        }
-        p.extend_from_slice(b"h\x00.");
-        let e = unpickle(&p).unwrap_err();
-        assert!(e.contains("too many times"), "{e}");
-    }
-
-    #[test]
-    fn protocol_2_big_endian_array_through_codecs_encode() {
-        let mut p = b"\x80\x02cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\n".to_vec();
-        p.extend_from_slice(b"K\x00\x85C\x01b\x87R(K\x01K\x02\x85cnumpy\ndtype\n");
-        text(&mut p, "f4");
-        p.extend_from_slice(b"\x89\x88\x87R(K\x03");
-        text(&mut p, ">");
-        p.extend_from_slice(b"NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb\x89c_codecs\nencode\n");
-        // 1.0 and -2.0 as big-endian f32, carried as Latin-1 text.
-        let raw = [0x3f, 0x80, 0, 0, 0xc0, 0, 0, 0];
-        let s: String = raw.iter().map(|&b| b as char).collect();
-        text(&mut p, &s);
-        text(&mut p, "latin1");
-        p.extend_from_slice(b"\x86Rtb.");
-        let Value::Array(a) = unpickle(&p).unwrap() else {
-            panic!("not an array")
-        };
-        assert_eq!(a.shape, vec![2]);
-        assert!(a.dtype.big_endian);
-        assert_eq!(a.data, ArrayData::Raw(raw.to_vec()));
-        assert_eq!(a.to_f64(), Some(vec![1.0, -2.0]));
-    }
-
-    #[test]
-    fn numpy_scalar() {
-        let mut p = b"\x80\x02cnumpy.core.multiarray\nscalar\ncnumpy\ndtype\n".to_vec();
-        text(&mut p, "i8");
-        p.extend_from_slice(b"\x89\x88\x87R(K\x03");
-        text(&mut p, "<");
-        p.extend_from_slice(b"NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbC\x08");
-        p.extend_from_slice(&(-7i64).to_le_bytes());
-        p.extend_from_slice(b"\x86R.");
-        assert_eq!(unpickle(&p), Ok(Value::Int(-7)));
-    }
-
-    #[test]
-    fn odd_arrays_do_not_panic() {
-        let arr = |code: &str, shape: Vec<usize>, bytes: usize| NdArray {
-            shape,
-            dtype: Dtype {
-                code: code.into(),
-                big_endian: false,
-            },
-            fortran: true,
-            data: ArrayData::Raw(vec![0; bytes]),
-        };
-        assert_eq!(arr("f16", vec![2], 32).to_f64(), None);
-        assert_eq!(arr("f0", vec![2], 0).to_f64(), None);
-        assert_eq!(arr("f8", vec![usize::MAX, 3], 8).to_f64(), None);
-        assert_eq!(arr("f8", vec![2, 0], 0).to_f64(), Some(Vec::new()));
-        assert_eq!(arr("u1", vec![2, 2], 4).to_f64(), Some(vec![0.0; 4]));
-    }
-}
+#[path = "numpy_tests.rs"]
+mod tests;

@@ -9,8 +9,8 @@ use std::io::{Cursor, Read};
 use zip::result::ZipError;
 use zip::{CompressionMethod, ZipArchive};
 
-use super::pickle::TensorMeta;
 use super::{CheckpointError, Limits};
+use crate::io::pickle::TensorMeta;
 
 /// Where the bytes of an archive entry are.
 #[derive(Debug, Clone)]
