@@ -13,9 +13,11 @@ pub mod io;
 pub mod klt;
 pub mod lift;
 pub mod model;
+pub mod scene;
 pub mod synth;
 pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
-pub use tracker::{Resolution, Scene, TrackOptions, Tracker, Tracks};
+pub use scene::{OwnedScene, Scene, Tracks};
+pub use tracker::{Observer, PointTracker, Resolution, TrackOptions, Tracker};

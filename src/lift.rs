@@ -25,7 +25,7 @@ use crate::error::{Error, Result};
 use crate::geometry::triangulate::{triangulate_ransac, RansacParams};
 use crate::geometry::{PinholeCamera, SceneCameras};
 use crate::klt::pyramid::luma;
-use crate::tracker::Scene;
+use crate::scene::Scene;
 
 /// Settings of [`lift_queries`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -84,12 +84,12 @@ pub struct DepthMaps<'a> {
 
 /// Lifts the queries of `view` into every other view of `scene` (whose
 /// other queries are replaced). Needs cameras.
-pub fn lift_queries(
-    scene: &Scene,
+pub fn lift_queries<'s>(
+    scene: &'s Scene<'_>,
     view: usize,
     depth: Option<&DepthMaps<'_>>,
     params: &LiftParams,
-) -> Result<(Scene, LiftStats)> {
+) -> Result<(Scene<'s>, LiftStats)> {
     scene.validate()?;
     let (v, t, h, w, n) = (
         scene.views,
@@ -149,7 +149,8 @@ pub fn lift_queries(
     };
     let in_frame =
         |uv: DVec2| uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= (w - 1) as f64 && uv.y <= (h - 1) as f64;
-    let mut out = scene.clone();
+    // The lifted scene borrows the frames; only the queries change.
+    let mut out = scene.borrowed();
     let mut stats = LiftStats::default();
     let r = params.window / 2;
     let s = params.window;

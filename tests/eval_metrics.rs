@@ -3,13 +3,14 @@
 use std::path::PathBuf;
 
 use mvtap::eval::metrics::{evaluate, evaluate_scene, EvalInput, MetricOptions, Metrics};
-use mvtap::eval::scene::{load_ground_truth, load_prediction, GroundTruth, Prediction};
+use mvtap::eval::scene::{load_ground_truth, load_prediction, GroundTruth};
+use mvtap::Tracks;
 
 fn fixture(
     case: &str,
 ) -> (
     GroundTruth,
-    Prediction,
+    Tracks,
     serde_json::Map<String, serde_json::Value>,
 ) {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -71,8 +72,27 @@ fn subsets_and_delta_occ_on_fixture() {
     assert_eq!(pcts, vec![25, 50, 75, 100]);
     // The 100% subset is every track.
     assert_eq!(report.by_occlusion_frequency[3].1, all);
-    assert!(all.occluded_pts_within_thresh.is_finite());
     assert!(report.by_occlusion_frequency[0].1 != all);
+    // delta_occ is the mean over thresholds, which are non-decreasing.
+    let d = all.occluded_pts_within;
+    assert!(d.windows(2).all(|w| w[0] <= w[1]), "{d:?}");
+    assert!((all.occluded_pts_within_thresh - d.iter().sum::<f64>() / 5.0).abs() < 1e-12);
+    assert!(all.occluded_pts_within_thresh > 0.0 && all.occluded_pts_within_thresh < 1.0);
+    // It reads the occluded entries only: moving every visible entry's
+    // prediction far away leaves it unchanged, moving the occluded ones
+    // makes it 0.
+    let moved = |occluded: bool| {
+        let mut p = pred.clone();
+        for (i, &vis) in gt.visible.iter().enumerate() {
+            if vis != occluded {
+                p.tracks[2 * i] += 1000.0;
+            }
+        }
+        let m = evaluate(&gt.input(&p).unwrap(), &opts).unwrap();
+        m.occluded_pts_within_thresh
+    };
+    assert_eq!(moved(false), all.occluded_pts_within_thresh);
+    assert_eq!(moved(true), 0.0);
 }
 
 /// One view, 4 frames, 2 points, on a 256x256 grid (no rescale).

@@ -3,9 +3,9 @@
 mod common;
 
 use common::*;
-use mvtap::{Error, Resolution, Scene, TrackOptions, Tracker};
+use mvtap::{Error, OwnedScene, Resolution, Scene, TrackOptions, Tracker};
 
-fn tiny_scene() -> Scene {
+fn tiny_scene() -> OwnedScene {
     Scene::from_npz(&fixture_dir("mvtap_tiny").join("input.npz")).unwrap()
 }
 
@@ -20,7 +20,7 @@ fn native() -> TrackOptions {
     }
 }
 
-fn input_error(scene: &Scene) -> String {
+fn input_error(scene: &Scene<'_>) -> String {
     match tiny_tracker().track(scene, &native()) {
         Err(Error::Input(m)) => m,
         other => panic!("expected an input error, got {:?}", other.map(|_| ())),
@@ -42,7 +42,7 @@ fn weights_are_borrowed_from_the_map() {
 #[test]
 fn rejects_bad_shapes_and_values() {
     let mut s = tiny_scene();
-    s.video.pop();
+    s.video.to_mut().pop();
     assert!(input_error(&s).contains("video has"));
 
     let mut s = tiny_scene();
@@ -80,7 +80,7 @@ fn native_needs_divisible_sizes_and_model_resolution_resizes() {
     for f in 0..v * t {
         video.extend_from_slice(&s.video[f * h * w * 3..f * h * w * 3 + (h - 2) * w * 3]);
     }
-    s.video = video;
+    s.video = video.into();
     s.height = h - 2;
     for q in s.queries.chunks_exact_mut(3) {
         q[2] = q[2].min((h - 3) as f32);
@@ -140,7 +140,7 @@ fn fixed_resolution_equal_to_native_is_native() {
 }
 
 /// The first `t` frames of `s`, padded to `total` frames by repeating frame t-1.
-fn truncated(s: &Scene, t: usize, total: usize) -> Scene {
+fn truncated<'a>(s: &Scene<'a>, t: usize, total: usize) -> Scene<'a> {
     let frame = s.height * s.width * 3;
     let pick = |a: &[f32], k: usize| -> Vec<f32> {
         (0..s.views)
@@ -149,7 +149,7 @@ fn truncated(s: &Scene, t: usize, total: usize) -> Scene {
             })
             .collect()
     };
-    let video = (0..s.views)
+    let video: Vec<u8> = (0..s.views)
         .flat_map(|v| {
             (0..total).flat_map(move |f| {
                 s.video[(v * s.frames + f.min(t - 1)) * frame..][..frame].to_vec()
@@ -161,7 +161,7 @@ fn truncated(s: &Scene, t: usize, total: usize) -> Scene {
         q[0] = q[0].min((t - 1) as f32);
     }
     Scene {
-        video,
+        video: video.into(),
         queries,
         intrinsics: Some(pick(s.intrinsics.as_ref().unwrap(), 9)),
         extrinsics: Some(pick(s.extrinsics.as_ref().unwrap(), 16)),
@@ -197,15 +197,25 @@ fn videos_shorter_than_a_step_get_real_tracks() {
 #[test]
 fn a_query_frame_of_t_marks_not_queried_and_still_runs() {
     let mut s = tiny_scene();
+    let tracker = tiny_tracker();
+    let queried = tracker.track(&s, &native()).unwrap();
     let t = s.frames as f32;
     // View 1, point 0: not queried in this view (its coordinates are ignored).
     let i = s.points * 3;
     s.queries[i] = t;
     s.queries[i + 1] = 1e4;
     s.queries[i + 2] = -1e4;
-    let out = tiny_tracker().track(&s, &native()).unwrap();
+    let out = tracker.track(&s, &native()).unwrap();
     assert!(out.tracks.iter().all(|x| x.is_finite()));
-    assert!(out.visibility.iter().all(|p| (0.0..=1.0).contains(p)));
+    // The run is deterministic (the same input gives the same bits).
+    let again = tracker.track(&s, &native()).unwrap();
+    assert_eq!(out.tracks, again.tracks);
+    assert_eq!(out.visibility, again.visibility);
+    // And the mark matters: the run differs from the one where view 1
+    // queries the point.
+    assert_ne!(out.tracks, queried.tracks);
+    s.queries[i + 1] = 1e4;
+    s.queries[i + 2] = -1e4;
     // Frame T + 1 is out of range.
     s.queries[i] = t + 1.0;
     assert!(input_error(&s).contains("outside [0, 12]"));

@@ -4,14 +4,15 @@ mod klt_common;
 
 use glam::{DVec2, DVec3};
 use klt_common::{errors, look_at, plane_scene, Occluder};
-use mvtap::geometry::refine::{
-    refine_in_place, refine_tracks, track_klt_triangulated, RefineMode, RefineParams,
-};
+use mvtap::geometry::refine::{refine_in_place, refine_tracks, RefineParams};
 use mvtap::geometry::triangulate::{
     symmetric_eigen4, triangulate_dlt, triangulate_ransac, RansacParams,
 };
 use mvtap::geometry::{PinholeCamera, SceneCameras};
 use mvtap::klt::{track_klt, KltParams};
+use mvtap::tracker::{
+    Klt, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated, Triangulation,
+};
 use mvtap::Tracks;
 
 fn ring(views: usize) -> Vec<PinholeCamera> {
@@ -26,6 +27,27 @@ fn ring(views: usize) -> Vec<PinholeCamera> {
             )
         })
         .collect()
+}
+
+/// Lucas-Kanade triangulated on the final tracks or after each window,
+/// through the method layer.
+fn klt_triangulated(
+    scene: &mvtap::Scene<'_>,
+    params: &RefineParams,
+    mode: Triangulation,
+) -> mvtap::Result<mvtap::Tracks> {
+    let tracker: Box<dyn PointTracker> = match mode {
+        Triangulation::Window(window) => Box::new(KltWindowTriangulated {
+            klt: KltParams::default(),
+            params: *params,
+            window,
+        }),
+        _ => Box::new(Triangulated {
+            inner: Klt::default(),
+            params: *params,
+        }),
+    };
+    tracker.track(scene, &TrackOptions::default(), &mut NoObserver)
 }
 
 #[test]
@@ -238,8 +260,8 @@ fn triangulation_recovers_occluded_view_in_video() {
         keep_within: 0.0,
         ..Default::default()
     };
-    for mode in [RefineMode::Final, RefineMode::Window(3)] {
-        let tri = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, mode).unwrap();
+    for mode in [Triangulation::Final, Triangulation::Window(3)] {
+        let tri = klt_triangulated(&ps.scene, &params, mode).unwrap();
         let (tri_occ, tri_max, _) = errors(&ps, &tri.tracks, hidden);
         assert!(
             tri_occ < 0.5 && tri_max < 1.0,
@@ -274,8 +296,7 @@ fn triangulation_recovers_occluded_view_in_video() {
     );
     // refine_tracks (any tracker's output) equals the final mode.
     let a = refine_tracks(&lk, &ps.scene, &params).unwrap();
-    let b = track_klt_triangulated(&ps.scene, &KltParams::default(), &params, RefineMode::Final)
-        .unwrap();
+    let b = klt_triangulated(&ps.scene, &params, Triangulation::Final).unwrap();
     assert_eq!(a.tracks, b.tracks);
     // No cameras: an error, not a panic.
     let mut no_cam = ps.scene.clone();

@@ -28,6 +28,7 @@ use crate::io::safetensors::{convert_to_f32, DType};
 pub use crate::io::torch::{CheckpointError, CheckpointTensor, Layout, Limits, TorchCheckpoint};
 #[cfg(feature = "mmap")]
 use crate::weights::load_safetensors_file;
+#[cfg(any(feature = "torch", feature = "mmap"))]
 use crate::weights::WeightStore;
 #[cfg(feature = "torch")]
 use crate::weights::{Storage, Tensor};

@@ -8,7 +8,7 @@ use clap::Args;
 use mvtap::config::ModelConfig;
 use mvtap::model::Observer;
 use mvtap::weights::formula::formula_store;
-use mvtap::{Resolution, Scene, TrackOptions, Tracker};
+use mvtap::{Resolution, TrackOptions, Tracker};
 
 /// The fixed workloads of the speed goals.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -81,7 +81,8 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let cfg = ModelConfig::mvtap_released();
     let store = formula_store(&cfg).map_err(|e| e.to_string())?;
     let tracker = Tracker::new(&store).map_err(|e| e.to_string())?;
-    let scene = synthetic_scene(views, frames, h, w, points);
+    let synth = synthetic_scene(views, frames, h, w, points)?;
+    let scene = synth.scene();
     let opts = TrackOptions {
         iters: args.iters,
         resolution: Resolution::Native,
@@ -142,62 +143,22 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// A deterministic textured scene with two cameras on a circle.
-fn synthetic_scene(v: usize, t: usize, h: usize, w: usize, n: usize) -> Scene {
-    let mut video = vec![0u8; v * t * h * w * 3];
-    for (i, px) in video.chunks_exact_mut(3).enumerate() {
-        let x = (i % w) as f32;
-        let y = ((i / w) % h) as f32;
-        let f = ((i / (w * h)) % t) as f32;
-        let a = (x * 0.21 + f * 0.7).sin() * (y * 0.13 - f * 0.3).cos();
-        px[0] = (127.0 + 120.0 * a) as u8;
-        px[1] = (127.0 + 120.0 * (x * 0.05 + y * 0.07).sin()) as u8;
-        px[2] = (127.0 + 120.0 * (a * 3.0).sin()) as u8;
-    }
-    let mut queries = Vec::with_capacity(v * n * 3);
-    for view in 0..v {
-        for p in 0..n {
-            let k = (p * 7919 + view * 104729) as f32;
-            queries.extend([
-                (p % t) as f32,
-                (k * 0.618).fract() * (w - 1) as f32,
-                (k * 0.414).fract() * (h - 1) as f32,
-            ]);
-        }
-    }
-    let mut intr = Vec::new();
-    let mut extr = Vec::new();
-    for view in 0..v {
-        let ang = view as f64 * 0.4;
-        let (s, c) = ang.sin_cos();
-        for _ in 0..t {
-            intr.extend([
-                w as f32,
-                0.0,
-                w as f32 / 2.0,
-                0.0,
-                w as f32,
-                h as f32 / 2.0,
-                0.0,
-                0.0,
-                1.0,
-            ]);
-            // Rotation about y, camera 10 units from the origin looking at it.
-            extr.extend([
-                c as f32, 0.0, -s as f32, 0.0, 0.0, 1.0, 0.0, 0.0, s as f32, 0.0, c as f32, 10.0,
-                0.0, 0.0, 0.0, 1.0,
-            ]);
-        }
-    }
-    Scene {
-        video,
-        queries,
-        intrinsics: Some(intr),
-        extrinsics: Some(extr),
+/// The workload's scene: `mvtap synth`'s generator with seed 1.
+fn synthetic_scene(
+    v: usize,
+    t: usize,
+    h: usize,
+    w: usize,
+    n: usize,
+) -> Result<mvtap::synth::SynthScene, String> {
+    mvtap::synth::generate(&mvtap::synth::SynthParams {
+        seed: 1,
         views: v,
         frames: t,
         height: h,
         width: w,
         points: n,
-    }
+        ..mvtap::synth::SynthParams::default()
+    })
+    .map_err(|e| e.to_string())
 }

@@ -3,10 +3,9 @@
 
 use std::path::PathBuf;
 
-use mvtap::geometry::refine::{track_klt_triangulated, RefineMode, RefineParams};
-use mvtap::klt::quality::{eval_params, scene_of, score};
-use mvtap::klt::{track_klt, KltParams};
+use mvtap::eval::quality::{eval_params, score};
 use mvtap::synth::generate;
+use mvtap::tracker::{Klt, NoObserver, PointTracker, TrackOptions, Triangulated};
 use mvtap::Tracks;
 
 /// Arguments of `mvtap demo`.
@@ -33,10 +32,13 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
         args.seed, params.views, params.frames, params.height, params.width, params.points
     );
     let s = generate(&params).map_err(|e| e.to_string())?;
-    let scene = scene_of(&s);
-    let klt = KltParams::default();
-    let lk = track_klt(&scene, &klt).map_err(|e| e.to_string())?;
-    let tri = track_klt_triangulated(&scene, &klt, &RefineParams::default(), RefineMode::Final)
+    let scene = s.scene();
+    let options = TrackOptions::default();
+    let lk = Klt::default()
+        .track(&scene, &options, &mut NoObserver)
+        .map_err(|e| e.to_string())?;
+    let tri = Triangulated::<Klt>::default()
+        .track(&scene, &options, &mut NoObserver)
         .map_err(|e| e.to_string())?;
     println!("| method | AJ | delta_avg | OA | delta_occ |\n| --- | --- | --- | --- | --- |");
     for (name, tr) in [("LK (per view)", &lk), ("LK + triangulation", &tri)] {
@@ -51,7 +53,8 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     }
     std::fs::create_dir_all(&args.output)
         .map_err(|e| format!("creating {}: {e}", args.output.display()))?;
-    super::lift::write_scene(&scene, &args.output.join("scene.npz"))
+    scene
+        .write_npz(&args.output.join("scene.npz"))
         .map_err(|e| format!("writing scene.npz: {e}"))?;
     tri.write_npz(&args.output.join("pred.npz"))
         .map_err(|e| format!("writing pred.npz: {e}"))?;

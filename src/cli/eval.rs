@@ -12,14 +12,14 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use mvtap::config::Family;
-use mvtap::eval::benchmark::{markdown_table, run_benchmark, PointTracker, SavedPredictions};
+use mvtap::eval::benchmark::{
+    markdown_table, run_benchmark, Predictor, SavedPredictions, Tracking,
+};
 use mvtap::eval::datasets::{list_sequences, load_sequence, DatasetKind, LoadOptions};
 use mvtap::eval::metrics::{evaluate_scene, MetricOptions, SceneReport};
 use mvtap::eval::scene::{load_ground_truth, load_prediction};
-use mvtap::eval::scene::{BenchmarkScene, Prediction};
 use mvtap::eval::view_sampling::Sampling;
-use mvtap::tracker::{Resolution, Scene, TrackOptions};
+use mvtap::tracker::{open, Method, MethodSpec, Resolution, TrackOptions, Triangulation};
 
 /// Arguments of `mvtap eval`.
 #[derive(Debug, Args)]
@@ -137,7 +137,7 @@ fn eval_pair(gt: &Path, pred: &Path, opts: &MetricOptions) -> Result<SceneReport
         format!(
             "eval: {} has (V, T, N) = {:?} but {} has {:?}",
             pred.display(),
-            p.shape,
+            [p.views, p.frames, p.points],
             gt.display(),
             [g.views, g.frames, g.points]
         )
@@ -224,7 +224,7 @@ fn parse_resize(text: &str) -> Result<Option<(usize, usize)>, String> {
     Ok(Some((h, w)))
 }
 
-fn tracker_for(args: &EvalArgs) -> Result<Box<dyn PointTracker>, String> {
+fn tracker_for(args: &EvalArgs) -> Result<Box<dyn Predictor>, String> {
     match (&args.weights, &args.pred) {
         (Some(_), Some(_)) => Err("eval: give either --weights or --pred, not both".to_string()),
         (None, Some(dir)) => Ok(Box::new(SavedPredictions { dir: dir.clone() })),
@@ -309,70 +309,31 @@ fn save_scenes(
     Ok(())
 }
 
-/// The engine's tracker behind `--weights`, on the benchmark's inputs.
-struct EngineTracker {
-    tracker: mvtap::Tracker,
-    options: TrackOptions,
-    name: String,
-}
-
-impl PointTracker for EngineTracker {
-    fn name(&self) -> &str {
-        &self.name
-    }
-
-    fn track(&self, scene: &BenchmarkScene) -> Result<Prediction, String> {
-        let g = &scene.gt;
-        let input = Scene {
-            video: scene.video.clone(),
-            queries: g.queries.clone(),
-            intrinsics: Some(scene.intrinsics.clone()),
-            extrinsics: Some(scene.extrinsics.clone()),
-            views: g.views,
-            frames: g.frames,
-            height: g.height,
-            width: g.width,
-            points: g.points,
-        };
-        let out = self
-            .tracker
-            .track(&input, &self.options)
-            .map_err(|e| e.to_string())?;
-        Ok(Prediction {
-            tracks: out.tracks,
-            visibility: out.visibility,
-            confidence: Some(out.confidence),
-            shape: [out.views, out.frames, out.points],
-        })
-    }
-}
-
-/// Loads the tracker for `--method` from `--weights`; the weights' family
-/// must match the method.
+/// The tracker for `--method` from `--weights`, on the benchmark's inputs;
+/// the weights' family must match the method.
 fn load_tracker(
     method: &str,
     weights: &Path,
     iters: usize,
     resolution: Resolution,
-) -> Result<Box<dyn PointTracker>, String> {
-    let want = match method.to_ascii_lowercase().as_str() {
-        "mvtap" => Family::Mvtap,
-        "cotracker3" | "cotracker3_offline" => Family::Cotracker3Offline,
+) -> Result<Box<dyn Predictor>, String> {
+    let method_kind = match method.to_ascii_lowercase().as_str() {
+        "mvtap" => Method::Mvtap,
+        "cotracker3" | "cotracker3_offline" => Method::Cotracker3,
         other => {
             return Err(format!(
                 "eval: unknown --method `{other}` (expected mvtap or cotracker3)"
             ))
         }
     };
-    let tracker = crate::cli::load_tracker(weights).map_err(|e| format!("eval: {e}"))?;
-    if tracker.family() != want {
-        return Err(format!(
-            "eval: --method {method}, but {} holds a {:?} model",
-            weights.display(),
-            tracker.family()
-        ));
-    }
-    Ok(Box::new(EngineTracker {
+    let spec = MethodSpec {
+        method: Some(method_kind),
+        weights: Some(weights.to_path_buf()),
+        triangulation: Some(Triangulation::None),
+        ..MethodSpec::default()
+    };
+    let tracker = open(&spec, true).map_err(|e| format!("eval: {e}"))?;
+    Ok(Box::new(Tracking {
         tracker,
         options: TrackOptions { iters, resolution },
         name: method.to_string(),

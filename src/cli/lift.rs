@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use mvtap::io::npz::{NpzReader, NpzWriter};
+use mvtap::io::npz::NpzReader;
 use mvtap::lift::{lift_queries, DepthMaps, LiftParams};
 use mvtap::Scene;
 
@@ -52,7 +52,8 @@ pub fn run(args: LiftArgs) -> Result<(), String> {
     };
     let (lifted, stats) = lift_queries(&scene, args.view, maps.as_ref(), &params)
         .map_err(|e| format!("lifting: {e}"))?;
-    write_scene(&lifted, &args.output)
+    lifted
+        .write_npz(&args.output)
         .map_err(|e| format!("writing {}: {e}", args.output.display()))?;
     eprintln!(
         "lifted {} of {} (point, view) pairs from {} queries of view {} ({} without a match, {} failed triangulation)",
@@ -64,17 +65,4 @@ pub fn run(args: LiftArgs) -> Result<(), String> {
         stats.unverified
     );
     Ok(())
-}
-
-/// Writes a scene npz (video, queries, and cameras when present).
-pub fn write_scene(s: &Scene, path: &std::path::Path) -> Result<(), mvtap::io::npz::NpzError> {
-    let (v, t, h, w, n) = (s.views, s.frames, s.height, s.width, s.points);
-    let mut z = NpzWriter::create(path)?;
-    z.add_u8("video", &[v, t, h, w, 3], &s.video)?;
-    z.add_f32("queries", &[v, n, 3], &s.queries)?;
-    if let (Some(k), Some(e)) = (&s.intrinsics, &s.extrinsics) {
-        z.add_f32("intrinsics", &[v, t, 3, 3], k)?;
-        z.add_f32("extrinsics", &[v, t, 4, 4], e)?;
-    }
-    z.finish()
 }

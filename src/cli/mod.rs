@@ -1,10 +1,6 @@
 //! Subcommands of the `mvtap` binary. Each returns `Err(message)` with the
 //! context a user needs; `main` prints it as one line and exits non-zero.
 
-use std::path::Path;
-
-use mvtap::Tracker;
-
 pub mod bench;
 pub mod checkpoint;
 pub mod demo;
@@ -14,8 +10,3 @@ mod progress;
 pub mod quality;
 pub mod synth;
 pub mod track;
-
-/// Loads a tracker from a weights file, with the file named in errors.
-pub fn load_tracker(path: &Path) -> Result<Tracker, String> {
-    Tracker::from_file(path).map_err(|e| format!("loading weights {}: {e}", path.display()))
-}

@@ -1,7 +1,7 @@
 //! `mvtap quality`: the no-weights tracker on the fixed evaluation set.
 
+use mvtap::eval::quality::{benchmark, lift_accuracy, markdown_table, Method, EVAL_SEEDS};
 use mvtap::geometry::refine::RefineParams;
-use mvtap::klt::quality::{benchmark, lift_accuracy, markdown_table, Method, EVAL_SEEDS};
 use mvtap::klt::KltParams;
 
 /// Arguments of `mvtap quality`.

@@ -8,10 +8,10 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
-use mvtap::config::Family;
-use mvtap::geometry::refine::{refine_tracks, track_klt_triangulated, RefineMode, RefineParams};
-use mvtap::klt::{track_klt, KltParams};
-use mvtap::{Resolution, Scene, TrackOptions, Tracker, Tracks};
+use mvtap::geometry::refine::RefineParams;
+use mvtap::klt::KltParams;
+use mvtap::tracker::{self, MethodSpec, Triangulation};
+use mvtap::{Resolution, Scene, TrackOptions};
 
 use super::progress::Bar;
 
@@ -97,133 +97,89 @@ pub struct TrackArgs {
     pub quiet: bool,
 }
 
-/// What `run` will do, resolved from the flags and the scene.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Plan {
-    /// The tracker.
-    pub method: Method,
-    /// Whether and when triangulation runs.
-    pub refine: Option<RefineMode>,
-}
-
-/// Resolves the defaults and checks the combination.
-pub fn plan(args: &TrackArgs, has_cameras: bool) -> Result<Plan, String> {
-    let method = args.method.unwrap_or(if args.weights.is_some() {
-        Method::Mvtap
-    } else {
-        Method::Klt
+/// The method layer's description of what the flags ask for; the flags'
+/// combinations are checked here so that errors name them.
+pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
+    let method = args.method.map(|m| match m {
+        Method::Klt => tracker::Method::Klt,
+        Method::Mvtap => tracker::Method::Mvtap,
+        Method::Cotracker3 => tracker::Method::Cotracker3,
     });
-    if method != Method::Klt && args.weights.is_none() {
+    let mut spec = MethodSpec {
+        method,
+        weights: args.weights.clone(),
+        triangulation: None,
+        klt: KltParams {
+            window: args.klt_window,
+            levels: args.klt_levels,
+            fb_threshold: args.klt_fb,
+            ..KltParams::default()
+        },
+        refine: RefineParams {
+            threshold_px: args.reproj_threshold,
+            min_views: args.min_views,
+            ..RefineParams::default()
+        },
+    };
+    let resolved = spec.resolved_method();
+    if resolved != tracker::Method::Klt && args.weights.is_none() {
         return Err(format!(
             "--method {} needs --weights (a .safetensors file); without weights use --method klt",
-            if method == Method::Mvtap {
+            if resolved == tracker::Method::Mvtap {
                 "mvtap"
             } else {
                 "cotracker3"
             }
         ));
     }
-    if method == Method::Klt && args.weights.is_some() && args.method.is_some() {
+    if resolved == tracker::Method::Klt && args.weights.is_some() && args.method.is_some() {
         return Err("--method klt uses no weights: drop --weights".into());
     }
-    let refine = args
-        .refine
-        .unwrap_or(if method == Method::Klt && has_cameras {
-            Refine::Triangulate
-        } else {
-            Refine::None
-        });
-    let refine = match refine {
-        Refine::None => None,
-        Refine::Triangulate => {
-            if !has_cameras {
+    spec.triangulation = match args.refine {
+        None => None,
+        Some(Refine::None) => Some(Triangulation::None),
+        Some(Refine::Triangulate) => Some(Triangulation::Final),
+    };
+    if spec.resolved_triangulation(has_cameras) != Triangulation::None {
+        if !has_cameras {
+            return Err("--refine triangulate needs the scene's intrinsics and extrinsics".into());
+        }
+        if args.refine_mode == RefineWhen::Window {
+            if resolved != tracker::Method::Klt {
                 return Err(
-                    "--refine triangulate needs the scene's intrinsics and extrinsics".into(),
+                    "--refine-mode window runs inside klt tracking; use final with a model".into(),
                 );
             }
-            Some(match args.refine_mode {
-                RefineWhen::Final => RefineMode::Final,
-                RefineWhen::Window if method == Method::Klt => {
-                    if args.refine_window == 0 {
-                        return Err("--refine-window must be at least 1".into());
-                    }
-                    RefineMode::Window(args.refine_window)
-                }
-                RefineWhen::Window => {
-                    return Err(
-                        "--refine-mode window runs inside klt tracking; use final with a model"
-                            .into(),
-                    )
-                }
-            })
+            if args.refine_window == 0 {
+                return Err("--refine-window must be at least 1".into());
+            }
+            spec.triangulation = Some(Triangulation::Window(args.refine_window));
         }
-    };
-    Ok(Plan { method, refine })
+    }
+    spec.refine.validate().map_err(|e| e.to_string())?;
+    Ok(spec)
 }
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
     let scene = Scene::from_npz(&args.input)
         .map_err(|e| format!("reading {}: {e}", args.input.display()))?;
-    let plan = plan(&args, scene.intrinsics.is_some())?;
-    let refine = RefineParams {
-        threshold_px: args.reproj_threshold,
-        min_views: args.min_views,
-        ..RefineParams::default()
-    };
-    refine.validate().map_err(|e| e.to_string())?;
-    let tracks = match plan.method {
-        Method::Klt => {
-            let klt = KltParams {
-                window: args.klt_window,
-                levels: args.klt_levels,
-                fb_threshold: args.klt_fb,
-                ..KltParams::default()
-            };
-            let result = match plan.refine {
-                None => track_klt(&scene, &klt),
-                Some(mode) => track_klt_triangulated(&scene, &klt, &refine, mode),
-            };
-            result.map_err(|e| format!("tracking {}: {e}", args.input.display()))?
-        }
-        Method::Mvtap | Method::Cotracker3 => {
-            let path = args.weights.as_ref().expect("plan checked the weights");
-            let tracker = super::load_tracker(path)?;
-            let want = if plan.method == Method::Mvtap {
-                Family::Mvtap
-            } else {
-                Family::Cotracker3Offline
-            };
-            if args.method.is_some() && tracker.family() != want {
-                return Err(format!(
-                    "{} holds {:?} weights, not {want:?}",
-                    path.display(),
-                    tracker.family()
-                ));
-            }
-            let tracks = run_model(&tracker, &scene, &args)?;
-            match plan.refine {
-                None => tracks,
-                Some(_) => {
-                    refine_tracks(&tracks, &scene, &refine).map_err(|e| format!("refining: {e}"))?
-                }
-            }
-        }
-    };
-    tracks
-        .write_npz(&args.output)
-        .map_err(|e| format!("writing {}: {e}", args.output.display()))
-}
-
-fn run_model(tracker: &Tracker, scene: &Scene, args: &TrackArgs) -> Result<Tracks, String> {
+    let spec = spec(&args, scene.has_cameras())?;
+    let tracker = tracker::open(&spec, scene.has_cameras()).map_err(|e| match &args.weights {
+        Some(w) => format!("loading weights {}: {e}", w.display()),
+        None => e.to_string(),
+    })?;
     let options = TrackOptions {
         iters: args.iters,
         resolution: args.resolution,
     };
-    // The model encodes each real frame once.
-    let mut bar = Bar::new((scene.views * scene.frames) as u64, args.quiet);
+    // The model encodes each real frame once (KLT reports no progress).
+    let learned = spec.resolved_method() != tracker::Method::Klt;
+    let mut bar = Bar::new((scene.views * scene.frames) as u64, args.quiet || !learned);
     let tracks = tracker
-        .track_with_observer(scene, &options, &mut bar)
+        .track(&scene, &options, &mut bar)
         .map_err(|e| format!("tracking {}: {e}", args.input.display()))?;
     bar.finish();
-    Ok(tracks)
+    tracks
+        .write_npz(&args.output)
+        .map_err(|e| format!("writing {}: {e}", args.output.display()))
 }

@@ -5,17 +5,42 @@ use std::path::{Path, PathBuf};
 
 use super::datasets::{list_sequences, load_sequence, DatasetError, DatasetKind, LoadOptions};
 use super::metrics::{evaluate_scene, json_number, MetricOptions, SceneReport};
-use super::scene::{load_prediction, BenchmarkScene, Prediction};
+use super::scene::{load_prediction, BenchmarkScene};
+use crate::scene::Tracks;
+use crate::tracker::{NoObserver, PointTracker, TrackOptions};
 
-/// Anything that turns a benchmark scene into predictions.
+/// Anything that gives predictions for a benchmark scene: a tracker of the
+/// method layer ([`Tracking`]) or predictions saved earlier
+/// ([`SavedPredictions`]).
 ///
-/// `track` returns (V, T, N, 2) pixel tracks and (V, T, N) visibility /
+/// `predict` returns (V, T, N, 2) pixel tracks and (V, T, N) visibility /
 /// confidence for the scene's queries, in the scene's (resized) pixel grid.
-pub trait PointTracker {
+pub trait Predictor {
     /// A short name for tables (`mvtap`, `cotracker3`, `saved`, ...).
     fn name(&self) -> &str;
-    /// Tracks the scene's queries; the error is a one-line message.
-    fn track(&self, scene: &BenchmarkScene) -> Result<Prediction, String>;
+    /// Predicts the scene's tracks; the error is a one-line message.
+    fn predict(&self, scene: &BenchmarkScene) -> Result<Tracks, String>;
+}
+
+/// Any [`PointTracker`] run on the benchmark's scenes (their frames borrowed).
+pub struct Tracking<T> {
+    /// The tracker.
+    pub tracker: T,
+    /// Its options.
+    pub options: TrackOptions,
+    /// The name in tables.
+    pub name: String,
+}
+
+impl<T: PointTracker> Predictor for Tracking<T> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn predict(&self, scene: &BenchmarkScene) -> Result<Tracks, String> {
+        self.tracker
+            .track(&scene.scene(), &self.options, &mut NoObserver)
+            .map_err(|e| e.to_string())
+    }
 }
 
 /// Predictions computed elsewhere: `<dir>/<scene name>.npz` in the layout of
@@ -26,11 +51,11 @@ pub struct SavedPredictions {
     pub dir: PathBuf,
 }
 
-impl PointTracker for SavedPredictions {
+impl Predictor for SavedPredictions {
     fn name(&self) -> &str {
         "saved"
     }
-    fn track(&self, scene: &BenchmarkScene) -> Result<Prediction, String> {
+    fn predict(&self, scene: &BenchmarkScene) -> Result<Tracks, String> {
         let path = self.dir.join(format!("{}.npz", scene.name));
         load_prediction(&path).map_err(|e| e.to_string())
     }
@@ -69,7 +94,7 @@ pub struct BenchmarkResult {
 /// Scores one scene's prediction.
 pub fn score_scene(
     scene: &BenchmarkScene,
-    pred: &Prediction,
+    pred: &Tracks,
     metric_options: &MetricOptions,
 ) -> Result<SceneReport, BenchmarkError> {
     let g = &scene.gt;
@@ -77,7 +102,7 @@ pub fn score_scene(
         scene: scene.name.clone(),
         message: format!(
             "prediction has (V, T, N) = {:?}, scene has {:?}",
-            pred.shape,
+            [pred.views, pred.frames, pred.points],
             [g.views, g.frames, g.points]
         ),
     })?;
@@ -94,7 +119,7 @@ pub fn run_benchmark(
     root: &Path,
     load: &LoadOptions,
     metric_options: &MetricOptions,
-    tracker: &dyn PointTracker,
+    tracker: &dyn Predictor,
     mut progress: impl FnMut(usize, usize, &str),
 ) -> Result<BenchmarkResult, BenchmarkError> {
     let seqs = list_sequences(kind, root)?;
@@ -105,7 +130,7 @@ pub fn run_benchmark(
     for (i, path) in seqs.iter().enumerate() {
         let scene = load_sequence(kind, path, load)?;
         let pred = tracker
-            .track(&scene)
+            .predict(&scene)
             .map_err(|message| BenchmarkError::Tracker {
                 scene: scene.name.clone(),
                 message,

@@ -9,6 +9,7 @@
 //!   Kubric and `mvtap synth` folders turned into [`scene::BenchmarkScene`]s.
 
 pub mod metrics;
+pub mod quality;
 pub mod view_sampling;
 
 #[cfg(feature = "datasets")]

@@ -6,11 +6,13 @@
 //! in pixels, `gt_visibility` bool (V, T, N); `intrinsics` (V, T, 3, 3),
 //! `extrinsics` (V, T, 4, 4) and `gt_points3d` (T, N, 3) may be present. A
 //! prediction file holds `tracks` (V, T, N, 2) in pixels, `visibility` and,
-//! optionally, `confidence` (V, T, N) probabilities.
+//! optionally, `confidence` (V, T, N) probabilities; it is read as
+//! [`Tracks`] and written by [`Tracks::write_npz`].
 
 use std::path::{Path, PathBuf};
 
 use crate::io::npz::{NpzError, NpzReader, NpzWriter};
+use crate::scene::{Scene, Tracks};
 
 use super::metrics::{EvalInput, MetricsError};
 
@@ -64,24 +66,11 @@ pub struct GroundTruth {
     pub visible: Vec<bool>,
 }
 
-/// A tracker's output for one scene.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Prediction {
-    /// (V, T, N, 2) predicted (x, y) in pixels.
-    pub tracks: Vec<f32>,
-    /// (V, T, N) visibility probability.
-    pub visibility: Vec<f32>,
-    /// (V, T, N) confidence probability, if the tracker gives one.
-    pub confidence: Option<Vec<f32>>,
-    /// (V, T, N).
-    pub shape: [usize; 3],
-}
-
 impl GroundTruth {
     /// Borrows ground truth and prediction as the metrics' input; the
     /// prediction must have the same (V, T, N).
-    pub fn input<'a>(&'a self, pred: &'a Prediction) -> Option<EvalInput<'a>> {
-        if pred.shape != [self.views, self.frames, self.points] {
+    pub fn input<'a>(&'a self, pred: &'a Tracks) -> Option<EvalInput<'a>> {
+        if [pred.views, pred.frames, pred.points] != [self.views, self.frames, self.points] {
             return None;
         }
         Some(EvalInput {
@@ -95,7 +84,7 @@ impl GroundTruth {
             gt_visible: &self.visible,
             pred_tracks: &pred.tracks,
             pred_visibility: &pred.visibility,
-            pred_confidence: pred.confidence.as_deref(),
+            pred_confidence: Some(&pred.confidence),
         })
     }
 }
@@ -181,8 +170,9 @@ pub fn load_ground_truth(path: &Path) -> Result<GroundTruth, SceneError> {
 }
 
 /// Reads a prediction: `tracks` (V, T, N, 2), `visibility` (V, T, N) and
-/// optional `confidence` (V, T, N).
-pub fn load_prediction(path: &Path) -> Result<Prediction, SceneError> {
+/// optional `confidence` (V, T, N; 1 everywhere when absent, which the
+/// metrics read as no confidence at all).
+pub fn load_prediction(path: &Path) -> Result<Tracks, SceneError> {
     let mut npz = NpzReader::open(path)?;
     let tracks = npz.read_f32("tracks")?;
     if tracks.shape.len() != 4 || tracks.shape[3] != 2 {
@@ -213,28 +203,18 @@ pub fn load_prediction(path: &Path) -> Result<Prediction, SceneError> {
                 format!("{shape:?}"),
             ));
         }
-        Some(c.data)
+        c.data
     } else {
-        None
+        vec![1.0; visibility.data.len()]
     };
-    Ok(Prediction {
+    Ok(Tracks {
         tracks: tracks.data,
         visibility: visibility.data,
         confidence,
-        shape,
+        views: shape[0],
+        frames: shape[1],
+        points: shape[2],
     })
-}
-
-/// Writes a prediction in the layout [`load_prediction`] reads.
-pub fn save_prediction(path: &Path, pred: &Prediction) -> Result<(), NpzError> {
-    let [v, t, n] = pred.shape;
-    let mut w = NpzWriter::create(path)?;
-    w.add_f32("tracks", &[v, t, n, 2], &pred.tracks)?;
-    w.add_f32("visibility", &[v, t, n], &pred.visibility)?;
-    if let Some(c) = &pred.confidence {
-        w.add_f32("confidence", &[v, t, n], c)?;
-    }
-    w.finish()
 }
 
 /// A benchmark sequence ready for a tracker: video, cameras, queries and
@@ -254,6 +234,22 @@ pub struct BenchmarkScene {
 }
 
 impl BenchmarkScene {
+    /// The tracker's input: the frames (borrowed), queries and cameras.
+    pub fn scene(&self) -> Scene<'_> {
+        let g = &self.gt;
+        Scene {
+            video: std::borrow::Cow::Borrowed(&self.video),
+            queries: g.queries.clone(),
+            intrinsics: Some(self.intrinsics.clone()),
+            extrinsics: Some(self.extrinsics.clone()),
+            views: g.views,
+            frames: g.frames,
+            height: g.height,
+            width: g.width,
+            points: g.points,
+        }
+    }
+
     /// Writes the scene in the `mvtap synth` / metrics-fixture layout:
     /// `video`, `queries`, `intrinsics`, `extrinsics`, `gt_tracks`,
     /// `gt_visibility`.

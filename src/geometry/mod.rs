@@ -13,7 +13,7 @@ pub mod triangulate;
 use glam::{DMat4, DVec2, DVec3, DVec4};
 
 use crate::error::{Error, Result};
-use crate::tracker::Scene;
+use crate::scene::Scene;
 
 /// A pinhole camera at one frame of one view.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,6 +40,18 @@ impl PinholeCamera {
             cx: k[2] as f64,
             cy: k[5] as f64,
             world_to_camera: DMat4::from_cols_slice(&m).transpose(),
+        }
+    }
+
+    /// The same camera with the image scaled by `sx` horizontally and `sy`
+    /// vertically (fx, cx times sx; fy, cy times sy).
+    pub fn scaled(self, sx: f64, sy: f64) -> Self {
+        Self {
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: self.cx * sx,
+            cy: self.cy * sy,
+            ..self
         }
     }
 
@@ -98,7 +110,7 @@ pub struct SceneCameras {
 
 impl SceneCameras {
     /// The scene's cameras; an [`Error::Input`] when it has none.
-    pub fn from_scene(scene: &Scene) -> Result<Self> {
+    pub fn from_scene(scene: &Scene<'_>) -> Result<Self> {
         match (&scene.intrinsics, &scene.extrinsics) {
             (Some(k), Some(e)) => Self::from_arrays(k, e, scene.views, scene.frames),
             _ => Err(Error::Input(

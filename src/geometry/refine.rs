@@ -15,7 +15,7 @@
 //!
 //! The refinement reads nothing but tracks and cameras, so it applies to
 //! any tracker's output ([`refine_tracks`], the "final" mode). The
-//! "window" mode ([`track_klt_triangulated`] with [`RefineMode::Window`])
+//! "window" mode ([`crate::tracker::KltWindowTriangulated`])
 //! applies it during Lucas-Kanade tracking after each window of frames, and
 //! the corrected positions re-seed the tracker.
 
@@ -26,8 +26,7 @@ use glam::{DQuat, DVec2, DVec3};
 use super::triangulate::{triangulate_ransac, RansacParams};
 use super::{PinholeCamera, SceneCameras};
 use crate::error::{Error, Result};
-use crate::klt::{track_klt, track_klt_windowed, KltParams};
-use crate::tracker::{Scene, Tracks};
+use crate::scene::{Scene, Tracks};
 
 /// A lone confident view whose estimate misses the propagated point by more
 /// than this many RANSAC thresholds is treated as an outlier.
@@ -127,15 +126,6 @@ impl RefineParams {
         }
         Ok(())
     }
-}
-
-/// When the refinement runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum RefineMode {
-    /// Once, on the final tracks.
-    Final,
-    /// During tracking, after each window of this many frames (KLT only).
-    Window(usize),
 }
 
 /// Counts of what a refinement changed.
@@ -378,7 +368,7 @@ pub fn refine_in_place(
 }
 
 /// Refines a copy of `tracks` on all frames ("final" mode; any tracker).
-pub fn refine_tracks(tracks: &Tracks, scene: &Scene, params: &RefineParams) -> Result<Tracks> {
+pub fn refine_tracks(tracks: &Tracks, scene: &Scene<'_>, params: &RefineParams) -> Result<Tracks> {
     let cameras = SceneCameras::from_scene(scene)?;
     if tracks.views != scene.views || tracks.frames != scene.frames || tracks.points != scene.points
     {
@@ -397,52 +387,6 @@ pub fn refine_tracks(tracks: &Tracks, scene: &Scene, params: &RefineParams) -> R
         params,
     )?;
     Ok(out)
-}
-
-/// Lucas-Kanade in every view refined by triangulation, in either mode.
-/// In window mode the final tracks are refined once more over all frames
-/// (both directions' results are then known for every frame).
-pub fn track_klt_triangulated(
-    scene: &Scene,
-    klt: &KltParams,
-    params: &RefineParams,
-    mode: RefineMode,
-) -> Result<Tracks> {
-    params.validate()?;
-    let cameras = SceneCameras::from_scene(scene)?;
-    let mut tracks = match mode {
-        RefineMode::Final => track_klt(scene, klt)?,
-        RefineMode::Window(len) => {
-            if len == 0 {
-                return Err(Error::Input(
-                    "refine: the window must be at least 1 frame".into(),
-                ));
-            }
-            let mut failure = None;
-            let mut correct = |tr: &mut Tracks, frames: Range<usize>| {
-                if let Err(e) =
-                    refine_in_place(tr, &cameras, scene.width, scene.height, frames, params)
-                {
-                    failure.get_or_insert(e);
-                }
-            };
-            let tracks = track_klt_windowed(scene, klt, len, &mut correct)?;
-            if let Some(e) = failure {
-                return Err(e);
-            }
-            tracks
-        }
-    };
-    // Both modes end with a pass over the whole video.
-    refine_in_place(
-        &mut tracks,
-        &cameras,
-        scene.width,
-        scene.height,
-        0..scene.frames,
-        params,
-    )?;
-    Ok(tracks)
 }
 
 /// Moves a non-confident entry to a reprojection; it stays below the 0.6

@@ -30,12 +30,11 @@
 
 pub mod lucas_kanade;
 pub mod pyramid;
-pub mod quality;
 
 use kernels::lk::{ncc, sample_patch};
 
 use crate::error::{Error, Result};
-use crate::tracker::{Scene, Tracks};
+use crate::scene::{Scene, Tracks};
 use lucas_kanade::{track, LkScratch, LkSettings};
 use pyramid::Pyramid;
 
@@ -271,7 +270,7 @@ impl State {
 }
 
 struct Engine<'a> {
-    scene: &'a Scene,
+    scene: &'a Scene<'a>,
     params: &'a KltParams,
     settings: LkSettings,
     /// `[V][T]` pyramids.

@@ -11,21 +11,12 @@ use kernels::norm::{l2_normalize_rows, L2Guard};
 
 use super::layers::{LayerNormAffine, Linear};
 use crate::error::Result;
+use crate::geometry::PinholeCamera;
 use crate::weights::WeightPath;
-
-/// One camera: pinhole intrinsics (pixels) and a world-to-camera matrix.
-#[derive(Debug, Clone, Copy)]
-pub struct Camera {
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub world_to_camera: DMat4,
-}
 
 /// Normalises cameras (frame-major, `views` per frame) and returns their
 /// camera-to-world matrices.
-pub fn normalized_camera_to_world(cams: &[Camera], views: usize) -> Vec<DMat4> {
+pub fn normalized_camera_to_world(cams: &[PinholeCamera], views: usize) -> Vec<DMat4> {
     // 1. Express every camera relative to its frame's view-0 camera.
     let w2c: Vec<DMat4> = cams
         .iter()
@@ -89,7 +80,7 @@ fn quantile_linear(values: &[f64], q: f64) -> f64 {
 
 /// The Plücker ray (d, o x d) through pixel (u, v) of a camera with
 /// normalised camera-to-world `c2w`.
-pub fn plucker(cam: &Camera, c2w: &DMat4, u: f64, v: f64) -> [f64; 6] {
+pub fn plucker(cam: &PinholeCamera, c2w: &DMat4, u: f64, v: f64) -> [f64; 6] {
     let dir_cam = DVec3::new((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0).normalize();
     let d = c2w.transform_vector3(dir_cam);
     let o = c2w.w_axis.truncate();

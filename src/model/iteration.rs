@@ -4,7 +4,7 @@
 
 use kernels::par::for_each_chunk;
 
-use super::camera::{normalized_camera_to_world, plucker, Camera};
+use super::camera::{normalized_camera_to_world, plucker};
 use super::correlation::{correlation_volumes, sample_support};
 use super::embeddings::{motion_encoding, resample_time_embedding};
 use super::features::FramePyramid;
@@ -12,6 +12,7 @@ use super::refiner::{RefinerScratch, REFINER_OUT};
 use super::{timed, Model, Observer};
 use crate::config::{CORR_EMB, MOTION_DIM};
 use crate::error::Result;
+use crate::geometry::PinholeCamera;
 
 /// Rows of correlation volumes embedded per GEMM (bounds scratch memory).
 const CORR_CHUNK_ROWS: usize = 512;
@@ -23,7 +24,7 @@ pub(super) struct WindowContext<'a> {
     /// `[V][N][levels][side^2][C]`, zero for masked queries.
     pub(super) track_feats: &'a [f32],
     /// `[S][V]` cameras (frame-major), when the camera embedding is on.
-    pub(super) cameras: Option<&'a [Camera]>,
+    pub(super) cameras: Option<&'a [PinholeCamera]>,
     pub(super) views: usize,
     pub(super) frames: usize,
     pub(super) points: usize,

@@ -23,8 +23,9 @@ use kernels::sample::Padding;
 
 use crate::config::{Family, ModelConfig, PaddingMode};
 use crate::error::Result;
+use crate::geometry::PinholeCamera;
 use crate::weights::{Tensor, WeightStore};
-use camera::{Camera, CameraEmbedding};
+use camera::CameraEmbedding;
 use correlation::{sample_support, CorrMlp};
 use encoder::Encoder;
 use features::FramePyramid;
@@ -60,6 +61,11 @@ pub trait Observer {
     fn stage(&mut self, _key: &str, _first_view: usize, _shape: &[usize], _data: &[f32]) {}
     /// Progress events.
     fn progress(&mut self, _event: Progress) {}
+    /// Whether the caller wants the run stopped; trackers check it between
+    /// stages and windows and return `Error::Cancelled`.
+    fn cancelled(&self) -> bool {
+        false
+    }
     /// Wall time spent in one stage (`encoder`, `correlation`, `camera`,
     /// `refiner`), reported after each call of that stage.
     fn timing(&mut self, _stage: &'static str, _seconds: f64) {}
@@ -100,7 +106,7 @@ pub struct ModelInput<'a> {
     pub queries: &'a [f32],
     pub num_points: usize,
     /// `[V][T]` cameras (view-major), required when the camera embedding is on.
-    pub cameras: Option<&'a [Camera]>,
+    pub cameras: Option<&'a [PinholeCamera]>,
     pub iters: usize,
 }
 

@@ -64,6 +64,9 @@ impl Model {
                 out.conf_logits[v * t_ * n_ + i] = conf[i];
             }
             obs.progress(Progress::WindowDone { total: v_ });
+            if obs.cancelled() {
+                return Err(crate::Error::Cancelled);
+            }
         }
         Ok(out)
     }

@@ -6,11 +6,11 @@
 
 use std::collections::HashMap;
 
-use super::camera::Camera;
 use super::features::FramePyramid;
 use super::iteration::{WindowContext, WindowState};
 use super::{Model, ModelInput, ModelOutput, Observer, Progress};
 use crate::error::Result;
+use crate::geometry::PinholeCamera;
 
 /// Start frames of the windows that cover `frames` frames.
 ///
@@ -123,7 +123,7 @@ impl Model {
                 .flat_map(|v| (0..s_).map(move |s| (v, (ind + s).min(t_ - 1))))
                 .map(|k| &cache[&k])
                 .collect();
-            let cams: Option<Vec<Camera>> = input.cameras.map(|c| {
+            let cams: Option<Vec<PinholeCamera>> = input.cameras.map(|c| {
                 (0..s_)
                     .flat_map(|s| (0..v_).map(move |v| c[v * t_ + (ind + s).min(t_ - 1)]))
                     .collect()
@@ -159,6 +159,9 @@ impl Model {
             obs.progress(Progress::WindowDone {
                 total: starts.len(),
             });
+            if obs.cancelled() {
+                return Err(crate::Error::Cancelled);
+            }
         }
         Ok(ModelOutput {
             tracks: pred,

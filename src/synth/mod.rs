@@ -254,6 +254,24 @@ pub struct SynthScene {
     pub point_surface: Vec<u32>,
 }
 
+impl SynthScene {
+    /// The tracker's input: this scene's frames (borrowed), queries and cameras.
+    pub fn scene(&self) -> crate::scene::Scene<'_> {
+        let p = &self.params;
+        crate::scene::Scene {
+            video: std::borrow::Cow::Borrowed(&self.video),
+            queries: self.queries.clone(),
+            intrinsics: Some(self.intrinsics.clone()),
+            extrinsics: Some(self.extrinsics.clone()),
+            views: p.views,
+            frames: p.frames,
+            height: p.height,
+            width: p.width,
+            points: p.points,
+        }
+    }
+}
+
 /// Summary of a scene, written as JSON beside the npz.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SceneInfo {

@@ -12,5 +12,6 @@ mod store;
 pub use safetensors_file::load_safetensors_bytes;
 #[cfg(feature = "mmap")]
 pub use safetensors_file::load_safetensors_file;
+#[cfg(feature = "torch")]
 pub(crate) use store::Storage;
 pub use store::{Tensor, WeightPath, WeightStore};

@@ -53,7 +53,7 @@ pub struct Occluder {
 }
 
 pub struct PlaneScene {
-    pub scene: Scene,
+    pub scene: Scene<'static>,
     pub cameras: Vec<PinholeCamera>,
     /// `[N]` world points at t = 0.
     pub points: Vec<DVec3>,
@@ -211,7 +211,7 @@ pub fn plane_scene(
         }
     }
     let scene = Scene {
-        video,
+        video: video.into(),
         queries,
         intrinsics: Some(intr),
         extrinsics: Some(extr),

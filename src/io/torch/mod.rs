@@ -13,11 +13,13 @@
 mod archive;
 
 use std::path::PathBuf;
+#[cfg(feature = "torch")]
 use std::sync::Arc;
 
 use super::pickle::{self, ElemType, PickleError};
 #[cfg(feature = "torch")]
 use super::pickle::{Object, Unpickled, Value};
+#[cfg(feature = "torch")]
 use super::Mapped;
 
 /// Everything that can be wrong with a checkpoint file.

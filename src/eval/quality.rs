@@ -6,12 +6,15 @@
 //! 256x256, 256 points, static cameras, the generator's defaults otherwise.
 
 use crate::error::{Error, Result};
-use crate::eval::{evaluate, EvalInput, MetricOptions, Metrics};
-use crate::geometry::refine::{track_klt_triangulated, RefineMode, RefineParams};
+use crate::geometry::refine::RefineParams;
+use crate::klt::KltParams;
+use crate::scene::Tracks;
 use crate::synth::{generate, SynthParams, SynthScene};
-use crate::tracker::{Scene, Tracks};
+use crate::tracker::{
+    Klt, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated,
+};
 
-use super::{track_klt, KltParams};
+use super::{evaluate, EvalInput, MetricOptions, Metrics};
 
 /// Seeds of the evaluation scenes.
 pub const EVAL_SEEDS: [u64; 8] = [101, 202, 303, 404, 505, 606, 707, 808];
@@ -26,22 +29,6 @@ pub fn eval_params(seed: u64) -> SynthParams {
         width: 256,
         points: 256,
         ..SynthParams::default()
-    }
-}
-
-/// The tracker inputs of a generated scene.
-pub fn scene_of(s: &SynthScene) -> Scene {
-    let p = &s.params;
-    Scene {
-        video: s.video.clone(),
-        queries: s.queries.clone(),
-        intrinsics: Some(s.intrinsics.clone()),
-        extrinsics: Some(s.extrinsics.clone()),
-        views: p.views,
-        frames: p.frames,
-        height: p.height,
-        width: p.width,
-        points: p.points,
     }
 }
 
@@ -66,16 +53,22 @@ impl Method {
         }
     }
 
-    /// Runs the method on a scene.
-    pub fn track(&self, scene: &Scene, klt: &KltParams, refine: &RefineParams) -> Result<Tracks> {
+    /// The method as a tracker.
+    pub fn tracker(&self, klt: &KltParams, refine: &RefineParams) -> Box<dyn PointTracker> {
+        let per_view = Klt {
+            params: klt.clone(),
+        };
         match *self {
-            Method::PerView => track_klt(scene, klt),
-            Method::TriangulateFinal => {
-                track_klt_triangulated(scene, klt, refine, RefineMode::Final)
-            }
-            Method::TriangulateWindow(w) => {
-                track_klt_triangulated(scene, klt, refine, RefineMode::Window(w))
-            }
+            Method::PerView => Box::new(per_view),
+            Method::TriangulateFinal => Box::new(Triangulated {
+                inner: per_view,
+                params: *refine,
+            }),
+            Method::TriangulateWindow(window) => Box::new(KltWindowTriangulated {
+                klt: klt.clone(),
+                params: *refine,
+                window,
+            }),
         }
     }
 }
@@ -121,10 +114,12 @@ pub fn benchmark(
     let mut per: Vec<(Vec<Metrics>, f64)> = vec![(Vec::new(), 0.0); methods.len()];
     for &seed in seeds {
         let s = generate(&eval_params(seed)).map_err(|e| Error::Input(e.to_string()))?;
-        let scene = scene_of(&s);
+        let scene = s.scene();
         for (k, m) in methods.iter().enumerate() {
             let start = std::time::Instant::now();
-            let tracks = m.track(&scene, klt, refine)?;
+            let tracks =
+                m.tracker(klt, refine)
+                    .track(&scene, &TrackOptions::default(), &mut NoObserver)?;
             per[k].1 += start.elapsed().as_secs_f64();
             per[k].0.push(score(&s, &tracks)?);
         }
@@ -179,7 +174,7 @@ pub fn lift_accuracy(seeds: &[u64]) -> Result<LiftAccuracy> {
     let (mut targets, mut lifted, mut w2, mut w8) = (0usize, 0usize, 0usize, 0usize);
     for &seed in seeds {
         let s = generate(&eval_params(seed)).map_err(|e| Error::Input(e.to_string()))?;
-        let scene = scene_of(&s);
+        let scene = s.scene();
         let (out, _) =
             crate::lift::lift_queries(&scene, 0, None, &crate::lift::LiftParams::default())?;
         let (v, t, n) = (scene.views, scene.frames, scene.points);

@@ -1,0 +1,355 @@
+//! The data model: a [`Scene`] (frames, queries, cameras) goes into a
+//! tracker and [`Tracks`] come out.
+//!
+//! Conventions: pixel centres are at integer coordinates (pixel (i, j)
+//! covers [j-0.5, j+0.5] x [i-0.5, i+0.5]); points are (x, y), x right and
+//! y down; intrinsics are pinhole K in pixels (only fx, fy, cx, cy are
+//! read); extrinsics are 4x4 world-to-camera matrices [R | t].
+//!
+//! Frames are held as bytes here; the model reads them through
+//! [`crate::model::FrameSource`], the seam where a streaming frame source
+//! can later replace the in-memory video.
+
+use std::borrow::Cow;
+
+use crate::error::{Error, Result};
+
+/// Tolerance on R^T R = I and the last row of an extrinsic matrix.
+const RIGID_TOL: f64 = 1e-3;
+
+/// A multi-view video with its cameras and query points.
+///
+/// The frames are borrowed or owned ([`Cow`]): a scene made from a
+/// benchmark or a synthetic scene borrows their video, a scene read from a
+/// file owns it ([`OwnedScene`]). The other arrays are small and owned.
+#[derive(Debug, Clone)]
+pub struct Scene<'a> {
+    /// `[V][T][H][W][3]` RGB bytes, row-major.
+    pub video: Cow<'a, [u8]>,
+    /// `[V][N][3]` queries (t, x, y): frame index (truncated to an integer;
+    /// `T` marks "not queried in this view") and pixel coordinates.
+    pub queries: Vec<f32>,
+    /// `[V][T][3][3]` pinhole intrinsics in pixels; required by MV-TAP with
+    /// the camera embedding, optional otherwise.
+    pub intrinsics: Option<Vec<f32>>,
+    /// `[V][T][4][4]` world-to-camera extrinsics (row-major).
+    pub extrinsics: Option<Vec<f32>>,
+    /// Views V.
+    pub views: usize,
+    /// Frames T per view.
+    pub frames: usize,
+    /// Frame height H in pixels.
+    pub height: usize,
+    /// Frame width W in pixels.
+    pub width: usize,
+    /// Query points N per view.
+    pub points: usize,
+}
+
+/// A scene that owns its frames.
+pub type OwnedScene = Scene<'static>;
+
+/// Tracking results, at the scene's own resolution.
+#[derive(Debug, Clone)]
+pub struct Tracks {
+    /// `[V][T][N][2]` (x, y) pixels.
+    pub tracks: Vec<f32>,
+    /// `[V][T][N]` probability that the point is visible (sigmoid of the logit).
+    pub visibility: Vec<f32>,
+    /// `[V][T][N]` probability that the estimate is within a few pixels.
+    /// Trackers that estimate no confidence (and prediction files without
+    /// one) give 1 everywhere.
+    pub confidence: Vec<f32>,
+    /// Views V.
+    pub views: usize,
+    /// Frames T.
+    pub frames: usize,
+    /// Points N.
+    pub points: usize,
+}
+
+impl<'a> Scene<'a> {
+    /// Checks shapes, values and cameras; every problem is an `Error::Input`.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Input(m));
+        let (v, t, h, w, n) = (
+            self.views,
+            self.frames,
+            self.height,
+            self.width,
+            self.points,
+        );
+        if v == 0 || t == 0 || h == 0 || w == 0 || n == 0 {
+            return bad(format!("empty scene: V={v} T={t} H={h} W={w} N={n}"));
+        }
+        let need = v.checked_mul(t).and_then(|x| x.checked_mul(h * w * 3));
+        if need != Some(self.video.len()) {
+            return bad(format!(
+                "video has {} bytes, expected V*T*H*W*3 = {v}*{t}*{h}*{w}*3",
+                self.video.len()
+            ));
+        }
+        if self.queries.len() != v * n * 3 {
+            return bad(format!(
+                "queries have {} values, expected V*N*3 = {v}*{n}*3",
+                self.queries.len()
+            ));
+        }
+        for (i, q) in self.queries.chunks_exact(3).enumerate() {
+            let (view, point) = (i / n, i % n);
+            if !q.iter().all(|x| x.is_finite()) {
+                return bad(format!(
+                    "query {point} of view {view} has a non-finite value {q:?}"
+                ));
+            }
+            if q[0] < 0.0 || q[0].trunc() as usize > t {
+                return bad(format!(
+                    "query {point} of view {view} is at frame {}, outside [0, {t}] ({t} marks not queried)",
+                    q[0]
+                ));
+            }
+            let inside =
+                q[1] >= -0.5 && q[1] <= w as f32 - 0.5 && q[2] >= -0.5 && q[2] <= h as f32 - 0.5;
+            if (q[0].trunc() as usize) < t && !inside {
+                return bad(format!(
+                    "query {point} of view {view} at ({}, {}) lies outside the {w}x{h} frame",
+                    q[1], q[2]
+                ));
+            }
+        }
+        match (&self.intrinsics, &self.extrinsics) {
+            (None, None) => Ok(()),
+            (Some(k), Some(e)) => self.validate_cameras(k, e),
+            _ => bad("intrinsics and extrinsics must be given together".into()),
+        }
+    }
+
+    /// The bytes `[H][W][3]` of frame `t` of `view`.
+    pub fn frame(&self, view: usize, t: usize) -> &[u8] {
+        let n = self.height * self.width * 3;
+        &self.video[(view * self.frames + t) * n..][..n]
+    }
+
+    /// Whether the scene has intrinsics and extrinsics.
+    pub fn has_cameras(&self) -> bool {
+        self.intrinsics.is_some() && self.extrinsics.is_some()
+    }
+
+    /// The same scene borrowing this one's frames (the small arrays are copied).
+    pub fn borrowed(&self) -> Scene<'_> {
+        Scene {
+            video: Cow::Borrowed(&self.video),
+            queries: self.queries.clone(),
+            intrinsics: self.intrinsics.clone(),
+            extrinsics: self.extrinsics.clone(),
+            ..*self
+        }
+    }
+
+    /// The same scene owning its frames (copies them if borrowed).
+    pub fn into_owned(self) -> OwnedScene {
+        Scene {
+            video: Cow::Owned(self.video.into_owned()),
+            queries: self.queries,
+            intrinsics: self.intrinsics,
+            extrinsics: self.extrinsics,
+            views: self.views,
+            frames: self.frames,
+            height: self.height,
+            width: self.width,
+            points: self.points,
+        }
+    }
+
+    /// Writes the scene npz that [`Scene::from_npz`] reads (video, queries,
+    /// and cameras when present).
+    #[cfg(feature = "npz")]
+    pub fn write_npz(&self, path: &std::path::Path) -> Result<()> {
+        let (v, t, h, w, n) = (
+            self.views,
+            self.frames,
+            self.height,
+            self.width,
+            self.points,
+        );
+        let mut z = crate::io::npz::NpzWriter::create(path)?;
+        z.add_u8("video", &[v, t, h, w, 3], &self.video)?;
+        z.add_f32("queries", &[v, n, 3], &self.queries)?;
+        if let (Some(k), Some(e)) = (&self.intrinsics, &self.extrinsics) {
+            z.add_f32("intrinsics", &[v, t, 3, 3], k)?;
+            z.add_f32("extrinsics", &[v, t, 4, 4], e)?;
+        }
+        z.finish()?;
+        Ok(())
+    }
+
+    fn validate_cameras(&self, k: &[f32], e: &[f32]) -> Result<()> {
+        let bad = |m: String| Err(Error::Input(m));
+        let (v, t) = (self.views, self.frames);
+        if k.len() != v * t * 9 {
+            return bad(format!(
+                "intrinsics have {} values, expected V*T*3*3 = {v}*{t}*9",
+                k.len()
+            ));
+        }
+        if e.len() != v * t * 16 {
+            return bad(format!(
+                "extrinsics have {} values, expected V*T*4*4 = {v}*{t}*16",
+                e.len()
+            ));
+        }
+        for (i, kk) in k.chunks_exact(9).enumerate() {
+            let (view, frame) = (i / t, i % t);
+            if !kk.iter().all(|x| x.is_finite()) || kk[0] == 0.0 || kk[4] == 0.0 {
+                return bad(format!(
+                    "intrinsics of view {view} frame {frame} are singular or non-finite: {kk:?}"
+                ));
+            }
+        }
+        for (i, m) in e.chunks_exact(16).enumerate() {
+            let (view, frame) = (i / t, i % t);
+            let at = |r: usize, c: usize| m[r * 4 + c] as f64;
+            if !m.iter().all(|x| x.is_finite()) {
+                return bad(format!(
+                    "extrinsics of view {view} frame {frame} are not finite"
+                ));
+            }
+            let last_ok = at(3, 0).abs() < RIGID_TOL
+                && at(3, 1).abs() < RIGID_TOL
+                && at(3, 2).abs() < RIGID_TOL
+                && (at(3, 3) - 1.0).abs() < RIGID_TOL;
+            let mut err: f64 = 0.0;
+            for a in 0..3 {
+                for b in 0..3 {
+                    let dotp: f64 = (0..3).map(|r| at(r, a) * at(r, b)).sum();
+                    err = err.max((dotp - if a == b { 1.0 } else { 0.0 }).abs());
+                }
+            }
+            let det = at(0, 0) * (at(1, 1) * at(2, 2) - at(1, 2) * at(2, 1))
+                - at(0, 1) * (at(1, 0) * at(2, 2) - at(1, 2) * at(2, 0))
+                + at(0, 2) * (at(1, 0) * at(2, 1) - at(1, 1) * at(2, 0));
+            if !last_ok || err > RIGID_TOL || det <= 0.0 {
+                return bad(format!(
+                    "extrinsics of view {view} frame {frame} are not a rigid world-to-camera transform [R|t; 0 0 0 1] (|R^T R - I| = {err:.2e}, det R = {det:.3})"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads a scene npz (`video` u8 (V,T,H,W,3), `queries` (V,N,3),
+    /// optional `intrinsics` (V,T,3,3) and `extrinsics` (V,T,4,4)).
+    #[cfg(feature = "npz")]
+    pub fn from_npz(path: &std::path::Path) -> Result<OwnedScene> {
+        let mut z = crate::io::npz::NpzReader::open(path)?;
+        let video = z.read_u8("video")?;
+        let queries = z.read_f32("queries")?;
+        let shape_err = |m: String| Error::Input(format!("{}: {m}", path.display()));
+        let [v, t, h, w, c]: [usize; 5] = video.shape.as_slice().try_into().map_err(|_| {
+            shape_err(format!(
+                "video has shape {:?}, expected (V,T,H,W,3)",
+                video.shape
+            ))
+        })?;
+        if c != 3 {
+            return Err(shape_err(format!(
+                "video has {c} channels, expected 3 (RGB)"
+            )));
+        }
+        if queries.shape.len() != 3 || queries.shape[0] != v || queries.shape[2] != 3 {
+            return Err(shape_err(format!(
+                "queries have shape {:?}, expected ({v},N,3)",
+                queries.shape
+            )));
+        }
+        let n = queries.shape[1];
+        let mut cams = [None, None];
+        for (slot, (name, tail)) in cams
+            .iter_mut()
+            .zip([("intrinsics", [3usize, 3]), ("extrinsics", [4, 4])])
+        {
+            if z.contains(name) {
+                let a = z.read_f32(name)?;
+                if a.shape != [v, t, tail[0], tail[1]] {
+                    return Err(shape_err(format!(
+                        "{name} have shape {:?}, expected ({v},{t},{},{})",
+                        a.shape, tail[0], tail[1]
+                    )));
+                }
+                *slot = Some(a.data);
+            }
+        }
+        let [intrinsics, extrinsics] = cams;
+        let scene = Scene {
+            video: Cow::Owned(video.data),
+            queries: queries.data,
+            intrinsics,
+            extrinsics,
+            views: v,
+            frames: t,
+            height: h,
+            width: w,
+            points: n,
+        };
+        scene.validate().map_err(|e| shape_err(e.to_string()))?;
+        Ok(scene)
+    }
+}
+
+impl Tracks {
+    /// Reads `tracks` (V,T,N,2), `visibility` (V,T,N) and, if present,
+    /// `confidence` (V,T,N; 1 everywhere when absent) from an npz file.
+    #[cfg(feature = "npz")]
+    pub fn from_npz(path: &std::path::Path) -> Result<Self> {
+        let mut z = crate::io::npz::NpzReader::open(path)?;
+        let tracks = z.read_f32("tracks")?;
+        let shape_err = |m: String| Error::Input(format!("{}: {m}", path.display()));
+        let [v, t, n, two]: [usize; 4] = tracks.shape.as_slice().try_into().map_err(|_| {
+            shape_err(format!(
+                "tracks have shape {:?}, expected (V,T,N,2)",
+                tracks.shape
+            ))
+        })?;
+        if two != 2 {
+            return Err(shape_err(format!(
+                "tracks have shape {:?}, expected (V,T,N,2)",
+                tracks.shape
+            )));
+        }
+        let mut per_point = |name: &str, required: bool| -> Result<Option<Vec<f32>>> {
+            if !required && !z.contains(name) {
+                return Ok(None);
+            }
+            let a = z.read_f32(name)?;
+            if a.shape != [v, t, n] {
+                return Err(shape_err(format!(
+                    "{name} has shape {:?}, expected ({v},{t},{n})",
+                    a.shape
+                )));
+            }
+            Ok(Some(a.data))
+        };
+        let visibility = per_point("visibility", true)?.unwrap_or_default();
+        let confidence = per_point("confidence", false)?.unwrap_or_else(|| vec![1.0; v * t * n]);
+        Ok(Self {
+            tracks: tracks.data,
+            visibility,
+            confidence,
+            views: v,
+            frames: t,
+            points: n,
+        })
+    }
+
+    /// Writes `tracks` (V,T,N,2), `visibility` and `confidence` (V,T,N) as f32.
+    #[cfg(feature = "npz")]
+    pub fn write_npz(&self, path: &std::path::Path) -> Result<()> {
+        let (v, t, n) = (self.views, self.frames, self.points);
+        let mut z = crate::io::npz::NpzWriter::create(path)?;
+        z.add_f32("tracks", &[v, t, n, 2], &self.tracks)?;
+        z.add_f32("visibility", &[v, t, n], &self.visibility)?;
+        z.add_f32("confidence", &[v, t, n], &self.confidence)?;
+        z.finish()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,240 @@
+//! The learned trackers (MV-TAP, CoTracker3 offline): weights in, a
+//! [`Tracker`] out; frames resized one at a time as the model asks for them.
+
+use crate::config::{Family, ModelConfig};
+use crate::error::{Error, Result};
+use crate::geometry::PinholeCamera;
+use crate::model::{FrameSource, Model, ModelInput, NoObserver, Observer};
+use crate::scene::{Scene, Tracks};
+use crate::weights::WeightStore;
+
+use super::{PointTracker, Resolution, TrackOptions};
+
+/// A tracker: the network and its configuration.
+pub struct Tracker {
+    model: Model,
+}
+
+impl Tracker {
+    /// Builds the network from a weight store (configuration from its
+    /// metadata, else inferred from the tensor shapes).
+    pub fn new(weights: &WeightStore) -> Result<Self> {
+        let config = weights.config()?;
+        Self::with_config(weights, &config)
+    }
+
+    /// Builds the network with an explicit configuration.
+    pub fn with_config(weights: &WeightStore, config: &ModelConfig) -> Result<Self> {
+        Ok(Self {
+            model: Model::load(weights, config)?,
+        })
+    }
+
+    /// Memory-maps a `.safetensors` file or a PyTorch checkpoint (`.pth`,
+    /// `.pt`, `.ckpt`) and builds the tracker.
+    #[cfg(feature = "mmap")]
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        Self::new(&crate::checkpoint::load_any(path)?)
+    }
+
+    /// Reads weights held in memory (a `.safetensors` file's bytes, or a
+    /// PyTorch checkpoint's with the `torch` feature) and builds the
+    /// tracker; every tensor is copied.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        if crate::io::is_zip(bytes) {
+            #[cfg(feature = "torch")]
+            return Self::new(
+                &crate::checkpoint::TorchCheckpoint::from_bytes(
+                    bytes,
+                    &crate::checkpoint::Limits::default(),
+                )?
+                .into_store()?,
+            );
+            #[cfg(not(feature = "torch"))]
+            return Err(Error::WeightFormat(
+                "torch checkpoints need the `torch` feature".into(),
+            ));
+        }
+        Self::new(&crate::weights::load_safetensors_bytes(bytes)?)
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &ModelConfig {
+        &self.model.config
+    }
+
+    /// Tracks the scene's queries.
+    pub fn track(&self, scene: &Scene<'_>, options: &TrackOptions) -> Result<Tracks> {
+        self.track_with_observer(scene, options, &mut NoObserver)
+    }
+
+    /// Tracks, reporting progress and stage tensors to `observer`.
+    pub fn track_with_observer(
+        &self,
+        scene: &Scene<'_>,
+        options: &TrackOptions,
+        observer: &mut dyn Observer,
+    ) -> Result<Tracks> {
+        let cfg = &self.model.config;
+        scene.validate()?;
+        super::check_cancel(observer)?;
+        if options.iters == 0 {
+            return Err(Error::Input("iters must be at least 1".into()));
+        }
+        let (h, w) = match options.resolution {
+            Resolution::Native => (scene.height, scene.width),
+            Resolution::Model => (cfg.model_resolution[0], cfg.model_resolution[1]),
+            Resolution::Fixed { height, width } => (height, width),
+        };
+        if h == 0 || w == 0 || h % cfg.stride != 0 || w % cfg.stride != 0 {
+            return Err(Error::Input(format!(
+                "the model runs at {h}x{w}, which must be positive and divisible by the stride {}{}",
+                cfg.stride,
+                if options.resolution == Resolution::Native {
+                    " (run at the model's resolution or a fixed size to resize)"
+                } else {
+                    ""
+                }
+            )));
+        }
+        let min = self.model.min_frame_side();
+        if h < min || w < min {
+            return Err(Error::Input(format!(
+                "the model runs at {h}x{w}, too small for {} pyramid levels: each side needs at least {min} pixels",
+                cfg.corr_levels
+            )));
+        }
+        // Scale factors of the align_corners=True resize: u' = u * s.
+        let sx = if scene.width > 1 {
+            (w as f64 - 1.0) / (scene.width as f64 - 1.0)
+        } else {
+            1.0
+        };
+        let sy = if scene.height > 1 {
+            (h as f64 - 1.0) / (scene.height as f64 - 1.0)
+        } else {
+            1.0
+        };
+        let cameras = match (&scene.intrinsics, &scene.extrinsics) {
+            (Some(k), Some(e)) => Some(scene_cameras(k, e, sx, sy)),
+            _ if cfg.uses_camera() => {
+                return Err(Error::Input(
+                    "this MV-TAP model uses the camera embedding: the scene needs intrinsics and extrinsics".into(),
+                ))
+            }
+            _ => None,
+        };
+        let mut queries = scene.queries.clone();
+        for q in queries.chunks_exact_mut(3) {
+            q[1] = (q[1] as f64 * sx) as f32;
+            q[2] = (q[2] as f64 * sy) as f32;
+        }
+        let frames = ResizedFrames {
+            scene,
+            height: h,
+            width: w,
+        };
+        let input = ModelInput {
+            frames: &frames,
+            views: scene.views,
+            num_frames: scene.frames,
+            height: h,
+            width: w,
+            queries: &queries,
+            num_points: scene.points,
+            cameras: if cfg.uses_camera() {
+                cameras.as_deref()
+            } else {
+                None
+            },
+            iters: options.iters,
+        };
+        let out = self.model.forward(&input, observer)?;
+        super::check_cancel(observer)?;
+        let mut tracks = out.tracks;
+        for p in tracks.chunks_exact_mut(2) {
+            p[0] = (p[0] as f64 / sx) as f32;
+            p[1] = (p[1] as f64 / sy) as f32;
+        }
+        let sig = |x: &f32| kernels::activation::sigmoid(*x);
+        Ok(Tracks {
+            tracks,
+            visibility: out.vis_logits.iter().map(sig).collect(),
+            confidence: out.conf_logits.iter().map(sig).collect(),
+            views: scene.views,
+            frames: scene.frames,
+            points: scene.points,
+        })
+    }
+
+    /// Encoder FLOPs for one `h` x `w` frame (benchmarks).
+    pub fn encoder_flops(&self, h: usize, w: usize) -> f64 {
+        self.model.encoder_flops(h, w)
+    }
+
+    /// Bytes of weight copies packed for the kernels at load (counted in
+    /// memory figures; f32 weights themselves stay memory-mapped).
+    pub fn packed_bytes(&self) -> usize {
+        self.model.packed_bytes()
+    }
+
+    /// The model family.
+    pub fn family(&self) -> Family {
+        self.model.config.family
+    }
+}
+
+/// Cameras `[V][T]` with intrinsics scaled to the model resolution.
+fn scene_cameras(k: &[f32], e: &[f32], sx: f64, sy: f64) -> Vec<PinholeCamera> {
+    k.chunks_exact(9)
+        .zip(e.chunks_exact(16))
+        .map(|(k, e)| PinholeCamera::from_rows(k, e).scaled(sx, sy))
+        .collect()
+}
+
+/// Frames resized one at a time from the scene's bytes.
+struct ResizedFrames<'a> {
+    scene: &'a Scene<'a>,
+    height: usize,
+    width: usize,
+}
+
+impl FrameSource for ResizedFrames<'_> {
+    fn frame(&self, view: usize, t: usize, out: &mut [f32]) {
+        let s = self.scene;
+        let src = s.frame(view, t);
+        if (self.height, self.width) == (s.height, s.width) {
+            for (o, &b) in out.iter_mut().zip(src) {
+                *o = b as f32;
+            }
+        } else {
+            kernels::resize::resize_bilinear_u8_hwc(
+                src,
+                s.height,
+                s.width,
+                3,
+                self.height,
+                self.width,
+                out,
+            );
+        }
+    }
+}
+
+impl PointTracker for Tracker {
+    fn name(&self) -> &str {
+        match self.family() {
+            Family::Mvtap => "mvtap",
+            Family::Cotracker3Offline => "cotracker3",
+        }
+    }
+
+    fn track(
+        &self,
+        scene: &Scene<'_>,
+        options: &TrackOptions,
+        observer: &mut dyn Observer,
+    ) -> Result<Tracks> {
+        self.track_with_observer(scene, options, observer)
+    }
+}

@@ -1,0 +1,126 @@
+//! The method layer: every way of tracking is a [`PointTracker`] — scene in,
+//! tracks out, with an [`Observer`] for progress and cancellation.
+//!
+//! * [`Tracker`]: the learned models (MV-TAP, CoTracker3 offline) from weights;
+//! * [`Klt`]: pyramidal Lucas-Kanade in each view, no weights;
+//! * [`KltWindowTriangulated`]: Lucas-Kanade triangulated after each window;
+//! * [`Triangulated`]: any tracker followed by triangulation across views;
+//! * [`WeightFree`]: KLT, triangulated when the scene has cameras;
+//! * [`open`]: the tracker a [`MethodSpec`] describes (what the command
+//!   line and a C ABI call).
+
+mod learned;
+mod methods;
+
+pub use crate::model::{NoObserver, Observer, Progress};
+pub use crate::scene::{OwnedScene, Scene, Tracks};
+pub use learned::Tracker;
+pub use methods::{
+    open, Klt, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation, WeightFree,
+};
+
+use crate::error::Result;
+
+/// Anything that tracks a scene's queries: scene in, tracks out.
+///
+/// `track` returns [`Tracks`] of shape (V, T, N) at the scene's own
+/// resolution, in its pixels. It checks `observer.cancelled()` between
+/// stages and returns [`crate::Error::Cancelled`] when asked to stop.
+pub trait PointTracker {
+    /// A short name for tables and messages (`mvtap`, `klt+triangulation`).
+    fn name(&self) -> &str;
+
+    /// Tracks the scene's queries under `options`, reporting to `observer`.
+    fn track(
+        &self,
+        scene: &Scene<'_>,
+        options: &TrackOptions,
+        observer: &mut dyn Observer,
+    ) -> Result<Tracks>;
+}
+
+impl<T: PointTracker + ?Sized> PointTracker for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn track(
+        &self,
+        scene: &Scene<'_>,
+        options: &TrackOptions,
+        observer: &mut dyn Observer,
+    ) -> Result<Tracks> {
+        (**self).track(scene, options, observer)
+    }
+}
+
+/// An error when the observer asks to stop.
+pub(crate) fn check_cancel(observer: &dyn Observer) -> Result<()> {
+    if observer.cancelled() {
+        Err(crate::Error::Cancelled)
+    } else {
+        Ok(())
+    }
+}
+
+/// The resolution the model runs at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Resolution {
+    /// The configuration's `model_resolution` (what the weights were trained
+    /// at): frames are resized bilinearly (align_corners=True), queries and
+    /// intrinsics scaled, results mapped back.
+    #[default]
+    Model,
+    /// The frames as given; H and W must be divisible by the stride.
+    Native,
+    /// A chosen size, each side divisible by the stride.
+    Fixed {
+        /// Height in pixels.
+        height: usize,
+        /// Width in pixels.
+        width: usize,
+    },
+}
+
+impl std::str::FromStr for Resolution {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "model" => Ok(Resolution::Model),
+            "native" => Ok(Resolution::Native),
+            _ => {
+                let (h, w) = s
+                    .split_once('x')
+                    .ok_or_else(|| format!("resolution `{s}` is not model, native or HxW"))?;
+                let p = |v: &str| {
+                    v.parse::<usize>()
+                        .map_err(|_| format!("resolution `{s}` is not model, native or HxW"))
+                };
+                Ok(Resolution::Fixed {
+                    height: p(h)?,
+                    width: p(w)?,
+                })
+            }
+        }
+    }
+}
+
+/// Options of one tracking run (a plain struct: fields may be added).
+///
+/// `iters` and `resolution` are read by the learned trackers; KLT and the
+/// triangulation wrapper pass them on and otherwise ignore them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrackOptions {
+    /// Refinement iterations per window (the released models use 4).
+    pub iters: usize,
+    /// The resolution the model runs at.
+    pub resolution: Resolution,
+}
+
+impl Default for TrackOptions {
+    fn default() -> Self {
+        Self {
+            iters: 4,
+            resolution: Resolution::Model,
+        }
+    }
+}
