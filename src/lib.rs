@@ -13,9 +13,13 @@ pub mod io;
 pub mod klt;
 pub mod lift;
 pub mod model;
+pub mod scene;
 pub mod synth;
 pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
-pub use tracker::{fast_unit, Precision, Resolution, Scene, TrackOptions, Tracker, Tracks};
+pub use scene::{OwnedScene, Scene, Tracks};
+pub use tracker::{
+    fast_unit, Observer, PointTracker, Precision, Resolution, TrackOptions, Tracker,
+};

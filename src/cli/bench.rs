@@ -7,11 +7,10 @@ use std::time::Instant;
 use clap::Args;
 use mvtap::config::ModelConfig;
 use mvtap::eval::Agreement;
-use mvtap::klt::quality::scene_of;
 use mvtap::model::Observer;
-use mvtap::synth::{generate, SynthParams};
+use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::weights::formula::formula_store;
-use mvtap::{Precision, Resolution, Scene, TrackOptions, Tracker};
+use mvtap::{Precision, Resolution, TrackOptions, Tracker};
 
 /// The fixed workloads of the speed goals.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -92,7 +91,8 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let cfg = ModelConfig::mvtap_released();
     let store = formula_store(&cfg).map_err(|e| e.to_string())?;
     let tracker = Tracker::new(&store).map_err(|e| e.to_string())?;
-    let scene = synthetic_scene(views, frames, h, w, points);
+    let synth = synthetic_scene(1, (views, frames, h, w, points))?;
+    let scene = synth.scene();
     let opts = TrackOptions {
         iters: args.iters,
         resolution: Resolution::Native,
@@ -166,29 +166,15 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
 }
 
 /// Fast against exact on `scenes` synthetic scenes of the given sizes.
-fn accuracy(
-    tracker: &Tracker,
-    (views, frames, height, width, points): (usize, usize, usize, usize, usize),
-    iters: usize,
-    scenes: u64,
-) -> Result<(), String> {
+fn accuracy(tracker: &Tracker, sizes: Sizes, iters: usize, scenes: u64) -> Result<(), String> {
     println!(
         "  fast ({}) vs exact on {scenes} `mvtap synth` scenes (seeds 1..={scenes}):",
         mvtap::fast_unit().unwrap_or("no bf16 unit: exact")
     );
     let (mut worst_median, mut worst_p95, mut worst_same) = (0f64, 0f64, 1f64);
     for seed in 1..=scenes {
-        let params = SynthParams {
-            seed,
-            views,
-            frames,
-            height,
-            width,
-            points,
-            ..SynthParams::default()
-        };
-        let synth = generate(&params).map_err(|e| format!("synth seed {seed}: {e}"))?;
-        let scene = scene_of(&synth);
+        let synth = synthetic_scene(seed, sizes)?;
+        let scene = synth.scene();
         let run = |precision| {
             let options = TrackOptions {
                 iters,
@@ -211,62 +197,22 @@ fn accuracy(
     Ok(())
 }
 
-/// A deterministic textured scene with two cameras on a circle.
-fn synthetic_scene(v: usize, t: usize, h: usize, w: usize, n: usize) -> Scene {
-    let mut video = vec![0u8; v * t * h * w * 3];
-    for (i, px) in video.chunks_exact_mut(3).enumerate() {
-        let x = (i % w) as f32;
-        let y = ((i / w) % h) as f32;
-        let f = ((i / (w * h)) % t) as f32;
-        let a = (x * 0.21 + f * 0.7).sin() * (y * 0.13 - f * 0.3).cos();
-        px[0] = (127.0 + 120.0 * a) as u8;
-        px[1] = (127.0 + 120.0 * (x * 0.05 + y * 0.07).sin()) as u8;
-        px[2] = (127.0 + 120.0 * (a * 3.0).sin()) as u8;
-    }
-    let mut queries = Vec::with_capacity(v * n * 3);
-    for view in 0..v {
-        for p in 0..n {
-            let k = (p * 7919 + view * 104729) as f32;
-            queries.extend([
-                (p % t) as f32,
-                (k * 0.618).fract() * (w - 1) as f32,
-                (k * 0.414).fract() * (h - 1) as f32,
-            ]);
-        }
-    }
-    let mut intr = Vec::new();
-    let mut extr = Vec::new();
-    for view in 0..v {
-        let ang = view as f64 * 0.4;
-        let (s, c) = ang.sin_cos();
-        for _ in 0..t {
-            intr.extend([
-                w as f32,
-                0.0,
-                w as f32 / 2.0,
-                0.0,
-                w as f32,
-                h as f32 / 2.0,
-                0.0,
-                0.0,
-                1.0,
-            ]);
-            // Rotation about y, camera 10 units from the origin looking at it.
-            extr.extend([
-                c as f32, 0.0, -s as f32, 0.0, 0.0, 1.0, 0.0, 0.0, s as f32, 0.0, c as f32, 10.0,
-                0.0, 0.0, 0.0, 1.0,
-            ]);
-        }
-    }
-    Scene {
-        video,
-        queries,
-        intrinsics: Some(intr),
-        extrinsics: Some(extr),
-        views: v,
-        frames: t,
-        height: h,
-        width: w,
-        points: n,
-    }
+/// Views, frames, height, width, points.
+type Sizes = (usize, usize, usize, usize, usize);
+
+/// A workload scene: `mvtap synth`'s generator (the timed scene is seed 1).
+fn synthetic_scene(
+    seed: u64,
+    (views, frames, height, width, points): Sizes,
+) -> Result<SynthScene, String> {
+    generate(&SynthParams {
+        seed,
+        views,
+        frames,
+        height,
+        width,
+        points,
+        ..SynthParams::default()
+    })
+    .map_err(|e| format!("synth seed {seed}: {e}"))
 }

@@ -11,7 +11,7 @@
 
 pub mod agreement;
 pub mod metrics;
-pub mod pickle;
+pub mod quality;
 pub mod view_sampling;
 
 #[cfg(feature = "datasets")]
