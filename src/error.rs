@@ -34,6 +34,9 @@ pub enum Error {
     /// The scene handed to the tracker is invalid (shapes, values, cameras).
     #[error("input: {0}")]
     Input(String),
+    /// The observer asked to stop ([`crate::model::Observer::cancelled`]).
+    #[error("cancelled")]
+    Cancelled,
     /// A PyTorch checkpoint could not be read.
     #[error("checkpoint: {0}")]
     Checkpoint(#[from] crate::checkpoint::CheckpointError),

@@ -61,12 +61,27 @@ pub trait Observer {
     fn stage(&mut self, _key: &str, _first_view: usize, _shape: &[usize], _data: &[f32]) {}
     /// Progress events.
     fn progress(&mut self, _event: Progress) {}
+    /// Whether the run should stop: polled between windows (after a
+    /// window's frames are encoded and after it is refined); `true` makes
+    /// the run return [`crate::Error::Cancelled`].
+    fn cancelled(&self) -> bool {
+        false
+    }
     /// Wall time spent in one stage (`encoder`, `correlation`, `camera`,
     /// `refiner`), reported after each call of that stage.
     fn timing(&mut self, _stage: &'static str, _seconds: f64) {}
     /// Floating-point operations (2 per multiply-add) one call of a stage
     /// performed, reported with its timing.
     fn work(&mut self, _stage: &'static str, _flops: f64) {}
+}
+
+/// `Err(Error::Cancelled)` when the observer asks to stop.
+fn check_cancel(obs: &dyn Observer) -> Result<()> {
+    if obs.cancelled() {
+        Err(crate::error::Error::Cancelled)
+    } else {
+        Ok(())
+    }
 }
 
 /// Measures `f` and reports it to `obs` as `stage`.

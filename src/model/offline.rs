@@ -26,6 +26,7 @@ impl Model {
         for v in 0..v_ {
             let pyramids: Vec<FramePyramid> =
                 (0..t_).map(|t| self.encode(input, v, t, obs)).collect();
+            super::check_cancel(obs)?;
             let mut feats = vec![0f32; n_ * tf_len];
             let mut coords = vec![0f32; t_ * n_ * 2];
             for n in 0..n_ {
@@ -64,6 +65,7 @@ impl Model {
                 out.conf_logits[v * t_ * n_ + i] = conf[i];
             }
             obs.progress(Progress::WindowDone { total: v_ });
+            super::check_cancel(obs)?;
         }
         Ok(out)
     }

@@ -66,6 +66,7 @@ impl Model {
                         .or_insert_with(|| self.encode(input, v, f, obs));
                 }
             }
+            super::check_cancel(obs)?;
             // Track features of queries that become active in this window.
             for v in 0..v_ {
                 for n in 0..n_ {
@@ -159,6 +160,7 @@ impl Model {
             obs.progress(Progress::WindowDone {
                 total: starts.len(),
             });
+            super::check_cancel(obs)?;
         }
         Ok(ModelOutput {
             tracks: pred,

@@ -1,0 +1,535 @@
+//! The C ABI of mvtap: `libmvtap.a` / `libmvtap.so`, declared by
+//! `capi/include/mvtap.h`.
+//!
+//! This file handles C types and pointers; every call into the library goes
+//! through [`engine`]. Each exported function checks its pointers, catches
+//! panics, and records this thread's error message.
+
+use std::cell::RefCell;
+use std::ffi::{c_char, c_void, CStr, CString};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::PathBuf;
+
+mod engine;
+
+#[cfg(test)]
+mod abi_check;
+
+/// A loaded tracker (opaque to C).
+pub struct MvtapTracker {
+    engine: engine::Engine,
+}
+
+// A tracker is shared between threads by C callers.
+const _: () = {
+    const fn shareable<T: Send + Sync>() {}
+    shareable::<MvtapTracker>()
+};
+
+/// What a call returned (`MvtapStatus` in the header).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MvtapStatus {
+    /// Success.
+    Ok = 0,
+    /// NULL pointer, zero size, bad option value.
+    ErrArgument = 1,
+    /// File missing or unreadable.
+    ErrIo = 2,
+    /// Weights or checkpoint malformed, or not a model we know.
+    ErrFormat = 3,
+    /// Scene invalid: shapes, non-finite values, cameras, queries out of range.
+    ErrInput = 4,
+    /// The progress callback asked to stop.
+    ErrCancelled = 5,
+    /// A bug: a caught panic; the message says where.
+    ErrInternal = 6,
+}
+
+/// `MvtapOptions::resolution`: the weights' training resolution.
+pub const MVTAP_RESOLUTION_MODEL: u32 = 0;
+/// `MvtapOptions::resolution`: the frames as given.
+pub const MVTAP_RESOLUTION_NATIVE: u32 = 1;
+/// `MvtapOptions::resolution`: `height` x `width` of the options.
+pub const MVTAP_RESOLUTION_FIXED: u32 = 2;
+/// `MvtapOptions::precision`: fp32, bit-identical for any thread count.
+pub const MVTAP_PRECISION_EXACT: u32 = 0;
+/// `MvtapOptions::precision`: faster arithmetic where available.
+pub const MVTAP_PRECISION_FAST: u32 = 1;
+
+/// A multi-view video with cameras and queries, borrowed from the caller.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct MvtapScene {
+    pub views: u32,
+    pub frames: u32,
+    pub height: u32,
+    pub width: u32,
+    pub points: u32,
+    /// `views*frames*height*width*3` RGB bytes.
+    pub video: *const u8,
+    /// `views*points*3` (t, x, y).
+    pub queries: *const f32,
+    /// `views*frames*9` or NULL.
+    pub intrinsics: *const f32,
+    /// `views*frames*16` or NULL.
+    pub extrinsics: *const f32,
+}
+
+/// Progress callback: `(user, done, total)`, non-zero cancels.
+pub type MvtapProgress = Option<unsafe extern "C" fn(*mut c_void, u32, u32) -> i32>;
+
+/// Options of one `mvtap_track` call.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct MvtapOptions {
+    pub iters: u32,
+    pub resolution: u32,
+    pub height: u32,
+    pub width: u32,
+    pub precision: u32,
+    pub progress: MvtapProgress,
+    pub user: *mut c_void,
+}
+
+impl Default for MvtapOptions {
+    fn default() -> Self {
+        Self {
+            iters: 4,
+            resolution: MVTAP_RESOLUTION_MODEL,
+            height: 0,
+            width: 0,
+            precision: MVTAP_PRECISION_EXACT,
+            progress: None,
+            user: std::ptr::null_mut(),
+        }
+    }
+}
+
+/// A failed call: its status and message.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Failure {
+    status: MvtapStatus,
+    message: String,
+}
+
+impl Failure {
+    fn argument(message: impl Into<String>) -> Self {
+        Self {
+            status: MvtapStatus::ErrArgument,
+            message: message.into(),
+        }
+    }
+}
+
+impl From<mvtap::Error> for Failure {
+    fn from(e: mvtap::Error) -> Self {
+        let status = match engine::category(&e) {
+            engine::Category::Io => MvtapStatus::ErrIo,
+            engine::Category::Format => MvtapStatus::ErrFormat,
+            engine::Category::Input => MvtapStatus::ErrInput,
+            engine::Category::Cancelled => MvtapStatus::ErrCancelled,
+        };
+        let message = match status {
+            MvtapStatus::ErrCancelled => "cancelled by the progress callback".to_string(),
+            _ => e.to_string(),
+        };
+        Self { status, message }
+    }
+}
+
+thread_local! {
+    /// This thread's last error message.
+    static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
+    /// Where the last panic on this thread happened (set by the hook).
+    static PANIC_AT: RefCell<Option<String>> = const { RefCell::new(None) };
+}
+
+fn set_last_error(message: &str) {
+    let c = CString::new(message.replace('\0', " ")).unwrap_or_default();
+    LAST_ERROR.with(|e| *e.borrow_mut() = c);
+}
+
+/// Records each panic's location for the error message, then runs the
+/// hook that was installed before (by default: the message on stderr).
+fn install_panic_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if let Some(loc) = info.location() {
+                let at = format!("{}:{}", loc.file(), loc.line());
+                let _ = PANIC_AT.try_with(|p| *p.borrow_mut() = Some(at));
+            }
+            previous(info);
+        }));
+    });
+}
+
+/// Runs `body`, turning its failure or panic into a status and this
+/// thread's error message.
+fn guard(function: &str, body: impl FnOnce() -> Result<(), Failure>) -> MvtapStatus {
+    install_panic_hook();
+    PANIC_AT.with(|p| *p.borrow_mut() = None);
+    let outcome = catch_unwind(AssertUnwindSafe(body));
+    let failure = match outcome {
+        Ok(Ok(())) => {
+            set_last_error("");
+            return MvtapStatus::Ok;
+        }
+        Ok(Err(f)) => f,
+        Err(payload) => {
+            let what = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "a panic".to_string());
+            let at = PANIC_AT
+                .with(|p| p.borrow_mut().take())
+                .map(|a| format!(" at {a}"))
+                .unwrap_or_default();
+            Failure {
+                status: MvtapStatus::ErrInternal,
+                message: format!("internal error in {function}: panicked{at}: {what}"),
+            }
+        }
+    };
+    set_last_error(&format!("{function}: {}", failure.message));
+    failure.status
+}
+
+/// Writes the defaults into `*options`; NULL is a no-op.
+///
+/// # Safety
+/// `options` is NULL or points to writable memory for one `MvtapOptions`.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_options_default(options: *mut MvtapOptions) {
+    if !options.is_null() {
+        // SAFETY: non-NULL, and the caller promises it points to writable
+        // memory for one MvtapOptions (possibly uninitialised: `write`
+        // does not read or drop the old value).
+        unsafe { options.write(MvtapOptions::default()) };
+    }
+}
+
+/// Clears `*out` and checks it is not NULL.
+///
+/// # Safety
+/// `out` is NULL or valid for writing one pointer.
+unsafe fn clear_out(out: *mut *mut MvtapTracker) -> Result<(), Failure> {
+    if out.is_null() {
+        return Err(Failure::argument("out is NULL"));
+    }
+    // SAFETY: non-NULL; the caller promises it is valid for one write.
+    unsafe { out.write(std::ptr::null_mut()) };
+    Ok(())
+}
+
+/// Boxes `engine` into `*out`.
+///
+/// # Safety
+/// `out` was checked by [`clear_out`].
+unsafe fn give(out: *mut *mut MvtapTracker, engine: engine::Engine) {
+    let tracker = Box::into_raw(Box::new(MvtapTracker { engine }));
+    // SAFETY: `out` is non-NULL and writable (checked by clear_out).
+    unsafe { out.write(tracker) };
+}
+
+/// Opens a `.safetensors` file or a PyTorch checkpoint.
+///
+/// # Safety
+/// `path` is NULL or a NUL-terminated string; `out` is NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_tracker_open(
+    path: *const c_char,
+    out: *mut *mut MvtapTracker,
+) -> MvtapStatus {
+    guard("mvtap_tracker_open", || {
+        // SAFETY: forwarded caller promise on `out`.
+        unsafe { clear_out(out)? };
+        if path.is_null() {
+            return Err(Failure::argument("path is NULL"));
+        }
+        // SAFETY: non-NULL and NUL-terminated by the caller's promise.
+        let bytes = unsafe { CStr::from_ptr(path) }.to_bytes();
+        if bytes.is_empty() {
+            return Err(Failure::argument("path is empty"));
+        }
+        let path = path_from_bytes(bytes)?;
+        let engine = engine::open(&path)?;
+        // SAFETY: `out` checked by clear_out above.
+        unsafe { give(out, engine) };
+        Ok(())
+    })
+}
+
+#[cfg(unix)]
+fn path_from_bytes(bytes: &[u8]) -> Result<PathBuf, Failure> {
+    use std::os::unix::ffi::OsStrExt;
+    Ok(PathBuf::from(std::ffi::OsStr::from_bytes(bytes)))
+}
+
+#[cfg(not(unix))]
+fn path_from_bytes(bytes: &[u8]) -> Result<PathBuf, Failure> {
+    std::str::from_utf8(bytes)
+        .map(PathBuf::from)
+        .map_err(|_| Failure::argument("path is not UTF-8"))
+}
+
+/// Builds a tracker from the bytes of a weight file (copied).
+///
+/// # Safety
+/// `data` is NULL or readable for `len` bytes; `out` is NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_tracker_from_bytes(
+    data: *const u8,
+    len: usize,
+    out: *mut *mut MvtapTracker,
+) -> MvtapStatus {
+    guard("mvtap_tracker_from_bytes", || {
+        // SAFETY: forwarded caller promise on `out`.
+        unsafe { clear_out(out)? };
+        if data.is_null() {
+            return Err(Failure::argument("data is NULL"));
+        }
+        if len == 0 {
+            return Err(Failure::argument("len is 0"));
+        }
+        if len > isize::MAX as usize {
+            return Err(Failure::argument("len is too large"));
+        }
+        // SAFETY: non-NULL, len <= isize::MAX, and readable for len bytes
+        // by the caller's promise; the slice does not outlive this call
+        // (the engine copies what it keeps).
+        let bytes = unsafe { std::slice::from_raw_parts(data, len) };
+        let engine = engine::from_bytes(bytes)?;
+        // SAFETY: `out` checked by clear_out above.
+        unsafe { give(out, engine) };
+        Ok(())
+    })
+}
+
+/// The weight-free tracker (KLT, triangulated when there are cameras).
+///
+/// # Safety
+/// `out` is NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_tracker_klt(out: *mut *mut MvtapTracker) -> MvtapStatus {
+    guard("mvtap_tracker_klt", || {
+        // SAFETY: forwarded caller promise on `out`.
+        unsafe { clear_out(out)? };
+        // SAFETY: `out` checked by clear_out above.
+        unsafe { give(out, engine::klt()) };
+        Ok(())
+    })
+}
+
+/// Frees a tracker; NULL is a no-op.
+///
+/// # Safety
+/// `tracker` is NULL or came from this library and is not used afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_tracker_free(tracker: *mut MvtapTracker) {
+    if tracker.is_null() {
+        return;
+    }
+    // A panic while dropping must not cross the boundary; it is not
+    // reported (the function returns nothing).
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: made by Box::into_raw in `give`, freed once by contract.
+        drop(unsafe { Box::from_raw(tracker) });
+    }));
+}
+
+/// `a * b * ...` as usize, or an argument error naming `what`.
+fn product(what: &str, factors: &[u32]) -> Result<usize, Failure> {
+    factors
+        .iter()
+        .try_fold(1usize, |acc, &f| acc.checked_mul(f as usize))
+        .filter(|&n| n <= isize::MAX as usize / 4)
+        .ok_or_else(|| Failure::argument(format!("{what}: the array size overflows")))
+}
+
+/// A caller's array as a slice (NULL checked).
+///
+/// # Safety
+/// `ptr` is NULL or readable for `len` elements.
+unsafe fn input<'a, T>(what: &str, ptr: *const T, len: usize) -> Result<&'a [T], Failure> {
+    if ptr.is_null() {
+        return Err(Failure::argument(format!("{what} is NULL")));
+    }
+    // SAFETY: non-NULL, readable for len elements (caller), len * size_of
+    // <= isize::MAX (checked by `product`).
+    Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
+}
+
+/// Options from C values.
+fn options(o: &MvtapOptions) -> Result<(usize, engine::Size, engine::Precision), Failure> {
+    if o.iters == 0 {
+        return Err(Failure::argument("options.iters is 0"));
+    }
+    let size = match o.resolution {
+        MVTAP_RESOLUTION_MODEL => engine::Size::Model,
+        MVTAP_RESOLUTION_NATIVE => engine::Size::Native,
+        MVTAP_RESOLUTION_FIXED => {
+            if o.height == 0 || o.width == 0 {
+                return Err(Failure::argument(format!(
+                    "options: MVTAP_RESOLUTION_FIXED with a zero size {}x{}",
+                    o.height, o.width
+                )));
+            }
+            engine::Size::Fixed {
+                height: o.height as usize,
+                width: o.width as usize,
+            }
+        }
+        r => {
+            return Err(Failure::argument(format!(
+                "options.resolution is {r}, not a MVTAP_RESOLUTION_* value"
+            )))
+        }
+    };
+    let precision = match o.precision {
+        MVTAP_PRECISION_EXACT => engine::Precision::Exact,
+        MVTAP_PRECISION_FAST => engine::Precision::Fast,
+        p => {
+            return Err(Failure::argument(format!(
+                "options.precision is {p}, not a MVTAP_PRECISION_* value"
+            )))
+        }
+    };
+    Ok((o.iters as usize, size, precision))
+}
+
+/// Tracks a scene into the caller's output arrays.
+///
+/// # Safety
+/// Every pointer is NULL or valid for the sizes the header states:
+/// `tracker` from this library, `scene` and `options` readable, the
+/// scene's arrays readable for their sizes, the outputs writable for
+/// theirs and overlapping nothing else passed in.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_track(
+    tracker: *const MvtapTracker,
+    scene: *const MvtapScene,
+    options: *const MvtapOptions,
+    tracks: *mut f32,
+    visibility: *mut f32,
+    confidence: *mut f32,
+) -> MvtapStatus {
+    guard("mvtap_track", || {
+        for (name, null) in [
+            ("tracker", tracker.is_null()),
+            ("scene", scene.is_null()),
+            ("tracks", tracks.is_null()),
+            ("visibility", visibility.is_null()),
+            ("confidence", confidence.is_null()),
+        ] {
+            if null {
+                return Err(Failure::argument(format!("{name} is NULL")));
+            }
+        }
+        // SAFETY: non-NULL; made by this library and alive by contract;
+        // shared use from several threads is fine (MvtapTracker: Sync).
+        let tracker = unsafe { &*tracker };
+        // SAFETY: non-NULL and readable by the caller's promise; copied.
+        let s = unsafe { scene.read() };
+        let o = if options.is_null() {
+            MvtapOptions::default()
+        } else {
+            // SAFETY: non-NULL and readable by the caller's promise; copied.
+            unsafe { options.read() }
+        };
+        let (iters, size, precision) = self::options(&o)?;
+        let (v, t, h, w, n) = (s.views, s.frames, s.height, s.width, s.points);
+        if v == 0 || t == 0 || h == 0 || w == 0 || n == 0 {
+            return Err(Failure::argument(format!(
+                "scene has a zero size: views={v} frames={t} height={h} width={w} points={n}"
+            )));
+        }
+        let video_len = product("video", &[v, t, h, w, 3])?;
+        let query_len = product("queries", &[v, n, 3])?;
+        let k_len = product("intrinsics", &[v, t, 9])?;
+        let e_len = product("extrinsics", &[v, t, 16])?;
+        let point_len = product("outputs", &[v, t, n, 2])?;
+        let result = {
+            // SAFETY (all four): the caller promises each non-NULL array
+            // is readable for the size computed above; the slices end
+            // with this block, before any output is written.
+            let video = unsafe { input("scene.video", s.video, video_len)? };
+            let queries = unsafe { input("scene.queries", s.queries, query_len)? };
+            let intrinsics = if s.intrinsics.is_null() {
+                None
+            } else {
+                Some(unsafe { input("scene.intrinsics", s.intrinsics, k_len)? })
+            };
+            let extrinsics = if s.extrinsics.is_null() {
+                None
+            } else {
+                Some(unsafe { input("scene.extrinsics", s.extrinsics, e_len)? })
+            };
+            let scene = engine::SceneRef {
+                views: v as usize,
+                frames: t as usize,
+                height: h as usize,
+                width: w as usize,
+                points: n as usize,
+                video,
+                queries,
+                intrinsics,
+                extrinsics,
+            };
+            let mut report = |done: u32, total: u32| match o.progress {
+                // SAFETY: a C function pointer given by the caller for this
+                // purpose, called with the caller's own `user`.
+                Some(f) => unsafe { f(o.user, done, total) != 0 },
+                None => false,
+            };
+            let mut run = engine::Options {
+                iters,
+                size,
+                precision,
+                progress: &mut report,
+            };
+            tracker.engine.track(&scene, &mut run)?
+        };
+        let out_len = point_len / 2;
+        if result.tracks.len() != point_len
+            || result.visibility.len() != out_len
+            || result.confidence.len() != out_len
+        {
+            return Err(Failure {
+                status: MvtapStatus::ErrInternal,
+                message: "internal error: the library returned arrays of the wrong size".into(),
+            });
+        }
+        // SAFETY: each destination is non-NULL and writable for its length
+        // (caller), and does not overlap our freshly allocated sources.
+        unsafe {
+            std::ptr::copy_nonoverlapping(result.tracks.as_ptr(), tracks, point_len);
+            std::ptr::copy_nonoverlapping(result.visibility.as_ptr(), visibility, out_len);
+            std::ptr::copy_nonoverlapping(result.confidence.as_ptr(), confidence, out_len);
+        }
+        Ok(())
+    })
+}
+
+/// This thread's last error message ("" after success).
+#[no_mangle]
+pub extern "C" fn mvtap_last_error() -> *const c_char {
+    LAST_ERROR
+        .try_with(|e| e.borrow().as_ptr())
+        .unwrap_or(c"".as_ptr())
+}
+
+/// The library version (static).
+#[no_mangle]
+pub extern "C" fn mvtap_version() -> *const c_char {
+    const VERSION: &CStr = match CStr::from_bytes_with_nul(
+        concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes(),
+    ) {
+        Ok(v) => v,
+        Err(_) => c"unknown",
+    };
+    VERSION.as_ptr()
+}
