@@ -453,19 +453,21 @@ pub unsafe extern "C" fn mvtap_track(
         let e_len = product("extrinsics", &[v, t, 16])?;
         let point_len = product("outputs", &[v, t, n, 2])?;
         let result = {
-            // SAFETY (all four): the caller promises each non-NULL array
-            // is readable for the size computed above; the slices end
-            // with this block, before any output is written.
+            // The slices end with this block, before any output is written.
+            // SAFETY: readable for video_len bytes by the caller's promise.
             let video = unsafe { input("scene.video", s.video, video_len)? };
+            // SAFETY: readable for query_len floats by the caller's promise.
             let queries = unsafe { input("scene.queries", s.queries, query_len)? };
             let intrinsics = if s.intrinsics.is_null() {
                 None
             } else {
+                // SAFETY: non-NULL, readable for k_len floats (caller).
                 Some(unsafe { input("scene.intrinsics", s.intrinsics, k_len)? })
             };
             let extrinsics = if s.extrinsics.is_null() {
                 None
             } else {
+                // SAFETY: non-NULL, readable for e_len floats (caller).
                 Some(unsafe { input("scene.extrinsics", s.extrinsics, e_len)? })
             };
             let scene = engine::SceneRef {
@@ -532,4 +534,78 @@ pub extern "C" fn mvtap_version() -> *const c_char {
         Err(_) => c"unknown",
     };
     VERSION.as_ptr()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn last_error() -> String {
+        // SAFETY: mvtap_last_error returns a valid NUL-terminated string.
+        unsafe { CStr::from_ptr(mvtap_last_error()) }
+            .to_string_lossy()
+            .into_owned()
+    }
+
+    #[test]
+    fn a_panic_is_an_internal_error_saying_where() {
+        let status = guard("mvtap_test", || panic!("boom"));
+        assert_eq!(status, MvtapStatus::ErrInternal);
+        let message = last_error();
+        assert!(message.contains("mvtap_test"), "{message}");
+        assert!(message.contains("boom"), "{message}");
+        assert!(message.contains("lib.rs:"), "{message}");
+        assert_eq!(guard("mvtap_test", || Ok(())), MvtapStatus::Ok);
+        assert_eq!(last_error(), "");
+    }
+
+    #[test]
+    fn library_errors_map_to_categories() {
+        let cases = [
+            (mvtap::Error::Input("x".into()), MvtapStatus::ErrInput),
+            (mvtap::Error::Cancelled, MvtapStatus::ErrCancelled),
+            (mvtap::Error::Config("x".into()), MvtapStatus::ErrFormat),
+            (mvtap::Error::WeightFormat("x".into()), MvtapStatus::ErrFormat),
+            (
+                mvtap::Error::Io {
+                    path: "p".into(),
+                    source: std::io::Error::from(std::io::ErrorKind::NotFound),
+                },
+                MvtapStatus::ErrIo,
+            ),
+            (
+                mvtap::Error::Checkpoint(mvtap::checkpoint::CheckpointError::NotAnArchive),
+                MvtapStatus::ErrFormat,
+            ),
+        ];
+        for (e, want) in cases {
+            assert_eq!(Failure::from(e).status, want);
+        }
+    }
+
+    #[test]
+    fn options_are_checked() {
+        let ok = MvtapOptions::default();
+        assert!(options(&ok).is_ok());
+        for bad in [
+            MvtapOptions { iters: 0, ..ok },
+            MvtapOptions { resolution: 3, ..ok },
+            MvtapOptions { precision: 2, ..ok },
+            MvtapOptions {
+                resolution: MVTAP_RESOLUTION_FIXED,
+                height: 0,
+                width: 64,
+                ..ok
+            },
+        ] {
+            assert_eq!(options(&bad).unwrap_err().status, MvtapStatus::ErrArgument);
+        }
+    }
+
+    #[test]
+    fn version_is_the_crate_version() {
+        // SAFETY: a static NUL-terminated string.
+        let v = unsafe { CStr::from_ptr(mvtap_version()) };
+        assert_eq!(v.to_str().unwrap(), env!("CARGO_PKG_VERSION"));
+    }
 }
