@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Builds libmvtap, compiles the C example and the C tests against
+# capi/include/mvtap.h, runs them on the tiny fixture, and runs the example
+# under valgrind (no invalid reads or writes). Called by .ci/run.
+#
+#   capi/run_tests.sh            # everything
+#   MVTAP_NO_VALGRIND=1 capi/run_tests.sh   # skip valgrind
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+CC=${CC:-cc}
+CXX=${CXX:-c++}
+TARGET=${CARGO_TARGET_DIR:-target}
+LIB="$TARGET/release/libmvtap.a"
+OUT="$TARGET/capi"
+FIXTURE=fixtures/mvtap_tiny
+CFLAGS=(-std=c99 -Wall -Wextra -Werror -pedantic -O1 -g -Icapi/include -Icapi/examples)
+LIBS=("$LIB" -lpthread -ldl -lm)
+
+cargo build --release -p mvtap-capi
+mkdir -p "$OUT"
+
+echo "== the header alone, as C99 and as C++"
+echo '#include "mvtap.h"' | "$CC" -std=c99 -Wall -Wextra -Werror -pedantic -Icapi/include -x c -fsyntax-only -
+echo '#include "mvtap.h"' | "$CXX" -x c++ -Wall -Wextra -Werror -pedantic -Icapi/include -fsyntax-only -
+
+echo "== compile"
+HELPERS=(capi/examples/fixture.c capi/examples/npz.c)
+"$CC" "${CFLAGS[@]}" capi/examples/track.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/track"
+"$CC" "${CFLAGS[@]}" capi/tests/errors.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/errors"
+"$CC" "${CFLAGS[@]}" capi/tests/threads.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/threads"
+
+echo "== the example on $FIXTURE"
+"$OUT/track" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
+echo "== error paths"
+"$OUT/errors" "$FIXTURE" > "$OUT/errors.log" || { cat "$OUT/errors.log"; exit 1; }
+tail -n 1 "$OUT/errors.log"
+echo "== one tracker, two threads"
+"$OUT/threads" "$FIXTURE"
+
+if [ -n "${MVTAP_NO_VALGRIND:-}" ]; then
+  echo "== valgrind skipped (MVTAP_NO_VALGRIND)"
+  exit 0
+fi
+if ! command -v valgrind >/dev/null 2>&1; then
+  echo "== installing valgrind"
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO=sudo
+  $SUDO apt-get update -qq && $SUDO apt-get install -y -qq valgrind >/dev/null
+fi
+echo "== the example under valgrind"
+# Invalid reads or writes, uses of uninitialised values and definite leaks
+# fail; memory still held by the thread pool's statics at exit does not.
+valgrind --error-exitcode=1 --leak-check=full --show-leak-kinds=definite \
+  --errors-for-leak-kinds=definite -q \
+  "$OUT/track" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
+echo "== capi: all passed"
