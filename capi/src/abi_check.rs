@@ -268,7 +268,9 @@ fn idents_before(code: &str, prefix: &str, next: char) -> BTreeSet<String> {
         if code[..i].chars().next_back().is_some_and(is_ident) {
             continue;
         }
-        let end = code[i..].find(|c| !is_ident(c)).map_or(code.len(), |e| i + e);
+        let end = code[i..]
+            .find(|c| !is_ident(c))
+            .map_or(code.len(), |e| i + e);
         if code[end..].trim_start().starts_with(next) {
             found.insert(code[i..end].to_string());
         }
@@ -279,7 +281,10 @@ fn idents_before(code: &str, prefix: &str, next: char) -> BTreeSet<String> {
 /// The field names of `typedef struct NAME { ... }` in the header, in order.
 fn header_fields(code: &str, name: &str) -> Vec<String> {
     let open = format!("typedef struct {name} {{");
-    let start = code.find(&open).unwrap_or_else(|| panic!("{open} not in header")) + open.len();
+    let start = code
+        .find(&open)
+        .unwrap_or_else(|| panic!("{open} not in header"))
+        + open.len();
     let body = &code[start..start + code[start..].find('}').expect("struct end")];
     let mut names = Vec::new();
     for decl in body.split(';').map(str::trim).filter(|d| !d.is_empty()) {
@@ -329,7 +334,12 @@ fn generated_checks(functions: &[(&str, String)]) -> String {
     .unwrap();
     for l in layouts() {
         let s = l.name;
-        writeln!(c, "_Static_assert(sizeof({s}) == {}, \"sizeof({s})\");", l.size).unwrap();
+        writeln!(
+            c,
+            "_Static_assert(sizeof({s}) == {}, \"sizeof({s})\");",
+            l.size
+        )
+        .unwrap();
         writeln!(
             c,
             "_Static_assert(_Alignof({s}) == {}, \"_Alignof({s})\");",
@@ -435,7 +445,9 @@ fn drift_check_catches_a_wrong_type() {
     // takes a mutable tracker.
     let mut functions = functions();
     let track = functions.iter_mut().find(|f| f.0 == "mvtap_track").unwrap();
-    track.1 = track.1.replacen("MvtapTracker const *", "MvtapTracker *", 1);
+    track.1 = track
+        .1
+        .replacen("MvtapTracker const *", "MvtapTracker *", 1);
     assert!(compile(&cc(), C11, &generated_checks(&functions), "wrong.c").is_err());
     let mut enums = generated_checks(&self::functions());
     enums = enums.replace("MVTAP_ERR_IO == 2", "MVTAP_ERR_IO == 3");
@@ -456,7 +468,15 @@ fn header_compiles_as_c99_and_cpp() {
     let src = "#include \"mvtap.h\"\nint main() { return 0; }\n";
     compile(
         &cxx,
-        &["-x", "c++", "-std=c++11", "-Wall", "-Wextra", "-Werror", "-pedantic"],
+        &[
+            "-x",
+            "c++",
+            "-std=c++11",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+        ],
         src,
         "cpp.cc",
     )

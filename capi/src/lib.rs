@@ -527,12 +527,11 @@ pub extern "C" fn mvtap_last_error() -> *const c_char {
 /// The library version (static).
 #[no_mangle]
 pub extern "C" fn mvtap_version() -> *const c_char {
-    const VERSION: &CStr = match CStr::from_bytes_with_nul(
-        concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes(),
-    ) {
-        Ok(v) => v,
-        Err(_) => c"unknown",
-    };
+    const VERSION: &CStr =
+        match CStr::from_bytes_with_nul(concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes()) {
+            Ok(v) => v,
+            Err(_) => c"unknown",
+        };
     VERSION.as_ptr()
 }
 
@@ -565,7 +564,10 @@ mod tests {
             (mvtap::Error::Input("x".into()), MvtapStatus::ErrInput),
             (mvtap::Error::Cancelled, MvtapStatus::ErrCancelled),
             (mvtap::Error::Config("x".into()), MvtapStatus::ErrFormat),
-            (mvtap::Error::WeightFormat("x".into()), MvtapStatus::ErrFormat),
+            (
+                mvtap::Error::WeightFormat("x".into()),
+                MvtapStatus::ErrFormat,
+            ),
             (
                 mvtap::Error::Io {
                     path: "p".into(),
@@ -589,7 +591,10 @@ mod tests {
         assert!(options(&ok).is_ok());
         for bad in [
             MvtapOptions { iters: 0, ..ok },
-            MvtapOptions { resolution: 3, ..ok },
+            MvtapOptions {
+                resolution: 3,
+                ..ok
+            },
             MvtapOptions { precision: 2, ..ok },
             MvtapOptions {
                 resolution: MVTAP_RESOLUTION_FIXED,
