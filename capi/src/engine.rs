@@ -22,36 +22,53 @@ pub enum Engine {
 /// A scene borrowed from the caller, sizes already checked against the
 /// slices' lengths.
 pub struct SceneRef<'a> {
+    /// V.
     pub views: usize,
+    /// T.
     pub frames: usize,
+    /// H.
     pub height: usize,
+    /// W.
     pub width: usize,
+    /// N.
     pub points: usize,
+    /// `[V][T][H][W][3]` RGB.
     pub video: &'a [u8],
+    /// `[V][N][3]` (t, x, y).
     pub queries: &'a [f32],
+    /// `[V][T][3][3]`, with `extrinsics` or neither.
     pub intrinsics: Option<&'a [f32]>,
+    /// `[V][T][4][4]` world-to-camera.
     pub extrinsics: Option<&'a [f32]>,
 }
 
 /// The run's size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Size {
+    /// The weights' `model_resolution`.
     Model,
+    /// The frames as given.
     Native,
+    /// A chosen size in pixels.
     Fixed { height: usize, width: usize },
 }
 
 /// Arithmetic mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Precision {
+    /// fp32, bit-identical for any thread count.
     Exact,
+    /// Faster where the CPU allows (not yet in the library: runs exact).
     Fast,
 }
 
 /// Options, already validated.
 pub struct Options<'a> {
+    /// Refinement iterations per window (at least 1).
     pub iters: usize,
+    /// The size the network runs at.
     pub size: Size,
+    /// Arithmetic mode.
     pub precision: Precision,
     /// Called with (done, total); returns `true` to cancel.
     pub progress: &'a mut dyn FnMut(u32, u32) -> bool,
@@ -60,9 +77,13 @@ pub struct Options<'a> {
 /// What the C API reports for a library error.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Category {
+    /// A file could not be read.
     Io,
+    /// Weights or checkpoint malformed or unknown.
     Format,
+    /// The scene (or an option the library checks) is invalid.
     Input,
+    /// The observer asked to stop.
     Cancelled,
 }
 

@@ -61,10 +61,15 @@ pub const MVTAP_PRECISION_FAST: u32 = 1;
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct MvtapScene {
+    /// Number of views (cameras), V.
     pub views: u32,
+    /// Frames per view, T.
     pub frames: u32,
+    /// Frame height in pixels, H.
     pub height: u32,
+    /// Frame width in pixels, W.
     pub width: u32,
+    /// Query points, N.
     pub points: u32,
     /// `views*frames*height*width*3` RGB bytes.
     pub video: *const u8,
@@ -83,12 +88,19 @@ pub type MvtapProgress = Option<unsafe extern "C" fn(*mut c_void, u32, u32) -> i
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct MvtapOptions {
+    /// Refinement iterations per window (default 4).
     pub iters: u32,
+    /// `MVTAP_RESOLUTION_*` (default MODEL).
     pub resolution: u32,
+    /// Height for `MVTAP_RESOLUTION_FIXED`.
     pub height: u32,
+    /// Width for `MVTAP_RESOLUTION_FIXED`.
     pub width: u32,
+    /// `MVTAP_PRECISION_*` (default EXACT).
     pub precision: u32,
+    /// Progress callback, may be NULL.
     pub progress: MvtapProgress,
+    /// Passed to `progress`.
     pub user: *mut c_void,
 }
 
