@@ -62,8 +62,8 @@ enum { MVTAP_RESOLUTION_MODEL = 0, MVTAP_RESOLUTION_NATIVE = 1, MVTAP_RESOLUTION
 
 /* Values of MvtapOptions.precision. EXACT: fp32, bit-identical for any
  * thread count. FAST: bf16 operands with fp32 accumulation in the encoder,
- * the correlation MLP and the transformer, on the CPU's bf16 units (AMX,
- * else AVX512-BF16); tracks land within about 0.1 px of EXACT. It runs
+ * the correlation and the transformer, on the CPU's bf16 units (AMX, else
+ * AVX512-BF16); tracks land within about 0.1 px of EXACT. It runs
  * EXACT where the CPU has no bf16 unit. The weight-free tracker ignores it. */
 enum { MVTAP_PRECISION_EXACT = 0, MVTAP_PRECISION_FAST = 1 };
 

@@ -23,6 +23,32 @@ pub fn for_each_chunk<T: Send>(
     }
 }
 
+/// [`for_each_chunk`] with per-worker scratch: `f(&mut scratch, index,
+/// chunk)`, where `scratch` comes from `init` once per run of chunks a
+/// worker takes (not once per chunk), so buffers are reused.
+pub fn for_each_chunk_with<T: Send, S>(
+    data: &mut [T],
+    chunk: usize,
+    init: impl Fn() -> S + Sync + Send,
+    f: impl Fn(&mut S, usize, &mut [T]) + Sync + Send,
+) {
+    let chunk = chunk.max(1);
+    #[cfg(feature = "threads")]
+    {
+        use rayon::prelude::*;
+        data.par_chunks_mut(chunk)
+            .enumerate()
+            .for_each_init(init, |s, (i, c)| f(s, i, c));
+    }
+    #[cfg(not(feature = "threads"))]
+    {
+        let mut s = init();
+        data.chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(i, c)| f(&mut s, i, c));
+    }
+}
+
 /// Calls `f(i)` for `i` in `0..n`, in parallel when threads are enabled.
 pub fn for_each_index(n: usize, f: impl Fn(usize) + Sync + Send) {
     #[cfg(feature = "threads")]

@@ -42,8 +42,16 @@ pub fn sample_support(
 /// Fills the correlation volumes of one query in every frame: `out[f][p][q]`
 /// = <target[f][p], track[q]>, with `targets` `[frames][g][c]` (p the target
 /// grid index), `track` `[g][c]` (q the query grid index), `out` `[frames][g*g]`.
-/// One GEMM: the track features are packed once for all frames.
-pub fn correlation_volumes(targets: &[f32], track: &[f32], c: usize, g: usize, out: &mut [f32]) {
+/// One GEMM (at `precision`): the track features are packed once for all
+/// frames.
+pub fn correlation_volumes(
+    targets: &[f32],
+    track: &[f32],
+    c: usize,
+    g: usize,
+    out: &mut [f32],
+    precision: Precision,
+) {
     let frames = targets.len() / (g * c);
     let packed = PackedB::from_fn(c, g, |k, q| track[q * c + k]);
     let epi = Epilogue {
@@ -57,9 +65,7 @@ pub fn correlation_volumes(targets: &[f32], track: &[f32], c: usize, g: usize, o
         out,
         g,
         epi,
-        // Exact in either mode: the fast mode's bf16 applies to the learned
-        // layers (the MLP below), not to the feature matching itself.
-        Precision::Exact,
+        precision,
     );
 }
 
@@ -143,7 +149,7 @@ mod tests {
             let targets: Vec<f32> = (0..frames * g * c).map(val).collect();
             let track: Vec<f32> = (0..g * c).map(|i| val(i + 7)).collect();
             let mut got = vec![0f32; frames * g * g];
-            correlation_volumes(&targets, &track, c, g, &mut got);
+            correlation_volumes(&targets, &track, c, g, &mut got, Precision::Exact);
             let mut want = vec![0f32; g * g];
             for f in 0..frames {
                 correlation_volume_scalar(

@@ -3,7 +3,7 @@
 //! coordinates and logits.
 
 use kernels::gemm::Precision;
-use kernels::par::for_each_chunk;
+use kernels::par::for_each_chunk_with;
 
 use super::camera::{normalized_camera_to_world, plucker};
 use super::correlation::{correlation_volumes, sample_support};
@@ -31,7 +31,8 @@ pub(super) struct WindowContext<'a> {
     pub(super) points: usize,
     pub(super) index: usize,
     pub(super) first_view: usize,
-    /// How the correlation MLP and the refiner multiply.
+    /// How the correlation volumes, the correlation MLP and the refiner
+    /// multiply.
     pub(super) precision: Precision,
 }
 
@@ -228,10 +229,12 @@ impl Model {
                 // track features, so one GEMM per run (targets of every frame
                 // against the packed track features).
                 debug_assert_eq!(r0 % s_, 0);
-                for_each_chunk(vols, vol * s_, |run, chunk| {
+                // One targets buffer per worker, not per run: every value is
+                // written by sample_support before the GEMM reads it.
+                let new_targets = || vec![0f32; s_ * g * c];
+                for_each_chunk_with(vols, vol * s_, new_targets, |targets, run, chunk| {
                     let r = r0 + run * s_;
                     let (v, n) = (r / (n_ * s_), (r / s_) % n_);
-                    let mut targets = vec![0f32; s_ * g * c];
                     for s in 0..s_ {
                         let o = (v * s_ + s) * n_ + n;
                         let pyr = ctx.pyramids[v * s_ + s];
@@ -240,7 +243,7 @@ impl Model {
                         sample_support(pyr, l, cx, cy, cfg.corr_radius, padding, t);
                     }
                     let tf = &ctx.track_feats[(v * n_ + n) * tf_len + l * g * c..][..g * c];
-                    correlation_volumes(&targets, tf, c, g, chunk);
+                    correlation_volumes(targets, tf, c, g, chunk, ctx.precision);
                 });
                 self.corr_mlp.forward(vols, nr, &mut emb, ctx.precision);
                 for j in 0..nr {

@@ -109,7 +109,8 @@ pub struct ModelInput<'a> {
     /// `[V][T]` cameras (view-major), required when the camera embedding is on.
     pub cameras: Option<&'a [PinholeCamera]>,
     pub iters: usize,
-    /// How the encoder, correlation MLP and refiner multiply.
+    /// How the encoder, the correlation (volumes and MLP) and the refiner
+    /// multiply.
     pub precision: Precision,
 }
 

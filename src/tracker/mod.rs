@@ -117,10 +117,12 @@ pub struct TrackOptions {
     pub resolution: Resolution,
     /// [`Precision::Exact`] (default): f32 throughout, the reference
     /// arithmetic. [`Precision::Fast`]: the encoder's convolutions, the
-    /// correlation MLP and the refiner's transformer multiply bf16 operands
-    /// with f32 accumulation on the CPU's bf16 units ([`fast_unit`]);
-    /// everything else (sampling, norms, softmax, coordinates, cameras)
-    /// stays f32. Runs exactly where there is no unit.
+    /// correlation volumes and MLP, and the refiner's transformer layers
+    /// multiply bf16 operands with f32 accumulation on the CPU's bf16 units
+    /// ([`fast_unit`]); everything else (sampling, norms, softmax, the
+    /// attention itself, the output heads, coordinates, cameras) stays f32.
+    /// Tracks land about 0.03 px (median) from the exact mode's. Runs
+    /// exactly where there is no unit.
     pub precision: Precision,
 }
 
