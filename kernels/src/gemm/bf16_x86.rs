@@ -254,32 +254,43 @@ pub(crate) fn round_slice(src: &[f32], dst: &mut [u16]) -> bool {
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 unsafe fn round_slice_avx512(src: &[f32], dst: &mut [u16]) {
     let n = src.len().min(dst.len());
-    let mut i = 0;
-    while i < n {
+    for i in (0..n).step_by(32) {
         let len = (n - i).min(32);
-        let lo_mask: __mmask16 = if len >= 16 { 0xffff } else { (1u16 << len) - 1 };
-        let hi_mask: __mmask16 = if len >= 32 {
-            0xffff
-        } else if len > 16 {
-            (1u16 << (len - 16)) - 1
+        let mask: __mmask32 = if len == 32 {
+            u32::MAX
         } else {
-            0
+            (1u32 << len) - 1
         };
-        // SAFETY: the masks keep every access within `src[i..i + len]` and
-        // `dst[i..i + len]`.
+        // SAFETY: `round32` reads and the masked store writes only
+        // `src[i..i + len]` and `dst[i..i + len]`.
         unsafe {
-            let s = src.as_ptr().add(i);
-            let lo = _mm512_maskz_loadu_ps(lo_mask, s);
-            let hi = _mm512_maskz_loadu_ps(hi_mask, s.add(16));
-            let v: __m512i = std::mem::transmute(_mm512_cvtne2ps_pbh(hi, lo));
-            let mask: __mmask32 = if len >= 32 {
-                u32::MAX
-            } else {
-                (1u32 << len) - 1
-            };
+            let v = round32(src[i..].as_ptr(), len);
             _mm512_mask_storeu_epi16(dst.as_mut_ptr().add(i).cast(), mask, v);
         }
-        i += 32;
+    }
+}
+
+/// `len` (<= 32) values from `src` rounded to bf16, zero past `len`.
+///
+/// # Safety
+/// The CPU has AVX512-BF16 and AVX-512F/BW; `src` is readable for `len`
+/// values.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+#[inline]
+unsafe fn round32(src: *const f32, len: usize) -> __m512i {
+    let lo_mask: __mmask16 = if len >= 16 { 0xffff } else { (1u16 << len) - 1 };
+    let hi_mask: __mmask16 = if len >= 32 {
+        0xffff
+    } else if len > 16 {
+        (1u16 << (len - 16)) - 1
+    } else {
+        0
+    };
+    // SAFETY: the masks keep the loads within `src[..len]`.
+    unsafe {
+        let lo = _mm512_maskz_loadu_ps(lo_mask, src);
+        let hi = _mm512_maskz_loadu_ps(hi_mask, src.add(16));
+        std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo))
     }
 }
 
@@ -295,27 +306,12 @@ unsafe fn pack_a_bf16(af: &[f32], k: usize, blocks: usize, ab: &mut [u16]) {
         let row = &af[r * k..(r + 1) * k];
         for kb in 0..blocks {
             let k0 = kb * BF16_DEPTH;
-            let len = BF16_DEPTH.min(k - k0);
-            let lo_mask: __mmask16 = if len >= 16 { 0xffff } else { (1u16 << len) - 1 };
-            let hi_mask: __mmask16 = if len >= 32 {
-                0xffff
-            } else if len > 16 {
-                (1u16 << (len - 16)) - 1
-            } else {
-                0
-            };
             let dst = &mut ab[(kb * BLOCK_ROWS + r) * BF16_DEPTH..][..BF16_DEPTH];
-            // SAFETY: the masks keep the loads within `row[k0..k0 + len]`;
-            // `dst` holds 32 u16 (64 bytes).
+            // SAFETY: `round32` reads `row[k0..k0 + len]`; `dst` holds 32
+            // u16 (64 bytes).
             unsafe {
-                let src = row.as_ptr().add(k0);
-                let lo = _mm512_maskz_loadu_ps(lo_mask, src);
-                let hi = _mm512_maskz_loadu_ps(hi_mask, src.add(16));
-                let v = _mm512_cvtne2ps_pbh(hi, lo);
-                _mm512_storeu_si512(
-                    dst.as_mut_ptr().cast(),
-                    std::mem::transmute::<__m512bh, __m512i>(v),
-                );
+                let v = round32(row[k0..].as_ptr(), BF16_DEPTH.min(k - k0));
+                _mm512_storeu_si512(dst.as_mut_ptr().cast(), v);
             }
         }
     }
