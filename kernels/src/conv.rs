@@ -4,7 +4,7 @@
 //! buffer); filters are packed once ([`PackedConv::new`]), bias fused.
 
 use crate::activation::Activation;
-use crate::gemm::bf16::{to_bf16_slice, BF16_DEPTH};
+use crate::gemm::bf16::{copy_short, to_bf16_slice, BF16_DEPTH};
 use crate::gemm::{fast_unit_kind, gemm, ASource, Epilogue, PackedB, Precision};
 
 /// Shape of a convolution: input channels, kernel, stride and zero padding.
@@ -199,7 +199,7 @@ impl ASource for Patches<'_> {
                     let k = at + done;
                     let seg = (BF16_DEPTH - k % BF16_DEPTH).min(len - done);
                     let o = (k / BF16_DEPTH) * 32 * BF16_DEPTH + r * BF16_DEPTH + k % BF16_DEPTH;
-                    dst[o..o + seg].copy_from_slice(&xb[i + done..i + done + seg]);
+                    copy_short(&mut dst[o..o + seg], &xb[i + done..i + done + seg]);
                     done += seg;
                 }
             });

@@ -49,6 +49,16 @@ pub fn to_bf16_slice(src: &[f32], dst: &mut [u16]) {
     }
 }
 
+/// Copies a run of at most 32 bf16 values (`src` and `dst` the same
+/// length): one masked vector move where the CPU has AVX-512BW.
+#[inline]
+pub(crate) fn copy_short(dst: &mut [u16], src: &[u16]) {
+    #[cfg(target_arch = "x86_64")]
+    return super::bf16_x86::copy_short(dst, src);
+    #[cfg(not(target_arch = "x86_64"))]
+    dst.copy_from_slice(src);
+}
+
 /// `x` rounded through bf16 and back.
 #[inline]
 pub fn round_bf16(x: f32) -> f32 {

@@ -247,6 +247,42 @@ pub(crate) fn round_slice(src: &[f32], dst: &mut [u16]) -> bool {
     true
 }
 
+/// Copies `src` into `dst` (the same length, at most 32 values) with one
+/// masked load and store where the CPU has AVX-512BW: the fast mode's patch
+/// gather copies many such short runs, for which a `memcpy` call costs more
+/// than the copy.
+#[inline]
+pub(crate) fn copy_short(dst: &mut [u16], src: &[u16]) {
+    assert!(
+        src.len() == dst.len() && src.len() <= 32,
+        "copy_short: lengths"
+    );
+    if !FastUnit::Avx512Bf16.available() {
+        return dst.copy_from_slice(src);
+    }
+    // SAFETY: AVX-512BW is present (checked above); the lengths are checked.
+    unsafe { copy_short_avx512(dst, src) }
+}
+
+/// [`copy_short`]'s masked move.
+///
+/// # Safety
+/// The CPU has AVX-512BW; `src.len() == dst.len() <= 32`.
+#[target_feature(enable = "avx512f,avx512bw")]
+unsafe fn copy_short_avx512(dst: &mut [u16], src: &[u16]) {
+    let len = src.len();
+    let mask: __mmask32 = if len == 32 {
+        u32::MAX
+    } else {
+        (1u32 << len) - 1
+    };
+    // SAFETY: the mask limits both accesses to `len` values.
+    unsafe {
+        let v = _mm512_maskz_loadu_epi16(mask, src.as_ptr().cast());
+        _mm512_mask_storeu_epi16(dst.as_mut_ptr().cast(), mask, v);
+    }
+}
+
 /// [`round_slice`]'s loop.
 ///
 /// # Safety
