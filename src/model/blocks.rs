@@ -21,13 +21,13 @@ const MLP_CHUNK: usize = 1152;
 /// Scratch reused by every block of one refiner pass; each buffer is
 /// indexed by token row like the token tensor (except `mlp`). `h` holds the
 /// normalised queries' rows and, in cross blocks, the normalised context's
-/// rows (the two sets are disjoint).
+/// rows (the two sets are disjoint); once the projections have read them,
+/// attention writes its output over the query rows.
 #[derive(Default)]
 pub struct Workspace {
     h: Vec<f32>,
     q: Vec<f32>,
     kv: Vec<f32>,
-    o: Vec<f32>,
     mlp: Vec<f32>,
     /// How the blocks' linear layers multiply.
     pub precision: Precision,
@@ -36,7 +36,7 @@ pub struct Workspace {
 impl Workspace {
     /// Sizes the buffers for `rows` token rows of width `hidden`.
     pub fn resize(&mut self, rows: usize, hidden: usize, mlp_hidden: usize) {
-        for b in [&mut self.h, &mut self.q, &mut self.o] {
+        for b in [&mut self.h, &mut self.q] {
             b.resize(rows * hidden, 0.0);
         }
         self.kv.resize(rows * 2 * hidden, 0.0);
@@ -109,9 +109,10 @@ impl Attention {
             q_seqs,
             kv_seqs,
         };
-        attention(&args, &mut ws.o, hd);
+        // `h` is read by the projections only: the output reuses its rows.
+        attention(&args, &mut ws.h, hd);
         self.to_out
-            .forward_rows(&ws.o, q_rows, x, Activation::None, true, ws.precision);
+            .forward_rows(&ws.h, q_rows, x, Activation::None, true, ws.precision);
     }
 
     fn packed_bytes(&self) -> usize {
