@@ -162,6 +162,9 @@ fn counts_follow_the_protocol() {
     // Jaccard at 4: tp 4, gt visible 4, fp 1 (occluded but predicted visible).
     assert!((m.jaccard[2] - 4.0 / 5.0).abs() < 1e-12);
     assert!((m.jaccard[0] - 0.0).abs() < 1e-12);
+    // The one occluded entry (inside the image) is 3 px off as well.
+    assert_eq!(m.occluded_pts_within, [0.0, 0.0, 1.0, 1.0, 1.0]);
+    assert!((m.occluded_pts_within_thresh - 3.0 / 5.0).abs() < 1e-12);
     // Visibility 1.0 with confidence 0.5 is 0.5 <= 0.6: everything occluded.
     let conf = vec![0.5f32; 8];
     let mut inp = input(&q, &gt, &vis, &pred, &pvis);
@@ -175,6 +178,43 @@ fn counts_follow_the_protocol() {
     };
     let m = evaluate(&inp, &lax).unwrap();
     assert!((m.occlusion_accuracy - 4.0 / 5.0).abs() < 1e-12);
+}
+
+#[test]
+fn delta_occ_counts_occluded_entries_inside_the_image_by_hand() {
+    // Point 0 is visible throughout and predicted exactly; point 1 (queried
+    // at frame 0) is occluded in frames 1..3. Frame 1 is predicted 1.5 px
+    // off (within 2, 4, 8, 16), frame 2 5 px off (within 8, 16), frame 3
+    // exactly but its ground truth lies outside the 256-wide image, so it
+    // is left out: occluded_pts_within = [0/2, 1/2, 1/2, 2/2, 2/2] and
+    // delta_occ = (0 + 0.5 + 0.5 + 1 + 1) / 5 = 0.6. Counting frame 3 would
+    // give [1/3, 2/3, 2/3, 1, 1], 0.733...
+    let q = vec![0.0, 10.0, 10.0, 0.0, 20.0, 20.0];
+    let gt = vec![
+        10.0, 10.0, 20.0, 20.0, // frame 0
+        10.0, 10.0, 20.0, 20.0, // frame 1
+        10.0, 10.0, 20.0, 20.0, // frame 2
+        10.0, 10.0, 300.0, 20.0, // frame 3: point 1 outside the image
+    ];
+    let vis = vec![true, true, true, false, true, false, true, false];
+    let mut pred = gt.clone();
+    pred[6] += 1.5;
+    pred[10] += 5.0;
+    let pvis: Vec<f32> = vis.iter().map(|&v| if v { 1.0 } else { 0.0 }).collect();
+    let m = evaluate(
+        &input(&q, &gt, &vis, &pred, &pvis),
+        &MetricOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(m.occluded_pts_within, [0.0, 0.5, 0.5, 1.0, 1.0]);
+    assert!(
+        (m.occluded_pts_within_thresh - 0.6).abs() < 1e-12,
+        "{}",
+        m.occluded_pts_within_thresh
+    );
+    // The visible entries are exact and do not enter delta_occ.
+    assert_eq!(m.pts_within, [1.0; 5]);
+    assert_eq!(m.occlusion_accuracy, 1.0);
 }
 
 #[test]

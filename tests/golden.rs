@@ -6,6 +6,17 @@ mod common;
 use common::*;
 use mvtap::{Resolution, Scene, TrackOptions, Tracker};
 
+/// Keys of `expected.npz` checked outside the per-stage loop: the encoder
+/// output (all frames or the first) and the end-to-end outputs. Any key
+/// neither here nor matched by a stage pattern fails the test.
+const CHECKED_ELSEWHERE: &[&str] = &[
+    "fnet_out",
+    "fnet_out_first",
+    "tracks",
+    "visibility",
+    "confidence",
+];
+
 fn run_case(name: &str) {
     let mut case = load_case(name);
     let scene = Scene::from_npz(&fixture_dir(name).join("input.npz")).unwrap();
@@ -73,6 +84,8 @@ fn run_case(name: &str) {
                     STAGE_REL,
                 );
             }
+        } else if !CHECKED_ELSEWHERE.contains(&key.as_str()) {
+            panic!("{name}: expected.npz holds {key}, which this test does not check");
         }
     }
     // End to end.

@@ -74,11 +74,6 @@ pub fn activate_scalar(x: &mut [f32], act: Activation) {
     }
 }
 
-/// max(x, 0).
-pub fn relu(x: &mut [f32]) {
-    activate(x, Activation::Relu);
-}
-
 /// GELU, exact form: x/2 * (1 + erf(x / sqrt 2)) (PyTorch `approximate="none"`).
 pub fn gelu_erf(x: &mut [f32]) {
     activate(x, Activation::GeluErf);

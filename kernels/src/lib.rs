@@ -27,5 +27,4 @@ pub mod pool;
 pub mod resize;
 pub mod sample;
 pub mod simd;
-pub mod softmax;
 pub mod vec;

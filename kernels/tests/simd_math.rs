@@ -1,5 +1,6 @@
-//! Accuracy of the vector transcendentals against f64 references at every
-//! SIMD level; prints the measured maxima (`--nocapture`).
+//! Accuracy of the vector GELUs against f64 references at every SIMD level;
+//! prints the measured maxima (`--nocapture`). The vector `exp` is measured
+//! by the unit test in `kernels/src/simd/math.rs`.
 //!
 //! Where GELU's output is small (x < -2) both forms evaluate e^(c x^2) or
 //! e^(c x^3), and the f32 argument alone carries |arg| * 2^-24 relative
@@ -34,7 +35,7 @@ fn run(act: Activation, xs: &[f32]) -> (Vec<f32>, Vec<f32>) {
 }
 
 #[test]
-fn exp_and_gelu_accuracy() {
+fn gelu_accuracy() {
     for level in available() {
         with_level(level, || {
             for act in [Activation::GeluTanh, Activation::GeluErf] {
@@ -65,23 +66,6 @@ fn exp_and_gelu_accuracy() {
                 assert!(rel <= 1e-5, "{act:?} at {level:?}: relative {rel}");
                 assert!(abs <= 1e-10, "{act:?} at {level:?}: absolute {abs}");
             }
-            let mut e = grid(-87.0, 88.0, 200_000);
-            let want: Vec<f32> = e.iter().map(|&v| (v as f64).exp() as f32).collect();
-            mvtap_kernels::softmax::exp_in_place(&mut e);
-            let worst = e
-                .iter()
-                .zip(&want)
-                .map(|(p, q)| ulps(*p, *q))
-                .max()
-                .unwrap_or(0);
-            println!("{}: exp {worst} ulp on [-87, 88]", level.name());
-            assert!(worst <= 2, "exp at {level:?}: {worst} ulp");
-            let mut tiny = vec![-88.0f32, -100.0, -1e30, f32::NEG_INFINITY];
-            mvtap_kernels::softmax::exp_in_place(&mut tiny);
-            assert!(
-                tiny.iter().all(|&v| v == 0.0),
-                "subnormal results flush to 0"
-            );
         });
     }
 }
