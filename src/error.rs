@@ -8,7 +8,9 @@ pub enum Error {
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// What the operating system said.
         #[source]
         source: std::io::Error,
     },
@@ -17,17 +19,28 @@ pub enum Error {
     WeightFormat(String),
     /// A tensor the model needs is absent from the weights.
     #[error("weights: tensor `{name}` is missing")]
-    MissingTensor { name: String },
+    MissingTensor {
+        /// The tensor's state-dict name.
+        name: String,
+    },
     /// A tensor has a shape other than the configuration implies.
     #[error("weights: tensor `{name}` has shape {found:?}, expected {expected:?}")]
     TensorShape {
+        /// The tensor's state-dict name.
         name: String,
+        /// The shape the configuration implies.
         expected: Vec<usize>,
+        /// The shape in the weights.
         found: Vec<usize>,
     },
     /// A tensor has a dtype the engine cannot convert.
     #[error("weights: tensor `{name}` has dtype {dtype}, expected F32, F16, BF16 or F64")]
-    TensorDtype { name: String, dtype: String },
+    TensorDtype {
+        /// The tensor's state-dict name.
+        name: String,
+        /// Its element type as the file names it.
+        dtype: String,
+    },
     /// The model configuration is inconsistent.
     #[error("config: {0}")]
     Config(String),

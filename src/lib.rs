@@ -4,16 +4,18 @@
 //! (single view) on the CPU. See `README.md` for conventions: pixel centres
 //! at integers, points as (x, y), world-to-camera extrinsics.
 
+#![warn(missing_docs)]
+
 pub mod checkpoint;
 pub mod config;
-pub mod error;
+mod error;
 pub mod eval;
 pub mod geometry;
 pub mod io;
 pub mod klt;
 pub mod lift;
 pub mod model;
-pub mod scene;
+mod scene;
 pub mod synth;
 pub mod tracker;
 pub mod weights;

@@ -3,10 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use mvtap::eval::datasets::harmony4d::filter_points;
-use mvtap::eval::datasets::{
-    list_sequences, load_sequence, resize_frames, DatasetKind, LoadOptions,
-};
+use mvtap::eval::datasets::{list_sequences, load_sequence, DatasetKind, LoadOptions};
 use mvtap::eval::view_sampling::Sampling;
 use mvtap::io::npz::NpzWriter;
 use mvtap::io::pickle::numpy::{read_npy_dict, Value};
@@ -389,24 +386,6 @@ fn harmony4d_layout() {
 }
 
 #[test]
-fn harmony4d_point_filter_follows_upstream() {
-    // 3 views, 4 points valid in 3, 2, 1, 0 views.
-    let m = [
-        true, true, true, false, //
-        true, true, false, false, //
-        true, false, false, false,
-    ];
-    // Need 2: 3 points are valid in > 0 views, 2 in > 1, 1 in > 2 (< 2):
-    // the count stops at 2, and points valid in >= 1 view are kept.
-    assert_eq!(filter_points(&m, 3, 4, Some(2)), vec![0, 1, 2]);
-    // Need 5 (more than exist): stops at 0, keeps all.
-    assert_eq!(filter_points(&m, 3, 4, Some(5)), vec![0, 1, 2, 3]);
-    // Need 1: stops at 3 (none valid in > 3 views), keeps >= 2.
-    assert_eq!(filter_points(&m, 3, 4, Some(1)), vec![0, 1]);
-    assert_eq!(filter_points(&m, 3, 4, None), vec![0]);
-}
-
-#[test]
 fn kubric_layout() {
     let root = temp_dir("kubric");
     let (v, n, t) = (2usize, 3usize, 3usize);
@@ -545,18 +524,4 @@ fn refuses_other_globals() {
     let err = read_npy_dict(&path).unwrap_err().to_string();
     assert!(err.contains("os.system"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
-}
-
-#[test]
-fn resize_preserves_flat_images_and_downsamples() {
-    let flat = vec![77u8; 2 * 6 * 8 * 3];
-    assert!(resize_frames(&flat, 2, 6, 8, 12, 24)
-        .iter()
-        .all(|&x| x == 77));
-    assert!(resize_frames(&flat, 2, 6, 8, 3, 4).iter().all(|&x| x == 77));
-    // A horizontal ramp stays monotone after upsampling.
-    let ramp: Vec<u8> = (0..6 * 8).flat_map(|i| [((i % 8) * 30) as u8; 3]).collect();
-    let up = resize_frames(&ramp, 1, 6, 8, 6, 16);
-    let row: Vec<u8> = (0..16).map(|x| up[x * 3]).collect();
-    assert!(row[0] < row[8] && row[8] < row[15], "{row:?}");
 }

@@ -5,9 +5,7 @@ mod klt_common;
 use glam::{DVec2, DVec3};
 use klt_common::{errors, look_at, plane_scene, Occluder};
 use mvtap::geometry::refine::{refine_in_place, refine_tracks, RefineParams};
-use mvtap::geometry::triangulate::{
-    symmetric_eigen4, triangulate_dlt, triangulate_ransac, RansacParams,
-};
+use mvtap::geometry::triangulate::{triangulate_dlt, triangulate_ransac, RansacParams};
 use mvtap::geometry::{PinholeCamera, SceneCameras};
 use mvtap::klt::{track_klt, KltParams};
 use mvtap::tracker::{
@@ -48,28 +46,6 @@ fn klt_triangulated(
         }),
     };
     tracker.track(scene, &TrackOptions::default(), &mut NoObserver)
-}
-
-#[test]
-fn eigen_decomposition_is_exact() {
-    let a = [
-        [4.0, 1.0, -2.0, 0.5],
-        [1.0, 3.0, 0.0, 1.0],
-        [-2.0, 0.0, 5.0, -1.0],
-        [0.5, 1.0, -1.0, 2.0],
-    ];
-    let (vals, vecs) = symmetric_eigen4(a);
-    for k in 0..4 {
-        let v = vecs[k];
-        let norm: f64 = v.iter().map(|x| x * x).sum();
-        assert!((norm - 1.0).abs() < 1e-10);
-        for i in 0..4 {
-            let av: f64 = (0..4).map(|j| a[i][j] * v[j]).sum();
-            assert!((av - vals[k] * v[i]).abs() < 1e-9, "A v = lambda v");
-        }
-    }
-    let trace: f64 = vals.iter().sum();
-    assert!((trace - 14.0).abs() < 1e-9);
 }
 
 #[test]
@@ -467,35 +443,4 @@ fn propagation_moves_hidden_point_with_its_neighbours() {
     let stats = refine_in_place(&mut off, &cameras, 256, 256, 0..t, &params).unwrap();
     assert_eq!(stats.propagated, 0);
     assert!((worst(&off) - before).abs() < 1e-9);
-    // With fewer than 3 neighbours the median translation is used.
-    let pairs = [(DVec3::ZERO, DVec3::X), (DVec3::Y, DVec3::Y + DVec3::X)];
-    let y = mvtap::geometry::refine::motion_of(&pairs, DVec3::Z).unwrap();
-    assert!((y - DVec3::new(1.0, 0.0, 1.0)).length() < 1e-12);
-    assert!(mvtap::geometry::refine::motion_of(&[], DVec3::Z).is_none());
-}
-
-#[test]
-fn rigid_fit_recovers_rotation() {
-    let rot = glam::DQuat::from_axis_angle(DVec3::new(0.3, -0.5, 0.8).normalize(), 0.7);
-    let off = DVec3::new(0.5, -1.0, 2.0);
-    let src = [
-        DVec3::new(0.0, 0.0, 0.0),
-        DVec3::new(1.0, 0.2, 0.0),
-        DVec3::new(0.1, 1.0, 0.3),
-        DVec3::new(-0.4, 0.3, 1.0),
-    ];
-    let pairs: Vec<(DVec3, DVec3)> = src.iter().map(|&a| (a, rot * a + off)).collect();
-    let x = DVec3::new(0.7, -0.2, 0.4);
-    let y = mvtap::geometry::refine::motion_of(&pairs, x).unwrap();
-    assert!(
-        (y - (rot * x + off)).length() < 1e-9,
-        "{y} vs {}",
-        rot * x + off
-    );
-    // Collinear neighbours fix no rotation: the median translation is used.
-    let line: Vec<(DVec3, DVec3)> = (0..4)
-        .map(|k| (DVec3::X * k as f64, DVec3::X * k as f64 + off))
-        .collect();
-    let y = mvtap::geometry::refine::motion_of(&line, x).unwrap();
-    assert!((y - (x + off)).length() < 1e-9);
 }

@@ -5,9 +5,8 @@ mod common;
 
 use common::*;
 use mvtap::config::ModelConfig;
-use mvtap::model::Model;
 use mvtap::weights::{formula::formula_store, load_safetensors_bytes, Tensor, WeightStore};
-use mvtap::Error;
+use mvtap::{Error, Tracker};
 use safetensors::tensor::{Dtype, TensorView};
 
 fn tiny_bytes() -> Vec<u8> {
@@ -42,7 +41,7 @@ fn missing_and_misshapen_tensors_name_themselves() {
     for name in case.weights.names().filter(|n| *n != "corr_mlp.fc2.bias") {
         store.insert(name, case.weights.get(name).unwrap().clone());
     }
-    match Model::load(&store, &case.config) {
+    match Tracker::with_config(&store, &case.config) {
         Err(Error::MissingTensor { name }) => assert_eq!(name, "corr_mlp.fc2.bias"),
         other => panic!("expected a missing tensor, got {:?}", other.err()),
     }
@@ -50,7 +49,7 @@ fn missing_and_misshapen_tensors_name_themselves() {
         "corr_mlp.fc2.bias",
         Tensor::from_vec(vec![255], vec![0.0; 255]).unwrap(),
     );
-    match Model::load(&store, &case.config) {
+    match Tracker::with_config(&store, &case.config) {
         Err(Error::TensorShape {
             name,
             expected,

@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use mvtap::checkpoint::pickle::{unpickle, Limits};
+use mvtap::io::pickle::{unpickle, Limits};
 
 fuzz_target!(|data: &[u8]| {
     let limits = Limits {

@@ -103,7 +103,7 @@ fn activations_match_reference() {
             activate(&mut a, act);
             activate_scalar(&mut b, act);
             for (i, (p, q)) in a.iter().zip(&b).enumerate() {
-                // Left tails are conditioned by e^(c x^2): see tests/simd_math.rs.
+                // Left tails are conditioned by e^(c x^2): see src/simd/math_tests.rs.
                 let tol = if x[i] < -2.0 {
                     1e-5 * q.abs() + 1e-10
                 } else {

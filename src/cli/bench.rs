@@ -7,9 +7,9 @@ use std::time::Instant;
 use clap::Args;
 use mvtap::config::ModelConfig;
 use mvtap::eval::Agreement;
-use mvtap::model::Observer;
 use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::weights::formula::formula_store;
+use mvtap::Observer;
 use mvtap::{Precision, Resolution, TrackOptions, Tracker};
 
 /// The fixed workloads of the speed goals.

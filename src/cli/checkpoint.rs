@@ -100,23 +100,16 @@ fn open_checkpoint(path: &Path) -> Result<TorchCheckpoint, String> {
     TorchCheckpoint::open(path, &Limits::default()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// The JSON header of a safetensors file (already validated by the loader).
-fn read_safetensors_header(path: &Path) -> Result<serde_json::Value, String> {
-    use std::io::Read;
-    let err = |e: std::io::Error| format!("{}: {e}", path.display());
-    let mut f = std::fs::File::open(path).map_err(err)?;
-    let mut len = [0u8; 8];
-    f.read_exact(&mut len).map_err(err)?;
-    let n = u64::from_le_bytes(len);
-    if n > 100_000_000 {
-        return Err(format!(
-            "{}: safetensors header of {n} bytes",
-            path.display()
-        ));
-    }
-    let mut text = vec![0u8; n as usize];
-    f.read_exact(&mut text).map_err(err)?;
-    serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))
+/// The element type of each tensor of a safetensors file, by name, as the
+/// library's reader lists them (lower case, as the file names them).
+fn safetensors_dtypes(path: &Path) -> Result<std::collections::HashMap<String, String>, String> {
+    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let map = mvtap::io::map_file(path).map_err(|e| err(&e))?;
+    let (_, entries) = mvtap::io::safetensors::read(&map).map_err(|e| err(&e))?;
+    Ok(entries
+        .into_iter()
+        .map(|e| (e.name, format!("{:?}", e.dtype).to_lowercase()))
+        .collect())
 }
 
 /// Runs `mvtap convert`.
@@ -207,8 +200,8 @@ pub fn inspect(args: InspectArgs) -> Result<(), String> {
     }
     let store =
         mvtap::checkpoint::load_any_with(&args.file, &overrides).map_err(|e| e.to_string())?;
-    // The header lists dtypes; the store (validated above) the rest.
-    let header = read_safetensors_header(&args.file)?;
+    // The file lists dtypes; the store (validated above) the rest.
+    let dtypes = safetensors_dtypes(&args.file)?;
     println!("file: {}", args.file.display());
     println!("format: safetensors");
     println!("tensors: {}", store.len());
@@ -219,12 +212,7 @@ pub fn inspect(args: InspectArgs) -> Result<(), String> {
             .map(|t| t.shape().to_vec())
             .unwrap_or_default();
         params += shape.iter().product::<usize>();
-        let dtype = header
-            .get(name)
-            .and_then(|v| v.get("dtype"))
-            .and_then(|v| v.as_str())
-            .unwrap_or("?")
-            .to_lowercase();
+        let dtype = dtypes.get(name).map_or("?", String::as_str);
         println!("  {name:<60} {dtype:<6} {shape:?}");
     }
     println!("parameters: {params}");

@@ -3,7 +3,7 @@
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use mvtap::model::{Observer, Progress};
+use mvtap::tracker::{Observer, Progress};
 
 /// How long a run must last before the bar appears.
 const SHOW_AFTER: Duration = Duration::from_millis(700);

@@ -1,7 +1,7 @@
 //! Model configuration: the fields of a fixture's `case.json` `config`, the
 //! JSON stored under the safetensors metadata key `config`.
 
-pub mod params;
+pub(crate) mod params;
 
 use serde::{Deserialize, Serialize};
 
@@ -31,28 +31,41 @@ pub enum PaddingMode {
 /// Every hyper-parameter the forward pass depends on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
+    /// Which network: MV-TAP (multi-view, camera-aware) or CoTracker3 offline.
     pub family: Family,
     /// Channels C of the encoder output (feature maps).
     pub latent_dim: usize,
     /// Width Hd of the refiner's tokens; must be 48 * `num_heads`.
     pub hidden_size: usize,
+    /// Attention heads of every attention layer (each [`HEAD_DIM`] wide).
     pub num_heads: usize,
+    /// Hidden width of each MLP as a multiple of `hidden_size`.
     pub mlp_ratio: f64,
+    /// Learned virtual tracks the point tokens attend through.
     pub num_virtual_tracks: usize,
+    /// Number of time (per-track, along frames) attention blocks.
     pub time_depth: usize,
+    /// Number of space (virtual-track) attention blocks.
     pub space_depth: usize,
     /// Number of view blocks (used only when `view_attention`).
     pub view_depth: usize,
+    /// Whether the refiner attends across views (MV-TAP).
     pub view_attention: bool,
+    /// Whether per-pixel camera rays (Plücker coordinates) are embedded
+    /// (MV-TAP; needs cameras in the scene).
     pub camera_embedding: bool,
     /// Frames per window S (MV-TAP) or rows of the stored time embedding.
     pub window_len: usize,
     /// Pixels per feature-map cell.
     pub stride: usize,
+    /// Levels of the feature pyramid the correlation samples (each half the
+    /// previous resolution).
     pub corr_levels: usize,
+    /// Correlation radius r in feature cells: a (2r + 1) x (2r + 1) window.
     pub corr_radius: usize,
     /// (H, W) in pixels the weights were trained at.
     pub model_resolution: [usize; 2],
+    /// How feature sampling treats positions outside the map.
     pub padding_mode: PaddingMode,
 }
 

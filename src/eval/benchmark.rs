@@ -69,10 +69,20 @@ pub enum BenchmarkError {
     Dataset(#[from] DatasetError),
     /// The tracker failed on a scene.
     #[error("scene {scene}: tracker: {message}")]
-    Tracker { scene: String, message: String },
+    Tracker {
+        /// The scene's name.
+        scene: String,
+        /// The tracker's error.
+        message: String,
+    },
     /// Prediction and scene disagree, or the metrics refused them.
     #[error("scene {scene}: {message}")]
-    Metrics { scene: String, message: String },
+    Metrics {
+        /// The scene's name.
+        scene: String,
+        /// What disagrees.
+        message: String,
+    },
     /// The root holds no sequence.
     #[error("{0}: no sequences found")]
     Empty(PathBuf),

@@ -31,24 +31,38 @@ pub enum MetricsError {
         "`{name}` has {found} elements, expected {expected} for V={views}, T={frames}, N={points}"
     )]
     Length {
+        /// The array (`queries`, `gt_tracks`, ...).
         name: &'static str,
+        /// Elements its shape implies.
         expected: usize,
+        /// Elements given.
         found: usize,
+        /// Views V.
         views: usize,
+        /// Frames T.
         frames: usize,
+        /// Points N.
         points: usize,
     },
     /// A query frame is NaN or infinite (the reference's integer cast of such
     /// a value is undefined, so it is refused).
     #[error("query of view {view}, point {point} has a non-finite frame {frame}")]
     NonFiniteQuery {
+        /// The view.
         view: usize,
+        /// The point.
         point: usize,
+        /// The query frame given.
         frame: f32,
     },
     /// The image grid or the evaluation grid is empty or not finite.
     #[error("image size {width}x{height} (width x height) is not positive")]
-    ImageSize { width: f64, height: f64 },
+    ImageSize {
+        /// Width in pixels.
+        width: f64,
+        /// Height in pixels.
+        height: f64,
+    },
     /// The visibility threshold is not finite.
     #[error("visibility threshold {0} is not finite")]
     Threshold(f32),
@@ -192,7 +206,7 @@ impl Metrics {
 }
 
 /// A JSON number, or `null` for NaN and infinities.
-pub fn json_number(v: f64) -> serde_json::Value {
+pub(crate) fn json_number(v: f64) -> serde_json::Value {
     serde_json::Number::from_f64(v)
         .map(serde_json::Value::Number)
         .unwrap_or(serde_json::Value::Null)
@@ -470,7 +484,7 @@ pub fn evaluate(input: &EvalInput<'_>, options: &MetricOptions) -> Result<Metric
 
 /// Number of ground-truth visibility changes between consecutive frames of
 /// each track, (V, N) row-major. `gt_visible` is (V, T, N).
-pub fn visibility_transitions(
+pub(crate) fn visibility_transitions(
     gt_visible: &[bool],
     views: usize,
     frames: usize,

@@ -25,9 +25,13 @@ pub enum SceneError {
     /// An array has the wrong shape.
     #[error("{path}: `{array}` has shape {found:?}, expected {expected}")]
     Shape {
+        /// The npz file.
         path: PathBuf,
+        /// The array's name.
         array: String,
+        /// Its shape.
         found: Vec<usize>,
+        /// The shape expected, in words (`(V, T, N, 2)`).
         expected: String,
     },
     /// Prediction and ground truth disagree in shape.
@@ -35,9 +39,13 @@ pub enum SceneError {
         "prediction {pred} has shape (V, T, N) = {found:?}, ground truth {gt} has {expected:?}"
     )]
     Mismatch {
+        /// The prediction file.
         pred: PathBuf,
+        /// The ground-truth file.
         gt: PathBuf,
+        /// The prediction's (V, T, N).
         found: [usize; 3],
+        /// The ground truth's (V, T, N).
         expected: [usize; 3],
     },
     /// The metrics refused the inputs.

@@ -23,7 +23,12 @@ use std::str::FromStr;
 pub enum ViewSamplingError {
     /// The extrinsics slice is not a whole number of 4x4 (or 3x4) matrices.
     #[error("extrinsics have {len} values, not a multiple of {per}")]
-    Shape { len: usize, per: usize },
+    Shape {
+        /// Values given.
+        len: usize,
+        /// Values per matrix (16 or 12).
+        per: usize,
+    },
     /// A camera centre is NaN or infinite.
     #[error("camera {0} has a non-finite centre")]
     NonFinite(usize),
@@ -68,7 +73,11 @@ impl fmt::Display for Sampling {
 
 /// Camera centres `C = -R^T t`, (V, 3), from world-to-camera matrices given
 /// row-major as (V, 4, 4) (`per = 16`) or (V, 3, 4) (`per = 12`).
-pub fn camera_centers(extrinsics: &[f64], per: usize) -> Result<Vec<[f64; 3]>, ViewSamplingError> {
+#[cfg(any(test, feature = "datasets"))]
+pub(crate) fn camera_centers(
+    extrinsics: &[f64],
+    per: usize,
+) -> Result<Vec<[f64; 3]>, ViewSamplingError> {
     if (per != 16 && per != 12) || !extrinsics.len().is_multiple_of(per) {
         return Err(ViewSamplingError::Shape {
             len: extrinsics.len(),
@@ -109,7 +118,7 @@ fn argmax(values: &[f64]) -> usize {
 
 /// Farthest point sampling; indices in selection order (not sorted).
 /// `k` is clamped to the number of cameras.
-pub fn sample_fps(centers: &[[f64; 3]], k: usize) -> Vec<usize> {
+pub(crate) fn sample_fps(centers: &[[f64; 3]], k: usize) -> Vec<usize> {
     let n = centers.len();
     let k = k.min(n);
     if k == 0 {
@@ -141,7 +150,7 @@ pub fn sample_fps(centers: &[[f64; 3]], k: usize) -> Vec<usize> {
 /// The most compact K cameras, sorted ascending. Neighbours at equal
 /// distance are taken in index order (upstream's unstable `argsort` may pick
 /// either).
-pub fn sample_nearest(centers: &[[f64; 3]], k: usize) -> Vec<usize> {
+pub(crate) fn sample_nearest(centers: &[[f64; 3]], k: usize) -> Vec<usize> {
     let n = centers.len();
     let k = k.min(n);
     if k == 0 {
@@ -171,7 +180,7 @@ pub fn sample_nearest(centers: &[[f64; 3]], k: usize) -> Vec<usize> {
 
 /// SplitMix64, a small seeded generator for reproducible sampling.
 #[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
+pub(crate) struct SplitMix64(u64);
 
 impl SplitMix64 {
     /// A generator started from `seed`.
@@ -214,7 +223,7 @@ impl SplitMix64 {
 }
 
 /// A uniformly random K-subset of `0..n`, sorted ascending.
-pub fn sample_random(n: usize, k: usize, seed: u64) -> Vec<usize> {
+pub(crate) fn sample_random(n: usize, k: usize, seed: u64) -> Vec<usize> {
     let mut chosen: Vec<usize> = SplitMix64::new(seed).permutation(n);
     chosen.truncate(k.min(n));
     chosen.sort_unstable();

@@ -496,7 +496,7 @@ fn trim_rigid(pairs: &mut Vec<(DVec3, DVec3)>, tol: f64) {
 
 /// Moves `x` by the motion of the `(from, to)` pairs: a rigid fit with 3
 /// or more pairs (when well conditioned), else their median translation.
-pub fn motion_of(pairs: &[(DVec3, DVec3)], x: DVec3) -> Option<DVec3> {
+pub(crate) fn motion_of(pairs: &[(DVec3, DVec3)], x: DVec3) -> Option<DVec3> {
     if pairs.is_empty() {
         return None;
     }
@@ -527,7 +527,7 @@ pub fn motion_of(pairs: &[(DVec3, DVec3)], x: DVec3) -> Option<DVec3> {
 /// `to ~ R (from - a) + b`. `None` when the source points are nearly
 /// collinear (the rotation is then ill-determined).
 #[allow(clippy::needless_range_loop)]
-pub fn rigid_fit(pairs: &[(DVec3, DVec3)]) -> Option<(DQuat, DVec3, DVec3)> {
+pub(crate) fn rigid_fit(pairs: &[(DVec3, DVec3)]) -> Option<(DQuat, DVec3, DVec3)> {
     let m = pairs.len() as f64;
     let a = pairs.iter().map(|p| p.0).sum::<DVec3>() / m;
     let b = pairs.iter().map(|p| p.1).sum::<DVec3>() / m;
@@ -568,3 +568,7 @@ pub fn rigid_fit(pairs: &[(DVec3, DVec3)]) -> Option<(DQuat, DVec3, DVec3)> {
     let rot = DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize();
     rot.is_finite().then_some((rot, a, b))
 }
+
+#[cfg(test)]
+#[path = "refine_tests.rs"]
+mod tests;

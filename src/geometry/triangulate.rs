@@ -10,7 +10,7 @@ use super::PinholeCamera;
 /// rotations: `(eigenvalues, eigenvectors)` with `vectors[k]` the unit
 /// eigenvector of `values[k]`, unsorted.
 #[allow(clippy::needless_range_loop)]
-pub fn symmetric_eigen4(a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
+pub(crate) fn symmetric_eigen4(a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
     let mut a = a;
     let mut v = [[0.0f64; 4]; 4];
     for (i, row) in v.iter_mut().enumerate() {
@@ -223,4 +223,31 @@ pub fn triangulate_ransac(
         inliers: errs.iter().map(|&e| e < thr).collect(),
         errors: errs,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::symmetric_eigen4;
+
+    #[test]
+    fn eigen_decomposition_is_exact() {
+        let a = [
+            [4.0, 1.0, -2.0, 0.5],
+            [1.0, 3.0, 0.0, 1.0],
+            [-2.0, 0.0, 5.0, -1.0],
+            [0.5, 1.0, -1.0, 2.0],
+        ];
+        let (vals, vecs) = symmetric_eigen4(a);
+        for k in 0..4 {
+            let v = vecs[k];
+            let norm: f64 = v.iter().map(|x| x * x).sum();
+            assert!((norm - 1.0).abs() < 1e-10);
+            for i in 0..4 {
+                let av: f64 = (0..4).map(|j| a[i][j] * v[j]).sum();
+                assert!((av - vals[k] * v[i]).abs() < 1e-9, "A v = lambda v");
+            }
+        }
+        let trace: f64 = vals.iter().sum();
+        assert!((trace - 14.0).abs() < 1e-9);
+    }
 }

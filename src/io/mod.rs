@@ -15,9 +15,10 @@ pub mod torch;
 #[cfg(feature = "mmap")]
 pub(crate) mod mmap;
 
-/// A read-only file mapping (feature `mmap`).
+/// A read-only file mapping and the function that maps a file (feature
+/// `mmap`).
 #[cfg(feature = "mmap")]
-pub use mmap::Mapped;
+pub use mmap::{map_file, Mapped};
 
 /// A read-only file mapping; without the `mmap` feature there is none.
 #[cfg(not(feature = "mmap"))]

@@ -38,24 +38,42 @@ impl<T> Array<T> {
 /// Errors reading or writing an npz archive.
 #[derive(Debug, thiserror::Error)]
 pub enum NpzError {
+    /// The file could not be opened, read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The archive.
         path: PathBuf,
+        /// What the operating system said.
         #[source]
         source: std::io::Error,
     },
+    /// The file is not a zip archive the reader accepts.
     #[error("{path}: not a valid npz archive: {reason}")]
-    Zip { path: PathBuf, reason: String },
+    Zip {
+        /// The archive.
+        path: PathBuf,
+        /// What the zip reader said.
+        reason: String,
+    },
+    /// An array the caller asked for is not in the archive.
     #[error("{path}: array `{array}` is missing (found: {found})")]
     Missing {
+        /// The archive.
         path: PathBuf,
+        /// The array asked for (without `.npy`).
         array: String,
+        /// The arrays the archive holds, comma-separated.
         found: String,
     },
+    /// An array's header, element type or data is malformed or not the
+    /// type asked for.
     #[error("{path}: array `{array}`: {reason}")]
     Format {
+        /// The archive.
         path: PathBuf,
+        /// The array.
         array: String,
+        /// What is wrong.
         reason: String,
     },
 }

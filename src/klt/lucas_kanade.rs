@@ -47,14 +47,11 @@ impl LkScratch {
     }
 }
 
-/// The result of a solve: the level-0 position and the final RMS residual
-/// (bias removed, intensity units).
+/// The result of a solve: the level-0 position.
 #[derive(Debug, Clone, Copy)]
 pub struct LkResult {
     /// (x, y) in level-0 pixels of the target frame.
     pub pos: [f32; 2],
-    /// Root-mean-square residual over the window at level 0.
-    pub rms: f32,
 }
 
 /// Tracks `from` (level-0 pixels of `src`) into `dst`, starting at `guess`.
@@ -76,7 +73,6 @@ pub fn track(
         to_level(guess[0], levels - 1),
         to_level(guess[1], levels - 1),
     ];
-    let mut rms = f32::INFINITY;
     for l in (0..levels).rev() {
         let (a, b) = (&src.levels[l], &dst.levels[l]);
         let q = [to_level(from[0], l), to_level(from[1], l)];
@@ -107,7 +103,7 @@ pub fn track(
         }
         for _ in 0..s.iterations.max(1) {
             sample_patch(&b.img, b.h, b.w, p[0], p[1], r, &mut scratch.warped);
-            let [bx, by, sse, se] = residual(
+            let [bx, by, _sse, se] = residual(
                 &scratch.tgx,
                 &scratch.tgy,
                 &scratch.template,
@@ -115,7 +111,6 @@ pub fn track(
             );
             let mean = se / n as f32;
             let (bx, by) = (bx - mean * sgx, by - mean * sgy);
-            rms = ((sse / n as f32 - mean * mean).max(0.0)).sqrt();
             let dx = (hyy * bx - hxy * by) / det;
             let dy = (hxx * by - hxy * bx) / det;
             if !(dx.is_finite() && dy.is_finite()) {
@@ -143,5 +138,5 @@ pub fn track(
     if pos[0] < -0.5 || pos[1] < -0.5 || pos[0] > w0 - 0.5 || pos[1] > h0 - 0.5 {
         return None;
     }
-    Some(LkResult { pos, rms })
+    Some(LkResult { pos })
 }

@@ -28,8 +28,8 @@
 //! [`crate::geometry::refine`]): corrected positions of occluded points
 //! re-seed the tracker for the next window.
 
-pub mod lucas_kanade;
-pub mod pyramid;
+pub(crate) mod lucas_kanade;
+pub(crate) mod pyramid;
 
 use kernels::lk::{ncc, sample_patch};
 

@@ -64,6 +64,7 @@ pub fn correlation_volumes(targets: &[f32], track: &[f32], c: usize, g: usize, o
 }
 
 /// Scalar reference for [`correlation_volumes`] (one frame).
+#[cfg(test)]
 pub fn correlation_volume_scalar(
     target: &[f32],
     track: &[f32],

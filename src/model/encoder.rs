@@ -121,6 +121,9 @@ pub struct Encoder {
     layer_channels: [usize; 4],
     conv2: Conv,
     conv3: Conv,
+    /// Output channels (read by no one since the model's internals became
+    /// crate-private; kept for the lead's refactor of this file).
+    #[allow(dead_code)]
     pub latent_dim: usize,
     stride: usize,
 }

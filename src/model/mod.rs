@@ -6,16 +6,16 @@
 //! to the model resolution is the tracker's job. Coordinates inside are
 //! feature units (pixels / stride), converted to pixels at the boundary.
 
-pub mod blocks;
-pub mod camera;
-pub mod correlation;
-pub mod embeddings;
-pub mod encoder;
-pub mod features;
+pub(crate) mod blocks;
+pub(crate) mod camera;
+pub(crate) mod correlation;
+pub(crate) mod embeddings;
+pub(crate) mod encoder;
+pub(crate) mod features;
 mod iteration;
-pub mod layers;
+pub(crate) mod layers;
 mod offline;
-pub mod refiner;
+pub(crate) mod refiner;
 pub mod windowing;
 
 use kernels::gemm::Precision;
@@ -33,7 +33,7 @@ use features::FramePyramid;
 use refiner::Refiner;
 
 /// Supplies the frames the model runs on.
-pub trait FrameSource: Sync {
+pub(crate) trait FrameSource: Sync {
     /// Writes frame `t` of `view` as `[H][W][3]` RGB values in 0..=255.
     fn frame(&self, view: usize, t: usize, out: &mut [f32]);
 }
@@ -44,7 +44,10 @@ pub enum Progress {
     /// One more frame of one view went through the encoder.
     FrameEncoded,
     /// One more window is done (of `total` for this pass).
-    WindowDone { total: usize },
+    WindowDone {
+        /// Windows in this pass.
+        total: usize,
+    },
 }
 
 /// Receives intermediate tensors (for tests and debugging) and progress.
@@ -96,7 +99,7 @@ pub struct NoObserver;
 impl Observer for NoObserver {}
 
 /// A scene at the resolution the model runs at.
-pub struct ModelInput<'a> {
+pub(crate) struct ModelInput<'a> {
     pub frames: &'a dyn FrameSource,
     pub views: usize,
     pub num_frames: usize,
@@ -114,7 +117,7 @@ pub struct ModelInput<'a> {
 }
 
 /// Raw results: pixels and logits.
-pub struct ModelOutput {
+pub(crate) struct ModelOutput {
     /// `[V][T][N][2]` (x, y) pixels.
     pub tracks: Vec<f32>,
     /// `[V][T][N]` visibility logits.
@@ -124,7 +127,7 @@ pub struct ModelOutput {
 }
 
 /// The whole network, built from weights.
-pub struct Model {
+pub(crate) struct Model {
     pub config: ModelConfig,
     encoder: Encoder,
     corr_mlp: CorrMlp,

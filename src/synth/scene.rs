@@ -23,11 +23,22 @@ pub const GROUND_POINT_RADIUS: f64 = 6.0;
 #[serde(rename_all = "snake_case")]
 pub enum Shape {
     /// Axis-aligned box with the given half extents (x, y, z).
-    Box { half: [f64; 3] },
+    Box {
+        /// Half extents along local (x, y, z), world units.
+        half: [f64; 3],
+    },
     /// Sphere (UV-tessellated, 24 x 12 facets).
-    Sphere { radius: f64 },
+    Sphere {
+        /// Radius, world units.
+        radius: f64,
+    },
     /// Cylinder along local z (24 facets round).
-    Cylinder { radius: f64, half_height: f64 },
+    Cylinder {
+        /// Radius, world units.
+        radius: f64,
+        /// Half of the height along local z, world units.
+        half_height: f64,
+    },
 }
 
 impl Shape {

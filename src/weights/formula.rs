@@ -4,7 +4,7 @@
 //! not shipped.
 
 /// 64-bit FNV-1a of the UTF-8 bytes of `name`.
-pub fn fnv1a64(name: &str) -> u64 {
+pub(crate) fn fnv1a64(name: &str) -> u64 {
     let mut h: u64 = 0xcbf29ce484222325;
     for b in name.bytes() {
         h ^= b as u64;
@@ -14,7 +14,7 @@ pub fn fnv1a64(name: &str) -> u64 {
 }
 
 /// The `n` uniform values u_1..u_n in [-1, 1) of the tensor `name`.
-pub fn uniform(name: &str, n: usize) -> Vec<f32> {
+pub(crate) fn uniform(name: &str, n: usize) -> Vec<f32> {
     let seed = fnv1a64(name);
     (1..=n as u64)
         .map(|i| {
@@ -28,7 +28,7 @@ pub fn uniform(name: &str, n: usize) -> Vec<f32> {
 }
 
 /// The parameter `name` of `shape` as the fixtures define it.
-pub fn parameter(name: &str, shape: &[usize]) -> Vec<f32> {
+pub(crate) fn parameter(name: &str, shape: &[usize]) -> Vec<f32> {
     let n: usize = shape.iter().product();
     let u = uniform(name, n);
     if name.ends_with("virual_tracks") {
@@ -47,7 +47,7 @@ pub fn parameter(name: &str, shape: &[usize]) -> Vec<f32> {
 /// The standard 1-D sin-cos table (`window_len` rows of `dim` values),
 /// computed in f64 and rounded to f32: row p holds sin(p * w_i) for the first
 /// half and cos(p * w_i) for the second, w_i = 10000^(-i / (dim / 2)).
-pub fn sincos_table(dim: usize, window_len: usize) -> Vec<f32> {
+pub(crate) fn sincos_table(dim: usize, window_len: usize) -> Vec<f32> {
     let half = dim / 2;
     let mut out = vec![0f32; window_len * dim];
     for p in 0..window_len {

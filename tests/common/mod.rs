@@ -7,8 +7,8 @@ use std::path::PathBuf;
 
 use mvtap::config::ModelConfig;
 use mvtap::io::npz::{Array, NpzReader};
-use mvtap::model::Observer;
 use mvtap::weights::{formula::formula_store, load_safetensors_file, WeightStore};
+use mvtap::Observer;
 
 pub fn fixture_dir(case: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -1,8 +1,7 @@
 //! Transcendental functions on vectors, written once over [`Isa`].
 //!
 //! Accuracy against f64 references (measured at every level by the unit
-//! test below for `exp` and by `kernels/tests/simd_math.rs` for the GELUs,
-//! which print the figures): `exp` 1 ulp on
+//! tests in `math_tests.rs`, which print the figures): `exp` 1 ulp on
 //! [-87, 88], and 0 below -87.34 where the true value is subnormal;
 //! `gelu_tanh` and `gelu_erf` at most 8 ulp on [-2, 12], 1e-5 relative on
 //! [-5, -2] and 1e-10 absolute further left, where any f32 evaluation of
@@ -86,64 +85,5 @@ pub fn gelu_erf<S: Isa>(s: S, x: S::F) -> S::F {
 }
 
 #[cfg(test)]
-mod tests {
-    use crate::simd::{available, dispatch, map_in_place, with_level, Isa, Lanewise, SimdOp};
-
-    #[derive(Clone, Copy)]
-    struct ExpFn;
-
-    impl Lanewise for ExpFn {
-        #[inline(always)]
-        fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
-            super::exp(s, v)
-        }
-    }
-
-    struct Exp<'a>(&'a mut [f32]);
-
-    impl SimdOp for Exp<'_> {
-        type Output = ();
-        #[inline(always)]
-        fn run<S: Isa>(self, s: S) {
-            map_in_place(s, self.0, ExpFn);
-        }
-    }
-
-    /// Distance in units in the last place of the f32 result.
-    fn ulps(a: f32, b: f32) -> u32 {
-        if a == b {
-            return 0;
-        }
-        let (x, y) = (a.to_bits() as i64, b.to_bits() as i64);
-        let key = |v: i64| if v < 0x8000_0000 { v } else { 0x8000_0000 - v };
-        (key(x) - key(y)).unsigned_abs() as u32
-    }
-
-    #[test]
-    fn exp_accuracy() {
-        for level in available() {
-            with_level(level, || {
-                let n = 200_000;
-                let mut e: Vec<f32> = (0..=n)
-                    .map(|i| -87.0 + (88.0 - -87.0) * i as f32 / n as f32)
-                    .collect();
-                let want: Vec<f32> = e.iter().map(|&v| (v as f64).exp() as f32).collect();
-                dispatch(Exp(&mut e));
-                let worst = e
-                    .iter()
-                    .zip(&want)
-                    .map(|(p, q)| ulps(*p, *q))
-                    .max()
-                    .unwrap_or(0);
-                println!("{}: exp {worst} ulp on [-87, 88]", level.name());
-                assert!(worst <= 2, "exp at {level:?}: {worst} ulp");
-                let mut tiny = vec![-88.0f32, -100.0, -1e30, f32::NEG_INFINITY];
-                dispatch(Exp(&mut tiny));
-                assert!(
-                    tiny.iter().all(|&v| v == 0.0),
-                    "subnormal results flush to 0"
-                );
-            });
-        }
-    }
-}
+#[path = "math_tests.rs"]
+mod tests;

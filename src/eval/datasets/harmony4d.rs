@@ -179,3 +179,26 @@ pub fn load(seq: &Path, options: &LoadOptions) -> Result<BenchmarkScene, Dataset
     };
     Ok(prepare(raw, options))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::filter_points;
+
+    #[test]
+    fn harmony4d_point_filter_follows_upstream() {
+        // 3 views, 4 points valid in 3, 2, 1, 0 views.
+        let m = [
+            true, true, true, false, //
+            true, true, false, false, //
+            true, false, false, false,
+        ];
+        // Need 2: 3 points are valid in > 0 views, 2 in > 1, 1 in > 2 (< 2):
+        // the count stops at 2, and points valid in >= 1 view are kept.
+        assert_eq!(filter_points(&m, 3, 4, Some(2)), vec![0, 1, 2]);
+        // Need 5 (more than exist): stops at 0, keeps all.
+        assert_eq!(filter_points(&m, 3, 4, Some(5)), vec![0, 1, 2, 3]);
+        // Need 1: stops at 3 (none valid in > 3 views), keeps >= 2.
+        assert_eq!(filter_points(&m, 3, 4, Some(1)), vec![0, 1]);
+        assert_eq!(filter_points(&m, 3, 4, None), vec![0]);
+    }
+}

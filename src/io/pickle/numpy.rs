@@ -22,13 +22,20 @@ pub enum PickleError {
     /// The file could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// What the operating system said.
         #[source]
         source: std::io::Error,
     },
     /// The stream is malformed or uses something this reader refuses.
     #[error("{path}: {reason}")]
-    Format { path: PathBuf, reason: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is malformed or refused.
+        reason: String,
+    },
 }
 
 /// Element type of a rebuilt array.

@@ -1,14 +1,13 @@
-//! Accuracy of the vector GELUs against f64 references at every SIMD level;
-//! prints the measured maxima (`--nocapture`). The vector `exp` is measured
-//! by the unit test in `kernels/src/simd/math.rs`.
+//! Accuracy of the vector transcendentals against f64 references at every
+//! SIMD level; prints the measured maxima (`--nocapture`).
 //!
 //! Where GELU's output is small (x < -2) both forms evaluate e^(c x^2) or
 //! e^(c x^3), and the f32 argument alone carries |arg| * 2^-24 relative
 //! error, so accuracy is stated in ulp on [-2, 12], relatively on [-5, -2]
 //! and absolutely further left.
 
-use mvtap_kernels::activation::{activate, activate_scalar, Activation};
-use mvtap_kernels::simd::{available, with_level};
+use crate::activation::{activate, activate_scalar, Activation};
+use crate::simd::{available, dispatch, map_in_place, with_level, Isa, Lanewise, SimdOp};
 
 /// Distance in units in the last place of the f32 result.
 fn ulps(a: f32, b: f32) -> u32 {
@@ -66,6 +65,54 @@ fn gelu_accuracy() {
                 assert!(rel <= 1e-5, "{act:?} at {level:?}: relative {rel}");
                 assert!(abs <= 1e-10, "{act:?} at {level:?}: absolute {abs}");
             }
+        });
+    }
+}
+
+#[derive(Clone, Copy)]
+struct ExpFn;
+
+impl Lanewise for ExpFn {
+    #[inline(always)]
+    fn apply<S: Isa>(self, s: S, v: S::F) -> S::F {
+        super::exp(s, v)
+    }
+}
+
+struct Exp<'a>(&'a mut [f32]);
+
+impl SimdOp for Exp<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        map_in_place(s, self.0, ExpFn);
+    }
+}
+
+#[test]
+fn exp_accuracy() {
+    for level in available() {
+        with_level(level, || {
+            let n = 200_000;
+            let mut e: Vec<f32> = (0..=n)
+                .map(|i| -87.0 + (88.0 - -87.0) * i as f32 / n as f32)
+                .collect();
+            let want: Vec<f32> = e.iter().map(|&v| (v as f64).exp() as f32).collect();
+            dispatch(Exp(&mut e));
+            let worst = e
+                .iter()
+                .zip(&want)
+                .map(|(p, q)| ulps(*p, *q))
+                .max()
+                .unwrap_or(0);
+            println!("{}: exp {worst} ulp on [-87, 88]", level.name());
+            assert!(worst <= 2, "exp at {level:?}: {worst} ulp");
+            let mut tiny = vec![-88.0f32, -100.0, -1e30, f32::NEG_INFINITY];
+            dispatch(Exp(&mut tiny));
+            assert!(
+                tiny.iter().all(|&v| v == 0.0),
+                "subnormal results flush to 0"
+            );
         });
     }
 }
