@@ -7,7 +7,7 @@
 //! read); extrinsics are 4x4 world-to-camera matrices [R | t].
 //!
 //! Frames are held as bytes here; the model reads them through
-//! [`crate::model::FrameSource`], the seam where a streaming frame source
+//! the model's `FrameSource` trait, the seam where a streaming frame source
 //! can later replace the in-memory video.
 
 use std::borrow::Cow;

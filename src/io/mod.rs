@@ -5,7 +5,7 @@
 //! Nothing here knows what a tensor means; `weights` and `checkpoint` build
 //! on these readers. Each format has its own error type.
 
-pub mod npy;
+pub(crate) mod npy;
 #[cfg(feature = "npz")]
 pub mod npz;
 pub mod pickle;

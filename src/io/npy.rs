@@ -26,6 +26,7 @@ pub struct NpyHeader {
 }
 
 impl NpyHeader {
+    #[cfg(any(test, feature = "npz"))]
     /// Number of elements (the product of the shape; 1 for a scalar).
     pub fn elements(&self) -> Option<usize> {
         self.shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d))
@@ -136,6 +137,7 @@ fn parse_dict(dict: &str) -> Result<NpyHeader, NpyError> {
     })
 }
 
+#[cfg(any(test, feature = "npz"))]
 /// Decodes `count` little-endian elements of `descr` as f64; `None` for a
 /// dtype other than bool, (u)int8-64, f4 and f8, or too few bytes.
 pub fn decode_f64(data: &[u8], descr: &str, count: usize) -> Option<Vec<f64>> {
@@ -168,6 +170,7 @@ pub fn decode_f64(data: &[u8], descr: &str, count: usize) -> Option<Vec<f64>> {
     }
 }
 
+#[cfg(any(test, feature = "npz"))]
 /// Decodes `count` one-byte booleans (0 or 1; other values are refused).
 pub fn decode_bool(data: &[u8], count: usize) -> Option<Vec<bool>> {
     data.get(..count)?

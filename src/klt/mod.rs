@@ -2,7 +2,7 @@
 //!
 //! Each query is tracked from its frame forwards to the last frame and
 //! backwards to the first. Every step solves inverse-compositional LK
-//! ([`lucas_kanade::track`]) from the point's *anchor* — the last frame
+//! (`lucas_kanade::track`) from the point's *anchor* — the last frame
 //! where it was confidently visible — into the next frame, starting from a
 //! constant-velocity prediction. A step is visible when
 //! * the forward-backward check passes: tracking the result back into the

@@ -121,8 +121,8 @@ pub struct Encoder {
     layer_channels: [usize; 4],
     conv2: Conv,
     conv3: Conv,
-    /// Output channels (read by no one since the model's internals became
-    /// crate-private; kept for the lead's refactor of this file).
+    /// Output channels C. Nothing reads it since the model's modules became
+    /// `pub(crate)`; left in place (this file is being reworked elsewhere).
     #[allow(dead_code)]
     pub latent_dim: usize,
     stride: usize,

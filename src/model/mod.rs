@@ -1,6 +1,8 @@
-//! The network, reading top-down like the paper: [`encoder`] → [`features`]
-//! (L2-normalised pyramid) → [`correlation`] → [`embeddings`] and
-//! [`camera`] → [`refiner`], iterated inside [`windowing`]'s windows.
+//! The network, reading top-down like the paper: `encoder` → `features`
+//! (L2-normalised pyramid) → `correlation` → `embeddings` and `camera` →
+//! `refiner`, iterated inside [`windowing`]'s windows. Only the windowing
+//! and the [`Observer`] the tracker reports through are public; the
+//! network's modules are `pub(crate)`.
 //!
 //! Everything here runs at the resolution it is given ("native"); resizing
 //! to the model resolution is the tracker's job. Coordinates inside are

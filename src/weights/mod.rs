@@ -1,7 +1,7 @@
 //! The weight store: named f32 tensors, borrowed from a memory map where the
 //! file holds f32, converted once otherwise.
 //!
-//! Model modules pull tensors through a [`WeightPath`], whose names are the
+//! Model modules pull tensors through a `WeightPath`, whose names are the
 //! checkpoint's state-dict names (`updateformer.time_blocks.0.attn.to_q.weight`),
 //! so a reader can grep one from the other.
 
@@ -14,4 +14,5 @@ pub use safetensors_file::load_safetensors_bytes;
 pub use safetensors_file::load_safetensors_file;
 #[cfg(feature = "torch")]
 pub(crate) use store::Storage;
-pub use store::{Tensor, WeightPath, WeightStore};
+pub(crate) use store::WeightPath;
+pub use store::{Tensor, WeightStore};

@@ -152,7 +152,7 @@ impl WeightStore {
     }
 
     /// The root of the state-dict name tree.
-    pub fn root(&self) -> WeightPath<'_> {
+    pub(crate) fn root(&self) -> WeightPath<'_> {
         WeightPath {
             store: self,
             prefix: String::new(),
@@ -162,7 +162,7 @@ impl WeightStore {
 
 /// A position in the state-dict name tree (`updateformer.time_blocks.0`).
 #[derive(Clone)]
-pub struct WeightPath<'a> {
+pub(crate) struct WeightPath<'a> {
     store: &'a WeightStore,
     prefix: String,
 }
