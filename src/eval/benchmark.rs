@@ -44,7 +44,7 @@ impl<T: PointTracker> Predictor for Tracking<T> {
 }
 
 /// Predictions computed elsewhere: `<dir>/<scene name>.npz` in the layout of
-/// [`load_prediction`](super::scene::load_prediction).
+/// [`load_prediction`].
 #[derive(Debug, Clone)]
 pub struct SavedPredictions {
     /// Folder of prediction files.

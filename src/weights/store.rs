@@ -24,7 +24,8 @@ impl Storage {
     }
 }
 
-/// A named tensor: a row-major f32 view into shared [`Storage`].
+/// A named tensor: a row-major f32 view into shared storage (a memory map
+/// or an owned buffer).
 #[derive(Clone)]
 pub struct Tensor {
     storage: Arc<Storage>,
