@@ -224,3 +224,63 @@ fn a_query_frame_of_t_marks_not_queried_and_still_runs() {
     s.queries[i] = t + 1.0;
     assert!(input_error(&s).contains("outside [0, 12]"));
 }
+
+#[test]
+fn a_resized_run_scales_queries_cameras_and_tracks() {
+    // Frames of (2H-1) x (2W-1) whose even pixels are the native frame's:
+    // the align_corners=True resize to H x W samples exactly those pixels,
+    // and every coordinate scale is exactly 1/2. The resized run therefore
+    // sees the native run's inputs bit for bit, and its tracks must be the
+    // native tracks doubled (a wrong query, intrinsics or output scale, or
+    // a resize reading the odd pixels, breaks the equality).
+    let s = tiny_scene();
+    let (h, w) = (s.height, s.width);
+    let (h2, w2) = (2 * h - 1, 2 * w - 1);
+    let mut big = s.clone();
+    let mut video = vec![0u8; s.views * s.frames * h2 * w2 * 3];
+    for f in 0..s.views * s.frames {
+        let src = &s.video[f * h * w * 3..(f + 1) * h * w * 3];
+        let dst = &mut video[f * h2 * w2 * 3..(f + 1) * h2 * w2 * 3];
+        for y in 0..h2 {
+            for x in 0..w2 {
+                for c in 0..3 {
+                    dst[(y * w2 + x) * 3 + c] = if y % 2 == 0 && x % 2 == 0 {
+                        src[((y / 2) * w + x / 2) * 3 + c]
+                    } else {
+                        (x * 31 + y * 17 + c * 5) as u8
+                    };
+                }
+            }
+        }
+    }
+    big.video = video.into();
+    big.height = h2;
+    big.width = w2;
+    for q in big.queries.chunks_exact_mut(3) {
+        q[1] *= 2.0;
+        q[2] *= 2.0;
+    }
+    for k in big.intrinsics.as_mut().unwrap().chunks_exact_mut(9) {
+        for i in [0, 2, 4, 5] {
+            k[i] *= 2.0; // fx, cx, fy, cy
+        }
+    }
+    let tracker = tiny_tracker();
+    let want = tracker.track(&s, &native()).unwrap();
+    let got = tracker
+        .track(
+            &big,
+            &TrackOptions {
+                resolution: Resolution::Fixed {
+                    height: h,
+                    width: w,
+                },
+                ..native()
+            },
+        )
+        .unwrap();
+    let doubled: Vec<f32> = want.tracks.iter().map(|x| 2.0 * x).collect();
+    assert_eq!(got.tracks, doubled);
+    assert_eq!(got.visibility, want.visibility);
+    assert_eq!(got.confidence, want.confidence);
+}
