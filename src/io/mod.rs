@@ -5,7 +5,7 @@
 //! Nothing here knows what a tensor means; `weights` and `checkpoint` build
 //! on these readers. Each format has its own error type.
 
-pub mod npy;
+pub(crate) mod npy;
 #[cfg(feature = "npz")]
 pub mod npz;
 pub mod pickle;
@@ -15,9 +15,10 @@ pub mod torch;
 #[cfg(feature = "mmap")]
 pub(crate) mod mmap;
 
-/// A read-only file mapping (feature `mmap`).
+/// A read-only file mapping and the function that maps a file (feature
+/// `mmap`).
 #[cfg(feature = "mmap")]
-pub use mmap::Mapped;
+pub use mmap::{map_file, Mapped};
 
 /// A read-only file mapping; without the `mmap` feature there is none.
 #[cfg(not(feature = "mmap"))]

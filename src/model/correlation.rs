@@ -70,6 +70,7 @@ pub fn correlation_volumes(
 }
 
 /// Scalar reference for [`correlation_volumes`] (one frame).
+#[cfg(test)]
 pub fn correlation_volume_scalar(
     target: &[f32],
     track: &[f32],

@@ -113,15 +113,14 @@ impl ResidualBlock {
     }
 }
 
-/// The encoder. Input: one frame `[3][H][W]` scaled to [-1, 1]; output
-/// `[latent_dim][H/4][W/4]` (before L2 normalisation).
+/// The encoder. Input: one frame `[H][W][3]` scaled to [-1, 1]; output
+/// `[H/4][W/4][latent_dim]` (before L2 normalisation).
 pub struct Encoder {
     conv1: Conv,
     layers: Vec<Vec<ResidualBlock>>,
     layer_channels: [usize; 4],
     conv2: Conv,
     conv3: Conv,
-    pub latent_dim: usize,
     stride: usize,
 }
 
@@ -148,7 +147,6 @@ impl Encoder {
             layer_channels: chans,
             conv2: Conv::load(&path.pp("conv2"), cat, 2 * c, 3, 1, 1)?,
             conv3: Conv::load(&path.pp("conv3"), 2 * c, c, 1, 1, 0)?,
-            latent_dim: c,
             stride,
         })
     }

@@ -24,7 +24,8 @@ impl Storage {
     }
 }
 
-/// A named tensor: a row-major f32 view into shared [`Storage`].
+/// A named tensor: a row-major f32 view into shared storage (a memory map
+/// or an owned buffer).
 #[derive(Clone)]
 pub struct Tensor {
     storage: Arc<Storage>,
@@ -152,7 +153,7 @@ impl WeightStore {
     }
 
     /// The root of the state-dict name tree.
-    pub fn root(&self) -> WeightPath<'_> {
+    pub(crate) fn root(&self) -> WeightPath<'_> {
         WeightPath {
             store: self,
             prefix: String::new(),
@@ -162,7 +163,7 @@ impl WeightStore {
 
 /// A position in the state-dict name tree (`updateformer.time_blocks.0`).
 #[derive(Clone)]
-pub struct WeightPath<'a> {
+pub(crate) struct WeightPath<'a> {
     store: &'a WeightStore,
     prefix: String,
 }

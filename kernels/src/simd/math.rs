@@ -1,7 +1,7 @@
 //! Transcendental functions on vectors, written once over [`Isa`].
 //!
-//! Accuracy against f64 references (measured at every level by
-//! `kernels/tests/simd_math.rs`, which prints the figures): `exp` 1 ulp on
+//! Accuracy against f64 references (measured at every level by the unit
+//! tests in `math_tests.rs`, which print the figures): `exp` 1 ulp on
 //! [-87, 88], and 0 below -87.34 where the true value is subnormal;
 //! `gelu_tanh` and `gelu_erf` at most 8 ulp on [-2, 12], 1e-5 relative on
 //! [-5, -2] and 1e-10 absolute further left, where any f32 evaluation of
@@ -83,3 +83,7 @@ pub fn gelu_erf<S: Isa>(s: S, x: S::F) -> S::F {
     let half_x_erfc = s.mul(s.mul(s.splat(0.5), x), erfc_nonneg(s, z));
     s.select_lt(x, s.zero(), half_x_erfc, s.sub(x, half_x_erfc))
 }
+
+#[cfg(test)]
+#[path = "math_tests.rs"]
+mod tests;
