@@ -1,0 +1,335 @@
+// mvtap in the browser: an ES module over mvtap_web.wasm (plain exports,
+// no generated glue). See README.md, "In the browser".
+//
+//   import { init, Tracker } from './mvtap.js';
+//   await init();
+//   const tracker = Tracker.fromBytes(bytes);   // .safetensors / .pth / .ckpt
+//   const klt = Tracker.klt();
+//   const out = tracker.track(scene, { iters: 4, resolution: 'model', onProgress });
+//   tracker.free(); klt.free();
+//
+// Also exported for the demo page: synth(params) and lift(scene, view).
+
+let wasm = null; // the instance's exports
+let broken = null; // message of a panic that stopped the instance
+let panicMessage = null;
+let progressCallback = null;
+let progressError = null;
+
+const textDecoder = new TextDecoder();
+
+function memory() {
+  return wasm.exports.memory.buffer;
+}
+
+function readString(ptr, len) {
+  return textDecoder.decode(new Uint8Array(memory(), ptr >>> 0, len >>> 0));
+}
+
+const imports = {
+  mvtap: {
+    progress(done, total) {
+      if (progressCallback === null) return 0;
+      try {
+        return progressCallback(done >>> 0, total >>> 0) === true ? 1 : 0;
+      } catch (e) {
+        // Never unwind through wasm frames: stop the run, rethrow after.
+        progressError = e;
+        return 1;
+      }
+    },
+    panicked(ptr, len) {
+      panicMessage = readString(ptr, len);
+    },
+  },
+};
+
+/**
+ * Loads the wasm. `source` (optional): a URL, a Response, bytes
+ * (ArrayBuffer / typed array) or a WebAssembly.Module; by default the
+ * `mvtap_web.wasm` that sits next to this module.
+ */
+export async function init(source) {
+  if (wasm !== null) return;
+  let src = source ?? new URL('./mvtap_web.wasm', import.meta.url);
+  let result;
+  if (src instanceof WebAssembly.Module) {
+    result = { instance: await WebAssembly.instantiate(src, imports) };
+  } else if (src instanceof ArrayBuffer || ArrayBuffer.isView(src)) {
+    result = await WebAssembly.instantiate(src, imports);
+  } else {
+    const response = src instanceof Response ? src : await fetch(src);
+    if (!response.ok) {
+      throw new Error(`mvtap: cannot load ${response.url}: HTTP ${response.status}`);
+    }
+    if (typeof WebAssembly.instantiateStreaming === 'function' &&
+        (response.headers.get('content-type') || '').startsWith('application/wasm')) {
+      result = await WebAssembly.instantiateStreaming(response, imports);
+    } else {
+      result = await WebAssembly.instantiate(await response.arrayBuffer(), imports);
+    }
+  }
+  wasm = result.instance;
+}
+
+function exportsOrThrow() {
+  if (wasm === null) throw new Error('mvtap: call `await init()` first');
+  if (broken !== null) throw new Error(`mvtap: the instance stopped after an internal error: ${broken}`);
+  return wasm.exports;
+}
+
+/** Calls a wasm export, turning a trap (a panic) into an Error. */
+function call(name, ...args) {
+  const ex = exportsOrThrow();
+  try {
+    return ex[name](...args);
+  } catch (e) {
+    if (e instanceof WebAssembly.RuntimeError) {
+      broken = panicMessage ?? String(e.message);
+      throw new Error(`mvtap: internal error: ${broken}`);
+    }
+    throw e;
+  }
+}
+
+function lastError() {
+  const ptr = call('mvtap_error_ptr');
+  const len = call('mvtap_error_len');
+  return new Error(readString(ptr, len) || 'mvtap: unknown error');
+}
+
+function checked(id) {
+  if (id === 0) throw lastError();
+  return id >>> 0;
+}
+
+function partView(Type, id, part) {
+  const ptr = call('mvtap_part_ptr', id, part) >>> 0;
+  const len = call('mvtap_part_len', id, part) >>> 0;
+  return new Type(memory(), ptr, len);
+}
+
+/** Copies `data` into a new wasm buffer; returns its handle. */
+function copyIn(data, floats) {
+  const id = checked(call(floats ? 'mvtap_alloc_floats' : 'mvtap_alloc_bytes', data.length));
+  partView(floats ? Float32Array : Uint8Array, id, 0).set(data);
+  return id;
+}
+
+function copyOut(Type, id, part) {
+  return partView(Type, id, part).slice();
+}
+
+function isBytes(x) {
+  return x instanceof Uint8Array || x instanceof Uint8ClampedArray;
+}
+
+function count(scene, key) {
+  const v = scene[key];
+  if (!Number.isInteger(v) || v < 0 || v > 0xffffffff) {
+    throw new Error(`scene.${key} must be a non-negative integer, got ${v}`);
+  }
+  return v;
+}
+
+function floatsOf(value, what, optional) {
+  if (value === null || value === undefined) {
+    if (optional) return null;
+    throw new Error(`${what} is missing`);
+  }
+  if (value instanceof Float32Array) return value;
+  if (Array.isArray(value) || ArrayBuffer.isView(value)) return Float32Array.from(value);
+  throw new Error(`${what} must be a Float32Array${optional ? ' or null' : ''}`);
+}
+
+/** Checks a scene's types; the library checks its sizes and values. */
+function sceneParts(scene) {
+  if (scene === null || typeof scene !== 'object') throw new Error('scene must be an object');
+  const dims = ['views', 'frames', 'height', 'width'].map((k) => count(scene, k));
+  if (!isBytes(scene.video)) throw new Error('scene.video must be a Uint8Array');
+  return {
+    dims,
+    video: scene.video,
+    queries: floatsOf(scene.queries, 'scene.queries', false),
+    intrinsics: floatsOf(scene.intrinsics, 'scene.intrinsics', true),
+    extrinsics: floatsOf(scene.extrinsics, 'scene.extrinsics', true),
+  };
+}
+
+/** Copies a scene into wasm buffers: [video, queries, intrinsics, extrinsics] (0: none). */
+function sceneIn(parts) {
+  const ids = [];
+  try {
+    ids.push(copyIn(parts.video, false));
+    ids.push(copyIn(parts.queries, true));
+    ids.push(parts.intrinsics === null ? 0 : copyIn(parts.intrinsics, true));
+    ids.push(parts.extrinsics === null ? 0 : copyIn(parts.extrinsics, true));
+    return ids;
+  } catch (e) {
+    ids.forEach((id) => call('mvtap_free', id));
+    throw e;
+  }
+}
+
+function trackOptions(options) {
+  const o = options ?? {};
+  if (typeof o !== 'object') throw new Error('options must be an object');
+  const iters = o.iters ?? 4;
+  if (!Number.isInteger(iters) || iters < 0 || iters > 0xffffffff) {
+    throw new Error(`options.iters must be a positive integer, got ${o.iters}`);
+  }
+  const r = o.resolution ?? 'model';
+  let res;
+  if (r === 'model') res = [0, 0, 0];
+  else if (r === 'native') res = [1, 0, 0];
+  else if (Array.isArray(r) && r.length === 2 &&
+           r.every((x) => Number.isInteger(x) && x >= 0 && x <= 0xffffffff)) {
+    res = [2, r[0], r[1]];
+  } else {
+    throw new Error(`options.resolution must be 'model', 'native' or [height, width], got ${JSON.stringify(r)}`);
+  }
+  const onProgress = o.onProgress ?? null;
+  if (onProgress !== null && typeof onProgress !== 'function') {
+    throw new Error('options.onProgress must be a function');
+  }
+  return { iters, res, onProgress };
+}
+
+const registry = typeof FinalizationRegistry === 'function'
+  ? new FinalizationRegistry((id) => { if (wasm !== null && broken === null) wasm.exports.mvtap_free(id); })
+  : null;
+
+/** A tracker: a learned model from weights, or the weight-free one. */
+export class Tracker {
+  #id;
+  #kind;
+
+  constructor(id, kind) {
+    this.#id = id;
+    this.#kind = kind;
+    registry?.register(this, id, this);
+  }
+
+  /** A tracker from the bytes (Uint8Array) of a .safetensors, .pth or .ckpt file. */
+  static fromBytes(bytes) {
+    let data = bytes;
+    if (data instanceof ArrayBuffer) data = new Uint8Array(data);
+    if (!isBytes(data)) throw new Error('Tracker.fromBytes: bytes must be a Uint8Array');
+    const buffer = copyIn(data, false);
+    // The buffer is consumed by the call, whatever its outcome.
+    return new Tracker(checked(call('mvtap_tracker_from_bytes', buffer)), 'model');
+  }
+
+  /** The weight-free tracker: Lucas-Kanade, triangulated when the scene has cameras. */
+  static klt() {
+    return new Tracker(checked(call('mvtap_tracker_klt')), 'klt');
+  }
+
+  /** 'model' or 'klt'. */
+  get kind() {
+    return this.#kind;
+  }
+
+  /**
+   * Tracks `scene`'s queries. Returns { tracks, visibility, confidence }
+   * (Float32Array, (views, frames, points, 2) and (views, frames, points)).
+   * `onProgress(done, total)` may return true to stop the run (it throws).
+   */
+  track(scene, options) {
+    if (this.#id === 0) throw new Error('the tracker was freed');
+    const parts = sceneParts(scene);
+    const o = trackOptions(options);
+    const [video, queries, k, e] = sceneIn(parts);
+    progressCallback = o.onProgress;
+    progressError = null;
+    let result;
+    try {
+      // The scene's buffers are consumed by the call.
+      result = call('mvtap_track', this.#id, ...parts.dims, video, queries, k, e,
+                    o.iters, ...o.res);
+    } finally {
+      progressCallback = null;
+    }
+    if (result === 0) {
+      if (progressError !== null) {
+        const pe = progressError;
+        progressError = null;
+        throw pe;
+      }
+      throw lastError();
+    }
+    const id = result >>> 0;
+    try {
+      return {
+        tracks: copyOut(Float32Array, id, 0),
+        visibility: copyOut(Float32Array, id, 1),
+        confidence: copyOut(Float32Array, id, 2),
+      };
+    } finally {
+      call('mvtap_free', id);
+    }
+  }
+
+  /** Releases the tracker's memory; the object cannot track afterwards. */
+  free() {
+    if (this.#id !== 0) {
+      registry?.unregister(this);
+      if (wasm !== null && broken === null) call('mvtap_free', this.#id);
+      this.#id = 0;
+    }
+  }
+}
+
+/**
+ * A synthetic multi-view scene from the library's generator:
+ * params { seed = 0, views = 3, frames = 24, height = 192, width = 256,
+ * points = 32, movingCameras = false }. Returns a scene for `track`
+ * (with cameras) plus gtTracks (Float32Array (V, T, N, 2)) and
+ * gtVisibility (Uint8Array (V, T, N)).
+ */
+export function synth(params) {
+  const p = { seed: 0, views: 3, frames: 24, height: 192, width: 256, points: 32, movingCameras: false, ...(params ?? {}) };
+  for (const key of ['seed', 'views', 'frames', 'height', 'width', 'points']) {
+    if (!Number.isInteger(p[key]) || p[key] < 0 || p[key] > 0xffffffff) {
+      throw new Error(`synth: ${key} must be a non-negative integer, got ${p[key]}`);
+    }
+  }
+  const id = checked(call('mvtap_synth', p.seed, p.views, p.frames, p.height, p.width, p.points,
+                          p.movingCameras ? 1 : 0));
+  try {
+    return {
+      views: p.views,
+      frames: p.frames,
+      height: p.height,
+      width: p.width,
+      video: copyOut(Uint8Array, id, 0),
+      queries: copyOut(Float32Array, id, 1),
+      intrinsics: copyOut(Float32Array, id, 2),
+      extrinsics: copyOut(Float32Array, id, 3),
+      gtTracks: copyOut(Float32Array, id, 4),
+      gtVisibility: copyOut(Uint8Array, id, 5),
+    };
+  } finally {
+    call('mvtap_free', id);
+  }
+}
+
+/**
+ * Finds the queries of view `view` in the other views of `scene` (which
+ * needs cameras): epipolar search and triangulation check. Returns the new
+ * queries (Float32Array, views*points*3); a view where a point was not
+ * found gets t = frames ("not queried").
+ */
+export function lift(scene, view) {
+  const parts = sceneParts(scene);
+  if (!Number.isInteger(view) || view < 0 || view > 0xffffffff) {
+    throw new Error(`lift: view must be a non-negative integer, got ${view}`);
+  }
+  const [video, queries, k, e] = sceneIn(parts);
+  const id = checked(call('mvtap_lift', ...parts.dims, video, queries, k, e, view));
+  try {
+    return copyOut(Float32Array, id, 0);
+  } finally {
+    call('mvtap_free', id);
+  }
+}
