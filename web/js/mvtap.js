@@ -283,19 +283,20 @@ export class Tracker {
 /**
  * A synthetic multi-view scene from the library's generator:
  * params { seed = 0, views = 3, frames = 24, height = 192, width = 256,
- * points = 32, movingCameras = false }. Returns a scene for `track`
+ * points = 32, movingCameras = false, supersample = 3 (samples per pixel
+ * side) }. Returns a scene for `track`
  * (with cameras) plus gtTracks (Float32Array (V, T, N, 2)) and
  * gtVisibility (Uint8Array (V, T, N)).
  */
 export function synth(params) {
-  const p = { seed: 0, views: 3, frames: 24, height: 192, width: 256, points: 32, movingCameras: false, ...(params ?? {}) };
-  for (const key of ['seed', 'views', 'frames', 'height', 'width', 'points']) {
+  const p = { seed: 0, views: 3, frames: 24, height: 192, width: 256, points: 32, movingCameras: false, supersample: 3, ...(params ?? {}) };
+  for (const key of ['seed', 'views', 'frames', 'height', 'width', 'points', 'supersample']) {
     if (!Number.isInteger(p[key]) || p[key] < 0 || p[key] > 0xffffffff) {
       throw new Error(`synth: ${key} must be a non-negative integer, got ${p[key]}`);
     }
   }
   const id = checked(call('mvtap_synth', p.seed, p.views, p.frames, p.height, p.width, p.points,
-                          p.movingCameras ? 1 : 0));
+                          p.movingCameras ? 1 : 0, p.supersample));
   try {
     return {
       views: p.views,

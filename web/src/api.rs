@@ -231,7 +231,9 @@ pub fn track(
 }
 
 /// A synthetic scene from the library's generator (its other parameters
-/// at their defaults; the generator checks every value).
+/// at their defaults; the generator checks every value). `supersample`:
+/// samples per pixel side (the library's default is 3).
+#[allow(clippy::too_many_arguments)]
 pub fn synth(
     seed: u32,
     views: u32,
@@ -240,6 +242,7 @@ pub fn synth(
     width: u32,
     points: u32,
     moving_cameras: bool,
+    supersample: u32,
 ) -> Result<SynthScene, String> {
     // The video must fit a 32-bit address space with room to spare.
     let bytes = product(
@@ -260,6 +263,7 @@ pub fn synth(
         width: width as usize,
         points: points as usize,
         moving_cameras,
+        supersample: supersample as usize,
         ..SynthParams::default()
     })
     .map_err(|e| e.to_string())
@@ -279,7 +283,7 @@ mod tests {
     use super::*;
 
     fn tiny() -> SynthScene {
-        synth(3, 2, 6, 48, 64, 8, false).unwrap()
+        synth(3, 2, 6, 48, 64, 8, false, 2).unwrap()
     }
 
     fn args(s: &SynthScene) -> SceneArgs<'_> {

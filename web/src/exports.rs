@@ -292,8 +292,10 @@ pub extern "C" fn mvtap_track(
     done(run())
 }
 
-/// A synthetic scene (parts 0-5 of the object).
+/// A synthetic scene (parts 0-5 of the object); `supersample` samples
+/// per pixel side.
 #[no_mangle]
+#[allow(clippy::too_many_arguments)]
 pub extern "C" fn mvtap_synth(
     seed: u32,
     views: u32,
@@ -302,6 +304,7 @@ pub extern "C" fn mvtap_synth(
     width: u32,
     points: u32,
     moving_cameras: u32,
+    supersample: u32,
 ) -> u32 {
     host::install_panic_hook();
     done(
@@ -313,6 +316,7 @@ pub extern "C" fn mvtap_synth(
             width,
             points,
             moving_cameras != 0,
+            supersample,
         )
         .map(|s| Object::Synth(Box::new(s))),
     )
@@ -365,7 +369,7 @@ mod tests {
 
     #[test]
     fn round_trip_through_handles() {
-        let s = mvtap_synth(5, 2, 6, 40, 48, 6, 0);
+        let s = mvtap_synth(5, 2, 6, 40, 48, 6, 0, 2);
         assert_ne!(s, 0, "{}", error());
         assert_eq!(mvtap_part_len(s, 0), 2 * 6 * 40 * 48 * 3);
         assert_eq!(mvtap_part_len(s, 1), 2 * 6 * 3);

@@ -1,0 +1,258 @@
+// Browser tests of web/dist (build it first: bash web/build.sh).
+//
+//   node web/tests/run.mjs [--screenshot docs/web-demo.png]
+//
+// 1. The golden fixture mvtap_tiny through the JS API (safetensors, .pth
+//    and .ckpt bytes) against expected.npz within the golden tolerances.
+// 2. Bad bytes, scenes and options throw an Error with the library's
+//    message; progress and cancellation.
+// 3. The demo page: generate, click a point (lifted), add samples, track
+//    (weight-free, then with the fixture's weights), tracks drawn (canvas
+//    pixels change), CSV, and no errors logged by the page.
+
+import { mkdtemp, rm } from 'node:fs/promises';
+import { tmpdir } from 'node:os';
+import path from 'node:path';
+import { serve, launch, root } from './harness.mjs';
+
+const TOL_TRACKS = 2e-3; // px (fixtures/README.md)
+const TOL_PROB = 2e-4;
+
+const args = process.argv.slice(2);
+const shotAt = args.indexOf('--screenshot');
+const screenshot = shotAt >= 0 ? path.resolve(args[shotAt + 1]) : null;
+
+let failures = 0;
+function check(ok, what) {
+  console.log(`${ok ? 'ok  ' : 'FAIL'} ${what}`);
+  if (!ok) failures++;
+}
+
+const server = await serve();
+const profile = await mkdtemp(path.join(tmpdir(), 'mvtap-chromium-'));
+const browser = await launch(profile);
+try {
+  await apiTests(browser);
+  await demoTests(browser);
+} catch (e) {
+  console.log(`FAIL ${e.stack ?? e}`);
+  failures++;
+} finally {
+  await browser.close();
+  await server.close();
+  await rm(profile, { recursive: true, force: true });
+}
+console.log(failures === 0 ? 'browser tests: all passed' : `browser tests: ${failures} failed`);
+process.exit(failures === 0 ? 0 : 1);
+
+async function apiTests(context) {
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(String(e)));
+  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  await page.goto(`${server.url}/__blank.html`);
+  const r = await page.evaluate(async () => {
+    const { init, Tracker } = await import('/mvtap.js');
+    const { readNpz, asFloat32 } = await import('/npz.js');
+    await init();
+    const get = async (p) => new Uint8Array(await (await fetch(p)).arrayBuffer());
+    const inp = await readNpz(await get('/fixtures/mvtap_tiny/input.npz'));
+    const exp = await readNpz(await get('/fixtures/mvtap_tiny/expected.npz'));
+    const [views, frames, height, width] = inp.get('video').shape;
+    const scene = {
+      views, frames, height, width,
+      video: inp.get('video').data,
+      queries: asFloat32(inp.get('queries')),
+      intrinsics: asFloat32(inp.get('intrinsics')),
+      extrinsics: asFloat32(inp.get('extrinsics')),
+    };
+    const maxDiff = (a, b) => {
+      if (a.length !== b.length) return Infinity;
+      let m = 0;
+      for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
+      return m;
+    };
+    const out = {};
+    for (const file of ['weights.safetensors', 'checkpoint.pth', 'checkpoint.ckpt']) {
+      const tracker = Tracker.fromBytes(await get(`/fixtures/mvtap_tiny/${file}`));
+      const progress = [];
+      const res = tracker.track(scene, { iters: 4, resolution: 'native', onProgress: (d, t) => progress.push([d, t]) });
+      tracker.free();
+      out[file] = {
+        tracks: maxDiff(res.tracks, exp.get('tracks').data),
+        visibility: maxDiff(res.visibility, exp.get('visibility').data),
+        confidence: maxDiff(res.confidence, exp.get('confidence').data),
+        isF32: res.tracks instanceof Float32Array,
+        progress,
+      };
+    }
+    const thrown = (f) => {
+      try { f(); return null; } catch (e) { return { isError: e instanceof Error, message: e.message }; }
+    };
+    const tracker = Tracker.fromBytes(await get('/fixtures/mvtap_tiny/weights.safetensors'));
+    const klt = Tracker.klt();
+    out.errors = {
+      badBytes: thrown(() => Tracker.fromBytes(new Uint8Array([1, 2, 3, 4, 5, 6, 7, 8, 9]))),
+      badZip: thrown(() => Tracker.fromBytes(new Uint8Array([0x50, 0x4b, 3, 4, 0, 0, 0, 0, 0, 0]))),
+      emptyBytes: thrown(() => Tracker.fromBytes(new Uint8Array(0))),
+      notBytes: thrown(() => Tracker.fromBytes('weights')),
+      shortVideo: thrown(() => tracker.track({ ...scene, video: scene.video.subarray(1) })),
+      badQuery: thrown(() => tracker.track({ ...scene, queries: scene.queries.map((x, i) => (i === 1 ? NaN : x)) })),
+      noCameras: thrown(() => tracker.track({ ...scene, intrinsics: null, extrinsics: null })),
+      oneCamera: thrown(() => klt.track({ ...scene, extrinsics: null })),
+      zeroIters: thrown(() => tracker.track(scene, { iters: 0 })),
+      badIters: thrown(() => tracker.track(scene, { iters: 2.5 })),
+      badResolution: thrown(() => tracker.track(scene, { resolution: 'huge' })),
+      oddResolution: thrown(() => tracker.track(scene, { resolution: [62, 64] })),
+      cancelled: thrown(() => tracker.track(scene, { resolution: 'native', onProgress: (d) => d >= 3 })),
+      callbackThrows: thrown(() => tracker.track(scene, { resolution: 'native', onProgress: () => { throw new Error('from the callback'); } })),
+    };
+    // Still usable after all those errors; klt gives finite tracks.
+    const again = tracker.track(scene, { resolution: 'native' });
+    out.againTracks = maxDiff(again.tracks, exp.get('tracks').data);
+    const k = klt.track(scene);
+    out.kltFinite = k.tracks.length === views * frames * 5 * 2 && k.tracks.every(Number.isFinite);
+    tracker.free();
+    klt.free();
+    out.errors.freed = thrown(() => tracker.track(scene));
+    return out;
+  });
+  for (const file of ['weights.safetensors', 'checkpoint.pth', 'checkpoint.ckpt']) {
+    const g = r[file];
+    if (file === 'checkpoint.pth') {
+      // A bare state dict carries no configuration: the library infers
+      // model_resolution 384x512 from it (tests/checkpoint.rs overrides it
+      // to compare), so here it only has to load and track.
+      check(g.isF32 && Number.isFinite(g.tracks), `mvtap_tiny from ${file} loads and tracks (no configuration inside: not compared)`);
+      continue;
+    }
+    check(g.isF32 && g.tracks <= TOL_TRACKS && g.visibility <= TOL_PROB && g.confidence <= TOL_PROB,
+      `golden mvtap_tiny from ${file}: max |tracks| ${g.tracks.toExponential(2)} px, |visibility| ${g.visibility.toExponential(2)}, |confidence| ${g.confidence.toExponential(2)}`);
+    const last = g.progress.at(-1);
+    const monotone = g.progress.every(([d, t], i) => d <= t && (i === 0 || d >= g.progress[i - 1][0]));
+    check(monotone && last[0] === last[1] && g.progress[0][0] === 0,
+      `progress from ${file}: ${g.progress.length} calls, 0 -> ${last[0]}/${last[1]}`);
+  }
+  const e = r.errors;
+  const expect = (name, prefix) => {
+    const x = e[name];
+    check(x !== null && x.isError && x.message.startsWith(prefix), `${name} throws an Error: ${x ? JSON.stringify(x.message) : 'nothing thrown'}`);
+  };
+  expect('badBytes', 'weights: ');
+  expect('badZip', 'checkpoint: ');
+  expect('emptyBytes', 'weights: ');
+  expect('notBytes', 'Tracker.fromBytes: ');
+  expect('shortVideo', 'input: video has 294911 bytes');
+  expect('badQuery', 'input: query 0 of view 0 has a non-finite value');
+  expect('noCameras', 'input: this MV-TAP model uses the camera embedding');
+  expect('oneCamera', 'input: intrinsics and extrinsics must be given together');
+  expect('zeroIters', 'options.iters must be at least 1');
+  expect('badIters', 'options.iters must be a positive integer');
+  expect('badResolution', "options.resolution must be 'model', 'native' or [height, width]");
+  expect('oddResolution', 'input: the model runs at 62x64');
+  expect('cancelled', 'cancelled');
+  expect('callbackThrows', 'from the callback');
+  expect('freed', 'the tracker was freed');
+  check(r.againTracks <= TOL_TRACKS, `the tracker still tracks after the errors (${r.againTracks.toExponential(2)} px)`);
+  check(r.kltFinite, 'Tracker.klt() tracks the fixture (finite tracks)');
+  check(errors.length === 0, `API page logged no errors${errors.length ? `: ${errors.join(' | ')}` : ''}`);
+  await page.close();
+}
+
+/** A fingerprint of every view canvas's pixels (PNG data URL, hashed). */
+async function canvasPixels(page) {
+  return page.evaluate(() => [...document.querySelectorAll('#views canvas')].map((c) => {
+    const d = c.toDataURL('image/png');
+    let h = 0;
+    for (let i = 0; i < d.length; i++) h = (h * 31 + d.charCodeAt(i)) >>> 0;
+    return h;
+  }));
+}
+
+async function waitIdle(page) {
+  await page.waitForFunction(() => document.body.dataset.busy === '0');
+}
+
+async function demoTests(context) {
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`pageerror: ${e}`));
+  page.on('console', (m) => { if (m.type() === 'error' || m.type() === 'warning') errors.push(`${m.type()}: ${m.text()}`); });
+  page.on('requestfailed', (r) => errors.push(`request failed: ${r.url()}`));
+  page.on('response', (r) => { if (r.status() >= 400) errors.push(`HTTP ${r.status()}: ${r.url()}`); });
+  await page.goto(`${server.url}/index.html`);
+  await page.waitForFunction(() => document.body.dataset.phase === 'ready', null, { timeout: 30000 });
+  check(true, 'demo: the engine started in the worker');
+
+  await page.fill('#synth-frames', '16');
+  await page.click('#generate');
+  await page.waitForFunction(() => document.body.dataset.phase === 'scene', null, { timeout: 60000 });
+  const views = await page.locator('#views canvas').count();
+  check(views === 3, `demo: generated a scene with ${views} views`);
+
+  // Click a textured spot of view 0 (the middle of the frame) at frame 0.
+  const canvas = page.locator('#views canvas').first();
+  const box = await canvas.boundingBox();
+  await page.mouse.click(box.x + box.width * 0.5, box.y + box.height * 0.62);
+  await waitIdle(page);
+  await page.waitForFunction(() => window.mvtapDemo.points.length === 1);
+  const lifted = await page.evaluate(() => {
+    const s = window.mvtapDemo.scene;
+    const p = window.mvtapDemo.points[0];
+    let n = 0;
+    for (let v = 0; v < s.views; v++) if (p.queries[v * 3] < s.frames) n++;
+    return n;
+  });
+  check(lifted >= 1, `demo: clicked point queried in ${lifted} of ${views} views (lifted from view 0)`);
+  await page.click('#sample');
+  const points = await page.evaluate(() => window.mvtapDemo.points.length);
+  check(points > 1, `demo: ${points} points after adding samples`);
+
+  // Pixels at frame 8 before tracking (frames and query markers).
+  await page.fill('#time', '8');
+  await page.dispatchEvent('#time', 'input');
+  await page.waitForTimeout(100);
+  const before = await canvasPixels(page);
+
+  await page.click('#track');
+  await page.waitForFunction(() => document.body.dataset.phase === 'tracked', null, { timeout: 120000 });
+  await page.waitForTimeout(150);
+  const after = await canvasPixels(page);
+  const changed = after.filter((h, i) => h !== before[i]).length;
+  check(changed === views, `demo: weight-free tracks drawn (${changed} of ${views} canvases changed)`);
+  const width = await page.evaluate(() => document.getElementById('progress-bar').style.width);
+  check(width === '100%', `demo: progress bar at ${width}`);
+  const status = await page.textContent('#status');
+  console.log(`     demo status: ${status.trim()}`);
+  if (screenshot !== null) {
+    await page.screenshot({ path: screenshot });
+    console.log(`     screenshot: ${path.relative(root, screenshot)}`);
+  }
+
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#csv')]);
+  const csv = await (await download.createReadStream()).toArray();
+  const lines = Buffer.concat(csv).toString('utf8').trim().split('\n');
+  check(lines[0] === 'view,frame,point,x,y,visibility,confidence,visible' && lines.length === 1 + views * 16 * points,
+    `demo: CSV with ${lines.length - 1} rows`);
+
+  // With the fixture's weights (opened like a person would).
+  await page.check('input[name=method][value=model]');
+  await page.setInputFiles('#weights', path.join(root, 'fixtures', 'mvtap_tiny', 'weights.safetensors'));
+  await waitIdle(page);
+  const name = await page.textContent('#weights-name');
+  check(name === 'weights.safetensors', `demo: weights opened (${name})`);
+  await page.click('#track');
+  await page.waitForFunction(() => document.body.dataset.busy === '0' && document.body.dataset.phase === 'tracked' &&
+    window.mvtapDemo.result?.method === 'model', null, { timeout: 120000 });
+  check(true, 'demo: tracked with the fixture weights');
+
+  // A bad weights file is reported on the page, not thrown.
+  await page.setInputFiles('#weights', { name: 'bad.safetensors', mimeType: 'application/octet-stream', buffer: Buffer.from('not weights at all') });
+  await waitIdle(page);
+  const bad = await page.textContent('#status');
+  check(bad.includes('Cannot use bad.safetensors: weights:'), `demo: bad weights reported: ${bad.trim()}`);
+  // That one was expected to warn; nothing else may.
+  const unexpected = errors.filter((e) => !e.includes('Cannot use bad.safetensors'));
+  check(unexpected.length === 0, `demo: the page logged no errors${unexpected.length ? `: ${unexpected.join(' | ')}` : ''}`);
+  await page.close();
+}
