@@ -156,11 +156,34 @@ function buildViews() {
     root.append(box);
     state.frameCanvases.push(new OffscreenCanvas(s.width, s.height));
   }
-  resizeObserver.disconnect();
-  for (const c of root.querySelectorAll('canvas')) resizeObserver.observe(c);
+  layoutViews();
 }
 
-const resizeObserver = new ResizeObserver(() => draw());
+/** Columns and tile width that make the views as large as the stage allows. */
+function layoutViews() {
+  const s = state.scene;
+  if (s === null) return;
+  const root = $('views');
+  const style = getComputedStyle(root);
+  const gap = parseFloat(style.columnGap) || 12;
+  const availW = root.clientWidth - parseFloat(style.paddingLeft) - parseFloat(style.paddingRight);
+  const availH = root.clientHeight - parseFloat(style.paddingTop) - parseFloat(style.paddingBottom);
+  const header = 29;
+  let best = { cols: 1, width: 0 };
+  for (let cols = 1; cols <= s.views; cols++) {
+    const rows = Math.ceil(s.views / cols);
+    const byWidth = (availW - gap * (cols - 1)) / cols;
+    const byHeight = ((availH - gap * (rows - 1)) / rows - header) * s.width / s.height;
+    const width = Math.min(byWidth, byHeight);
+    if (width > best.width) best = { cols, width };
+  }
+  const width = Math.max(160, Math.floor(best.width));
+  root.style.gridTemplateColumns = `repeat(${best.cols}, ${width}px)`;
+  draw();
+}
+
+const resizeObserver = new ResizeObserver(() => layoutViews());
+resizeObserver.observe(document.getElementById('views'));
 
 function frameImage(v, t) {
   const key = `${v},${t}`;
@@ -304,8 +327,9 @@ function renderPoints() {
     const li = document.createElement('li');
     const views = s ? countQueried(p) : 0;
     li.innerHTML = `<span class="swatch" style="background:${p.color}"></span>` +
-      `<span class="where">P${i + 1} · view ${p.view}, frame ${p.t + 1} · (${p.x.toFixed(1)}, ${p.y.toFixed(1)})</span>` +
-      `<span class="muted">${views}/${s.views}</span>`;
+      `<span class="where">P${i + 1} <span class="muted">· view ${p.view} · frame ${p.t + 1} ·</span> ` +
+      `(${p.x.toFixed(0)}, ${p.y.toFixed(0)})</span>` +
+      `<span class="muted" title="views where the point is queried">${views}/${s.views}</span>`;
     const x = document.createElement('button');
     x.className = 'x';
     x.title = 'Remove';
