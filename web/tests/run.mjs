@@ -9,8 +9,11 @@
 // 3. The demo page: generate, click a point (lifted), add samples, track
 //    (weight-free, then with the fixture's weights), tracks drawn (canvas
 //    pixels change), CSV, and no errors logged by the page.
+// 4. The demo page opens a folder of PNG frames per view with a
+//    cameras.npz (the fixture's video written as PNGs, its input.npz as
+//    the cameras), lifts a click and tracks.
 
-import { mkdtemp, rm } from 'node:fs/promises';
+import { copyFile, mkdir, mkdtemp, rm, writeFile } from 'node:fs/promises';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { serve, launch, root } from './harness.mjs';
@@ -34,6 +37,7 @@ const browser = await launch(profile);
 try {
   await apiTests(browser);
   await demoTests(browser);
+  await folderTests(browser);
 } catch (e) {
   console.log(`FAIL ${e.stack ?? e}`);
   failures++;
@@ -255,4 +259,80 @@ async function demoTests(context) {
   const unexpected = errors.filter((e) => !e.includes('Cannot use bad.safetensors'));
   check(unexpected.length === 0, `demo: the page logged no errors${unexpected.length ? `: ${unexpected.join(' | ')}` : ''}`);
   await page.close();
+}
+
+async function folderTests(context) {
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`pageerror: ${e}`));
+  page.on('console', (m) => { if (m.type() === 'error' || m.type() === 'warning') errors.push(`${m.type()}: ${m.text()}`); });
+  await page.goto(`${server.url}/index.html`);
+  await page.waitForFunction(() => document.body.dataset.phase === 'ready', null, { timeout: 30000 });
+  // The fixture's frames as PNG files, one folder per view.
+  const pngs = await page.evaluate(async () => {
+    const { readNpz } = await import('/npz.js');
+    const z = await readNpz(await (await fetch('/fixtures/mvtap_tiny/input.npz')).arrayBuffer());
+    const video = z.get('video');
+    const [V, T, H, W] = video.shape;
+    const out = [];
+    const canvas = new OffscreenCanvas(W, H);
+    const ctx = canvas.getContext('2d');
+    for (let v = 0; v < V; v++) {
+      for (let t = 0; t < T; t++) {
+        const img = new ImageData(W, H);
+        const src = video.data.subarray((v * T + t) * H * W * 3);
+        for (let i = 0; i < H * W; i++) {
+          img.data.set([src[3 * i], src[3 * i + 1], src[3 * i + 2], 255], 4 * i);
+        }
+        ctx.putImageData(img, 0, 0);
+        const blob = await canvas.convertToBlob({ type: 'image/png' });
+        const bytes = new Uint8Array(await blob.arrayBuffer());
+        let bin = '';
+        for (const b of bytes) bin += String.fromCharCode(b);
+        out.push({ v, t, png: btoa(bin) });
+      }
+    }
+    return out;
+  });
+  const dir = await mkdtemp(path.join(tmpdir(), 'mvtap-frames-'));
+  const folder = path.join(dir, 'rig');
+  for (const { v, t, png } of pngs) {
+    await mkdir(path.join(folder, `cam${v}`), { recursive: true });
+    await writeFile(path.join(folder, `cam${v}`, `frame_${t}.png`), Buffer.from(png, 'base64'));
+  }
+  await copyFile(path.join(root, 'fixtures', 'mvtap_tiny', 'input.npz'), path.join(folder, 'cameras.npz'));
+  try {
+    await page.click('.tab[data-tab=folder]');
+    await page.setInputFiles('#folder', folder);
+    await page.waitForFunction(() => document.body.dataset.phase === 'scene', null, { timeout: 60000 });
+    const got = await page.evaluate(async () => {
+      const { readNpz } = await import('/npz.js');
+      const z = await readNpz(await (await fetch('/fixtures/mvtap_tiny/input.npz')).arrayBuffer());
+      const s = window.mvtapDemo.scene;
+      const ref = z.get('video').data;
+      let maxDiff = 0;
+      for (let i = 0; i < ref.length; i++) maxDiff = Math.max(maxDiff, Math.abs(ref[i] - s.video[i]));
+      return { views: s.views, frames: s.frames, height: s.height, width: s.width, cameras: s.intrinsics !== null,
+        same: s.video.length === ref.length, maxDiff };
+    });
+    check(got.views === 2 && got.frames === 12 && got.height === 64 && got.width === 64 && got.cameras,
+      `folder: ${got.views} views x ${got.frames} frames of ${got.width}x${got.height}, cameras ${got.cameras ? 'from cameras.npz' : 'missing'}`);
+    check(got.same && got.maxDiff === 0, `folder: decoded PNG frames equal the fixture's video (max diff ${got.maxDiff})`);
+    const canvas = page.locator('#views canvas').first();
+    const box = await canvas.boundingBox();
+    await page.mouse.click(box.x + box.width * 0.45, box.y + box.height * 0.5);
+    await waitIdle(page);
+    await page.click('#track');
+    await page.waitForFunction(() => document.body.dataset.phase === 'tracked', null, { timeout: 60000 });
+    const queried = await page.evaluate(() => {
+      const s = window.mvtapDemo.scene;
+      const p = window.mvtapDemo.points[0];
+      return [0, 1].filter((v) => p.queries[v * 3] < s.frames).length;
+    });
+    check(true, `folder: clicked point queried in ${queried} of 2 views, tracked`);
+    check(errors.length === 0, `folder: the page logged no errors${errors.length ? `: ${errors.join(' | ')}` : ''}`);
+  } finally {
+    await rm(dir, { recursive: true, force: true });
+    await page.close();
+  }
 }
