@@ -4,7 +4,7 @@
 use super::packed::{PackedB, PANEL};
 use super::Precision;
 use crate::activation::Activation;
-use crate::simd::{dispatch, map_in_place, Isa, SimdOp};
+use crate::simd::{dispatch, map_in_place, Isa, Level, SimdOp};
 
 /// Rows per register tile.
 pub const MR: usize = 6;
@@ -177,8 +177,15 @@ impl<A: ASource> SimdOp for Task<'_, '_, A> {
     type Output = ();
     #[inline(always)]
     fn run<S: Isa>(self, s: S) {
+        // MR x (NV * LANES) accumulators plus NV B vectors and one splat
+        // must fit the register file: 32 zmm (AVX-512), 16 ymm (AVX2). The
+        // portable f32x8 is two 128-bit registers (SSE2, wasm simd128 on a
+        // 16-register host), so it takes one vector per row. The sums run
+        // over k in the same order for any NV: results are identical.
         if S::LANES == 16 {
             self.run_nv::<S, 4>(s)
+        } else if S::LEVEL == Level::Portable {
+            self.run_nv::<S, 1>(s)
         } else {
             self.run_nv::<S, 2>(s)
         }
