@@ -278,6 +278,8 @@ function drawTracks(ctx, v, t, at, r) {
   const N = res.points;
   const trails = $('trails').checked;
   for (let i = 0; i < N; i++) {
+    // A view where the point is not queried (t = T) has no track to draw.
+    if (state.points[i] && state.points[i].queries[v * 3] >= T) continue;
     const color = state.points[i]?.color ?? PALETTE[i % PALETTE.length];
     const xy = (tt) => {
       const o = ((v * T + tt) * N + i) * 2;
@@ -677,13 +679,14 @@ function downloadCsv() {
   const s = state.scene;
   if (r === null) return;
   const N = r.points;
-  const lines = ['view,frame,point,x,y,visibility,confidence,visible'];
+  const lines = ['view,frame,point,x,y,visibility,confidence,visible,queried'];
   for (let v = 0; v < s.views; v++) {
     for (let t = 0; t < s.frames; t++) {
       for (let i = 0; i < N; i++) {
         const o = (v * s.frames + t) * N + i;
         const vis = r.visibility[o] * r.confidence[o] > VISIBLE ? 1 : 0;
-        lines.push(`${v},${t},${i},${r.tracks[2 * o].toFixed(3)},${r.tracks[2 * o + 1].toFixed(3)},${r.visibility[o].toFixed(5)},${r.confidence[o].toFixed(5)},${vis}`);
+        const queried = state.points[i] && state.points[i].queries[v * 3] < s.frames ? 1 : 0;
+        lines.push(`${v},${t},${i},${r.tracks[2 * o].toFixed(3)},${r.tracks[2 * o + 1].toFixed(3)},${r.visibility[o].toFixed(5)},${r.confidence[o].toFixed(5)},${vis},${queried}`);
       }
     }
   }

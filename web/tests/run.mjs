@@ -189,10 +189,11 @@ async function demoTests(context) {
   check(true, 'demo: the engine started in the worker');
 
   await page.fill('#synth-frames', '16');
+  await page.fill('#synth-views', '4');
   await page.click('#generate');
   await page.waitForFunction(() => document.body.dataset.phase === 'scene', null, { timeout: 60000 });
   const views = await page.locator('#views canvas').count();
-  check(views === 3, `demo: generated a scene with ${views} views`);
+  check(views === 4, `demo: generated a scene with ${views} views`);
 
   // Click a textured spot of view 0 (the middle of the frame) at frame 0.
   const canvas = page.locator('#views canvas').first();
@@ -229,14 +230,17 @@ async function demoTests(context) {
   const status = await page.textContent('#status');
   console.log(`     demo status: ${status.trim()}`);
   if (screenshot !== null) {
-    await page.screenshot({ path: screenshot });
+    await page.setViewportSize({ width: 1440, height: 1010 });
+    await page.waitForTimeout(300);
+    await page.screenshot(screenshot.endsWith('.jpg') ? { path: screenshot, quality: 90 } : { path: screenshot });
+    await page.setViewportSize({ width: 1440, height: 900 });
     console.log(`     screenshot: ${path.relative(root, screenshot)}`);
   }
 
   const [download] = await Promise.all([page.waitForEvent('download'), page.click('#csv')]);
   const csv = await (await download.createReadStream()).toArray();
   const lines = Buffer.concat(csv).toString('utf8').trim().split('\n');
-  check(lines[0] === 'view,frame,point,x,y,visibility,confidence,visible' && lines.length === 1 + views * 16 * points,
+  check(lines[0] === 'view,frame,point,x,y,visibility,confidence,visible,queried' && lines.length === 1 + views * 16 * points,
     `demo: CSV with ${lines.length - 1} rows`);
 
   // With the fixture's weights (opened like a person would).
