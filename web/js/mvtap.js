@@ -49,9 +49,16 @@ const imports = {
  * (ArrayBuffer / typed array) or a WebAssembly.Module; by default the
  * `mvtap_web.wasm` that sits next to this module.
  */
-export async function init(source) {
-  if (wasm !== null) return;
-  let src = source ?? new URL('./mvtap_web.wasm', import.meta.url);
+export function init(source) {
+  // One instance per module: concurrent and repeated calls share it.
+  loading ??= instantiate(source).then((instance) => { wasm = instance; }, (e) => { loading = null; throw e; });
+  return loading;
+}
+
+let loading = null;
+
+async function instantiate(source) {
+  const src = source ?? new URL('./mvtap_web.wasm', import.meta.url);
   let result;
   if (src instanceof WebAssembly.Module) {
     result = { instance: await WebAssembly.instantiate(src, imports) };
@@ -69,7 +76,7 @@ export async function init(source) {
       result = await WebAssembly.instantiate(await response.arrayBuffer(), imports);
     }
   }
-  wasm = result.instance;
+  return result.instance;
 }
 
 function exportsOrThrow() {
@@ -199,12 +206,16 @@ const registry = typeof FinalizationRegistry === 'function'
   ? new FinalizationRegistry((id) => { if (wasm !== null && broken === null) wasm.exports.mvtap_free(id); })
   : null;
 
+const constructing = Symbol('mvtap.Tracker');
+
 /** A tracker: a learned model from weights, or the weight-free one. */
 export class Tracker {
   #id;
   #kind;
 
-  constructor(id, kind) {
+  /** Not for callers: use Tracker.fromBytes or Tracker.klt. */
+  constructor(token, id, kind) {
+    if (token !== constructing) throw new Error('use Tracker.fromBytes(bytes) or Tracker.klt()');
     this.#id = id;
     this.#kind = kind;
     registry?.register(this, id, this);
@@ -217,12 +228,12 @@ export class Tracker {
     if (!isBytes(data)) throw new Error('Tracker.fromBytes: bytes must be a Uint8Array');
     const buffer = copyIn(data, false);
     // The buffer is consumed by the call, whatever its outcome.
-    return new Tracker(checked(call('mvtap_tracker_from_bytes', buffer)), 'model');
+    return new Tracker(constructing, checked(call('mvtap_tracker_from_bytes', buffer)), 'model');
   }
 
   /** The weight-free tracker: Lucas-Kanade, triangulated when the scene has cameras. */
   static klt() {
-    return new Tracker(checked(call('mvtap_tracker_klt')), 'klt');
+    return new Tracker(constructing, checked(call('mvtap_tracker_klt')), 'klt');
   }
 
   /** 'model' or 'klt'. */
