@@ -100,8 +100,8 @@ function call(name, ...args) {
 }
 
 function lastError() {
-  const ptr = call('mvtap_error_ptr');
-  const len = call('mvtap_error_len');
+  const ptr = call('mvtap_web_error_ptr');
+  const len = call('mvtap_web_error_len');
   return new Error(readString(ptr, len) || 'mvtap: unknown error');
 }
 
@@ -111,14 +111,14 @@ function checked(id) {
 }
 
 function partView(Type, id, part) {
-  const ptr = call('mvtap_part_ptr', id, part) >>> 0;
-  const len = call('mvtap_part_len', id, part) >>> 0;
+  const ptr = call('mvtap_web_part_ptr', id, part) >>> 0;
+  const len = call('mvtap_web_part_len', id, part) >>> 0;
   return new Type(memory(), ptr, len);
 }
 
 /** Copies `data` into a new wasm buffer; returns its handle. */
 function copyIn(data, floats) {
-  const id = checked(call(floats ? 'mvtap_alloc_floats' : 'mvtap_alloc_bytes', data.length));
+  const id = checked(call(floats ? 'mvtap_web_alloc_floats' : 'mvtap_web_alloc_bytes', data.length));
   partView(floats ? Float32Array : Uint8Array, id, 0).set(data);
   return id;
 }
@@ -173,7 +173,7 @@ function sceneIn(parts) {
     ids.push(parts.extrinsics === null ? 0 : copyIn(parts.extrinsics, true));
     return ids;
   } catch (e) {
-    ids.forEach((id) => call('mvtap_free', id));
+    ids.forEach((id) => call('mvtap_web_free', id));
     throw e;
   }
 }
@@ -203,7 +203,7 @@ function trackOptions(options) {
 }
 
 const registry = typeof FinalizationRegistry === 'function'
-  ? new FinalizationRegistry((id) => { if (wasm !== null && broken === null) wasm.exports.mvtap_free(id); })
+  ? new FinalizationRegistry((id) => { if (wasm !== null && broken === null) wasm.exports.mvtap_web_free(id); })
   : null;
 
 const constructing = Symbol('mvtap.Tracker');
@@ -228,12 +228,12 @@ export class Tracker {
     if (!isBytes(data)) throw new Error('Tracker.fromBytes: bytes must be a Uint8Array');
     const buffer = copyIn(data, false);
     // The buffer is consumed by the call, whatever its outcome.
-    return new Tracker(constructing, checked(call('mvtap_tracker_from_bytes', buffer)), 'model');
+    return new Tracker(constructing, checked(call('mvtap_web_tracker_from_bytes', buffer)), 'model');
   }
 
   /** The weight-free tracker: Lucas-Kanade, triangulated when the scene has cameras. */
   static klt() {
-    return new Tracker(constructing, checked(call('mvtap_tracker_klt')), 'klt');
+    return new Tracker(constructing, checked(call('mvtap_web_tracker_klt')), 'klt');
   }
 
   /** 'model' or 'klt'. */
@@ -256,7 +256,7 @@ export class Tracker {
     let result;
     try {
       // The scene's buffers are consumed by the call.
-      result = call('mvtap_track', this.#id, ...parts.dims, video, queries, k, e,
+      result = call('mvtap_web_track', this.#id, ...parts.dims, video, queries, k, e,
                     o.iters, ...o.res);
     } finally {
       progressCallback = null;
@@ -277,7 +277,7 @@ export class Tracker {
         confidence: copyOut(Float32Array, id, 2),
       };
     } finally {
-      call('mvtap_free', id);
+      call('mvtap_web_free', id);
     }
   }
 
@@ -285,7 +285,7 @@ export class Tracker {
   free() {
     if (this.#id !== 0) {
       registry?.unregister(this);
-      if (wasm !== null && broken === null) call('mvtap_free', this.#id);
+      if (wasm !== null && broken === null) call('mvtap_web_free', this.#id);
       this.#id = 0;
     }
   }
@@ -306,7 +306,7 @@ export function synth(params) {
       throw new Error(`synth: ${key} must be a non-negative integer, got ${p[key]}`);
     }
   }
-  const id = checked(call('mvtap_synth', p.seed, p.views, p.frames, p.height, p.width, p.points,
+  const id = checked(call('mvtap_web_synth', p.seed, p.views, p.frames, p.height, p.width, p.points,
                           p.movingCameras ? 1 : 0, p.supersample));
   try {
     return {
@@ -322,7 +322,7 @@ export function synth(params) {
       gtVisibility: copyOut(Uint8Array, id, 5),
     };
   } finally {
-    call('mvtap_free', id);
+    call('mvtap_web_free', id);
   }
 }
 
@@ -338,10 +338,10 @@ export function lift(scene, view) {
     throw new Error(`lift: view must be a non-negative integer, got ${view}`);
   }
   const [video, queries, k, e] = sceneIn(parts);
-  const id = checked(call('mvtap_lift', ...parts.dims, video, queries, k, e, view));
+  const id = checked(call('mvtap_web_lift', ...parts.dims, video, queries, k, e, view));
   try {
     return copyOut(Float32Array, id, 0);
   } finally {
-    call('mvtap_free', id);
+    call('mvtap_web_free', id);
   }
 }

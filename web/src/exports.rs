@@ -1,12 +1,13 @@
 //! The plain exports `mvtap.js` calls: numbers and handles in, numbers and
 //! handles out. Arrays live in wasm memory as objects of a handle table;
-//! the page writes its input into them (at the address `mvtap_part_ptr`
-//! gives) and copies results out before freing them. No Rust reference
+//! the page writes its input into them (at the address `mvtap_web_part_ptr`
+//! gives) and copies results out before freeing them. No Rust reference
 //! into the table is held while JS runs (the progress import), so a
 //! callback that calls back in finds a consistent table.
 //!
+//! Every export is named `mvtap_web_*` (distinct from the C API's `mvtap_*`).
 //! A function that fails returns 0 and leaves its message at
-//! `mvtap_error_ptr` / `mvtap_error_len` (UTF-8).
+//! `mvtap_web_error_ptr` / `mvtap_web_error_len` (UTF-8).
 
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -117,7 +118,7 @@ mod host {
 
 /// Allocates `len` zeroed bytes; returns the handle (0: out of memory).
 #[no_mangle]
-pub extern "C" fn mvtap_alloc_bytes(len: usize) -> u32 {
+pub extern "C" fn mvtap_web_alloc_bytes(len: usize) -> u32 {
     host::install_panic_hook();
     let mut v = Vec::new();
     if v.try_reserve_exact(len).is_err() {
@@ -129,7 +130,7 @@ pub extern "C" fn mvtap_alloc_bytes(len: usize) -> u32 {
 
 /// Allocates `len` zeroed floats; returns the handle (0: out of memory).
 #[no_mangle]
-pub extern "C" fn mvtap_alloc_floats(len: usize) -> u32 {
+pub extern "C" fn mvtap_web_alloc_floats(len: usize) -> u32 {
     host::install_panic_hook();
     let mut v = Vec::new();
     if v.try_reserve_exact(len).is_err() {
@@ -166,38 +167,38 @@ fn part(id: u32, part: u32) -> Option<(*mut u8, usize)> {
 
 /// Where part `part` of object `id` starts in memory (null: no such part).
 #[no_mangle]
-pub extern "C" fn mvtap_part_ptr(id: u32, which: u32) -> *mut u8 {
+pub extern "C" fn mvtap_web_part_ptr(id: u32, which: u32) -> *mut u8 {
     part(id, which).map_or(std::ptr::null_mut(), |p| p.0)
 }
 
 /// How many elements part `part` of object `id` has (0: no such part).
 #[no_mangle]
-pub extern "C" fn mvtap_part_len(id: u32, which: u32) -> usize {
+pub extern "C" fn mvtap_web_part_len(id: u32, which: u32) -> usize {
     part(id, which).map_or(0, |p| p.1)
 }
 
 /// Frees object `id` (unknown handles are ignored). A tracker in use by a
 /// run lives until the run ends.
 #[no_mangle]
-pub extern "C" fn mvtap_free(id: u32) {
+pub extern "C" fn mvtap_web_free(id: u32) {
     drop(take(id));
 }
 
 /// The last failure's message: its address ...
 #[no_mangle]
-pub extern "C" fn mvtap_error_ptr() -> *const u8 {
+pub extern "C" fn mvtap_web_error_ptr() -> *const u8 {
     LAST_ERROR.with(|e| e.borrow().as_ptr())
 }
 
 /// ... and its length in bytes.
 #[no_mangle]
-pub extern "C" fn mvtap_error_len() -> usize {
+pub extern "C" fn mvtap_web_error_len() -> usize {
     LAST_ERROR.with(|e| e.borrow().len())
 }
 
 /// A tracker from the bytes of object `bytes` (which this consumes).
 #[no_mangle]
-pub extern "C" fn mvtap_tracker_from_bytes(bytes: u32) -> u32 {
+pub extern "C" fn mvtap_web_tracker_from_bytes(bytes: u32) -> u32 {
     host::install_panic_hook();
     let Some(Object::Bytes(b)) = take(bytes) else {
         return fail("weights: no such byte buffer");
@@ -207,7 +208,7 @@ pub extern "C" fn mvtap_tracker_from_bytes(bytes: u32) -> u32 {
 
 /// The weight-free tracker.
 #[no_mangle]
-pub extern "C" fn mvtap_tracker_klt() -> u32 {
+pub extern "C" fn mvtap_web_tracker_klt() -> u32 {
     host::install_panic_hook();
     done(Ok(Object::Engine(Rc::new(api::klt()))))
 }
@@ -259,7 +260,7 @@ impl SceneArrays {
 /// Returns a tracks object (parts 0-2).
 #[no_mangle]
 #[allow(clippy::too_many_arguments)]
-pub extern "C" fn mvtap_track(
+pub extern "C" fn mvtap_web_track(
     tracker: u32,
     views: u32,
     frames: u32,
@@ -296,7 +297,7 @@ pub extern "C" fn mvtap_track(
 /// per pixel side.
 #[no_mangle]
 #[allow(clippy::too_many_arguments)]
-pub extern "C" fn mvtap_synth(
+pub extern "C" fn mvtap_web_synth(
     seed: u32,
     views: u32,
     frames: u32,
@@ -326,7 +327,7 @@ pub extern "C" fn mvtap_synth(
 /// are consumed. Returns a float object with the new queries.
 #[no_mangle]
 #[allow(clippy::too_many_arguments)]
-pub extern "C" fn mvtap_lift(
+pub extern "C" fn mvtap_web_lift(
     views: u32,
     frames: u32,
     height: u32,
@@ -355,7 +356,7 @@ mod tests {
     }
 
     fn fill_floats(data: &[f32]) -> u32 {
-        let id = mvtap_alloc_floats(data.len());
+        let id = mvtap_web_alloc_floats(data.len());
         let mut ok = false;
         TABLE.with(|t| {
             if let Some(Object::Floats(v)) = t.borrow_mut().objects.get_mut(&id) {
@@ -369,16 +370,16 @@ mod tests {
 
     #[test]
     fn round_trip_through_handles() {
-        let s = mvtap_synth(5, 2, 6, 40, 48, 6, 0, 2);
+        let s = mvtap_web_synth(5, 2, 6, 40, 48, 6, 0, 2);
         assert_ne!(s, 0, "{}", error());
-        assert_eq!(mvtap_part_len(s, 0), 2 * 6 * 40 * 48 * 3);
-        assert_eq!(mvtap_part_len(s, 1), 2 * 6 * 3);
-        assert_eq!(mvtap_part_len(s, 9), 0);
-        assert!(mvtap_part_ptr(s, 9).is_null());
+        assert_eq!(mvtap_web_part_len(s, 0), 2 * 6 * 40 * 48 * 3);
+        assert_eq!(mvtap_web_part_len(s, 1), 2 * 6 * 3);
+        assert_eq!(mvtap_web_part_len(s, 9), 0);
+        assert!(mvtap_web_part_ptr(s, 9).is_null());
         let Some(Object::Synth(scene)) = take(s) else {
             panic!("not a synth scene")
         };
-        let video = mvtap_alloc_bytes(scene.video.len());
+        let video = mvtap_web_alloc_bytes(scene.video.len());
         TABLE.with(|t| {
             if let Some(Object::Bytes(v)) = t.borrow_mut().objects.get_mut(&video) {
                 v.copy_from_slice(&scene.video);
@@ -387,22 +388,25 @@ mod tests {
         let q = fill_floats(&scene.queries);
         let k = fill_floats(&scene.intrinsics);
         let e = fill_floats(&scene.extrinsics);
-        let klt = mvtap_tracker_klt();
-        let r = mvtap_track(klt, 2, 6, 40, 48, video, q, k, e, 4, 0, 0, 0);
+        let klt = mvtap_web_tracker_klt();
+        let r = mvtap_web_track(klt, 2, 6, 40, 48, video, q, k, e, 4, 0, 0, 0);
         assert_ne!(r, 0, "{}", error());
-        assert_eq!(mvtap_part_len(r, 0), 2 * 6 * 6 * 2);
-        assert_eq!(mvtap_part_len(r, 2), 2 * 6 * 6);
+        assert_eq!(mvtap_web_part_len(r, 0), 2 * 6 * 6 * 2);
+        assert_eq!(mvtap_web_part_len(r, 2), 2 * 6 * 6);
         // The inputs were consumed.
-        assert_eq!(mvtap_part_len(q, 0), 0);
-        mvtap_free(r);
+        assert_eq!(mvtap_web_part_len(q, 0), 0);
+        mvtap_web_free(r);
         // A freed tracker and bad buffers fail with a message.
-        mvtap_free(klt);
+        mvtap_web_free(klt);
         let q = fill_floats(&scene.queries);
-        assert_eq!(mvtap_track(klt, 2, 6, 40, 48, 0, q, 0, 0, 4, 0, 0, 0), 0);
+        assert_eq!(
+            mvtap_web_track(klt, 2, 6, 40, 48, 0, q, 0, 0, 4, 0, 0, 0),
+            0
+        );
         assert_eq!(error(), "the tracker was freed");
-        let bytes = mvtap_alloc_bytes(3);
-        assert_eq!(mvtap_tracker_from_bytes(bytes), 0);
+        let bytes = mvtap_web_alloc_bytes(3);
+        assert_eq!(mvtap_web_tracker_from_bytes(bytes), 0);
         assert!(!error().is_empty());
-        assert_eq!(mvtap_error_len(), error().len());
+        assert_eq!(mvtap_web_error_len(), error().len());
     }
 }
