@@ -65,13 +65,61 @@ pub fn round_bf16(x: f32) -> f32 {
     bf16_to_f32(to_bf16(x))
 }
 
+/// A zeroed run of `len` bf16 values starting on a 64-byte boundary (a
+/// cache line): the tile loads read 64-byte rows, and a row split across two
+/// lines costs them about half their speed. Safe code: the vector is
+/// over-allocated and the run starts at the first aligned element.
+#[derive(Debug)]
+pub(crate) struct AlignedBf16 {
+    buf: Vec<u16>,
+    off: usize,
+    len: usize,
+}
+
+impl AlignedBf16 {
+    /// `len` zeros.
+    pub(crate) fn zeroed(len: usize) -> Self {
+        let buf = vec![0u16; len + 31];
+        // At most 31 elements for a 2-byte-aligned pointer; should the
+        // platform not tell, start at 0 (correct, only slower).
+        let off = Some(buf.as_ptr().align_offset(64))
+            .filter(|&o| o <= 31)
+            .unwrap_or(0);
+        Self { buf, off, len }
+    }
+
+    pub(crate) fn as_slice(&self) -> &[u16] {
+        &self.buf[self.off..self.off + self.len]
+    }
+
+    pub(crate) fn as_mut_slice(&mut self) -> &mut [u16] {
+        &mut self.buf[self.off..self.off + self.len]
+    }
+}
+
+impl Clone for AlignedBf16 {
+    fn clone(&self) -> Self {
+        // A new allocation has its own aligned start: copy the run, not the
+        // vector.
+        let mut c = Self::zeroed(self.len);
+        c.as_mut_slice().copy_from_slice(self.as_slice());
+        c
+    }
+}
+
+impl PartialEq for AlignedBf16 {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_slice() == other.as_slice()
+    }
+}
+
 /// B (`k` x `n`) as bf16 in [`BF16_PANEL`]-column panels of
 /// [`BF16_DEPTH`]-deep blocks; each block holds two 16-column halves laid out
 /// `[k / 2][16 columns][2]` (the two values of a depth pair side by side, as
 /// the dot-product instructions want them). Zero-padded in `k` and `n`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PackedBf16 {
-    data: Vec<u16>,
+    data: AlignedBf16,
     k: usize,
     n: usize,
 }
@@ -80,7 +128,8 @@ impl PackedBf16 {
     /// Packs B given element-wise: `at(k, n)` (rounded to bf16).
     pub fn from_fn(k: usize, n: usize, at: impl Fn(usize, usize) -> f32) -> Self {
         let (panels, blocks) = (n.div_ceil(BF16_PANEL), k.div_ceil(BF16_DEPTH));
-        let mut data = vec![0u16; panels * blocks * 2 * HALF];
+        let mut packed = AlignedBf16::zeroed(panels * blocks * 2 * HALF);
+        let data = packed.as_mut_slice();
         for kk in 0..k {
             let (kb, pair, e) = (kk / BF16_DEPTH, (kk % BF16_DEPTH) / 2, kk % 2);
             for j in 0..n {
@@ -89,7 +138,7 @@ impl PackedBf16 {
                 data[at_block + pair * 32 + c * 2 + e] = to_bf16(at(kk, j));
             }
         }
-        Self { data, k, n }
+        Self { data: packed, k, n }
     }
 
     /// The bf16 copy of an f32 packing.
@@ -120,12 +169,12 @@ impl PackedBf16 {
     /// Panel `p`: `blocks()` depth blocks of two halves.
     pub fn panel(&self, p: usize) -> &[u16] {
         let len = self.blocks() * 2 * HALF;
-        &self.data[p * len..(p + 1) * len]
+        &self.data.as_slice()[p * len..(p + 1) * len]
     }
 
     /// Bytes held.
     pub fn bytes(&self) -> usize {
-        self.data.len() * std::mem::size_of::<u16>()
+        self.data.buf.len() * std::mem::size_of::<u16>()
     }
 }
 

@@ -21,7 +21,7 @@ use std::arch::asm;
 use std::arch::x86_64::*;
 use std::sync::OnceLock;
 
-use super::bf16::{PackedBf16, BF16_DEPTH, BF16_PANEL};
+use super::bf16::{AlignedBf16, PackedBf16, BF16_DEPTH, BF16_PANEL};
 use super::micro::{ASource, Epilogue, MC};
 use crate::activation::{activate, Activation};
 
@@ -168,7 +168,8 @@ unsafe fn task(
     let row_blocks = rows.div_ceil(BLOCK_ROWS);
     let block_len = blocks * BLOCK_ROWS * BF16_DEPTH;
     let mut af = Vec::new();
-    let mut ab = vec![0u16; row_blocks * block_len];
+    let mut ab_buf = AlignedBf16::zeroed(row_blocks * block_len);
+    let ab = ab_buf.as_mut_slice();
     for (mb, dst) in ab.chunks_exact_mut(block_len).enumerate() {
         if !a.pack_bf16(r0 + mb * BLOCK_ROWS, dst) {
             af.resize(BLOCK_ROWS * k, 0f32);
