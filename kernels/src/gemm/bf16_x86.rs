@@ -162,29 +162,30 @@ unsafe fn task(
         // SAFETY: a valid palette-1 configuration, 64-byte aligned.
         unsafe { asm!("ldtilecfg [{}]", in(reg) config.0.as_ptr(), options(nostack, readonly)) };
     }
-    // A of the whole task, rounded, one 32-row block after another; then
-    // panel by panel, so that a panel of B is read from memory once per
-    // task and stays in L1 for the task's row blocks.
-    let row_blocks = rows.div_ceil(BLOCK_ROWS);
+    // One 32-row block of A at a time, rounded into aligned tiles, against
+    // every panel of B: the block stays in L1 while the panels stream from
+    // L2 (measured faster than the reverse order for wide B).
     let block_len = blocks * BLOCK_ROWS * BF16_DEPTH;
     let mut af = Vec::new();
-    let mut ab_buf = AlignedBf16::zeroed(row_blocks * block_len);
-    let ab = ab_buf.as_mut_slice();
-    for (mb, dst) in ab.chunks_exact_mut(block_len).enumerate() {
-        if !a.pack_bf16(r0 + mb * BLOCK_ROWS, dst) {
+    let mut ab = AlignedBf16::zeroed(block_len);
+    let mut acc = Scratch([0f32; BLOCK_ROWS * BF16_PANEL]);
+    for mt in (0..rows).step_by(BLOCK_ROWS) {
+        let dst = ab.as_mut_slice();
+        if !a.pack_bf16(r0 + mt, dst) {
             af.resize(BLOCK_ROWS * k, 0f32);
-            a.pack(r0 + mb * BLOCK_ROWS, BLOCK_ROWS, 0, k, &mut af);
+            a.pack(r0 + mt, BLOCK_ROWS, 0, k, &mut af);
             // SAFETY: AVX512-BF16 is present (caller).
             unsafe { pack_a_bf16(&af, k, blocks, dst) };
         }
-    }
-    let mut acc = Scratch([0f32; BLOCK_ROWS * BF16_PANEL]);
-    for p in 0..b.panels() {
-        let bp = b.panel(p);
-        let cols = BF16_PANEL.min(n - p * BF16_PANEL);
-        let bias = epi.bias.map(|b| &b[p * BF16_PANEL..][..cols]);
-        for (mb, ap) in ab.chunks_exact(block_len).enumerate() {
-            let (ap, bp, out) = (ap.as_ptr(), bp.as_ptr(), acc.0.as_mut_ptr());
+        let block_rows = BLOCK_ROWS.min(rows - mt);
+        for p in 0..b.panels() {
+            let cols = BF16_PANEL.min(n - p * BF16_PANEL);
+            let bias = epi.bias.map(|b| &b[p * BF16_PANEL..][..cols]);
+            let (ap, bp, out) = (
+                ab.as_slice().as_ptr(),
+                b.panel(p).as_ptr(),
+                acc.0.as_mut_ptr(),
+            );
             // SAFETY: `ap` holds `blocks` steps of 32 rows x 32 values,
             // `bp` `blocks` steps of two 16x32 halves, `acc` 32x32 f32; for
             // AMX the tile configuration is loaded; the unit is available.
@@ -194,16 +195,15 @@ unsafe fn task(
                     FastUnit::Avx512Bf16 => block_dpbf16(blocks, ap, bp, out),
                 }
             }
-            let mt = mb * BLOCK_ROWS;
-            for r in 0..BLOCK_ROWS.min(rows - mt) {
+            for r in 0..block_rows {
                 let o = &mut c[(mt + r) * ldc + p * BF16_PANEL..][..cols];
                 store_row(o, &acc.0[r * BF16_PANEL..][..cols], bias, epi.accumulate);
             }
         }
-    }
-    if epi.act != Activation::None {
-        for r in 0..rows {
-            activate(&mut c[r * ldc..][..n], epi.act);
+        if epi.act != Activation::None {
+            for r in mt..mt + block_rows {
+                activate(&mut c[r * ldc..][..n], epi.act);
+            }
         }
     }
     if unit == FastUnit::Amx {
