@@ -287,3 +287,40 @@ fn slice_rounding_matches_the_scalar_rounding() {
         assert_eq!(got, want, "length {len}");
     }
 }
+
+#[test]
+fn fast_gemm_reads_strided_rows() {
+    // Rows of A with a stride longer than the depth (the model's views of
+    // wider tensors): the same product as the packed contiguous copy.
+    let (m, k, n, ld) = (45, 70, 40, 77);
+    let wide = values(m * ld, 21);
+    let tight: Vec<f32> = (0..m)
+        .flat_map(|r| wide[r * ld..r * ld + k].to_vec())
+        .collect();
+    let w = values(n * k, 22);
+    let packed = PackedB::from_weight(&w, n, k);
+    let epi = Epilogue {
+        bias: None,
+        act: Activation::None,
+        accumulate: false,
+    };
+    let mut a = vec![0f32; m * n];
+    let mut b = vec![0f32; m * n];
+    gemm(
+        &RowMajor::new(&wide, m, k, ld),
+        &packed,
+        &mut a,
+        n,
+        epi,
+        Precision::Fast,
+    );
+    gemm(
+        &RowMajor::new(&tight, m, k, k),
+        &packed,
+        &mut b,
+        n,
+        epi,
+        Precision::Fast,
+    );
+    assert_eq!(a, b);
+}

@@ -174,8 +174,9 @@ unsafe fn task(
         if !a.pack_bf16(r0 + mt, dst) {
             af.resize(BLOCK_ROWS * k, 0f32);
             a.pack(r0 + mt, BLOCK_ROWS, 0, k, &mut af);
+            let row = |r: usize| Some(&af[r * k..(r + 1) * k]);
             // SAFETY: AVX512-BF16 is present (caller).
-            unsafe { pack_a_bf16(&af, k, blocks, dst) };
+            unsafe { pack_a_bf16(row, k, blocks, dst) };
         }
         let block_rows = BLOCK_ROWS.min(rows - mt);
         for p in 0..b.panels() {
@@ -331,16 +332,48 @@ unsafe fn round32(src: *const f32, len: usize) -> __m512i {
     }
 }
 
-/// Rounds 32 rows of `af` (`[32][k]` f32) to bf16 in the A tile layout
-/// `ab[block][row][32]`, zero past `k`.
+/// Rows `r0..r0 + 32` of the row-major `data` (`rows` x `k`, row stride
+/// `ld`) rounded to bf16 in the A tile layout, zero past `rows` and `k`
+/// (the [`ASource::pack_bf16`] of a plain matrix: no f32 copy first);
+/// false, with nothing written, where the CPU lacks AVX512-BF16.
+pub(crate) fn round_rows(
+    data: &[f32],
+    ld: usize,
+    rows: usize,
+    k: usize,
+    r0: usize,
+    dst: &mut [u16],
+) -> bool {
+    if !FastUnit::Avx512Bf16.available() || k == 0 {
+        return false;
+    }
+    let row = |r: usize| (r0 + r < rows).then(|| &data[(r0 + r) * ld..(r0 + r) * ld + k]);
+    // SAFETY: AVX512-BF16 and AVX-512F/BW are present (checked above).
+    unsafe { pack_a_bf16(row, k, k.div_ceil(BF16_DEPTH), dst) };
+    true
+}
+
+/// Rounds 32 rows (`row(r)`, `k` values each, `None`: a zero row) to bf16
+/// in the A tile layout `ab[block][row][32]`, zero past `k`.
 ///
 /// # Safety
 /// The CPU has AVX512-BF16 and AVX-512F/BW.
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
-unsafe fn pack_a_bf16(af: &[f32], k: usize, blocks: usize, ab: &mut [u16]) {
-    assert!(af.len() >= BLOCK_ROWS * k && ab.len() >= blocks * BLOCK_ROWS * BF16_DEPTH);
+unsafe fn pack_a_bf16<'a>(
+    row: impl Fn(usize) -> Option<&'a [f32]>,
+    k: usize,
+    blocks: usize,
+    ab: &mut [u16],
+) {
+    assert!(ab.len() >= blocks * BLOCK_ROWS * BF16_DEPTH);
     for r in 0..BLOCK_ROWS {
-        let row = &af[r * k..(r + 1) * k];
+        let Some(row) = row(r) else {
+            for kb in 0..blocks {
+                ab[(kb * BLOCK_ROWS + r) * BF16_DEPTH..][..BF16_DEPTH].fill(0);
+            }
+            continue;
+        };
+        assert!(row.len() >= k);
         for kb in 0..blocks {
             let k0 = kb * BF16_DEPTH;
             let dst = &mut ab[(kb * BLOCK_ROWS + r) * BF16_DEPTH..][..BF16_DEPTH];

@@ -81,6 +81,15 @@ impl ASource for RowMajor<'_> {
             }
         }
     }
+    fn pack_bf16(&self, r0: usize, dst: &mut [u16]) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        return super::bf16_x86::round_rows(self.data, self.ld, self.rows, self.cols, r0, dst);
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (r0, dst);
+            false
+        }
+    }
 }
 
 /// What [`gemm`] does around the product.
