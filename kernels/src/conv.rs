@@ -122,6 +122,7 @@ impl Patches<'_> {
     /// time: `f(offset from k0, Some(input index) or None for zero padding,
     /// length)`. The taps (ky, kx..) of one kernel row read consecutive
     /// input pixels, so a run spans every in-image tap left in that row.
+    #[inline]
     fn runs(
         &self,
         row: usize,
@@ -181,6 +182,7 @@ impl ASource for Patches<'_> {
             });
         }
     }
+    #[inline]
     fn pack_bf16(&self, r0: usize, dst: &mut [u16]) -> bool {
         let Some(xb) = self.x_bf16 else {
             return false;

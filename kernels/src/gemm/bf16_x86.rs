@@ -271,6 +271,7 @@ pub(crate) fn copy_short(dst: &mut [u16], src: &[u16]) {
 /// # Safety
 /// The CPU has AVX-512BW; `src.len() == dst.len() <= 32`.
 #[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
 unsafe fn copy_short_avx512(dst: &mut [u16], src: &[u16]) {
     let len = src.len();
     let mask: __mmask32 = if len == 32 {
