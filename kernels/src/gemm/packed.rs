@@ -80,7 +80,9 @@ impl PackedB {
         self.panel(j / PANEL)[kk * PANEL + j % PANEL]
     }
 
-    /// The bf16 copy, made on first call.
+    /// The bf16 copy, made on first call (only the x86_64 bf16 units read
+    /// it).
+    #[cfg(target_arch = "x86_64")]
     pub(crate) fn bf16(&self) -> &PackedBf16 {
         self.bf16.get_or_init(|| PackedBf16::from_packed(self))
     }
