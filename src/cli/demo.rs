@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use mvtap::eval::metrics::VISIBLE_THRESHOLD;
 use mvtap::eval::quality::{eval_params, score};
 use mvtap::synth::generate;
 use mvtap::tracker::{Klt, NoObserver, PointTracker, TrackOptions, Triangulated};
@@ -138,7 +139,7 @@ fn draw_overlays(
                     );
                 }
                 let i = (view * t + f) * n + p;
-                let visible = tr.visibility[i] * tr.confidence[i] > 0.6;
+                let visible = tr.visibility[i] * tr.confidence[i] > VISIBLE_THRESHOLD;
                 disc(
                     &mut img,
                     h,

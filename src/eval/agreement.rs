@@ -2,11 +2,8 @@
 //! (the fast mode against the exact one): distances between their tracks and
 //! how often they make the same visible decision.
 
+use super::metrics::VISIBLE_THRESHOLD;
 use crate::tracker::Tracks;
-
-/// The default "visible" rule of the MV-TAP evaluation:
-/// visibility x confidence > 0.6.
-pub const VISIBLE_THRESHOLD: f32 = 0.6;
 
 /// Agreement of two [`Tracks`] of one scene.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -68,6 +68,10 @@ pub enum MetricsError {
     Threshold(f32),
 }
 
+/// The MV-TAP evaluation's rule: a prediction is visible when
+/// visibility x confidence exceeds this.
+pub const VISIBLE_THRESHOLD: f32 = 0.6;
+
 /// Protocol settings; [`Default`] is the MV-TAP evaluation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MetricOptions {
@@ -82,7 +86,7 @@ pub struct MetricOptions {
 impl Default for MetricOptions {
     fn default() -> Self {
         Self {
-            visibility_threshold: 0.6,
+            visibility_threshold: VISIBLE_THRESHOLD,
             resolution: (256.0, 256.0),
         }
     }
