@@ -274,15 +274,21 @@ pub(crate) fn copy_short(dst: &mut [u16], src: &[u16]) {
 #[inline]
 unsafe fn copy_short_avx512(dst: &mut [u16], src: &[u16]) {
     let len = src.len();
-    let mask: __mmask32 = if len == 32 {
-        u32::MAX
-    } else {
-        (1u32 << len) - 1
-    };
+    let mask = first_lanes(len);
     // SAFETY: the mask limits both accesses to `len` values.
     unsafe {
         let v = _mm512_maskz_loadu_epi16(mask, src.as_ptr().cast());
         _mm512_mask_storeu_epi16(dst.as_mut_ptr().cast(), mask, v);
+    }
+}
+
+/// The mask of the first `len` (<= 32) of 32 lanes.
+#[inline(always)]
+fn first_lanes(len: usize) -> __mmask32 {
+    if len >= 32 {
+        u32::MAX
+    } else {
+        (1u32 << len) - 1
     }
 }
 
@@ -295,11 +301,7 @@ unsafe fn round_slice_avx512(src: &[f32], dst: &mut [u16]) {
     let n = src.len().min(dst.len());
     for i in (0..n).step_by(32) {
         let len = (n - i).min(32);
-        let mask: __mmask32 = if len == 32 {
-            u32::MAX
-        } else {
-            (1u32 << len) - 1
-        };
+        let mask = first_lanes(len);
         // SAFETY: `round32` reads and the masked store writes only
         // `src[i..i + len]` and `dst[i..i + len]`.
         unsafe {
@@ -317,14 +319,8 @@ unsafe fn round_slice_avx512(src: &[f32], dst: &mut [u16]) {
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 #[inline]
 unsafe fn round32(src: *const f32, len: usize) -> __m512i {
-    let lo_mask: __mmask16 = if len >= 16 { 0xffff } else { (1u16 << len) - 1 };
-    let hi_mask: __mmask16 = if len >= 32 {
-        0xffff
-    } else if len > 16 {
-        (1u16 << (len - 16)) - 1
-    } else {
-        0
-    };
+    let mask = first_lanes(len);
+    let (lo_mask, hi_mask) = (mask as __mmask16, (mask >> 16) as __mmask16);
     // SAFETY: the masks keep the loads within `src[..len]`.
     unsafe {
         let lo = _mm512_maskz_loadu_ps(lo_mask, src);
