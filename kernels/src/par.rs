@@ -7,20 +7,7 @@ pub fn for_each_chunk<T: Send>(
     chunk: usize,
     f: impl Fn(usize, &mut [T]) + Sync + Send,
 ) {
-    let chunk = chunk.max(1);
-    #[cfg(feature = "threads")]
-    {
-        use rayon::prelude::*;
-        data.par_chunks_mut(chunk)
-            .enumerate()
-            .for_each(|(i, c)| f(i, c));
-    }
-    #[cfg(not(feature = "threads"))]
-    {
-        data.chunks_mut(chunk)
-            .enumerate()
-            .for_each(|(i, c)| f(i, c));
-    }
+    for_each_chunk_with(data, chunk, || (), |_, i, c| f(i, c));
 }
 
 /// [`for_each_chunk`] with per-worker scratch: `f(&mut scratch, index,
