@@ -1,7 +1,7 @@
 //! A short probe of this CPU's fp32 FMA throughput: the ceiling that
 //! benchmark figures are reported against.
 
-use super::{dispatch, Isa, SimdOp};
+use super::{dispatch, Isa, Level, SimdOp};
 
 struct FmaLoop(u64);
 
@@ -9,9 +9,27 @@ impl SimdOp for FmaLoop {
     type Output = f32;
     #[inline(always)]
     fn run<S: Isa>(self, s: S) -> f32 {
-        // 24 independent accumulators hide the FMA latency (4 cycles x 2
-        // ports x 3) the way a register-tiled GEMM does.
-        let mut acc = [s.zero(); 24];
+        // Enough independent accumulators to cover the FMA latency on both
+        // ports, few enough to stay in registers next to the two constants:
+        // 24 of 32 zmm (AVX-512), 10 of 16 ymm (AVX2), 6 f32x8 (two xmm
+        // each) on the portable level. 24 on AVX2 spilled to the stack and
+        // read 34 GFLOP/s on a Zen 3 core whose GEMM reaches 88; 10 chains
+        // read 93 there (12 and 14 read 67-69).
+        if S::LANES == 16 {
+            self.chains::<S, 24>(s)
+        } else if S::LEVEL == Level::Portable {
+            self.chains::<S, 6>(s)
+        } else {
+            self.chains::<S, 10>(s)
+        }
+    }
+}
+
+impl FmaLoop {
+    /// `C` independent FMA chains of `self.0` steps each.
+    #[inline(always)]
+    fn chains<S: Isa, const C: usize>(self, s: S) -> f32 {
+        let mut acc = [s.zero(); C];
         let a = s.splat(0.999_999);
         let b = s.splat(1e-7);
         for _ in 0..self.0 {
@@ -27,17 +45,19 @@ impl SimdOp for FmaLoop {
     }
 }
 
-/// FLOPs per iteration of [`FmaLoop`] for `lanes`-wide vectors.
-fn flops_per_iter(lanes: usize) -> f64 {
-    (24 * 2 * lanes) as f64
+/// FLOPs per iteration of [`FmaLoop`] at `level`.
+fn flops_per_iter(level: Level) -> f64 {
+    let (chains, lanes) = match level {
+        Level::Avx512 => (24, 16),
+        Level::Avx2 => (10, 8),
+        Level::Portable => (6, 8),
+    };
+    (chains * 2 * lanes) as f64
 }
 
 /// Measured fp32 GFLOP/s of one thread at the active level (about 20 ms).
 pub fn single_thread_gflops() -> f64 {
-    let lanes = match super::active() {
-        super::Level::Avx512 => 16,
-        _ => 8,
-    };
+    let level = super::active();
     let mut iters = 1u64 << 16;
     loop {
         let t = std::time::Instant::now();
@@ -45,7 +65,7 @@ pub fn single_thread_gflops() -> f64 {
         let dt = t.elapsed().as_secs_f64();
         std::hint::black_box(r);
         if dt > 0.02 || iters > 1 << 30 {
-            return flops_per_iter(lanes) * iters as f64 / dt / 1e9;
+            return flops_per_iter(level) * iters as f64 / dt / 1e9;
         }
         iters *= 4;
     }
