@@ -55,20 +55,30 @@ fn flops_per_iter(level: Level) -> f64 {
     (chains * 2 * lanes) as f64
 }
 
-/// Measured fp32 GFLOP/s of one thread at the active level (about 20 ms).
+/// Timed rounds of the probe; the best counts, because a round can only be
+/// slowed (by other processes, a frequency ramp), never sped up.
+const ROUNDS: usize = 5;
+
+/// Measured fp32 GFLOP/s of one thread at the active level: the best of
+/// [`ROUNDS`] rounds of about 20 ms.
 pub fn single_thread_gflops() -> f64 {
     let level = super::active();
     let mut iters = 1u64 << 16;
-    loop {
+    let mut best = 0f64;
+    let mut rounds = 0;
+    while rounds < ROUNDS {
         let t = std::time::Instant::now();
         let r = dispatch(FmaLoop(iters));
         let dt = t.elapsed().as_secs_f64();
         std::hint::black_box(r);
         if dt > 0.02 || iters > 1 << 30 {
-            return flops_per_iter(level) * iters as f64 / dt / 1e9;
+            best = best.max(flops_per_iter(level) * iters as f64 / dt / 1e9);
+            rounds += 1;
+        } else {
+            iters *= 4;
         }
-        iters *= 4;
     }
+    best
 }
 
 /// Measured fp32 GFLOP/s with `threads` threads running the probe at once.
