@@ -73,6 +73,20 @@ fn peak_rss() -> Option<u64> {
     Some(kb * 1024)
 }
 
+/// CPU time this process has used so far (user + system, all threads), in
+/// seconds. On a machine shared with other work the wall time grows with
+/// their load; this does not (much), so the two together tell them apart.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the
+    // 14th and 15th fields of the line, in USER_HZ ticks (100 per second on
+    // Linux, fixed by its user-space ABI).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    Some(ticks as f64 / 100.0)
+}
+
 pub fn run(args: BenchArgs) -> Result<(), String> {
     let (dv, dt, ds, dn) = match args.workload {
         Workload::W1 => (2, 16, "192x256", 64),
@@ -89,8 +103,11 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let threads = rayon::current_num_threads();
     let peak = kernels::simd::peak::peak_gflops(threads);
     let cfg = ModelConfig::mvtap_released();
-    let store = formula_store(&cfg).map_err(|e| e.to_string())?;
-    let tracker = Tracker::new(&store).map_err(|e| e.to_string())?;
+    // The store goes once the model is built: the model keeps packed copies
+    // of the matrices and views of the small tensors, as it does when
+    // `Tracker::from_file` loads a checkpoint.
+    let tracker = Tracker::new(&formula_store(&cfg).map_err(|e| e.to_string())?)
+        .map_err(|e| e.to_string())?;
     let synth = synthetic_scene(1, (views, frames, h, w, points))?;
     let scene = synth.scene();
     let opts = TrackOptions {
@@ -100,19 +117,20 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     };
     super::note_precision(args.precision);
     tracker.track(&scene, &opts).map_err(|e| e.to_string())?;
-    let mut best: Option<(f64, Timings)> = None;
+    let mut best: Option<(f64, Option<f64>, Timings)> = None;
     for _ in 0..args.repeat.max(1) {
         let mut t = Timings::default();
-        let start = Instant::now();
+        let (start, cpu0) = (Instant::now(), cpu_seconds());
         tracker
             .track_with_observer(&scene, &opts, &mut t)
             .map_err(|e| e.to_string())?;
         let total = start.elapsed().as_secs_f64();
-        if best.as_ref().is_none_or(|(b, _)| total < *b) {
-            best = Some((total, t));
+        let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
+        if best.as_ref().is_none_or(|(b, _, _)| total < *b) {
+            best = Some((total, cpu, t));
         }
     }
-    let (total, t) = best.expect("at least one run");
+    let (total, cpu, t) = best.expect("at least one run");
     println!(
         "mvtap bench {:?}: MV-TAP released config, formula weights, V={views} T={frames} {h}x{w} N={points} iters={} ({threads} threads, simd {}, precision {}{})",
         args.workload,
@@ -153,6 +171,12 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         "",
         100.0 * rate / peak
     );
+    if let Some(cpu) = cpu {
+        println!(
+            "  CPU time {cpu:.2} s over all threads ({:.2} s per thread; well below the wall time means other processes had the cores)",
+            cpu / threads as f64
+        );
+    }
     println!(
         "  peak RSS {} (packed weight copies {:.1} MB)",
         peak_rss().map_or("unknown".into(), |b| format!("{:.0} MB", b as f64 / 1e6)),

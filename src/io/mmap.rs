@@ -19,6 +19,25 @@ impl std::fmt::Debug for Mapped {
     }
 }
 
+impl Mapped {
+    /// Hands the pages read so far back to the page cache: they leave this
+    /// process's resident memory, and a later read maps them in again with
+    /// the same bytes. Used once the model has packed its copies of the
+    /// weights, so that the file's pages are not counted twice.
+    pub fn release_resident_pages(&self) {
+        // SAFETY: MADV_DONTNEED on a read-only MAP_SHARED file mapping only
+        // drops this process's page-table entries; the next access faults
+        // the page in from the page cache (the file's bytes, unchanged), so
+        // no reader sees different data. (On private anonymous memory it
+        // would zero pages; this mapping is neither private nor anonymous.)
+        // Failure only means the pages stay resident.
+        let _ = unsafe {
+            self.0
+                .unchecked_advise(memmap2::UncheckedAdvice::DontNeed)
+        };
+    }
+}
+
 /// Maps the file at `path` read-only.
 pub fn map_file(path: &Path) -> std::io::Result<Mapped> {
     let file = std::fs::File::open(path)?;

@@ -26,6 +26,14 @@ pub use mmap::{map_file, Mapped};
 pub enum Mapped {}
 
 #[cfg(not(feature = "mmap"))]
+impl Mapped {
+    /// Nothing to release without mappings.
+    pub fn release_resident_pages(&self) {
+        match *self {}
+    }
+}
+
+#[cfg(not(feature = "mmap"))]
 impl std::ops::Deref for Mapped {
     type Target = [u8];
     fn deref(&self) -> &[u8] {

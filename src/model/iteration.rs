@@ -70,91 +70,53 @@ impl Model {
             );
         }
         let rows = v_ * n_ * s_;
-        let mut x = vec![0f32; rows * d];
+        // The refiner's input is built and embedded one view at a time
+        // (rows (n, s) of that view): W2's whole input was 85 MB. The full
+        // tensor is assembled only for observers that want the stages.
+        let view_rows = n_ * s_;
+        let mut x = vec![0f32; view_rows * d];
+        let mut stage_x = if stages { vec![0f32; rows * d] } else { Vec::new() };
+        let mut stage_rays = if stages && self.camera.is_some() && ctx.cameras.is_some() {
+            vec![0f32; rows * 6]
+        } else {
+            Vec::new()
+        };
         let mut scratch = RefinerScratch::default();
         for it in 0..iters {
-            timed(obs, "correlation", || {
-                self.correlation_features(ctx, st.coords, &mut x)
-            });
-            obs.work(
-                "correlation",
-                (rows * cfg.corr_levels) as f64 * self.corr_mlp.flops_per_volume(cfg.latent_dim),
-            );
-            // vis, conf logits and motion features; rows are (v, n, s).
-            let (mw, mh) = (
-                (cfg.model_resolution[1] / cfg.stride) as f64,
-                (cfg.model_resolution[0] / cfg.stride) as f64,
-            );
             for v in 0..v_ {
-                for n in 0..n_ {
-                    for s in 0..s_ {
-                        let r = (v * n_ + n) * s_ + s;
-                        let o = (v * s_ + s) * n_ + n;
-                        let row = &mut x[r * d..(r + 1) * d];
-                        row[0] = st.vis[o];
-                        row[1] = st.conf[o];
-                        let c = |ss: usize, k: usize| {
-                            st.coords[((v * s_ + ss) * n_ + n) * 2 + k] as f64
-                        };
-                        let mut m = [0f64; 4];
-                        if s + 1 < s_ {
-                            m[0] = (c(s, 0) - c(s + 1, 0)) / mw;
-                            m[1] = (c(s, 1) - c(s + 1, 1)) / mh;
-                        }
-                        if s > 0 {
-                            m[2] = (c(s, 0) - c(s - 1, 0)) / mw;
-                            m[3] = (c(s, 1) - c(s - 1, 1)) / mh;
-                        }
-                        let off = 2 + cfg.corr_levels * CORR_EMB;
-                        motion_encoding(m, &mut row[off..off + MOTION_DIM]);
-                        for (a, b) in row.iter_mut().zip(&time_emb[s * d..(s + 1) * d]) {
-                            *a += b;
-                        }
-                    }
-                }
-            }
-            if let (Some(cam), Some(cams), Some(c2w)) = (&self.camera, ctx.cameras, &c2w) {
-                #[cfg(not(target_arch = "wasm32"))]
-                let cam_start = std::time::Instant::now();
-                let mut rays = vec![0f32; rows * 6];
-                for v in 0..v_ {
-                    for n in 0..n_ {
-                        for s in 0..s_ {
-                            let r = (v * n_ + n) * s_ + s;
-                            let o = (v * s_ + s) * n_ + n;
-                            let k = s * v_ + v;
-                            let u = (st.coords[o * 2] * stride) as f64;
-                            let vv = (st.coords[o * 2 + 1] * stride) as f64;
-                            let p = plucker(&cams[k], &c2w[k], u, vv);
-                            for (dst, src) in rays[r * 6..r * 6 + 6].iter_mut().zip(p) {
-                                *dst = src as f32;
-                            }
-                        }
-                    }
-                }
+                self.view_input(ctx, st, v, &time_emb, c2w.as_deref(), &mut x, obs);
                 if stages {
+                    stage_x[v * view_rows * d..(v + 1) * view_rows * d].copy_from_slice(&x);
+                    if !stage_rays.is_empty() {
+                        let rays = self.view_rays(ctx, st, v, c2w.as_deref());
+                        stage_rays[v * view_rows * 6..(v + 1) * view_rows * 6]
+                            .copy_from_slice(&rays);
+                    }
+                }
+                timed(obs, "refiner", || {
+                    self.refiner
+                        .embed_view(&x, v, v_, n_, s_, &mut scratch, ctx.precision)
+                });
+            }
+            if stages {
+                if !stage_rays.is_empty() {
                     obs.stage(
                         &format!("plucker_w{w}_i{it}"),
                         ctx.first_view,
                         &[v_, n_, s_, 6],
-                        &rays,
+                        &stage_rays,
                     );
                 }
-                cam.add_to(&rays, rows, &mut x);
-                #[cfg(not(target_arch = "wasm32"))]
-                obs.timing("camera", cam_start.elapsed().as_secs_f64());
-            }
-            if stages {
                 obs.stage(
                     &format!("refiner_in_w{w}_i{it}"),
                     ctx.first_view,
                     &[v_, n_, s_, d],
-                    &x,
+                    &stage_x,
                 );
             }
             let delta = timed(obs, "refiner", || {
                 self.refiner
-                    .forward(&x, v_, n_, s_, &mut scratch, ctx.precision)
+                    .forward_embedded(v_, n_, s_, &mut scratch, ctx.precision)
             });
             obs.work("refiner", self.refiner.flops(v_, n_, s_));
             if stages {
@@ -202,18 +164,111 @@ impl Model {
         Ok(())
     }
 
-    /// Writes the `corr_levels * 256` correlation features of every (v, n, s)
-    /// row of `x` (columns 2..).
-    fn correlation_features(&self, ctx: &WindowContext, coords: &[f32], x: &mut [f32]) {
+    /// Writes the refiner input of view `v` into `x` (`[N][S][input_dim]`):
+    /// logits, correlation features, motion and time embeddings, and the
+    /// camera embedding when the model has one.
+    #[allow(clippy::too_many_arguments)]
+    fn view_input(
+        &self,
+        ctx: &WindowContext,
+        st: &WindowState,
+        v: usize,
+        time_emb: &[f32],
+        c2w: Option<&[glam::DMat4]>,
+        x: &mut [f32],
+        obs: &mut dyn Observer,
+    ) {
         let cfg = &self.config;
+        let (s_, n_) = (ctx.frames, ctx.points);
+        let d = cfg.input_dim();
+        timed(obs, "correlation", || {
+            self.correlation_features(ctx, v, st.coords, x)
+        });
+        obs.work(
+            "correlation",
+            (n_ * s_ * cfg.corr_levels) as f64 * self.corr_mlp.flops_per_volume(cfg.latent_dim),
+        );
+        // vis, conf logits and motion features; rows are (n, s).
+        let (mw, mh) = (
+            (cfg.model_resolution[1] / cfg.stride) as f64,
+            (cfg.model_resolution[0] / cfg.stride) as f64,
+        );
+        for n in 0..n_ {
+            for s in 0..s_ {
+                let r = n * s_ + s;
+                let o = (v * s_ + s) * n_ + n;
+                let row = &mut x[r * d..(r + 1) * d];
+                row[0] = st.vis[o];
+                row[1] = st.conf[o];
+                let c = |ss: usize, k: usize| st.coords[((v * s_ + ss) * n_ + n) * 2 + k] as f64;
+                let mut m = [0f64; 4];
+                if s + 1 < s_ {
+                    m[0] = (c(s, 0) - c(s + 1, 0)) / mw;
+                    m[1] = (c(s, 1) - c(s + 1, 1)) / mh;
+                }
+                if s > 0 {
+                    m[2] = (c(s, 0) - c(s - 1, 0)) / mw;
+                    m[3] = (c(s, 1) - c(s - 1, 1)) / mh;
+                }
+                let off = 2 + cfg.corr_levels * CORR_EMB;
+                motion_encoding(m, &mut row[off..off + MOTION_DIM]);
+                for (a, b) in row.iter_mut().zip(&time_emb[s * d..(s + 1) * d]) {
+                    *a += b;
+                }
+            }
+        }
+        if let (Some(cam), Some(_)) = (&self.camera, ctx.cameras) {
+            #[cfg(not(target_arch = "wasm32"))]
+            let cam_start = std::time::Instant::now();
+            let rays = self.view_rays(ctx, st, v, c2w);
+            cam.add_to(&rays, n_ * s_, x);
+            #[cfg(not(target_arch = "wasm32"))]
+            obs.timing("camera", cam_start.elapsed().as_secs_f64());
+        }
+    }
+
+    /// The Plücker rays `[N][S][6]` of view `v`'s current coordinates.
+    fn view_rays(
+        &self,
+        ctx: &WindowContext,
+        st: &WindowState,
+        v: usize,
+        c2w: Option<&[glam::DMat4]>,
+    ) -> Vec<f32> {
         let (v_, s_, n_) = (ctx.views, ctx.frames, ctx.points);
+        let stride = self.config.stride as f32;
+        let (Some(cams), Some(c2w)) = (ctx.cameras, c2w) else {
+            return Vec::new();
+        };
+        let mut rays = vec![0f32; n_ * s_ * 6];
+        for n in 0..n_ {
+            for s in 0..s_ {
+                let r = n * s_ + s;
+                let o = (v * s_ + s) * n_ + n;
+                let k = s * v_ + v;
+                let u = (st.coords[o * 2] * stride) as f64;
+                let vv = (st.coords[o * 2 + 1] * stride) as f64;
+                let p = plucker(&cams[k], &c2w[k], u, vv);
+                for (dst, src) in rays[r * 6..r * 6 + 6].iter_mut().zip(p) {
+                    *dst = src as f32;
+                }
+            }
+        }
+        rays
+    }
+
+    /// Writes the `corr_levels * 256` correlation features of view `v`'s
+    /// (n, s) rows of `x` (columns 2..).
+    fn correlation_features(&self, ctx: &WindowContext, v: usize, coords: &[f32], x: &mut [f32]) {
+        let cfg = &self.config;
+        let (s_, n_) = (ctx.frames, ctx.points);
         let d = cfg.input_dim();
         let side = cfg.support();
         let g = side * side;
         let vol = g * g;
         let c = cfg.latent_dim;
         let tf_len = cfg.corr_levels * g * c;
-        let rows = v_ * n_ * s_;
+        let rows = n_ * s_;
         let padding = self.padding();
         // Whole runs of frames per chunk (rows are (v, n, s)).
         let chunk_rows = (CORR_CHUNK_ROWS / s_).max(1) * s_;
@@ -225,7 +280,7 @@ impl Model {
             while r0 < rows {
                 let nr = chunk_rows.min(rows - r0);
                 let vols = &mut volumes[..nr * vol];
-                // Rows are (v, n, s): each run of s_ rows shares one query's
+                // Rows are (n, s): each run of s_ rows shares one query's
                 // track features, so one GEMM per run (targets of every frame
                 // against the packed track features).
                 debug_assert_eq!(r0 % s_, 0);
@@ -233,8 +288,7 @@ impl Model {
                 // written by sample_support before the GEMM reads it.
                 let new_targets = || vec![0f32; s_ * g * c];
                 for_each_chunk_with(vols, vol * s_, new_targets, |targets, run, chunk| {
-                    let r = r0 + run * s_;
-                    let (v, n) = (r / (n_ * s_), (r / s_) % n_);
+                    let n = (r0 + run * s_) / s_;
                     for s in 0..s_ {
                         let o = (v * s_ + s) * n_ + n;
                         let pyr = ctx.pyramids[v * s_ + s];

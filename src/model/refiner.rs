@@ -22,6 +22,8 @@ use crate::weights::{Tensor, WeightPath};
 pub struct RefinerScratch {
     tokens: Vec<f32>,
     ws: Workspace,
+    /// One chunk of the view blocks' rows, gathered from every view.
+    gathered: Vec<f32>,
 }
 
 /// Output channels per point token and frame: dx, dy (feature units), dvis, dconf.
@@ -77,15 +79,55 @@ impl Refiner {
         })
     }
 
-    /// Runs the transformer on `x` (`[views][n][frames][input_dim]`) and
-    /// returns `[views][n][frames][4]` (dx, dy, dvis, dconf). `scratch` is
-    /// reused across calls of the same size (a window's iterations), so its
-    /// buffers are allocated once. The transformer's linear layers multiply
-    /// at `precision`; the two heads, which produce the coordinate and logit
-    /// updates, stay exact.
-    pub fn forward(
+    /// Embeds view `v`'s input `x` (`[n][frames][input_dim]`) as that view's
+    /// point tokens (and its virtual tokens) in `scratch`, sized for
+    /// `views` views. Call it for every view, then
+    /// [`Refiner::forward_embedded`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn embed_view(
         &self,
         x: &[f32],
+        v: usize,
+        views: usize,
+        n: usize,
+        frames: usize,
+        scratch: &mut RefinerScratch,
+        precision: Precision,
+    ) {
+        let hd = self.hidden;
+        let nt = n + self.num_virtual;
+        let view_rows = nt * frames;
+        let tokens = &mut scratch.tokens;
+        // Every row is overwritten: point rows by input_transform, virtual
+        // rows by their learned tokens.
+        tokens.resize(views * view_rows * hd, 0.0);
+        self.input_transform.forward_into(
+            x,
+            self.input_transform.in_features,
+            n * frames,
+            &mut tokens[v * view_rows * hd..],
+            hd,
+            Activation::None,
+            false,
+            precision,
+        );
+        let vt = self.virtual_tracks.data();
+        for k in 0..self.num_virtual {
+            for s in 0..frames {
+                let row = v * view_rows + (n + k) * frames + s;
+                tokens[row * hd..(row + 1) * hd].copy_from_slice(&vt[k * hd..(k + 1) * hd]);
+            }
+        }
+    }
+
+    /// Runs the transformer on the tokens [`Refiner::embed_view`] wrote for
+    /// every view and returns `[views][n][frames][4]` (dx, dy, dvis,
+    /// dconf). `scratch` is reused across calls of the same size (a
+    /// window's iterations), so its buffers are allocated once. The
+    /// transformer's linear layers multiply at `precision`; the two heads,
+    /// which produce the coordinate and logit updates, stay exact.
+    pub fn forward_embedded(
+        &self,
         views: usize,
         n: usize,
         frames: usize,
@@ -97,76 +139,85 @@ impl Refiner {
         let nt = n + nv;
         let (v_, s_) = (views, frames);
         let view_rows = nt * s_;
-        let rows = v_ * view_rows;
-        let RefinerScratch { tokens, ws } = scratch;
-        // Every row is overwritten below: point rows by input_transform,
-        // virtual rows by their learned tokens.
-        tokens.resize(rows * hd, 0.0);
-        let vt = self.virtual_tracks.data();
-        for v in 0..v_ {
-            // Point tokens: input_transform straight into the view's rows.
-            self.input_transform.forward_into(
-                &x[v * n * s_ * self.input_transform.in_features..],
-                self.input_transform.in_features,
-                n * s_,
-                &mut tokens[v * view_rows * hd..],
-                hd,
-                Activation::None,
-                false,
-                precision,
-            );
-            for k in 0..nv {
-                for s in 0..s_ {
-                    let row = v * view_rows + (n + k) * s_ + s;
-                    tokens[row * hd..(row + 1) * hd].copy_from_slice(&vt[k * hd..(k + 1) * hd]);
-                }
-            }
-        }
-        ws.resize(rows, hd, self.mlp_hidden);
+        let RefinerScratch {
+            tokens,
+            ws,
+            gathered,
+        } = scratch;
+        assert_eq!(tokens.len(), v_ * view_rows * hd, "refiner: views not embedded");
+        // The blocks run one view's rows at a time (and the view blocks one
+        // chunk of token-frames of every view at a time), so the workspace
+        // holds one view's rows, not all of them: W2's refiner needed ~140 MB
+        // of workspace for all rows at once. Every row's arithmetic is the
+        // same either way (the GEMMs, norms and attention sequences do not
+        // depend on which other rows are in the call).
+        let chunk = (view_rows / v_).max(1);
+        ws.resize(view_rows.max(v_ * chunk), hd, self.mlp_hidden);
         ws.precision = precision;
-        let every_row = 0..rows;
-        let all = std::slice::from_ref(&every_row);
-        let points: Vec<Range<usize>> = (0..v_)
-            .map(|v| v * view_rows..v * view_rows + n * s_)
-            .collect();
-        let virt: Vec<Range<usize>> = (0..v_)
-            .map(|v| v * view_rows + n * s_..(v + 1) * view_rows)
-            .collect();
-        // Time: each (view, token) is a contiguous run of frames.
-        let time = Seqs::contiguous(v_ * nt, s_);
-        // Views: for every (token, frame), the same row of each view.
-        let across_views = Seqs {
-            count: view_rows,
-            len: v_,
-            inner: view_rows,
-            outer_stride: 0,
-            inner_stride: 1,
-            offset: 0,
-            step: view_rows,
-        };
-        // Space: for every (view, frame), the point (or virtual) tokens.
+        gathered.resize(v_ * chunk * hd, 0.0);
+        let view_span = |v: usize| v * view_rows * hd..(v + 1) * view_rows * hd;
+        // Within one view: time sequences are contiguous runs of frames per
+        // token; space sequences are, for every frame, the point (or
+        // virtual) tokens.
+        let time = Seqs::contiguous(nt, s_);
         let space = |offset: usize, len: usize| Seqs {
-            count: v_ * s_,
+            count: s_,
             len,
             inner: s_,
-            outer_stride: view_rows,
+            outer_stride: 0,
             inner_stride: 1,
             offset,
             step: s_,
         };
         let (point_seqs, virt_seqs) = (space(0, n), space(n * s_, nv));
+        let all_rows = [0..view_rows];
+        let points = [0..n * s_];
+        let virt = [n * s_..view_rows];
         for layer in 0..self.time_blocks.len() {
-            self.time_blocks[layer].forward(tokens, ws, all, time);
-            if let Some(block) = self.view_blocks.get(layer) {
-                block.forward(tokens, ws, all, across_views);
+            for v in 0..v_ {
+                self.time_blocks[layer].forward(&mut tokens[view_span(v)], ws, &all_rows, time);
             }
-            self.space_virtual2point_blocks[layer]
-                .forward(tokens, ws, &virt, &points, virt_seqs, point_seqs);
-            self.space_virtual_blocks[layer].forward(tokens, ws, &virt, virt_seqs);
-            self.space_point2virtual_blocks[layer]
-                .forward(tokens, ws, &points, &virt, point_seqs, virt_seqs);
+            if let Some(block) = self.view_blocks.get(layer) {
+                // Rows r0..r0 + len of every view, gathered view after view:
+                // the sequence of row i is that row in each view.
+                for r0 in (0..view_rows).step_by(chunk) {
+                    let len = chunk.min(view_rows - r0);
+                    let buf = &mut gathered[..v_ * len * hd];
+                    for v in 0..v_ {
+                        let src = (v * view_rows + r0) * hd;
+                        buf[v * len * hd..(v + 1) * len * hd]
+                            .copy_from_slice(&tokens[src..src + len * hd]);
+                    }
+                    let across_views = Seqs {
+                        count: len,
+                        len: v_,
+                        inner: len,
+                        outer_stride: 0,
+                        inner_stride: 1,
+                        offset: 0,
+                        step: len,
+                    };
+                    block.forward(buf, ws, &[0..v_ * len], across_views);
+                    for v in 0..v_ {
+                        let dst = (v * view_rows + r0) * hd;
+                        tokens[dst..dst + len * hd]
+                            .copy_from_slice(&buf[v * len * hd..(v + 1) * len * hd]);
+                    }
+                }
+            }
+            for v in 0..v_ {
+                let view = &mut tokens[view_span(v)];
+                self.space_virtual2point_blocks[layer]
+                    .forward(view, ws, &virt, &points, virt_seqs, point_seqs);
+                self.space_virtual_blocks[layer].forward(view, ws, &virt, virt_seqs);
+                self.space_point2virtual_blocks[layer]
+                    .forward(view, ws, &points, &virt, point_seqs, virt_seqs);
+            }
         }
 
+        let points: Vec<Range<usize>> = (0..v_)
+            .map(|v| v * view_rows..v * view_rows + n * s_)
+            .collect();
         // Heads on the point tokens only; rows (v, n, s) in order.
         let mut out = vec![0f32; v_ * n * s_ * REFINER_OUT];
         for (v, r) in points.iter().enumerate() {

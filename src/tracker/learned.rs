@@ -25,9 +25,11 @@ impl Tracker {
 
     /// Builds the network with an explicit configuration.
     pub fn with_config(weights: &WeightStore, config: &ModelConfig) -> Result<Self> {
-        Ok(Self {
-            model: Model::load(weights, config)?,
-        })
+        let model = Model::load(weights, config)?;
+        // Packing read every matrix once; the model now uses its packed
+        // copies, so the mapped file's pages need not stay resident.
+        weights.release_resident_pages();
+        Ok(Self { model })
     }
 
     /// Memory-maps a `.safetensors` file or a PyTorch checkpoint (`.pth`,

@@ -88,6 +88,14 @@ impl Tensor {
     pub fn is_mapped(&self) -> bool {
         matches!(*self.storage, Storage::Mapped(_))
     }
+
+    /// The file mapping the values are read from, if any.
+    fn mapping(&self) -> Option<&Arc<crate::io::Mapped>> {
+        match &*self.storage {
+            Storage::Mapped(m) => Some(m),
+            Storage::Owned(_) => None,
+        }
+    }
 }
 
 /// All tensors of a checkpoint plus its configuration, if it carried one.
@@ -106,6 +114,20 @@ impl WeightStore {
     /// Adds or replaces a tensor.
     pub fn insert(&mut self, name: impl Into<String>, tensor: Tensor) {
         self.tensors.insert(name.into(), tensor);
+    }
+
+    /// Hands the resident pages of the store's file mappings back to the
+    /// page cache (see [`crate::io::Mapped::release_resident_pages`]): for
+    /// after a model has packed its copies, so that the weights are not
+    /// resident twice. Tensors stay valid; reading one maps its pages again.
+    pub fn release_resident_pages(&self) {
+        let mut done: Vec<*const crate::io::Mapped> = Vec::new();
+        for m in self.tensors.values().filter_map(Tensor::mapping) {
+            if !done.contains(&Arc::as_ptr(m)) {
+                done.push(Arc::as_ptr(m));
+                m.release_resident_pages();
+            }
+        }
     }
 
     /// The tensor called `name`, if present.
