@@ -4,7 +4,10 @@
 //! Conventions: pixel centres are at integer coordinates (pixel (i, j)
 //! covers [j-0.5, j+0.5] x [i-0.5, i+0.5]); points are (x, y), x right and
 //! y down; intrinsics are pinhole K in pixels (only fx, fy, cx, cy are
-//! read); extrinsics are 4x4 world-to-camera matrices [R | t].
+//! read); extrinsics are 4x4 world-to-camera matrices [R | t]; optional
+//! lens distortion is OpenCV's (k1, k2, p1, p2, k3) per view and frame
+//! (frames stay as recorded; geometry undistorts pixels, see
+//! [`crate::geometry::Distortion`]).
 //!
 //! Frames are held as bytes here; the model reads them through
 //! the model's `FrameSource` trait, the seam where a streaming frame source
@@ -34,6 +37,10 @@ pub struct Scene<'a> {
     pub intrinsics: Option<Vec<f32>>,
     /// `[V][T][4][4]` world-to-camera extrinsics (row-major).
     pub extrinsics: Option<Vec<f32>>,
+    /// `[V][T][5]` OpenCV distortion (k1, k2, p1, p2, k3) of the frames as
+    /// recorded; `None` (or all zero) for pinhole cameras. Needs the
+    /// intrinsics and extrinsics.
+    pub distortion: Option<Vec<f32>>,
     /// Views V.
     pub views: usize,
     /// Frames T per view.
@@ -118,10 +125,39 @@ impl<'a> Scene<'a> {
             }
         }
         match (&self.intrinsics, &self.extrinsics) {
+            (None, None) if self.distortion.is_some() => {
+                bad("distortion needs intrinsics and extrinsics".into())
+            }
             (None, None) => Ok(()),
-            (Some(k), Some(e)) => self.validate_cameras(k, e),
+            (Some(k), Some(e)) => {
+                self.validate_cameras(k, e)?;
+                self.validate_distortion()
+            }
             _ => bad("intrinsics and extrinsics must be given together".into()),
         }
+    }
+
+    fn validate_distortion(&self) -> Result<()> {
+        let Some(d) = &self.distortion else {
+            return Ok(());
+        };
+        let (v, t) = (self.views, self.frames);
+        if d.len() != v * t * 5 {
+            return Err(Error::Input(format!(
+                "distortion has {} values, expected V*T*5 = {v}*{t}*5",
+                d.len()
+            )));
+        }
+        for (i, c) in d.chunks_exact(5).enumerate() {
+            if !c.iter().all(|x| x.is_finite()) {
+                return Err(Error::Input(format!(
+                    "distortion of view {} frame {} is not finite: {c:?}",
+                    i / t,
+                    i % t
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// The bytes `[H][W][3]` of frame `t` of `view`.
@@ -142,6 +178,7 @@ impl<'a> Scene<'a> {
             queries: self.queries.clone(),
             intrinsics: self.intrinsics.clone(),
             extrinsics: self.extrinsics.clone(),
+            distortion: self.distortion.clone(),
             ..*self
         }
     }
@@ -153,6 +190,7 @@ impl<'a> Scene<'a> {
             queries: self.queries,
             intrinsics: self.intrinsics,
             extrinsics: self.extrinsics,
+            distortion: self.distortion,
             views: self.views,
             frames: self.frames,
             height: self.height,
@@ -178,6 +216,9 @@ impl<'a> Scene<'a> {
         if let (Some(k), Some(e)) = (&self.intrinsics, &self.extrinsics) {
             z.add_f32("intrinsics", &[v, t, 3, 3], k)?;
             z.add_f32("extrinsics", &[v, t, 4, 4], e)?;
+            if let Some(d) = &self.distortion {
+                z.add_f32("distortion", &[v, t, 5], d)?;
+            }
         }
         z.finish()?;
         Ok(())
@@ -238,7 +279,8 @@ impl<'a> Scene<'a> {
     }
 
     /// Reads a scene npz (`video` u8 (V,T,H,W,3), `queries` (V,N,3),
-    /// optional `intrinsics` (V,T,3,3) and `extrinsics` (V,T,4,4)).
+    /// optional `intrinsics` (V,T,3,3) and `extrinsics` (V,T,4,4), and with
+    /// them optional `distortion` (V,T,5)).
     #[cfg(feature = "npz")]
     pub fn from_npz(path: &std::path::Path) -> Result<OwnedScene> {
         let mut z = crate::io::npz::NpzReader::open(path)?;
@@ -280,11 +322,24 @@ impl<'a> Scene<'a> {
             }
         }
         let [intrinsics, extrinsics] = cams;
+        let distortion = if z.contains("distortion") {
+            let a = z.read_f32("distortion")?;
+            if a.shape != [v, t, 5] {
+                return Err(shape_err(format!(
+                    "distortion has shape {:?}, expected ({v},{t},5)",
+                    a.shape
+                )));
+            }
+            Some(a.data)
+        } else {
+            None
+        };
         let scene = Scene {
             video: Cow::Owned(video.data),
             queries: queries.data,
             intrinsics,
             extrinsics,
+            distortion,
             views: v,
             frames: t,
             height: h,

@@ -169,6 +169,7 @@ fn truncated<'a>(s: &Scene<'a>, t: usize, total: usize) -> Scene<'a> {
         queries,
         intrinsics: Some(pick(s.intrinsics.as_ref().unwrap(), 9)),
         extrinsics: Some(pick(s.extrinsics.as_ref().unwrap(), 16)),
+        distortion: None,
         frames: total,
         ..s.clone()
     }

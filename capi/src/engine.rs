@@ -160,6 +160,7 @@ impl Engine {
             queries: scene.queries.to_vec(),
             intrinsics: scene.intrinsics.map(<[f32]>::to_vec),
             extrinsics: scene.extrinsics.map(<[f32]>::to_vec),
+            distortion: None,
             views: scene.views,
             frames: scene.frames,
             height: scene.height,

@@ -250,6 +250,7 @@ impl BenchmarkScene {
             queries: g.queries.clone(),
             intrinsics: Some(self.intrinsics.clone()),
             extrinsics: Some(self.extrinsics.clone()),
+            distortion: None,
             views: g.views,
             frames: g.frames,
             height: g.height,

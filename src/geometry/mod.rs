@@ -5,8 +5,11 @@
 //! Conventions: pixel centres at integer coordinates, points (x, y);
 //! extrinsics are world-to-camera `[R | t; 0 0 0 1]` (OpenCV axes: x
 //! right, y down, z forward), intrinsics pinhole K in pixels (fx, fy, cx,
-//! cy used, skew ignored).
+//! cy used, skew ignored); optional lens distortion ([`Distortion`], OpenCV's
+//! model) applies in normalised image coordinates, so pixels are
+//! undistorted before they become rays and reprojections are distorted.
 
+pub mod distortion;
 pub mod refine;
 pub mod triangulate;
 
@@ -14,6 +17,7 @@ use glam::{DMat4, DVec2, DVec3, DVec4};
 
 use crate::error::{Error, Result};
 use crate::scene::Scene;
+pub use distortion::Distortion;
 
 /// A pinhole camera at one frame of one view.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,6 +32,9 @@ pub struct PinholeCamera {
     pub cy: f64,
     /// World-to-camera transform.
     pub world_to_camera: DMat4,
+    /// Lens distortion; `None` for a pinhole camera (the arithmetic is then
+    /// exactly the pinhole one).
+    pub distortion: Option<Distortion>,
 }
 
 impl PinholeCamera {
@@ -40,6 +47,21 @@ impl PinholeCamera {
             cx: k[2] as f64,
             cy: k[5] as f64,
             world_to_camera: DMat4::from_cols_slice(&m).transpose(),
+            distortion: None,
+        }
+    }
+
+    /// The same camera with distortion `[k1, k2, p1, p2, k3]` (all zero:
+    /// none).
+    pub fn with_distortion(self, coefficients: &[f32]) -> Self {
+        let mut c = [0.0; 5];
+        for (d, &s) in c.iter_mut().zip(coefficients) {
+            *d = s as f64;
+        }
+        let d = Distortion::from_coefficients(c);
+        Self {
+            distortion: (!d.is_zero()).then_some(d),
+            ..self
         }
     }
 
@@ -61,11 +83,19 @@ impl PinholeCamera {
     }
 
     /// Pixel position and depth (camera z) of a world point; `None` when
-    /// the point is not in front of the camera (depth <= 1e-9).
+    /// the point is not in front of the camera (depth <= 1e-9). With
+    /// distortion the pixel is where the lens images the point.
     pub fn project(&self, x: DVec3) -> Option<(DVec2, f64)> {
         let c = self.to_camera(x);
         if c.z <= 1e-9 || !c.is_finite() {
             return None;
+        }
+        if let Some(d) = &self.distortion {
+            let n = d.distort(DVec2::new(c.x / c.z, c.y / c.z));
+            return Some((
+                DVec2::new(self.fx * n.x + self.cx, self.fy * n.y + self.cy),
+                c.z,
+            ));
         }
         Some((
             DVec2::new(self.fx * c.x / c.z + self.cx, self.fy * c.y / c.z + self.cy),
@@ -73,9 +103,14 @@ impl PinholeCamera {
         ))
     }
 
-    /// Pixel to normalised image coordinates ((u - cx) / fx, (v - cy) / fy).
+    /// Pixel to normalised image coordinates ((u - cx) / fx, (v - cy) / fy),
+    /// undistorted when the camera has distortion (the ideal pinhole ray's).
     pub fn normalize(&self, uv: DVec2) -> DVec2 {
-        DVec2::new((uv.x - self.cx) / self.fx, (uv.y - self.cy) / self.fy)
+        let n = DVec2::new((uv.x - self.cx) / self.fx, (uv.y - self.cy) / self.fy);
+        match &self.distortion {
+            Some(d) => d.undistort(n),
+            None => n,
+        }
     }
 
     /// The 3x4 world-to-camera rows [R | t] as vectors.
@@ -109,10 +144,17 @@ pub struct SceneCameras {
 }
 
 impl SceneCameras {
-    /// The scene's cameras; an [`Error::Input`] when it has none.
+    /// The scene's cameras (with its distortion, if any); an
+    /// [`Error::Input`] when it has none.
     pub fn from_scene(scene: &Scene<'_>) -> Result<Self> {
         match (&scene.intrinsics, &scene.extrinsics) {
-            (Some(k), Some(e)) => Self::from_arrays(k, e, scene.views, scene.frames),
+            (Some(k), Some(e)) => {
+                let mut cams = Self::from_arrays(k, e, scene.views, scene.frames)?;
+                if let Some(d) = &scene.distortion {
+                    cams.set_distortion(d)?;
+                }
+                Ok(cams)
+            }
             _ => Err(Error::Input(
                 "multi-view geometry needs the scene's intrinsics and extrinsics".into(),
             )),
@@ -137,6 +179,22 @@ impl SceneCameras {
                 .map(|(k, e)| PinholeCamera::from_rows(k, e))
                 .collect(),
         })
+    }
+
+    /// Sets every camera's distortion from `[V][T][5]` coefficients.
+    pub fn set_distortion(&mut self, d: &[f32]) -> Result<()> {
+        if d.len() != self.cameras.len() * 5 {
+            return Err(Error::Input(format!(
+                "cameras: {} distortion values for V={} T={}, expected V*T*5",
+                d.len(),
+                self.views,
+                self.frames
+            )));
+        }
+        for (c, d) in self.cameras.iter_mut().zip(d.chunks_exact(5)) {
+            *c = c.with_distortion(d);
+        }
+        Ok(())
     }
 
     /// The camera of `view` at `frame`.

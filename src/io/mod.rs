@@ -1,14 +1,22 @@
 //! File formats, independent of the model: NumPy `.npy` / `.npz`, the
 //! restricted pickle machine (and the pickled NumPy dicts read with it),
-//! PyTorch `torch.save` archives, safetensors, and read-only file mappings.
+//! PyTorch `torch.save` archives, safetensors, read-only file mappings,
+//! and (feature `files`) camera calibrations and query lists.
 //!
 //! Nothing here knows what a tensor means; `weights` and `checkpoint` build
 //! on these readers. Each format has its own error type.
 
+#[cfg(feature = "files")]
+pub mod cameras;
+pub mod grid;
+#[cfg(feature = "files")]
+pub mod input_file;
 pub(crate) mod npy;
 #[cfg(feature = "npz")]
 pub mod npz;
 pub mod pickle;
+#[cfg(feature = "files")]
+pub mod queries;
 pub mod safetensors;
 pub mod torch;
 

@@ -80,9 +80,11 @@ fn quantile_linear(values: &[f64], q: f64) -> f64 {
 }
 
 /// The Plücker ray (d, o x d) through pixel (u, v) of a camera with
-/// normalised camera-to-world `c2w`.
+/// normalised camera-to-world `c2w`. With lens distortion the pixel is
+/// undistorted first (the ray is the one the lens imaged at (u, v)).
 pub fn plucker(cam: &PinholeCamera, c2w: &DMat4, u: f64, v: f64) -> [f64; 6] {
-    let dir_cam = DVec3::new((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0).normalize();
+    let n = cam.normalize(glam::DVec2::new(u, v));
+    let dir_cam = DVec3::new(n.x, n.y, 1.0).normalize();
     let d = c2w.transform_vector3(dir_cam);
     let o = c2w.w_axis.truncate();
     let m = o.cross(d);

@@ -263,6 +263,7 @@ impl SynthScene {
             queries: self.queries.clone(),
             intrinsics: Some(self.intrinsics.clone()),
             extrinsics: Some(self.extrinsics.clone()),
+            distortion: None,
             views: p.views,
             frames: p.frames,
             height: p.height,

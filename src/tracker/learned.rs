@@ -116,7 +116,7 @@ impl Tracker {
             1.0
         };
         let cameras = match (&scene.intrinsics, &scene.extrinsics) {
-            (Some(k), Some(e)) => Some(scene_cameras(k, e, sx, sy)),
+            (Some(k), Some(e)) => Some(scene_cameras(k, e, scene.distortion.as_deref(), sx, sy)),
             _ if cfg.uses_camera() => {
                 return Err(Error::Input(
                     "this MV-TAP model uses the camera embedding: the scene needs intrinsics and extrinsics".into(),
@@ -185,12 +185,26 @@ impl Tracker {
     }
 }
 
-/// Cameras `[V][T]` with intrinsics scaled to the model resolution.
-fn scene_cameras(k: &[f32], e: &[f32], sx: f64, sy: f64) -> Vec<PinholeCamera> {
-    k.chunks_exact(9)
+/// Cameras `[V][T]` with intrinsics scaled to the model resolution
+/// (distortion acts on normalised coordinates: the scale leaves it alone).
+fn scene_cameras(
+    k: &[f32],
+    e: &[f32],
+    distortion: Option<&[f32]>,
+    sx: f64,
+    sy: f64,
+) -> Vec<PinholeCamera> {
+    let mut cams: Vec<PinholeCamera> = k
+        .chunks_exact(9)
         .zip(e.chunks_exact(16))
         .map(|(k, e)| PinholeCamera::from_rows(k, e).scaled(sx, sy))
-        .collect()
+        .collect();
+    if let Some(d) = distortion {
+        for (c, d) in cams.iter_mut().zip(d.chunks_exact(5)) {
+            *c = c.with_distortion(d);
+        }
+    }
+    cams
 }
 
 /// Frames resized one at a time from the scene's bytes.

@@ -6,11 +6,14 @@
 //! * [`KltWindowTriangulated`]: Lucas-Kanade triangulated after each window;
 //! * [`Triangulated`]: any tracker followed by triangulation across views;
 //! * [`WeightFree`]: KLT, triangulated when the scene has cameras;
+//! * [`SupportGrid`], [`Backward`]: CoTracker's predictor options (helper
+//!   points, tracking back from the query frames) around any tracker;
 //! * [`open`]: the tracker a [`MethodSpec`] describes (what the command
 //!   line and a C ABI call).
 
 mod learned;
 mod methods;
+mod predictor;
 
 pub use crate::model::{NoObserver, Observer, Progress};
 pub use crate::scene::{OwnedScene, Scene, Tracks};
@@ -19,6 +22,7 @@ pub use learned::Tracker;
 pub use methods::{
     open, Klt, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation, WeightFree,
 };
+pub use predictor::{time_reversed, Backward, SupportGrid, COTRACKER_SUPPORT_GRID};
 
 use crate::error::Result;
 

@@ -25,6 +25,7 @@ pub fn look_at(centre: DVec3, target: DVec3, f: f64, size: usize) -> PinholeCame
         cx: c,
         cy: c,
         world_to_camera: m,
+        distortion: None,
     }
 }
 
@@ -215,6 +216,7 @@ pub fn plane_scene(
         queries,
         intrinsics: Some(intr),
         extrinsics: Some(extr),
+        distortion: None,
         views,
         frames,
         height: h,

@@ -84,6 +84,7 @@ pub fn scene<'a>(a: &SceneArgs<'a>) -> Result<Scene<'a>, String> {
         queries: a.queries.to_vec(),
         intrinsics: a.intrinsics.map(<[f32]>::to_vec),
         extrinsics: a.extrinsics.map(<[f32]>::to_vec),
+        distortion: None,
         views: a.views as usize,
         frames: a.frames as usize,
         height: a.height as usize,
