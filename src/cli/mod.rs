@@ -5,6 +5,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod demo;
 pub mod eval;
+pub mod input_cameras;
 pub mod lift;
 mod progress;
 pub mod quality;

@@ -13,6 +13,7 @@ use mvtap::klt::KltParams;
 use mvtap::tracker::{self, MethodSpec, Triangulation};
 use mvtap::{Precision, Resolution, Scene, TrackOptions};
 
+use super::input_cameras::{CameraQueryArgs, SceneNames};
 use super::progress::Bar;
 
 /// The tracking method.
@@ -99,6 +100,9 @@ pub struct TrackArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Cameras, queries and predictor options.
+    #[command(flatten)]
+    pub inputs: CameraQueryArgs,
 }
 
 /// The method layer's description of what the flags ask for; the flags'
@@ -165,13 +169,16 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
 }
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
-    let scene = Scene::from_npz(&args.input)
+    let mut scene = Scene::from_npz(&args.input)
         .map_err(|e| format!("reading {}: {e}", args.input.display()))?;
+    let names = SceneNames::numbered(scene.views);
+    args.inputs.apply(&mut scene, &names)?;
     let spec = spec(&args, scene.has_cameras())?;
     let tracker = tracker::open(&spec, scene.has_cameras()).map_err(|e| match &args.weights {
         Some(w) => format!("loading weights {}: {e}", w.display()),
         None => e.to_string(),
     })?;
+    let tracker = args.inputs.wrap(tracker);
     let options = TrackOptions {
         iters: args.iters,
         resolution: args.resolution,
@@ -182,7 +189,10 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
     if learned {
         super::note_precision(args.precision);
     }
-    let mut bar = Bar::new((scene.views * scene.frames) as u64, args.quiet || !learned);
+    let mut bar = Bar::new(
+        (scene.views * scene.frames) as u64 * args.inputs.passes(),
+        args.quiet || !learned,
+    );
     let tracks = tracker
         .track(&scene, &options, &mut bar)
         .map_err(|e| format!("tracking {}: {e}", args.input.display()))?;
