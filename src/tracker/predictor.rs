@@ -151,7 +151,7 @@ impl<T: PointTracker> PointTracker for Backward<T> {
 
 /// `[V][N]`: the frames before which the reversed run's tracks are taken:
 /// the query frame where the point is queried in the view, else the
-/// point's earliest query frame over the views (T when it has none).
+/// point's earliest query frame over the views (0 when it has none).
 fn merge_frames(scene: &Scene<'_>) -> Vec<usize> {
     let (v, t, n) = (scene.views, scene.frames, scene.points);
     let frame = |view: usize, p: usize| (scene.queries[(view * n + p) * 3].trunc() as usize).min(t);
@@ -160,7 +160,14 @@ fn merge_frames(scene: &Scene<'_>) -> Vec<usize> {
         let earliest = (0..v).map(|view| frame(view, p)).min().unwrap_or(t);
         for view in 0..v {
             let f = frame(view, p);
-            out[view * n + p] = if f < t { f } else { earliest };
+            // A point queried nowhere keeps the forward run's output.
+            out[view * n + p] = if f < t {
+                f
+            } else if earliest < t {
+                earliest
+            } else {
+                0
+            };
         }
     }
     out
