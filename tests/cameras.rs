@@ -783,3 +783,50 @@ fn cli_tracks_with_camera_and_query_files() {
         &["bad.json", "convention"],
     );
 }
+
+#[test]
+fn static_cameras_with_distortion_from_yaml_json_and_npz() {
+    let s = synth(false);
+    let dist = [-0.12, 0.03, 0.0005, -0.0007, 0.004];
+    let dir = tmp("static-dist");
+    write_yaml(&dir, &s, true, Some(dist));
+    let yaml = read(&dir, &s).unwrap();
+    assert_eq!(yaml.intrinsics, s.intrinsics);
+    assert_eq!(yaml.extrinsics, s.extrinsics);
+    let want: Vec<f32> = dist.map(|d| d as f32).repeat(3 * s.params.frames);
+    assert_eq!(yaml.distortion.as_deref(), Some(&want[..]));
+    // Static JSON views: R and t for one, a 4x4 matrix for the others,
+    // distortion with 4 values (k3 = 0).
+    let mut views = serde_json::Map::new();
+    for (v, name) in VIEWS.iter().enumerate() {
+        let (k, r, t) = krt(&s, v, 0);
+        let rows =
+            |m: &[f64], n: usize| -> Vec<Vec<f64>> { m.chunks(n).map(<[f64]>::to_vec).collect() };
+        let cam = if v == 0 {
+            serde_json::json!({ "K": rows(&k, 3), "R": rows(&r, 3), "t": t, "distortion": &dist[..4] })
+        } else {
+            let i = v * s.params.frames * 16;
+            let m: Vec<f64> = s.extrinsics[i..i + 16].iter().map(|&x| x as f64).collect();
+            serde_json::json!({ "K": rows(&k, 3), "matrix": rows(&m, 4) })
+        };
+        views.insert(name.to_string(), cam);
+    }
+    let path = dir.join("static.json");
+    let doc = serde_json::json!({ "convention": "world_to_camera", "views": views });
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let json = read(&path, &s).unwrap();
+    assert_eq!(json.intrinsics, s.intrinsics);
+    assert_eq!(json.extrinsics, s.extrinsics);
+    let d = json.distortion.unwrap();
+    let t = s.params.frames;
+    assert_eq!(d[..5], [-0.12f32, 0.03, 0.0005, -0.0007, 0.0]);
+    assert_eq!(d[(t - 1) * 5..t * 5], d[..5]);
+    assert!(d[t * 5..].iter().all(|&x| x == 0.0));
+    // The npz carries distortion (V, T, 5).
+    let scene = with_cameras(&s, &yaml);
+    let npz = dir.join("scene.npz");
+    scene.write_npz(&npz).unwrap();
+    let back = mvtap::Scene::from_npz(&npz).unwrap();
+    assert_eq!(back.distortion, scene.distortion);
+    assert_same_tracks("npz distortion", &klt(&back), &klt(&scene));
+}

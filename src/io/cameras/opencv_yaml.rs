@@ -423,3 +423,42 @@ pub fn read(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_the_filestorage_subset() {
+        let text = "%YAML:1.0\n---\nnames: [ \"1\", '02' ]\nH_1: 1080 # height\nK_1: !!opencv-matrix\n   rows: 2\n   cols: 2\n   dt: d\n   data: [ 1., 2.5e+00,\n       -3, 4. ]\nlist:\n   - a\n   - \"b c\"\n";
+        let f = parse(Path::new("x.yml"), text).unwrap();
+        assert_eq!(
+            f.entries["names"].0,
+            YamlValue::Seq(vec!["1".into(), "02".into()])
+        );
+        assert_eq!(f.entries["H_1"].0, YamlValue::Scalar("1080".into()));
+        assert_eq!(
+            f.entries["K_1"],
+            (
+                YamlValue::Matrix {
+                    rows: 2,
+                    cols: 2,
+                    data: vec![1.0, 2.5, -3.0, 4.0]
+                },
+                5
+            )
+        );
+        assert_eq!(
+            f.entries["list"].0,
+            YamlValue::Seq(vec!["a".into(), "b c".into()])
+        );
+        let bad = parse(
+            Path::new("x.yml"),
+            "%YAML:1.0\nK: !!opencv-matrix\n   rows: 2\n   cols: 2\n   data: [ 1, 2, 3 ]\n",
+        );
+        assert_eq!(
+            bad.unwrap_err().to_string(),
+            "x.yml:2: K: 2x2 matrix with 3 values"
+        );
+    }
+}
