@@ -122,7 +122,7 @@ pub fn read(
                 Some(&f) => slots[v][f].expect("given"),
                 None => loose[v][0].0,
             };
-            out.push(ViewCameras::Static(cam));
+            out.push(ViewCameras::Static(Box::new(cam)));
             continue;
         }
         if given.len() == t && t > 0 {
@@ -269,7 +269,7 @@ fn parse_images(path: &Path, text: &str) -> Result<Vec<Image>, InputFileError> {
         if expect_points {
             expect_points = false;
             // The 2D points: (X, Y, POINT3D_ID) triples, possibly none.
-            if tok.len() % 3 == 0 {
+            if tok.len().is_multiple_of(3) {
                 continue;
             }
         }

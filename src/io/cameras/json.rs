@@ -70,9 +70,9 @@ pub fn read(path: &Path, request: &CameraRequest<'_>) -> Result<Vec<ViewCameras>
             .as_object()
             .ok_or_else(|| err(format!("view {name}: expected an object")))?;
         match view.get("frames") {
-            None => out.push(ViewCameras::Static(camera(
+            None => out.push(ViewCameras::Static(Box::new(camera(
                 path, name, None, view, view, convention,
-            )?)),
+            )?))),
             Some(Value::Array(frames)) => {
                 let cams = frames
                     .iter()
@@ -156,7 +156,7 @@ fn camera(
         distortion,
     };
     // Check the rotation as given (the inverse of a non-rotation is none either).
-    cam.check().map_err(|e| err(e))?;
+    cam.check().map_err(err)?;
     if convention == Convention::CameraToWorld {
         cam.world_to_camera = invert_rigid(&m);
     }

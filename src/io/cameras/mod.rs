@@ -123,7 +123,7 @@ impl Camera {
 #[derive(Debug, Clone, PartialEq)]
 pub enum ViewCameras {
     /// A static camera.
-    Static(Camera),
+    Static(Box<Camera>),
     /// A camera per frame, in frame order.
     PerFrame(Vec<Camera>),
 }
@@ -265,7 +265,7 @@ pub fn assemble(
     let mut dist = Vec::with_capacity(views.len() * t * 5);
     for (name, view) in request.views.iter().zip(views) {
         let per_frame: Vec<&Camera> = match view {
-            ViewCameras::Static(c) => vec![c; t],
+            ViewCameras::Static(c) => vec![&**c; t],
             ViewCameras::PerFrame(cs) => {
                 if cs.len() != t {
                     return Err(InputFileError::new(

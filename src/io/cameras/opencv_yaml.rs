@@ -155,8 +155,8 @@ pub fn parse(path: &Path, text: &str) -> Result<YamlFile, InputFileError> {
             body.push((m, r.trim()));
             i += 1;
         }
-        let value = if rest.starts_with("!!opencv-matrix") {
-            parse_matrix(path, n, &key, rest["!!opencv-matrix".len()..].trim(), &body)?
+        let value = if let Some(inline) = rest.strip_prefix("!!opencv-matrix") {
+            parse_matrix(path, n, &key, inline.trim(), &body)?
         } else if rest.starts_with('[') {
             let all = std::iter::once(rest)
                 .chain(body.iter().map(|(_, b)| *b))
@@ -419,7 +419,7 @@ pub fn read(
             };
             InputFileError::at(path, line, format!("camera {name}: {m}"))
         })?;
-        out.push(ViewCameras::Static(cam));
+        out.push(ViewCameras::Static(Box::new(cam)));
     }
     Ok(out)
 }
