@@ -767,6 +767,25 @@ fn cli_tracks_with_camera_and_query_files() {
     assert_same_tracks("cli --cameras", &got, &klt(&s.scene().into_owned()));
     let grid = run(&dir.join("b.npz"), &["--grid", "2", "--support-grid", "2"]);
     assert_eq!((grid.views, grid.frames, grid.points), (3, 10, 12));
+    // Queries of view 0 only from a CSV, lifted to the others, tracked
+    // forward and back.
+    let csv = dir.join("q.csv");
+    let mut text = String::from("view,t,x,y\n");
+    let n = s.params.points;
+    for p in 0..n {
+        let q = &s.queries[p * 3..p * 3 + 3];
+        if (q[0] as usize) < s.params.frames {
+            text += &format!("0,{},{},{}\n", q[0], q[1], q[2]);
+        }
+    }
+    std::fs::write(&csv, &text).unwrap();
+    let rows = text.lines().count() - 1;
+    let lifted = run(
+        &dir.join("c.npz"),
+        &["--queries", csv.to_str().unwrap(), "--lift", "--backward"],
+    );
+    assert_eq!((lifted.views, lifted.points), (3, rows));
+    assert!(lifted.tracks.iter().all(|x| x.is_finite()));
     // A bad camera file is an error naming it.
     let bad = dir.join("bad.json");
     std::fs::write(&bad, "{\"views\": {}}").unwrap();
