@@ -144,7 +144,9 @@ pub fn read(
             "view {name} has {count} images: give one (a static camera) or one per frame ({t}); missing: {}",
             list_some(&missing)
         );
-        if let Some((_, line)) = loose[v].first() {
+        if request.frame_files.is_empty() {
+            msg += " (this scene's frames have no file names: only one static image per view can be matched)";
+        } else if let Some((_, line)) = loose[v].first() {
             msg += &format!(" (line {line} names an image of {name} that is none of its frames)");
         }
         return Err(InputFileError::new(&img_path, msg));

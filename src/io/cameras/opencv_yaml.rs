@@ -313,11 +313,15 @@ pub fn read(
 ) -> Result<Vec<ViewCameras>, InputFileError> {
     let intri = YamlFile::read(&folder.join("intri.yml"))?;
     let extri = YamlFile::read(&folder.join("extri.yml"))?;
-    let names = match intri.entries.get("names") {
-        Some((YamlValue::Seq(n), _)) => n.clone(),
-        Some((_, line)) => {
+    // EasyMocap writes `names` into both files; either will do.
+    let listed = [&intri, &extri]
+        .into_iter()
+        .find_map(|f| f.entries.get("names").map(|e| (f, e)));
+    let names = match listed {
+        Some((_, (YamlValue::Seq(n), _))) => n.clone(),
+        Some((file, (_, line))) => {
             return Err(InputFileError::at(
-                &intri.path,
+                &file.path,
                 *line,
                 "names must be a sequence of camera names",
             ))
@@ -325,7 +329,7 @@ pub fn read(
         None => {
             return Err(InputFileError::new(
                 &intri.path,
-                "no `names` list of cameras",
+                "no `names` list of cameras (here or in extri.yml)",
             ))
         }
     };
