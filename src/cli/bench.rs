@@ -118,13 +118,15 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     super::note_precision(args.precision);
     tracker.track(&scene, &opts).map_err(|e| e.to_string())?;
     let mut best: Option<(f64, Option<f64>, Timings)> = None;
+    let mut digest = None;
     for _ in 0..args.repeat.max(1) {
         let mut t = Timings::default();
         let (start, cpu0) = (Instant::now(), cpu_seconds());
-        tracker
+        let tracks = tracker
             .track_with_observer(&scene, &opts, &mut t)
             .map_err(|e| e.to_string())?;
         let total = start.elapsed().as_secs_f64();
+        digest = Some(output_digest(&tracks));
         let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
         if best.as_ref().is_none_or(|(b, _, _)| total < *b) {
             best = Some((total, cpu, t));
@@ -177,6 +179,9 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
             cpu / threads as f64
         );
     }
+    if let Some(d) = digest {
+        println!("  output digest {d:016x} (FNV-1a of the tracks, visibility and confidence bits: equal digests, identical results)");
+    }
     println!(
         "  peak RSS {} (packed weight copies {:.1} MB)",
         peak_rss().map_or("unknown".into(), |b| format!("{:.0} MB", b as f64 / 1e6)),
@@ -187,6 +192,18 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         accuracy(&tracker, sizes, args.iters, args.accuracy_scenes)?;
     }
     Ok(())
+}
+
+/// FNV-1a (64-bit) of the bits of every output value, in order: a short
+/// fingerprint for checking that a change leaves the results bit-identical.
+fn output_digest(t: &mvtap::Tracks) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for x in t.tracks.iter().chain(&t.visibility).chain(&t.confidence) {
+        for b in x.to_bits().to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
 }
 
 /// Fast against exact on `scenes` synthetic scenes of the given sizes.
