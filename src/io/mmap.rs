@@ -31,10 +31,7 @@ impl Mapped {
         // no reader sees different data. (On private anonymous memory it
         // would zero pages; this mapping is neither private nor anonymous.)
         // Failure only means the pages stay resident.
-        let _ = unsafe {
-            self.0
-                .unchecked_advise(memmap2::UncheckedAdvice::DontNeed)
-        };
+        let _ = unsafe { self.0.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
     }
 }
 

@@ -42,14 +42,21 @@ impl Conv {
         })
     }
 
-    /// Returns the output `[ho][wo][out]` and (ho, wo).
-    fn forward(&self, x: &[f32], h: usize, w: usize, p: Precision) -> (Vec<f32>, usize, usize) {
+    /// Writes the output `[ho][wo][out]` into `out` (resized; every value
+    /// is overwritten, so a reused buffer needs no clearing) and returns
+    /// (ho, wo).
+    fn forward_into(
+        &self,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        p: Precision,
+        out: &mut Vec<f32>,
+    ) -> (usize, usize) {
         let (ho, wo) = self.shape().output_size(h, w);
-        let co = self.shape().out_channels;
-        let mut out = vec![0f32; co * ho * wo];
-        self.packed
-            .forward(x, h, w, Some(self.bias.data()), &mut out, p);
-        (out, ho, wo)
+        out.resize(self.shape().out_channels * ho * wo, 0.0);
+        self.packed.forward(x, h, w, Some(self.bias.data()), out, p);
+        (ho, wo)
     }
 
     fn shape(&self) -> &Conv2d {
@@ -89,17 +96,29 @@ impl ResidualBlock {
         })
     }
 
-    fn forward(&self, x: &[f32], h: usize, w: usize, p: Precision) -> (Vec<f32>, usize, usize) {
+    /// The block on `x` (`[h][w][cin]`) into `y`, with `t` and `s` as
+    /// scratch; returns (ho, wo).
+    #[allow(clippy::too_many_arguments)]
+    fn forward_into(
+        &self,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        p: Precision,
+        y: &mut Vec<f32>,
+        t: &mut Vec<f32>,
+        s: &mut Vec<f32>,
+    ) -> (usize, usize) {
         let c = self.conv1.shape().out_channels;
-        let (mut y, ho, wo) = self.conv1.forward(x, h, w, p);
-        instance_norm_hwc(&mut y, ho * wo, c, IN_EPS, true);
-        let (mut y, _, _) = self.conv2.forward(&y, ho, wo, p);
-        instance_norm_hwc(&mut y, ho * wo, c, IN_EPS, true);
+        let (ho, wo) = self.conv1.forward_into(x, h, w, p, t);
+        instance_norm_hwc(t, ho * wo, c, IN_EPS, true);
+        self.conv2.forward_into(t, ho, wo, p, y);
+        instance_norm_hwc(y, ho * wo, c, IN_EPS, true);
         match &self.downsample {
             Some(d) => {
-                let (mut s, _, _) = d.forward(x, h, w, p);
-                instance_norm_hwc(&mut s, ho * wo, c, IN_EPS, false);
-                for (a, b) in y.iter_mut().zip(&s) {
+                d.forward_into(x, h, w, p, s);
+                instance_norm_hwc(s, ho * wo, c, IN_EPS, false);
+                for (a, b) in y.iter_mut().zip(s.iter()) {
                     *a = (*a + b).max(0.0);
                 }
             }
@@ -109,8 +128,21 @@ impl ResidualBlock {
                 }
             }
         }
-        (y, ho, wo)
+        (ho, wo)
     }
+}
+
+/// Activation buffers the encoder reuses from frame to frame: allocating
+/// (and zeroing) every convolution's output anew cost page faults and
+/// memsets, and the freed buffers fragmented the heap between the
+/// long-lived feature maps (W2's peak RSS was ~40 MB higher than its heap).
+#[derive(Default)]
+pub struct EncoderScratch {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    t: Vec<f32>,
+    s: Vec<f32>,
+    cat: Vec<f32>,
 }
 
 /// The encoder. Input: one frame `[H][W][3]` scaled to [-1, 1]; output
@@ -190,33 +222,40 @@ impl Encoder {
     }
 
     /// Encodes one frame (`[h][w][3]`, values in [-1, 1]) into
-    /// `[h/4][w/4][latent_dim]`, the convolutions at `p`.
-    pub fn forward(&self, frame: &[f32], h: usize, w: usize, p: Precision) -> Vec<f32> {
+    /// `[h/4][w/4][latent_dim]`, the convolutions at `p`, with `scratch`'s
+    /// buffers for the activations.
+    pub fn forward(
+        &self,
+        frame: &[f32],
+        h: usize,
+        w: usize,
+        p: Precision,
+        scratch: &mut EncoderScratch,
+    ) -> Vec<f32> {
+        let EncoderScratch { x, y, t, s, cat } = scratch;
         let (h4, w4) = (h / self.stride, w / self.stride);
-        let (mut x, mut hh, mut ww) = self.conv1.forward(frame, h, w, p);
-        instance_norm_hwc(
-            &mut x,
-            hh * ww,
-            self.conv1.shape().out_channels,
-            IN_EPS,
-            true,
-        );
+        let (mut hh, mut ww) = self.conv1.forward_into(frame, h, w, p, x);
+        instance_norm_hwc(x, hh * ww, self.conv1.shape().out_channels, IN_EPS, true);
         let cat_c: usize = self.layer_channels.iter().sum();
-        let mut cat = vec![0f32; cat_c * h4 * w4];
+        // Every value of `cat` is written by the resizes below.
+        cat.resize(cat_c * h4 * w4, 0.0);
         let mut c0 = 0;
         for (layer, &ch) in self.layers.iter().zip(&self.layer_channels) {
             for block in layer {
-                let (y, ho, wo) = block.forward(&x, hh, ww, p);
-                x = y;
+                let (ho, wo) = block.forward_into(x, hh, ww, p, y, t, s);
+                std::mem::swap(x, y);
                 hh = ho;
                 ww = wo;
             }
-            resize_bilinear_hwc(&x, hh, ww, ch, h4, w4, &mut cat, cat_c, c0);
+            resize_bilinear_hwc(x, hh, ww, ch, h4, w4, cat, cat_c, c0);
             c0 += ch;
         }
-        let (mut y, _, _) = self.conv2.forward(&cat, h4, w4, p);
         let c2 = self.conv2.shape().out_channels;
-        instance_norm_hwc(&mut y, h4 * w4, c2, IN_EPS, true);
-        self.conv3.forward(&y, h4, w4, p).0
+        self.conv2.forward_into(cat, h4, w4, p, y);
+        instance_norm_hwc(y, h4 * w4, c2, IN_EPS, true);
+        // The output becomes a long-lived feature map: a fresh buffer.
+        let mut out = Vec::new();
+        self.conv3.forward_into(y, h4, w4, p, &mut out);
+        out
     }
 }

@@ -74,8 +74,11 @@ impl Model {
         // (rows (n, s) of that view): W2's whole input was 85 MB. The full
         // tensor is assembled only for observers that want the stages.
         let view_rows = n_ * s_;
-        let mut x = vec![0f32; view_rows * d];
-        let mut stage_x = if stages { vec![0f32; rows * d] } else { Vec::new() };
+        let mut stage_x = if stages {
+            vec![0f32; rows * d]
+        } else {
+            Vec::new()
+        };
         let mut stage_rays = if stages && self.camera.is_some() && ctx.cameras.is_some() {
             vec![0f32; rows * 6]
         } else {
@@ -83,6 +86,9 @@ impl Model {
         };
         let mut scratch = RefinerScratch::default();
         for it in 0..iters {
+            // view_input writes every value of x (logits, correlation,
+            // motion columns; then adds time and camera embeddings).
+            let mut x = scratch.take_input(view_rows * d);
             for v in 0..v_ {
                 self.view_input(ctx, st, v, &time_emb, c2w.as_deref(), &mut x, obs);
                 if stages {
@@ -98,6 +104,7 @@ impl Model {
                         .embed_view(&x, v, v_, n_, s_, &mut scratch, ctx.precision)
                 });
             }
+            scratch.put_input(x);
             if stages {
                 if !stage_rays.is_empty() {
                     obs.stage(

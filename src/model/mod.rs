@@ -30,7 +30,7 @@ use crate::geometry::PinholeCamera;
 use crate::weights::{Tensor, WeightStore};
 use camera::CameraEmbedding;
 use correlation::{sample_support, CorrMlp};
-use encoder::Encoder;
+use encoder::{Encoder, EncoderScratch};
 use features::FramePyramid;
 use refiner::Refiner;
 
@@ -205,6 +205,7 @@ impl Model {
         input: &ModelInput,
         view: usize,
         t: usize,
+        scratch: &mut EncoderScratch,
         obs: &mut dyn Observer,
     ) -> FramePyramid {
         let (h, w) = (input.height, input.width);
@@ -214,7 +215,7 @@ impl Model {
             *v = 2.0 * (*v / 255.0) - 1.0;
         }
         let out = timed(obs, "encoder", || {
-            self.encoder.forward(&hwc, h, w, input.precision)
+            self.encoder.forward(&hwc, h, w, input.precision, scratch)
         });
         obs.work("encoder", self.encoder.flops(h, w));
         let (c, h4, w4) = (

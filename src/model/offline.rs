@@ -2,6 +2,7 @@
 //! (S = T: no padding, no copy-over, no feature masking), the time embedding
 //! resampled to T.
 
+use super::encoder::EncoderScratch;
 use super::features::FramePyramid;
 use super::iteration::{WindowContext, WindowState};
 use super::{Model, ModelInput, ModelOutput, Observer, Progress};
@@ -23,9 +24,11 @@ impl Model {
             vis_logits: vec![0f32; v_ * t_ * n_],
             conf_logits: vec![0f32; v_ * t_ * n_],
         };
+        let mut enc = EncoderScratch::default();
         for v in 0..v_ {
-            let pyramids: Vec<FramePyramid> =
-                (0..t_).map(|t| self.encode(input, v, t, obs)).collect();
+            let pyramids: Vec<FramePyramid> = (0..t_)
+                .map(|t| self.encode(input, v, t, &mut enc, obs))
+                .collect();
             let mut feats = vec![0f32; n_ * tf_len];
             let mut coords = vec![0f32; t_ * n_ * 2];
             for n in 0..n_ {

@@ -22,8 +22,28 @@ use crate::weights::{Tensor, WeightPath};
 pub struct RefinerScratch {
     tokens: Vec<f32>,
     ws: Workspace,
-    /// One chunk of the view blocks' rows, gathered from every view.
+    /// One view's refiner input while the tokens are embedded
+    /// ([`RefinerScratch::take_input`]), then one chunk of the view blocks'
+    /// rows gathered from every view: the two uses never overlap.
     gathered: Vec<f32>,
+}
+
+impl RefinerScratch {
+    /// A buffer of `len` values for one view's refiner input, to hand back
+    /// with [`RefinerScratch::put_input`] before
+    /// [`Refiner::forward_embedded`]. Its old values are stale: the caller
+    /// writes every value.
+    pub fn take_input(&mut self, len: usize) -> Vec<f32> {
+        let mut x = std::mem::take(&mut self.gathered);
+        x.resize(len, 0.0);
+        x
+    }
+
+    /// Returns the buffer of [`RefinerScratch::take_input`], for the
+    /// forward pass to reuse.
+    pub fn put_input(&mut self, x: Vec<f32>) {
+        self.gathered = x;
+    }
 }
 
 /// Output channels per point token and frame: dx, dy (feature units), dvis, dconf.
@@ -144,7 +164,11 @@ impl Refiner {
             ws,
             gathered,
         } = scratch;
-        assert_eq!(tokens.len(), v_ * view_rows * hd, "refiner: views not embedded");
+        assert_eq!(
+            tokens.len(),
+            v_ * view_rows * hd,
+            "refiner: views not embedded"
+        );
         // The blocks run one view's rows at a time (and the view blocks one
         // chunk of token-frames of every view at a time), so the workspace
         // holds one view's rows, not all of them: W2's refiner needed ~140 MB
@@ -170,12 +194,12 @@ impl Refiner {
             step: s_,
         };
         let (point_seqs, virt_seqs) = (space(0, n), space(n * s_, nv));
-        let all_rows = [0..view_rows];
-        let points = [0..n * s_];
-        let virt = [n * s_..view_rows];
+        let (all_rows, points, virt) = (0..view_rows, 0..n * s_, n * s_..view_rows);
+        let one = std::slice::from_ref;
+        let (all_rows, points, virt) = (one(&all_rows), one(&points), one(&virt));
         for layer in 0..self.time_blocks.len() {
             for v in 0..v_ {
-                self.time_blocks[layer].forward(&mut tokens[view_span(v)], ws, &all_rows, time);
+                self.time_blocks[layer].forward(&mut tokens[view_span(v)], ws, all_rows, time);
             }
             if let Some(block) = self.view_blocks.get(layer) {
                 // Rows r0..r0 + len of every view, gathered view after view:
@@ -197,7 +221,8 @@ impl Refiner {
                         offset: 0,
                         step: len,
                     };
-                    block.forward(buf, ws, &[0..v_ * len], across_views);
+                    let rows = 0..v_ * len;
+                    block.forward(buf, ws, one(&rows), across_views);
                     for v in 0..v_ {
                         let dst = (v * view_rows + r0) * hd;
                         tokens[dst..dst + len * hd]
@@ -208,10 +233,10 @@ impl Refiner {
             for v in 0..v_ {
                 let view = &mut tokens[view_span(v)];
                 self.space_virtual2point_blocks[layer]
-                    .forward(view, ws, &virt, &points, virt_seqs, point_seqs);
-                self.space_virtual_blocks[layer].forward(view, ws, &virt, virt_seqs);
+                    .forward(view, ws, virt, points, virt_seqs, point_seqs);
+                self.space_virtual_blocks[layer].forward(view, ws, virt, virt_seqs);
                 self.space_point2virtual_blocks[layer]
-                    .forward(view, ws, &points, &virt, point_seqs, virt_seqs);
+                    .forward(view, ws, points, virt, point_seqs, virt_seqs);
             }
         }
 

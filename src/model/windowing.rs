@@ -6,6 +6,7 @@
 
 use std::collections::HashMap;
 
+use super::encoder::EncoderScratch;
 use super::features::FramePyramid;
 use super::iteration::{WindowContext, WindowState};
 use super::{Model, ModelInput, ModelOutput, Observer, Progress};
@@ -55,6 +56,7 @@ impl Model {
         let mut track_feats = vec![0f32; v_ * n_ * tf_len];
         let mut have_feats = vec![false; v_ * n_];
         let mut cache: HashMap<(usize, usize), FramePyramid> = HashMap::new();
+        let mut enc = EncoderScratch::default();
         let starts = window_starts(t_, s_);
         for (w, &ind) in starts.iter().enumerate() {
             cache.retain(|&(_, f), _| f >= ind.min(t_ - 1));
@@ -63,7 +65,7 @@ impl Model {
                     let f = (ind + s).min(t_ - 1);
                     cache
                         .entry((v, f))
-                        .or_insert_with(|| self.encode(input, v, f, obs));
+                        .or_insert_with(|| self.encode(input, v, f, &mut enc, obs));
                 }
             }
             // Track features of queries that become active in this window.
@@ -76,7 +78,7 @@ impl Model {
                         let f = qframe[i].min(t_ - 1);
                         cache
                             .entry((v, f))
-                            .or_insert_with(|| self.encode(input, v, f, obs));
+                            .or_insert_with(|| self.encode(input, v, f, &mut enc, obs));
                         let [x, y] = qxy[i];
                         self.track_features(
                             &cache[&(v, f)],
@@ -144,6 +146,8 @@ impl Model {
                 first_view: 0,
                 precision: input.precision,
             };
+            // The encoder's buffers are not needed while the window refines.
+            enc = EncoderScratch::default();
             self.run_window(&ctx, &mut state, input.iters, obs)?;
             for v in 0..v_ {
                 for s in 0..s_.min(t_ - ind) {
