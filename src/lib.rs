@@ -15,6 +15,7 @@ pub mod io;
 pub mod klt;
 pub mod lift;
 pub mod model;
+pub mod occlusion;
 mod scene;
 pub mod synth;
 pub mod tracker;

@@ -1,15 +1,31 @@
-//! `mvtap quality`: the no-weights tracker on the fixed evaluation set.
+//! `mvtap quality`: the no-weights tracker on the fixed evaluation set (or
+//! the held-out set), with OpenCV's pyramidal LK as a baseline row when
+//! python3 with cv2 is available; `--fit` refits the occlusion model.
 
-use mvtap::eval::quality::{benchmark, lift_accuracy, markdown_table, Method, EVAL_SEEDS};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use mvtap::eval::quality::{
+    benchmark, fit_occlusion, lift_accuracy, markdown_table, Method, SceneSet, EVAL_SEEDS,
+};
+use mvtap::eval::scene::load_prediction;
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
+use mvtap::occlusion::features::FEATURE_NAMES;
+use mvtap::synth::SynthScene;
+use mvtap::tracker::Tracks;
 
 /// Arguments of `mvtap quality`.
 #[derive(clap::Args, Debug)]
 pub struct QualityArgs {
-    /// Use the first N evaluation scenes (all 8 by default).
-    #[arg(long, default_value_t = EVAL_SEEDS.len())]
-    pub scenes: usize,
+    /// Use the first N scenes of the set (all by default).
+    #[arg(long)]
+    pub scenes: Option<usize>,
+    /// Scene set: eval (seeds 101-808), heldout (another generator
+    /// configuration, seeds 7001-7008) or fit (the occlusion model's
+    /// fitting scenes, seeds 9001-9012).
+    #[arg(long, value_enum, default_value_t = SetArg::Eval)]
+    pub set: SetArg,
     /// Window length of the per-window triangulation row.
     #[arg(long, default_value_t = 8)]
     pub window: usize,
@@ -19,41 +35,179 @@ pub struct QualityArgs {
     /// Search radius of the propagation's neighbours (world units).
     #[arg(long, default_value_t = RefineParams::default().neighbour_radius)]
     pub neighbour_radius: f64,
+    /// Refit the occlusion model on the set's scenes (use `--set fit`) and
+    /// print its numbers instead of the table.
+    #[arg(long)]
+    pub fit: bool,
+    /// Leave out OpenCV's row.
+    #[arg(long)]
+    pub no_opencv: bool,
+    /// The OpenCV script (default: tools/opencv_lk.py of this source tree).
+    #[arg(long)]
+    pub opencv_script: Option<PathBuf>,
+    /// Error threshold passed to the OpenCV script (its default when absent).
+    #[arg(long)]
+    pub opencv_err: Option<f32>,
+}
+
+/// `--set` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum SetArg {
+    Eval,
+    Heldout,
+    Fit,
+}
+
+impl From<SetArg> for SceneSet {
+    fn from(s: SetArg) -> Self {
+        match s {
+            SetArg::Eval => SceneSet::Eval,
+            SetArg::Heldout => SceneSet::Heldout,
+            SetArg::Fit => SceneSet::Fit,
+        }
+    }
 }
 
 pub fn run(args: QualityArgs) -> Result<(), String> {
-    if args.scenes == 0 || args.scenes > EVAL_SEEDS.len() {
-        return Err(format!("--scenes must be 1-{}", EVAL_SEEDS.len()));
+    let set = SceneSet::from(args.set);
+    let total = set.seeds().len();
+    let scenes = args.scenes.unwrap_or(total);
+    if scenes == 0 || scenes > total {
+        return Err(format!("--scenes must be 1-{total}"));
     }
     if args.window == 0 {
         return Err("--window must be at least 1".into());
     }
-    let seeds = &EVAL_SEEDS[..args.scenes];
-    eprintln!("scenes: seeds {seeds:?}, 4 views, 24 frames, 256x256, 256 points");
+    let klt = KltParams::default();
+    let refine = RefineParams {
+        neighbours: args.neighbours,
+        neighbour_radius: args.neighbour_radius,
+        ..RefineParams::default()
+    };
+    eprintln!("{} (first {scenes} used)", set.describe());
+    if args.fit {
+        let m = fit_occlusion(set, scenes, &klt, &refine).map_err(|e| e.to_string())?;
+        println!("| feature | weight |\n| --- | --- |");
+        for (name, w) in FEATURE_NAMES.iter().zip(&m.weights) {
+            println!("| {name} | {w:.4} |");
+        }
+        println!(
+            "\nprior {:.4}, stay {:.2}, calibration a {:.4}, b {:.4}",
+            m.prior, m.stay, m.calibration[0], m.calibration[1]
+        );
+        println!("\nweights: {:?}", m.weights.map(|w| (w * 1e4).round() / 1e4));
+        return Ok(());
+    }
     let methods = [
         Method::PerView,
         Method::TriangulateFinal,
         Method::TriangulateWindow(args.window),
+        Method::Occlusion,
     ];
-    let rows = benchmark(
-        seeds,
-        &methods,
-        &KltParams::default(),
-        &RefineParams {
-            neighbours: args.neighbours,
-            neighbour_radius: args.neighbour_radius,
-            ..RefineParams::default()
-        },
-    )
+    let script = args
+        .opencv_script
+        .clone()
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/opencv_lk.py"));
+    let opencv = if args.no_opencv {
+        eprintln!("OpenCV row: left out (--no-opencv)");
+        None
+    } else {
+        match opencv_available(&script) {
+            Ok(()) => Some(OpenCv::new(script, args.opencv_err)?),
+            Err(why) => {
+                eprintln!("OpenCV row: skipped ({why})");
+                None
+            }
+        }
+    };
+    let rows = match &opencv {
+        Some(cv) => {
+            let mut f = |s: &SynthScene| cv.track(s).map(Some);
+            benchmark(
+                set,
+                scenes,
+                &methods,
+                &klt,
+                &refine,
+                Some(("OpenCV LK (21x21, 3 levels)", &mut f)),
+            )
+        }
+        None => benchmark(set, scenes, &methods, &klt, &refine, None),
+    }
     .map_err(|e| e.to_string())?;
     print!("{}", markdown_table(&rows));
-    let lift = lift_accuracy(seeds).map_err(|e| e.to_string())?;
-    println!(
-        "\nlift (epipolar search, view 0 to the others): {} of {} visible targets lifted; {:.1}% within 2 px, {:.1}% within 8 px",
-        lift.lifted,
-        lift.targets,
-        100.0 * lift.within2,
-        100.0 * lift.within8
-    );
+    if set == SceneSet::Eval {
+        let lift = lift_accuracy(&EVAL_SEEDS[..scenes]).map_err(|e| e.to_string())?;
+        println!(
+            "\nlift (epipolar search, view 0 to the others): {} of {} visible targets lifted; {:.1}% within 2 px, {:.1}% within 8 px",
+            lift.lifted,
+            lift.targets,
+            100.0 * lift.within2,
+            100.0 * lift.within8
+        );
+    }
     Ok(())
+}
+
+/// Whether `python3` imports cv2 and numpy and the script exists.
+fn opencv_available(script: &Path) -> Result<(), String> {
+    if !script.is_file() {
+        return Err(format!("{} not found", script.display()));
+    }
+    let ok = Command::new("python3")
+        .args(["-c", "import cv2, numpy"])
+        .output()
+        .map_err(|e| format!("python3: {e}"))?;
+    if ok.status.success() {
+        Ok(())
+    } else {
+        Err("python3 cannot import cv2 (pip install opencv-python-headless)".into())
+    }
+}
+
+/// Runs the OpenCV script on scenes written to a temporary folder.
+struct OpenCv {
+    script: PathBuf,
+    err: Option<f32>,
+    dir: PathBuf,
+}
+
+impl OpenCv {
+    fn new(script: PathBuf, err: Option<f32>) -> Result<Self, String> {
+        let dir = std::env::temp_dir().join(format!("mvtap_quality_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        Ok(Self { script, err, dir })
+    }
+
+    fn track(&self, s: &SynthScene) -> mvtap::Result<Tracks> {
+        let scene = self.dir.join(format!("scene_{}.npz", s.params.seed));
+        let pred = self.dir.join(format!("pred_{}.npz", s.params.seed));
+        s.write_npz(&scene)
+            .map_err(|e| mvtap::Error::Input(e.to_string()))?;
+        let mut cmd = Command::new("python3");
+        cmd.arg(&self.script).arg(&scene).arg(&pred);
+        if let Some(e) = self.err {
+            cmd.arg("--err-threshold").arg(e.to_string());
+        }
+        let out = cmd
+            .output()
+            .map_err(|e| mvtap::Error::Input(format!("python3: {e}")))?;
+        if !out.status.success() {
+            return Err(mvtap::Error::Input(format!(
+                "{} failed: {}",
+                self.script.display(),
+                String::from_utf8_lossy(&out.stderr)
+            )));
+        }
+        let tracks = load_prediction(&pred).map_err(|e| mvtap::Error::Input(e.to_string()));
+        let _ = std::fs::remove_file(&scene);
+        let _ = std::fs::remove_file(&pred);
+        tracks
+    }
+}
+
+impl Drop for OpenCv {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir(&self.dir);
+    }
 }

@@ -4,20 +4,114 @@
 //!
 //! The set is [`EVAL_SEEDS`] with [`eval_params`]: 4 views, 24 frames,
 //! 256x256, 256 points, static cameras, the generator's defaults otherwise.
+//! The occlusion model ([`crate::occlusion`]) is fitted on [`FIT_SEEDS`]
+//! with the same parameters (disjoint seeds); [`HELDOUT_SEEDS`] with
+//! [`heldout_params`] is a differently configured held-out set.
 
 use crate::error::{Error, Result};
 use crate::geometry::refine::RefineParams;
 use crate::klt::KltParams;
 use crate::scene::Tracks;
 use crate::synth::{generate, SynthParams, SynthScene};
+use crate::occlusion::{fit_model, fit_scene, OcclusionModel, Prepared};
 use crate::tracker::{
-    Klt, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated,
+    Klt, KltOccluded, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated,
 };
 
 use super::{evaluate, EvalInput, MetricOptions, Metrics};
 
 /// Seeds of the evaluation scenes.
 pub const EVAL_SEEDS: [u64; 8] = [101, 202, 303, 404, 505, 606, 707, 808];
+
+/// Seeds of the scenes the occlusion model is fitted on ([`eval_params`]),
+/// disjoint from [`EVAL_SEEDS`] and [`HELDOUT_SEEDS`].
+pub const FIT_SEEDS: [u64; 12] = [
+    9001, 9002, 9003, 9004, 9005, 9006, 9007, 9008, 9009, 9010, 9011, 9012,
+];
+
+/// Seeds of the held-out scenes ([`heldout_params`]).
+pub const HELDOUT_SEEDS: [u64; 8] = [7001, 7002, 7003, 7004, 7005, 7006, 7007, 7008];
+
+/// Generator parameters of the held-out scene with `seed`: another
+/// configuration than the fitting and evaluation scenes — 240x320 frames,
+/// 6-14 objects 1.4x larger with textures 1.8x finer, cameras that orbit
+/// during the clip, closer and lower (8-14 units, 8-40 degrees), 20-60
+/// degrees apart with a narrower field of view (35-55 degrees), harsher
+/// light (ambient 0.2), a 15% illumination flicker between frames and
+/// views, and 80% of the points on objects.
+pub fn heldout_params(seed: u64) -> SynthParams {
+    SynthParams {
+        seed,
+        views: 4,
+        frames: 24,
+        height: 240,
+        width: 320,
+        points: 256,
+        min_objects: 6,
+        max_objects: 14,
+        fov_deg: [35.0, 55.0],
+        radius: [8.0, 14.0],
+        view_spacing_deg: [20.0, 60.0],
+        elevation_deg: [8.0, 40.0],
+        moving_cameras: true,
+        camera_orbit_deg: 30.0,
+        ambient: 0.2,
+        object_point_fraction: 0.8,
+        object_scale: 1.4,
+        texture_scale: 1.8,
+        flicker: 0.15,
+        ..SynthParams::default()
+    }
+}
+
+/// A set of generated scenes: seeds and the generator parameters per seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SceneSet {
+    /// [`EVAL_SEEDS`] with [`eval_params`].
+    Eval,
+    /// [`HELDOUT_SEEDS`] with [`heldout_params`].
+    Heldout,
+    /// [`FIT_SEEDS`] with [`eval_params`].
+    Fit,
+}
+
+impl SceneSet {
+    /// The set's seeds.
+    pub fn seeds(&self) -> &'static [u64] {
+        match self {
+            SceneSet::Eval => &EVAL_SEEDS,
+            SceneSet::Heldout => &HELDOUT_SEEDS,
+            SceneSet::Fit => &FIT_SEEDS,
+        }
+    }
+
+    /// The generator parameters of `seed` in this set.
+    pub fn params(&self, seed: u64) -> SynthParams {
+        match self {
+            SceneSet::Heldout => heldout_params(seed),
+            _ => eval_params(seed),
+        }
+    }
+
+    /// A one-line description for the table's header.
+    pub fn describe(&self) -> String {
+        let p = self.params(0);
+        format!(
+            "{}: seeds {:?}, {} views, {} frames, {}x{} (HxW), {} points",
+            match self {
+                SceneSet::Eval => "evaluation set",
+                SceneSet::Heldout => "held-out set",
+                SceneSet::Fit => "fitting set",
+            },
+            self.seeds(),
+            p.views,
+            p.frames,
+            p.height,
+            p.width,
+            p.points
+        )
+    }
+}
 
 /// Generator parameters of the evaluation scene with `seed`.
 pub fn eval_params(seed: u64) -> SynthParams {
@@ -41,6 +135,9 @@ pub enum Method {
     TriangulateFinal,
     /// Lucas-Kanade with triangulation after each window of frames.
     TriangulateWindow(usize),
+    /// Lucas-Kanade, triangulation on the final tracks and the occlusion
+    /// model (the weight-free tracker's default).
+    Occlusion,
 }
 
 impl Method {
@@ -50,6 +147,7 @@ impl Method {
             Method::PerView => "LK (per view)".into(),
             Method::TriangulateFinal => "LK + triangulation (final)".into(),
             Method::TriangulateWindow(w) => format!("LK + triangulation (window {w})"),
+            Method::Occlusion => "LK + triangulation + occlusion model".into(),
         }
     }
 
@@ -68,6 +166,11 @@ impl Method {
                 klt: klt.clone(),
                 params: *refine,
                 window,
+            }),
+            Method::Occlusion => Box::new(KltOccluded {
+                klt: klt.clone(),
+                params: *refine,
+                model: OcclusionModel::fitted(),
             }),
         }
     }
@@ -96,24 +199,38 @@ pub fn score(s: &SynthScene, tracks: &Tracks) -> Result<Metrics> {
 /// One row of the quality table: a method's metrics, mean over scenes.
 #[derive(Debug, Clone)]
 pub struct QualityRow {
-    /// The method.
-    pub method: Method,
+    /// The method's label.
+    pub label: String,
     /// Mean metrics over the scenes.
     pub metrics: Metrics,
     /// Seconds spent tracking, all scenes.
     pub seconds: f64,
 }
 
-/// Generates the scenes of `seeds` and scores every method on each.
+/// A tracker outside this crate (e.g. OpenCV through a script): given a
+/// generated scene, its tracks, or `None` to leave its row out.
+pub type External<'a> = dyn FnMut(&SynthScene) -> Result<Option<Tracks>> + 'a;
+
+/// Generates the scenes of `set` (its first `scenes` seeds) and scores
+/// every method on each, plus `external` (row `external_label`) when it
+/// answers for every scene.
 pub fn benchmark(
-    seeds: &[u64],
+    set: SceneSet,
+    scenes: usize,
     methods: &[Method],
     klt: &KltParams,
     refine: &RefineParams,
+    external: Option<(&str, &mut External<'_>)>,
 ) -> Result<Vec<QualityRow>> {
+    let seeds = &set.seeds()[..scenes.min(set.seeds().len())];
     let mut per: Vec<(Vec<Metrics>, f64)> = vec![(Vec::new(), 0.0); methods.len()];
+    let mut ext: Option<(Vec<Metrics>, f64)> = Some((Vec::new(), 0.0));
+    let (ext_label, mut ext_fn) = match external {
+        Some((l, f)) => (l.to_string(), Some(f)),
+        None => (String::new(), None),
+    };
     for &seed in seeds {
-        let s = generate(&eval_params(seed)).map_err(|e| Error::Input(e.to_string()))?;
+        let s = generate(&set.params(seed)).map_err(|e| Error::Input(e.to_string()))?;
         let scene = s.scene();
         for (k, m) in methods.iter().enumerate() {
             let start = std::time::Instant::now();
@@ -123,18 +240,63 @@ pub fn benchmark(
             per[k].1 += start.elapsed().as_secs_f64();
             per[k].0.push(score(&s, &tracks)?);
         }
+        if let Some(f) = ext_fn.as_mut() {
+            let start = std::time::Instant::now();
+            match f(&s)? {
+                Some(tracks) => {
+                    if let Some(e) = ext.as_mut() {
+                        e.1 += start.elapsed().as_secs_f64();
+                        e.0.push(score(&s, &tracks)?);
+                    }
+                }
+                None => ext = None,
+            }
+        }
     }
-    methods
+    let mut rows: Vec<QualityRow> = methods
         .iter()
         .zip(per)
-        .map(|(&method, (ms, seconds))| {
+        .map(|(method, (ms, seconds))| {
             Ok(QualityRow {
-                method,
+                label: method.label(),
                 metrics: Metrics::mean(&ms).ok_or_else(|| Error::Input("no scenes".into()))?,
                 seconds,
             })
         })
-        .collect()
+        .collect::<Result<_>>()?;
+    if let (Some(_), Some((ms, seconds))) = (ext_fn, ext) {
+        if let Some(metrics) = Metrics::mean(&ms) {
+            rows.insert(
+                0,
+                QualityRow {
+                    label: ext_label,
+                    metrics,
+                    seconds,
+                },
+            );
+        }
+    }
+    Ok(rows)
+}
+
+/// Fits the occlusion model on the scenes of `set` (its first `scenes`
+/// seeds; [`SceneSet::Fit`] for the shipped numbers) with Lucas-Kanade and
+/// triangulation settings `klt`, `refine`.
+pub fn fit_occlusion(
+    set: SceneSet,
+    scenes: usize,
+    klt: &KltParams,
+    refine: &RefineParams,
+) -> Result<OcclusionModel> {
+    let seeds = &set.seeds()[..scenes.min(set.seeds().len())];
+    let mut data = Vec::new();
+    for &seed in seeds {
+        let s = generate(&set.params(seed)).map_err(|e| Error::Input(e.to_string()))?;
+        let scene = s.scene();
+        let prep = Prepared::run(&scene, klt, refine)?;
+        data.push(fit_scene(&prep.inputs(&scene, klt), &s.gt_visibility));
+    }
+    fit_model(&data, 1e-4, &[0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95])
 }
 
 /// The table as Markdown: AJ, delta_avg, OA, delta_occ in percent.
@@ -144,7 +306,7 @@ pub fn markdown_table(rows: &[QualityRow]) -> String {
         let m = &r.metrics;
         s += &format!(
             "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
-            r.method.label(),
+            r.label,
             100.0 * m.average_jaccard,
             100.0 * m.average_pts_within_thresh,
             100.0 * m.occlusion_accuracy,

@@ -153,6 +153,40 @@ pub fn refine_in_place(
     frames: Range<usize>,
     params: &RefineParams,
 ) -> Result<RefineStats> {
+    refine_with_points(tracks, cameras, width, height, frames, params).map(|(s, _)| s)
+}
+
+/// Where the refinement placed a point at a frame, in world units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Placed {
+    /// No 3D position (too few confident views and nothing to propagate).
+    None,
+    /// Triangulated from this many inlier views.
+    Triangulated(DVec3, usize),
+    /// Propagated from neighbours or completed in time.
+    Propagated(DVec3),
+}
+
+impl Placed {
+    /// The 3D position, if any.
+    pub fn point(&self) -> Option<DVec3> {
+        match *self {
+            Placed::None => None,
+            Placed::Triangulated(x, _) | Placed::Propagated(x) => Some(x),
+        }
+    }
+}
+
+/// Like [`refine_in_place`], also returning each point's 3D position per
+/// frame, `[T][N]` row-major ([`Placed::None`] outside `frames`).
+pub fn refine_with_points(
+    tracks: &mut Tracks,
+    cameras: &SceneCameras,
+    width: usize,
+    height: usize,
+    frames: Range<usize>,
+    params: &RefineParams,
+) -> Result<(RefineStats, Vec<Placed>)> {
     params.validate()?;
     let (v, t, n) = (tracks.views, tracks.frames, tracks.points);
     if cameras.views != v || cameras.frames != t {
@@ -181,6 +215,7 @@ pub fn refine_in_place(
     let idx = |view: usize, f: usize, p: usize| (view * t + f) * n + p;
     let frames = frames.start.min(t)..frames.end.min(t);
     let len = frames.len();
+    let mut placed = vec![Placed::None; t * n];
     // Triangulated position per point and frame of the range, and which
     // views were confident there.
     let mut known_all: Vec<Vec<Option<DVec3>>> = Vec::with_capacity(n);
@@ -213,6 +248,7 @@ pub fn refine_in_place(
             };
             stats.triangulated += 1;
             known[k] = Some(tri.point);
+            placed[f * n + p] = Placed::Triangulated(tri.point, tri.inlier_count());
             if tri.inlier_count() >= params.propagate_min_views {
                 strong[k] = Some(tri.point);
             }
@@ -247,7 +283,7 @@ pub fn refine_in_place(
         confident_all.push(confident);
     }
     if params.max_gap == 0 && params.neighbours == 0 {
-        return Ok(stats);
+        return Ok((stats, placed));
     }
     for p in 0..n {
         let (known, confident) = (&known_all[p], &confident_all[p]);
@@ -286,6 +322,7 @@ pub fn refine_in_place(
                 };
                 if point.is_finite() {
                     stats.propagated += 1;
+                    placed[f * n + p] = Placed::Propagated(point);
                     for view in 0..v {
                         let Some((uv, _)) = cameras.at(view, f).project(point) else {
                             continue;
@@ -352,6 +389,7 @@ pub fn refine_in_place(
                 continue;
             }
             stats.completed += 1;
+            placed[f * n + p] = Placed::Propagated(point);
             for view in 0..v {
                 if confident[k].contains(&view) {
                     continue;
@@ -364,7 +402,7 @@ pub fn refine_in_place(
             }
         }
     }
-    Ok(stats)
+    Ok((stats, placed))
 }
 
 /// Refines a copy of `tracks` on all frames ("final" mode; any tracker).

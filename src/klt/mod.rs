@@ -134,9 +134,50 @@ impl KltParams {
     }
 }
 
+/// What each Lucas-Kanade step measured, per entry, `[V][T][N]` row-major
+/// (the layout of [`Tracks::visibility`]). Entries of the query frame and
+/// of unqueried views hold the "perfect" values (fb 0, NCCs 1, age 0) and
+/// `solved` true; a step whose solve failed holds fb = infinity, NCCs -1.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KltEvidence {
+    /// Forward-backward error in pixels (infinite when a solve failed).
+    pub fb: Vec<f32>,
+    /// NCC of the tracked patch with the anchor's patch, in [-1, 1].
+    pub ncc_anchor: Vec<f32>,
+    /// NCC of the tracked patch with the query's patch, in [-1, 1].
+    pub ncc_query: Vec<f32>,
+    /// Whether the forward solve converged inside the frame.
+    pub solved: Vec<bool>,
+    /// Frames since the anchor (the last confidently visible frame).
+    pub age: Vec<f32>,
+}
+
+impl KltEvidence {
+    fn new(len: usize) -> Self {
+        Self {
+            fb: vec![0.0; len],
+            ncc_anchor: vec![1.0; len],
+            ncc_query: vec![1.0; len],
+            solved: vec![true; len],
+            age: vec![0.0; len],
+        }
+    }
+}
+
 /// Tracks every query of `scene` in its own view (no cameras used).
 pub fn track_klt(scene: &Scene, params: &KltParams) -> Result<Tracks> {
     track_klt_windowed(
+        scene,
+        params,
+        0,
+        &mut |_: &mut Tracks, _: std::ops::Range<usize>| {},
+    )
+}
+
+/// Like [`track_klt`], also returning each step's measurements (for the
+/// occlusion model of [`crate::occlusion`]). The tracks are identical.
+pub fn track_klt_evidence(scene: &Scene, params: &KltParams) -> Result<(Tracks, KltEvidence)> {
+    track_klt_inner(
         scene,
         params,
         0,
@@ -157,6 +198,15 @@ pub fn track_klt_windowed(
     window: usize,
     correct: &mut dyn FnMut(&mut Tracks, std::ops::Range<usize>),
 ) -> Result<Tracks> {
+    track_klt_inner(scene, params, window, correct).map(|(t, _)| t)
+}
+
+fn track_klt_inner(
+    scene: &Scene,
+    params: &KltParams,
+    window: usize,
+    correct: &mut dyn FnMut(&mut Tracks, std::ops::Range<usize>),
+) -> Result<(Tracks, KltEvidence)> {
     scene.validate()?;
     params.validate()?;
     let engine = Engine::new(scene, params);
@@ -169,6 +219,7 @@ pub fn track_klt_windowed(
         frames: t,
         points: n,
     };
+    let mut evidence = KltEvidence::new(v * t * n);
     // Placeholders: the query position everywhere, visibility 0.
     for view in 0..v {
         for p in 0..n {
@@ -200,6 +251,11 @@ pub fn track_klt_windowed(
                     out.tracks[2 * j + 1] = o.pos[1];
                     out.visibility[j] = o.vis;
                     out.confidence[j] = o.conf;
+                    evidence.fb[j] = o.fb;
+                    evidence.ncc_anchor[j] = o.ncc_anchor;
+                    evidence.ncc_query[j] = o.ncc_query;
+                    evidence.solved[j] = o.solved;
+                    evidence.age[j] = o.age;
                 }
             }
             let window_done = window > 0 && (k + 1 - window_start == window || k + 1 == t);
@@ -226,7 +282,7 @@ pub fn track_klt_windowed(
             }
         }
     }
-    Ok(out)
+    Ok((out, evidence))
 }
 
 /// One output entry.
@@ -235,6 +291,27 @@ struct Obs {
     pos: [f32; 2],
     vis: f32,
     conf: f32,
+    fb: f32,
+    ncc_anchor: f32,
+    ncc_query: f32,
+    solved: bool,
+    age: f32,
+}
+
+impl Obs {
+    /// The query frame's entry.
+    fn query(pos: [f32; 2]) -> Self {
+        Self {
+            pos,
+            vis: 1.0,
+            conf: 1.0,
+            fb: 0.0,
+            ncc_anchor: 1.0,
+            ncc_query: 1.0,
+            solved: true,
+            age: 0.0,
+        }
+    }
 }
 
 /// The tracker's state for one (view, point) in one direction.
@@ -345,11 +422,7 @@ impl<'a> Engine<'a> {
                 }
                 if f == st.query_t {
                     st.started = true;
-                    st.out = Some(Obs {
-                        pos: st.query,
-                        vis: 1.0,
-                        conf: 1.0,
-                    });
+                    st.out = Some(Obs::query(st.query));
                     continue;
                 }
                 let o = self.step(view, p, st, f, &mut scratch, &mut patches);
@@ -373,6 +446,7 @@ impl<'a> Engine<'a> {
         let guess = [st.last[0] + st.vel[0], st.last[1] + st.vel[1]];
         let r = self.params.window / 2;
         let mut verdict = None;
+        let mut measured = (f32::INFINITY, -1.0f32, -1.0f32, false);
         if let Some(res) = track(src, dst, st.anchor, guess, &self.settings, scratch) {
             let back = track(dst, src, res.pos, st.anchor, &self.settings, scratch);
             let fb = back
@@ -404,6 +478,7 @@ impl<'a> Engine<'a> {
                 &self.query_patches[view * self.scene.points + p],
                 &patches.1,
             );
+            measured = (fb, ncc_anchor, ncc_query, true);
             if fb <= self.params.fb_threshold
                 && ncc_anchor >= self.params.ncc_threshold
                 && ncc_query >= self.params.query_ncc_threshold
@@ -411,6 +486,8 @@ impl<'a> Engine<'a> {
                 verdict = Some((res.pos, ncc_query));
             }
         }
+        let (fb, ncc_anchor, ncc_query, solved) = measured;
+        let age = (f as f32 - st.anchor_t as f32).abs();
         match verdict {
             Some((pos, q)) => {
                 if st.visible {
@@ -426,6 +503,11 @@ impl<'a> Engine<'a> {
                     pos,
                     vis: 1.0,
                     conf: 0.8 + 0.2 * q.clamp(0.0, 1.0),
+                    fb,
+                    ncc_anchor,
+                    ncc_query,
+                    solved,
+                    age,
                 }
             }
             None => {
@@ -433,11 +515,15 @@ impl<'a> Engine<'a> {
                 let d = self.params.coast_damping;
                 st.vel = [st.vel[0] * d, st.vel[1] * d];
                 st.last = guess;
-                let age = (f as f32 - st.anchor_t as f32).abs();
                 Obs {
                     pos: guess,
                     vis: 0.0,
                     conf: 0.3 / (1.0 + 0.25 * age),
+                    fb,
+                    ncc_anchor,
+                    ncc_query,
+                    solved,
+                    age,
                 }
             }
         }

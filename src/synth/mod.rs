@@ -116,6 +116,16 @@ pub struct SynthParams {
     pub object_point_fraction: f64,
     /// How query frames are chosen.
     pub query_mode: QueryMode,
+    /// Size multiplier of every object (1: the default 0.3-0.9 unit half
+    /// extents and radii).
+    pub object_scale: f64,
+    /// Frequency multiplier of the object and ground textures (above 1:
+    /// finer patterns).
+    pub texture_scale: f64,
+    /// Illumination flicker: frame t of view v is rendered with every
+    /// colour multiplied by `1 + flicker * sin(2.1 t + 1.3 v)` (clipped to
+    /// [0, 255]); 0 turns it off.
+    pub flicker: f64,
 }
 
 impl Default for SynthParams {
@@ -140,6 +150,9 @@ impl Default for SynthParams {
             depth_tolerance: 1e-4,
             object_point_fraction: 0.7,
             query_mode: QueryMode::First,
+            object_scale: 1.0,
+            texture_scale: 1.0,
+            flicker: 0.0,
         }
     }
 }
@@ -210,6 +223,17 @@ impl SynthParams {
                 "depth_tolerance must be in [0, 0.1], got {}",
                 self.depth_tolerance
             ));
+        }
+        for (name, x) in [
+            ("object_scale", self.object_scale),
+            ("texture_scale", self.texture_scale),
+        ] {
+            if !(0.1..=10.0).contains(&x) {
+                return err(format!("{name} must be in [0.1, 10], got {x}"));
+            }
+        }
+        if !(0.0..=0.9).contains(&self.flicker) {
+            return err(format!("flicker must be in [0, 0.9], got {}", self.flicker));
         }
         if !(0.0..=1.0).contains(&self.object_point_fraction) {
             return err(format!(
@@ -339,7 +363,13 @@ pub fn generate(params: &SynthParams) -> Result<SynthScene, SynthError> {
     let job = |j: usize| -> ViewFrame {
         let (v, t) = (j / t_n, j % t_n);
         let geom = FrameGeometry::build(&world, &poses[t], &exts[v][t], &ks[v], w, h);
-        let image = geom.render(&world, &poses[t], params.supersample);
+        let mut image = geom.render(&world, &poses[t], params.supersample);
+        if params.flicker != 0.0 {
+            let gain = 1.0 + params.flicker * libm::sin(2.1 * t as f64 + 1.3 * v as f64);
+            for px in &mut image {
+                *px = (*px as f64 * gain).round().clamp(0.0, 255.0) as u8;
+            }
+        }
         let (tracks, visible) = cands
             .iter()
             .map(|c| {

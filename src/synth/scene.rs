@@ -342,13 +342,19 @@ impl World {
     /// A random world for `params`, drawn from `rng`.
     pub fn random(params: &SynthParams, rng: &mut Rng) -> Self {
         let ground_tex =
-            Texture::with_pattern(rng, Pattern::Checker, (0.4, 0.7), (0.1, 0.5), (0.3, 0.9));
+            Texture::with_pattern(
+            rng,
+            Pattern::Checker,
+            (0.4 * params.texture_scale, 0.7 * params.texture_scale),
+            (0.1, 0.5),
+            (0.3, 0.9),
+        );
         let dome_tex =
             Texture::with_pattern(rng, Pattern::Noise, (0.05, 0.1), (0.1, 0.5), (0.4, 0.95));
         let count = rng.int_in(params.min_objects, params.max_objects);
         let mut objects = Vec::with_capacity(count);
         for _ in 0..count {
-            objects.push(random_object(rng));
+            objects.push(random_object(rng, params.object_scale, params.texture_scale));
         }
         let mut meshes = vec![Mesh::ground(), Mesh::dome()];
         let mut textures = vec![ground_tex, dome_tex];
@@ -383,24 +389,27 @@ impl World {
     }
 }
 
-fn random_object(rng: &mut Rng) -> Object {
+/// A random object; `scale` multiplies its size and `tex_scale` its
+/// texture frequency (both 1 in the default generator).
+fn random_object(rng: &mut Rng, scale: f64, tex_scale: f64) -> Object {
+    let s = scale;
     let shape = match rng.below(3) {
         0 => Shape::Box {
             half: [
-                rng.range(0.3, 0.9),
-                rng.range(0.3, 0.9),
-                rng.range(0.3, 0.9),
+                rng.range(0.3 * s, 0.9 * s),
+                rng.range(0.3 * s, 0.9 * s),
+                rng.range(0.3 * s, 0.9 * s),
             ],
         },
         1 => Shape::Sphere {
-            radius: rng.range(0.35, 0.9),
+            radius: rng.range(0.35 * s, 0.9 * s),
         },
         _ => Shape::Cylinder {
-            radius: rng.range(0.25, 0.7),
-            half_height: rng.range(0.3, 0.9),
+            radius: rng.range(0.25 * s, 0.7 * s),
+            half_height: rng.range(0.3 * s, 0.9 * s),
         },
     };
-    let texture = Texture::random(rng, (1.2, 3.0));
+    let texture = Texture::random(rng, (1.2 * tex_scale, 3.0 * tex_scale));
     let grounded = rng.chance(0.5);
     let br = shape.bounding_radius();
     // Start on a ring, head through the middle so paths cross.

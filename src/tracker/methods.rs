@@ -11,6 +11,7 @@ use crate::geometry::refine::{refine_in_place, refine_tracks, RefineParams};
 use crate::geometry::SceneCameras;
 use crate::klt::{track_klt, track_klt_windowed, KltParams};
 use crate::model::Observer;
+use crate::occlusion::{track_with_occlusion, OcclusionModel};
 use crate::scene::{Scene, Tracks};
 
 use super::{check_cancel, PointTracker, TrackOptions, Tracker};
@@ -131,8 +132,49 @@ impl PointTracker for KltWindowTriangulated {
     }
 }
 
+/// Lucas-Kanade, triangulation on the final tracks, then the occlusion
+/// model of [`crate::occlusion`]: visibility is a calibrated probability
+/// (positions are those of [`Triangulated`]). The scene needs cameras.
+#[derive(Debug, Clone)]
+pub struct KltOccluded {
+    /// Lucas-Kanade settings.
+    pub klt: KltParams,
+    /// Triangulation settings.
+    pub params: RefineParams,
+    /// The occlusion model.
+    pub model: OcclusionModel,
+}
+
+impl Default for KltOccluded {
+    fn default() -> Self {
+        Self {
+            klt: KltParams::default(),
+            params: RefineParams::default(),
+            model: OcclusionModel::fitted(),
+        }
+    }
+}
+
+impl PointTracker for KltOccluded {
+    fn name(&self) -> &str {
+        "klt+triangulation+occlusion"
+    }
+
+    fn track(
+        &self,
+        scene: &Scene<'_>,
+        _options: &TrackOptions,
+        observer: &mut dyn Observer,
+    ) -> Result<Tracks> {
+        self.params.validate()?;
+        check_cancel(observer)?;
+        track_with_occlusion(scene, &self.klt, &self.params, &self.model)
+    }
+}
+
 /// The tracker that needs no weights: Lucas-Kanade, triangulated on the
-/// final tracks when the scene has cameras, per view otherwise.
+/// final tracks with the occlusion model ([`KltOccluded`]) when the scene
+/// has cameras, per view otherwise.
 #[derive(Debug, Clone, Default)]
 pub struct WeightFree {
     /// Lucas-Kanade settings.
@@ -156,9 +198,10 @@ impl PointTracker for WeightFree {
             params: self.klt.clone(),
         };
         if scene.has_cameras() {
-            Triangulated {
-                inner: klt,
+            KltOccluded {
+                klt: self.klt.clone(),
                 params: self.params,
+                model: OcclusionModel::fitted(),
             }
             .track(scene, options, observer)
         } else {
@@ -249,9 +292,10 @@ pub fn open(spec: &MethodSpec, has_cameras: bool) -> Result<Box<dyn PointTracker
             };
             Ok(match triangulation {
                 Triangulation::None => Box::new(klt),
-                Triangulation::Final => Box::new(Triangulated {
-                    inner: klt,
+                Triangulation::Final => Box::new(KltOccluded {
+                    klt: spec.klt.clone(),
                     params: spec.refine,
+                    model: OcclusionModel::fitted(),
                 }),
                 Triangulation::Window(window) => {
                     if window == 0 {

@@ -5,6 +5,7 @@
 //! * [`Klt`]: pyramidal Lucas-Kanade in each view, no weights;
 //! * [`KltWindowTriangulated`]: Lucas-Kanade triangulated after each window;
 //! * [`Triangulated`]: any tracker followed by triangulation across views;
+//! * [`KltOccluded`]: Lucas-Kanade, triangulation and the occlusion model;
 //! * [`WeightFree`]: KLT, triangulated when the scene has cameras;
 //! * [`open`]: the tracker a [`MethodSpec`] describes (what the command
 //!   line and a C ABI call).
@@ -17,7 +18,7 @@ pub use crate::scene::{OwnedScene, Scene, Tracks};
 pub use kernels::gemm::{fast_unit, Precision};
 pub use learned::Tracker;
 pub use methods::{
-    open, Klt, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation, WeightFree,
+    open, Klt, KltOccluded, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation, WeightFree,
 };
 
 use crate::error::Result;

@@ -1,0 +1,209 @@
+//! The evidence the occlusion model reads, one feature vector per
+//! (view, frame, point) entry: photometric (Lucas-Kanade's own checks and
+//! appearance at the final position, against the query and against the
+//! other views), geometric (agreement with the triangulated point, depth
+//! order against the other tracked points: a sparse z-buffer) and the
+//! tracker's history (frames since the point was last seen).
+
+use glam::{DVec2, DVec3};
+use kernels::lk::{ncc, sample_patch};
+
+use crate::geometry::refine::Placed;
+use crate::geometry::SceneCameras;
+use crate::klt::KltEvidence;
+use crate::scene::{Scene, Tracks};
+
+/// Number of features, the bias included (feature 0 is 1).
+pub const FEATURES: usize = 17;
+
+/// Names of the features, in order (for the fit's printout and docs/klt.md).
+pub const FEATURE_NAMES: [&str; FEATURES] = [
+    "bias",
+    "lk_visible",
+    "triangulated_confident",
+    "log1p_fb",
+    "lk_solved",
+    "ncc_anchor",
+    "ncc_query_final",
+    "log1p_age",
+    "has_3d",
+    "log1p_reprojection_px",
+    "other_views_confident",
+    "zbuf_nearer_fraction",
+    "zbuf_has_neighbours",
+    "zbuf_closest_depth_gap",
+    "out_of_frame",
+    "ncc_other_views",
+    "log1p_frames_from_query",
+];
+
+/// Image radius (pixels per 256 of the larger side) of the z-buffer's
+/// neighbourhood.
+const ZBUF_RADIUS_256: f64 = 10.0;
+/// Relative depth margin for "nearer" in the z-buffer.
+const ZBUF_MARGIN: f64 = 0.02;
+/// Largest forward-backward error and reprojection distance read (pixels).
+const FB_CAP: f32 = 10.0;
+const REPROJ_CAP: f64 = 50.0;
+
+/// Everything the features are computed from.
+#[derive(Debug, Clone, Copy)]
+pub struct Inputs<'a> {
+    /// The scene (video, queries, size).
+    pub scene: &'a Scene<'a>,
+    /// The scene's cameras.
+    pub cameras: &'a SceneCameras,
+    /// Lucas-Kanade's tracks before triangulation.
+    pub lk: &'a Tracks,
+    /// Lucas-Kanade's per-step measurements.
+    pub evidence: &'a KltEvidence,
+    /// The tracks after triangulation (positions are final).
+    pub refined: &'a Tracks,
+    /// The 3D position of each (frame, point), `[T][N]`.
+    pub placed: &'a [Placed],
+    /// Patch radius of the appearance checks (pixels).
+    pub radius: usize,
+}
+
+/// Grey level-0 frames `[V][T][H][W]` in [0, 1].
+fn grey_frames(scene: &Scene<'_>) -> Vec<f32> {
+    scene
+        .video
+        .chunks_exact(3)
+        .map(crate::klt::pyramid::luma)
+        .collect()
+}
+
+/// Feature vectors `[V][T][N][FEATURES]` and a mask of the entries the
+/// model decides (queried views, frames other than the query frame).
+pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
+    let s = inp.scene;
+    let (v_n, t_n, n, h, w) = (s.views, s.frames, s.points, s.height, s.width);
+    let idx = |v: usize, f: usize, p: usize| (v * t_n + f) * n + p;
+    let grey = grey_frames(s);
+    let frame = |v: usize, f: usize| &grey[(v * t_n + f) * h * w..][..h * w];
+    let r = inp.radius;
+    let side = 2 * r + 1;
+    let patch_at = |v: usize, f: usize, x: f32, y: f32, out: &mut Vec<f32>| {
+        out.resize(side * side, 0.0);
+        sample_patch(frame(v, f), h, w, x, y, r, out);
+    };
+    let pos = |tr: &Tracks, i: usize| DVec2::new(tr.tracks[2 * i] as f64, tr.tracks[2 * i + 1] as f64);
+    let confident = |i: usize| {
+        inp.refined.visibility[i] * inp.refined.confidence[i] > crate::eval::metrics::VISIBLE_THRESHOLD
+    };
+    // Query patches and query frames.
+    let mut query_patch = vec![Vec::new(); v_n * n];
+    let mut query_t = vec![t_n; v_n * n];
+    for v in 0..v_n {
+        for p in 0..n {
+            let q = &s.queries[(v * n + p) * 3..][..3];
+            let qt = q[0].trunc().max(0.0) as usize;
+            if qt < t_n {
+                query_t[v * n + p] = qt;
+                let mut patch = Vec::new();
+                patch_at(v, qt, q[1], q[2], &mut patch);
+                query_patch[v * n + p] = patch;
+            }
+        }
+    }
+    let zbuf_r = ZBUF_RADIUS_256 * h.max(w) as f64 / 256.0;
+    let mut feats = vec![[0.0f32; FEATURES]; v_n * t_n * n];
+    let mut mask = vec![false; v_n * t_n * n];
+    let mut patch = Vec::new();
+    for f in 0..t_n {
+        // Patches of the confident entries of this frame, per view.
+        let mut conf_patch: Vec<Option<Vec<f32>>> = vec![None; v_n * n];
+        for v in 0..v_n {
+            for p in 0..n {
+                let i = idx(v, f, p);
+                if confident(i) && query_t[v * n + p] < t_n {
+                    let u = pos(inp.refined, i);
+                    let mut pt = Vec::new();
+                    patch_at(v, f, u.x as f32, u.y as f32, &mut pt);
+                    conf_patch[v * n + p] = Some(pt);
+                }
+            }
+        }
+        for v in 0..v_n {
+            let cam = inp.cameras.at(v, f);
+            // The sparse z-buffer of view v at frame f: confident points
+            // with a 3D position, at their track position, with their depth.
+            let zbuf: Vec<(usize, DVec2, f64)> = (0..n)
+                .filter(|&q| confident(idx(v, f, q)))
+                .filter_map(|q| {
+                    let x: DVec3 = inp.placed[f * n + q].point()?;
+                    let (_, d) = cam.project(x)?;
+                    Some((q, pos(inp.refined, idx(v, f, q)), d))
+                })
+                .collect();
+            for p in 0..n {
+                let qt = query_t[v * n + p];
+                if qt >= t_n || f == qt {
+                    continue;
+                }
+                let i = idx(v, f, p);
+                mask[i] = true;
+                let e = inp.evidence;
+                let fe = &mut feats[i];
+                fe[0] = 1.0;
+                fe[1] = inp.lk.visibility[i];
+                fe[2] = confident(i) as u8 as f32;
+                fe[3] = e.fb[i].min(FB_CAP).ln_1p();
+                fe[4] = e.solved[i] as u8 as f32;
+                fe[5] = if e.solved[i] { e.ncc_anchor[i] } else { 0.0 };
+                let u = pos(inp.refined, i);
+                patch_at(v, f, u.x as f32, u.y as f32, &mut patch);
+                fe[6] = ncc(&query_patch[v * n + p], &patch);
+                fe[7] = e.age[i].ln_1p();
+                fe[16] = (f.abs_diff(qt) as f32).ln_1p();
+                let inside = u.x >= -0.5
+                    && u.y >= -0.5
+                    && u.x <= w as f64 - 0.5
+                    && u.y <= h as f64 - 0.5;
+                let point = inp.placed[f * n + p].point();
+                let proj = point.and_then(|x| cam.project(x));
+                fe[14] = (!inside || (point.is_some() && proj.is_none())) as u8 as f32;
+                // Other views' confidence and appearance at this frame.
+                let mut others = 0;
+                let mut best = -1.0f32;
+                for o in (0..v_n).filter(|&o| o != v) {
+                    if let Some(pt) = &conf_patch[o * n + p] {
+                        others += 1;
+                        best = best.max(ncc(pt, &patch));
+                    }
+                }
+                fe[10] = others as f32 / (v_n.max(2) - 1) as f32;
+                fe[15] = best;
+                let Some((uv, depth)) = proj else {
+                    continue;
+                };
+                fe[8] = 1.0;
+                let own = pos(inp.lk, i);
+                fe[9] = ((own - uv).length().min(REPROJ_CAP) as f32).ln_1p();
+                let (mut near, mut nearer, mut closest) = (0usize, 0usize, None::<(f64, f64)>);
+                for &(q, uq, dq) in &zbuf {
+                    if q == p {
+                        continue;
+                    }
+                    let dist = (uq - u).length();
+                    if dist > zbuf_r {
+                        continue;
+                    }
+                    near += 1;
+                    let gap = (depth - dq) / depth;
+                    nearer += (gap > ZBUF_MARGIN) as usize;
+                    if closest.is_none_or(|(cd, _)| dist < cd) {
+                        closest = Some((dist, gap));
+                    }
+                }
+                if near > 0 {
+                    fe[11] = nearer as f32 / near as f32;
+                    fe[12] = 1.0;
+                    fe[13] = (closest.map_or(0.0, |(_, g)| g).clamp(-0.3, 0.3) / 0.3) as f32;
+                }
+            }
+        }
+    }
+    (feats, mask)
+}
