@@ -6,9 +6,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use mvtap::eval::quality::{
-    benchmark, fit_occlusion, lift_accuracy, markdown_table, Method, SceneSet, EVAL_SEEDS,
+    benchmark, fit_data, fit_occlusion, lift_accuracy, markdown_table, Method, SceneSet,
+    EVAL_SEEDS, FIT_L2, FIT_STAYS,
 };
-use mvtap::eval::scene::load_prediction;
+use mvtap::eval::scene::{load_ground_truth, load_prediction};
+use mvtap::occlusion::{fit_model, OcclusionModel};
+use mvtap::Scene;
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
 use mvtap::occlusion::features::FEATURE_NAMES;
@@ -39,6 +42,14 @@ pub struct QualityArgs {
     /// print its numbers instead of the table.
     #[arg(long)]
     pub fit: bool,
+    /// With --fit: fit on every scene npz of this folder (written by
+    /// `mvtap synth`, with ground truth) instead of generating the set.
+    #[arg(long, requires = "fit")]
+    pub fit_dir: Option<PathBuf>,
+    /// With --fit: also write the model as JSON here (for `mvtap track
+    /// --occlusion-model`).
+    #[arg(long, requires = "fit")]
+    pub fit_out: Option<PathBuf>,
     /// Leave out OpenCV's row.
     #[arg(long)]
     pub no_opencv: bool,
@@ -86,7 +97,10 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
     };
     eprintln!("{} (first {scenes} used)", set.describe());
     if args.fit {
-        let m = fit_occlusion(set, scenes, &klt, &refine).map_err(|e| e.to_string())?;
+        let m = match &args.fit_dir {
+            None => fit_occlusion(set, scenes, &klt, &refine).map_err(|e| e.to_string())?,
+            Some(dir) => fit_from_dir(dir, &klt, &refine)?,
+        };
         println!("| feature | weight |\n| --- | --- |");
         for (name, w) in FEATURE_NAMES.iter().zip(&m.weights) {
             println!("| {name} | {w:.4} |");
@@ -96,6 +110,10 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
             m.prior, m.stay, m.calibration[0], m.calibration[1]
         );
         println!("\nweights: {:?}", m.weights.map(|w| (w * 1e4).round() / 1e4));
+        if let Some(path) = &args.fit_out {
+            let text = serde_json::to_string_pretty(&m).map_err(|e| e.to_string())?;
+            std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        }
         return Ok(());
     }
     let methods = [
@@ -147,6 +165,24 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+/// Fits the occlusion model on the scene npz files of `dir`.
+fn fit_from_dir(dir: &Path, klt: &KltParams, refine: &RefineParams) -> Result<OcclusionModel, String> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "npz"))
+        .collect();
+    files.sort();
+    let mut data = Vec::new();
+    for f in &files {
+        let scene = Scene::from_npz(f).map_err(|e| format!("{}: {e}", f.display()))?;
+        let gt = load_ground_truth(f).map_err(|e| format!("{}: {e}", f.display()))?;
+        eprintln!("fit: {}", f.display());
+        data.push(fit_data(&scene, &gt.visible, klt, refine).map_err(|e| e.to_string())?);
+    }
+    fit_model(&data, FIT_L2, &FIT_STAYS).map_err(|e| e.to_string())
 }
 
 /// Whether `python3` imports cv2 and numpy and the script exists.

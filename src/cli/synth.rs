@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use mvtap::eval::quality::heldout_params;
 use mvtap::synth::{generate, QueryMode, SynthParams, SynthScene};
 
 /// Arguments of `mvtap synth`.
@@ -44,6 +45,18 @@ pub struct SynthArgs {
     /// Supersampling factor S (S x S samples per pixel).
     #[arg(long, default_value_t = 3)]
     pub supersample: usize,
+    /// Generator configuration: `default` (the flags above) or `heldout`
+    /// (the held-out set of `mvtap quality --set heldout`; only --seed and
+    /// the outputs are read).
+    #[arg(long, value_enum, default_value_t = PresetArg::Default)]
+    pub preset: PresetArg,
+}
+
+/// `--preset` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum PresetArg {
+    Default,
+    Heldout,
 }
 
 /// `--query-mode` values.
@@ -89,6 +102,11 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         },
         ..SynthParams::default()
     };
+    let params = match args.preset {
+        PresetArg::Default => params,
+        PresetArg::Heldout => heldout_params(args.seed),
+    };
+    let (height, width) = (params.height, params.width);
     let start = std::time::Instant::now();
     let scene = generate(&params).map_err(|e| e.to_string())?;
     let secs = start.elapsed().as_secs_f64();

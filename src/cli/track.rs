@@ -99,6 +99,14 @@ pub struct TrackArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// KLT with triangulation: the occlusion model's numbers as JSON
+    /// (`mvtap quality --fit --fit-out`); the shipped fit by default.
+    #[arg(long)]
+    pub occlusion_model: Option<PathBuf>,
+    /// KLT with triangulation: skip the occlusion model (visibility from
+    /// Lucas-Kanade's checks and the triangulation alone).
+    #[arg(long, conflicts_with = "occlusion_model")]
+    pub no_occlusion: bool,
 }
 
 /// The method layer's description of what the flags ask for; the flags'
@@ -124,6 +132,18 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
             min_views: args.min_views,
             ..RefineParams::default()
         },
+        occlusion: match &args.occlusion_model {
+            None => None,
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
+                Some(
+                    serde_json::from_str(&text)
+                        .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?,
+                )
+            }
+        },
+        no_occlusion: args.no_occlusion,
     };
     let resolved = spec.resolved_method();
     if resolved != tracker::Method::Klt && args.weights.is_none() {

@@ -11,9 +11,9 @@
 use crate::error::{Error, Result};
 use crate::geometry::refine::RefineParams;
 use crate::klt::KltParams;
-use crate::scene::Tracks;
+use crate::scene::{Scene, Tracks};
 use crate::synth::{generate, SynthParams, SynthScene};
-use crate::occlusion::{fit_model, fit_scene, OcclusionModel, Prepared};
+use crate::occlusion::{fit_model, fit_scene, FitScene, OcclusionModel, Prepared};
 use crate::tracker::{
     Klt, KltOccluded, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated,
 };
@@ -292,11 +292,35 @@ pub fn fit_occlusion(
     let mut data = Vec::new();
     for &seed in seeds {
         let s = generate(&set.params(seed)).map_err(|e| Error::Input(e.to_string()))?;
-        let scene = s.scene();
-        let prep = Prepared::run(&scene, klt, refine)?;
-        data.push(fit_scene(&prep.inputs(&scene, klt), &s.gt_visibility));
+        data.push(fit_data(&s.scene(), &s.gt_visibility, klt, refine)?);
     }
-    fit_model(&data, 1e-4, &[0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95])
+    fit_model(&data, FIT_L2, &FIT_STAYS)
+}
+
+/// L2 weight of the occlusion model's logistic fit.
+pub const FIT_L2: f64 = 1e-4;
+/// Stay probabilities the occlusion fit tries.
+pub const FIT_STAYS: [f64; 7] = [0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95];
+
+/// The occlusion model's fitting data of one scene with ground-truth
+/// visibility `gt_visible` (`[V][T][N]`).
+pub fn fit_data(
+    scene: &Scene<'_>,
+    gt_visible: &[bool],
+    klt: &KltParams,
+    refine: &RefineParams,
+) -> Result<FitScene> {
+    if gt_visible.len() != scene.views * scene.frames * scene.points {
+        return Err(Error::Input(format!(
+            "occlusion fit: {} ground-truth entries for V={} T={} N={}",
+            gt_visible.len(),
+            scene.views,
+            scene.frames,
+            scene.points
+        )));
+    }
+    let prep = Prepared::run(scene, klt, refine)?;
+    Ok(fit_scene(&prep.inputs(scene, klt), gt_visible))
 }
 
 /// The table as Markdown: AJ, delta_avg, OA, delta_occ in percent.

@@ -35,8 +35,10 @@ use crate::scene::{Scene, Tracks};
 use features::{Inputs, FEATURES};
 use fit::{logistic, logit, sigmoid};
 
-/// The fitted numbers of the occlusion model.
-#[derive(Debug, Clone, PartialEq)]
+/// The fitted numbers of the occlusion model (JSON through serde, as
+/// `mvtap quality --fit --fit-out` writes and `mvtap track
+/// --occlusion-model` reads).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct OcclusionModel {
     /// Logistic weights of [`features::FEATURE_NAMES`] (weight 0: bias).
     pub weights: [f64; FEATURES],

@@ -246,6 +246,12 @@ pub struct MethodSpec {
     pub klt: KltParams,
     /// Triangulation settings.
     pub refine: RefineParams,
+    /// The occlusion model of KLT with final triangulation; `None` uses
+    /// [`OcclusionModel::fitted`].
+    pub occlusion: Option<OcclusionModel>,
+    /// Whether KLT with final triangulation skips the occlusion model
+    /// (visibility from Lucas-Kanade's checks and the triangulation only).
+    pub no_occlusion: bool,
 }
 
 impl MethodSpec {
@@ -292,11 +298,19 @@ pub fn open(spec: &MethodSpec, has_cameras: bool) -> Result<Box<dyn PointTracker
             };
             Ok(match triangulation {
                 Triangulation::None => Box::new(klt),
-                Triangulation::Final => Box::new(KltOccluded {
-                    klt: spec.klt.clone(),
+                Triangulation::Final if spec.no_occlusion => Box::new(Triangulated {
+                    inner: klt,
                     params: spec.refine,
-                    model: OcclusionModel::fitted(),
                 }),
+                Triangulation::Final => {
+                    let model = spec.occlusion.clone().unwrap_or_else(OcclusionModel::fitted);
+                    model.validate()?;
+                    Box::new(KltOccluded {
+                        klt: spec.klt.clone(),
+                        params: spec.refine,
+                        model,
+                    })
+                }
                 Triangulation::Window(window) => {
                     if window == 0 {
                         return Err(Error::Input(
