@@ -28,7 +28,7 @@ pub mod fit;
 pub mod hmm;
 
 use crate::error::{Error, Result};
-use crate::geometry::refine::{refine_with_points, Placed, RefineParams};
+use crate::geometry::refine::{refine_in_place, refine_with_points, Placed, RefineParams};
 use crate::geometry::SceneCameras;
 use crate::klt::{track_klt_evidence, KltEvidence, KltParams};
 use crate::scene::{Scene, Tracks};
@@ -152,6 +152,7 @@ pub struct FitScene {
     pub counted: Vec<bool>,
     /// Ground-truth visibility.
     pub visible: Vec<bool>,
+
     /// Views V.
     pub views: usize,
     /// Frames T.
@@ -306,5 +307,20 @@ pub fn track_with_occlusion(
     let prep = Prepared::run(scene, klt, refine)?;
     let mut out = prep.refined.clone();
     model.apply(&prep.inputs(scene, klt), &mut out)?;
+    {
+        // A second triangulation from the views the model finds visible:
+        // hidden entries move to the reprojection of the better 3D point
+        // (visibility and confidence stay the model's).
+        let mut second = out.clone();
+        refine_in_place(
+            &mut second,
+            &prep.cameras,
+            scene.width,
+            scene.height,
+            0..scene.frames,
+            refine,
+        )?;
+        out.tracks = second.tracks;
+    }
     Ok(out)
 }
