@@ -1,0 +1,152 @@
+//! The weight-free tracker's occlusion model on generated scenes: its
+//! visibility is a probability, it beats the triangulated Lucas-Kanade's
+//! flags and "always visible" on occlusion accuracy, it leaves positions
+//! at least as good, and its fit is reproducible.
+
+use mvtap::eval::quality::{fit_data, score, FIT_L2, FIT_STAYS};
+use mvtap::geometry::refine::RefineParams;
+use mvtap::klt::KltParams;
+use mvtap::occlusion::{fit_model, OcclusionModel};
+use mvtap::synth::{generate, SynthParams, SynthScene};
+use mvtap::tracker::{
+    open, KltOccluded, MethodSpec, NoObserver, PointTracker, TrackOptions, Triangulated,
+};
+use mvtap::tracker::{Klt, Triangulation};
+use mvtap::Tracks;
+
+/// A small scene (seed outside every fixed set).
+fn small(seed: u64) -> SynthScene {
+    generate(&SynthParams {
+        seed,
+        views: 3,
+        frames: 12,
+        height: 128,
+        width: 128,
+        points: 96,
+        supersample: 2,
+        ..SynthParams::default()
+    })
+    .unwrap()
+}
+
+fn run(t: &dyn PointTracker, s: &SynthScene) -> Tracks {
+    t.track(&s.scene(), &TrackOptions::default(), &mut NoObserver)
+        .unwrap()
+}
+
+#[test]
+fn visibility_is_a_probability_and_beats_the_flags() {
+    let s = small(4242);
+    let occ = run(&KltOccluded::default(), &s);
+    let tri = run(
+        &Triangulated {
+            inner: Klt::default(),
+            params: RefineParams::default(),
+        },
+        &s,
+    );
+    let (v, t, n) = (3, 12, 96);
+    for view in 0..v {
+        for p in 0..n {
+            let qt = s.queries[(view * n + p) * 3] as usize;
+            for f in 0..t {
+                let i = (view * t + f) * n + p;
+                let (vis, conf) = (occ.visibility[i], occ.confidence[i]);
+                assert!((0.0..=1.0).contains(&vis) && (0.0..=1.0).contains(&conf));
+                if qt >= t {
+                    assert_eq!(vis * conf, 0.0, "unqueried view stays hidden");
+                } else if f == qt {
+                    assert!(vis * conf > 0.6, "the query frame is seen");
+                }
+            }
+        }
+    }
+    let (mo, mt) = (score(&s, &occ).unwrap(), score(&s, &tri).unwrap());
+    // "Always visible" scores the share of visible evaluated entries.
+    let always = {
+        let mut all = tri.clone();
+        all.visibility.iter_mut().for_each(|x| *x = 1.0);
+        all.confidence.iter_mut().for_each(|x| *x = 1.0);
+        score(&s, &all).unwrap().occlusion_accuracy
+    };
+    assert!(
+        mo.occlusion_accuracy > mt.occlusion_accuracy + 0.05,
+        "OA {:.3} vs the flags' {:.3}",
+        mo.occlusion_accuracy,
+        mt.occlusion_accuracy
+    );
+    assert!(
+        mo.occlusion_accuracy > always,
+        "OA {:.3} vs always visible {always:.3}",
+        mo.occlusion_accuracy
+    );
+    assert!(mo.average_jaccard > mt.average_jaccard, "AJ {:?} vs {:?}", mo.average_jaccard, mt.average_jaccard);
+    // The second triangulation only moves hidden entries.
+    assert!(mo.average_pts_within_thresh >= mt.average_pts_within_thresh - 0.01);
+}
+
+#[test]
+fn the_method_layer_uses_it_and_can_skip_it() {
+    let s = small(4243);
+    let spec = MethodSpec::default();
+    let with = run(open(&spec, true).unwrap().as_ref(), &s);
+    assert_eq!(with.visibility, run(&KltOccluded::default(), &s).visibility);
+    let without = MethodSpec {
+        no_occlusion: true,
+        triangulation: Some(Triangulation::Final),
+        ..MethodSpec::default()
+    };
+    let flags = run(open(&without, true).unwrap().as_ref(), &s);
+    // Lucas-Kanade's flags are 0 or 1.
+    assert!(flags.visibility.iter().all(|&x| x == 0.0 || x == 1.0));
+    assert!(with.visibility.iter().any(|&x| x > 0.0 && x < 1.0));
+    let bad = MethodSpec {
+        occlusion: Some(OcclusionModel {
+            stay: 1.5,
+            ..OcclusionModel::fitted()
+        }),
+        ..MethodSpec::default()
+    };
+    assert!(open(&bad, true).is_err());
+}
+
+#[test]
+fn the_fit_is_reproducible_and_separates_visible_from_hidden() {
+    let (klt, refine) = (KltParams::default(), RefineParams::default());
+    let data: Vec<_> = [4244, 4245]
+        .iter()
+        .map(|&seed| {
+            let s = small(seed);
+            fit_data(&s.scene(), &s.gt_visibility, &klt, &refine).unwrap()
+        })
+        .collect();
+    let a = fit_model(&data, FIT_L2, &FIT_STAYS).unwrap();
+    let b = fit_model(&data, FIT_L2, &FIT_STAYS).unwrap();
+    assert_eq!(a, b);
+    a.validate().unwrap();
+    assert!(FIT_STAYS.contains(&a.stay));
+    // The fitted per-frame model ranks visible entries above hidden ones
+    // on a scene it was not fitted on (AUC well above 0.5).
+    let s = small(4246);
+    let d = fit_data(&s.scene(), &s.gt_visibility, &klt, &refine).unwrap();
+    let (mut pos, mut neg) = (Vec::new(), Vec::new());
+    for i in 0..d.features.len() {
+        if d.mask[i] && d.counted[i] {
+            let p = a.frame_probability(&d.features[i]);
+            if d.visible[i] {
+                pos.push(p)
+            } else {
+                neg.push(p)
+            }
+        }
+    }
+    assert!(!pos.is_empty() && !neg.is_empty());
+    let mut wins = 0.0;
+    for &x in &pos {
+        for &y in &neg {
+            wins += if x > y { 1.0 } else if x == y { 0.5 } else { 0.0 };
+        }
+    }
+    let auc = wins / (pos.len() * neg.len()) as f64;
+    assert!(auc > 0.75, "AUC {auc:.3}");
+}
