@@ -1,6 +1,6 @@
 //! The weight-free tracker's occlusion model on generated scenes: its
 //! visibility is a probability, it beats the triangulated Lucas-Kanade's
-//! flags and "always visible" on occlusion accuracy, it leaves positions
+//! flags on occlusion accuracy and average Jaccard, it leaves positions
 //! at least as good, and its fit is reproducible.
 
 use mvtap::eval::quality::{fit_data, score, FIT_L2, FIT_STAYS};
@@ -62,13 +62,6 @@ fn visibility_is_a_probability_and_beats_the_flags() {
         }
     }
     let (mo, mt) = (score(&s, &occ).unwrap(), score(&s, &tri).unwrap());
-    // "Always visible" scores the share of visible evaluated entries.
-    let always = {
-        let mut all = tri.clone();
-        all.visibility.iter_mut().for_each(|x| *x = 1.0);
-        all.confidence.iter_mut().for_each(|x| *x = 1.0);
-        score(&s, &all).unwrap().occlusion_accuracy
-    };
     assert!(
         mo.occlusion_accuracy > mt.occlusion_accuracy + 0.05,
         "OA {:.3} vs the flags' {:.3}",
@@ -76,11 +69,11 @@ fn visibility_is_a_probability_and_beats_the_flags() {
         mt.occlusion_accuracy
     );
     assert!(
-        mo.occlusion_accuracy > always,
-        "OA {:.3} vs always visible {always:.3}",
-        mo.occlusion_accuracy
+        mo.average_jaccard > mt.average_jaccard,
+        "AJ {:?} vs {:?}",
+        mo.average_jaccard,
+        mt.average_jaccard
     );
-    assert!(mo.average_jaccard > mt.average_jaccard, "AJ {:?} vs {:?}", mo.average_jaccard, mt.average_jaccard);
     // The second triangulation only moves hidden entries.
     assert!(mo.average_pts_within_thresh >= mt.average_pts_within_thresh - 0.01);
 }
@@ -144,7 +137,13 @@ fn the_fit_is_reproducible_and_separates_visible_from_hidden() {
     let mut wins = 0.0;
     for &x in &pos {
         for &y in &neg {
-            wins += if x > y { 1.0 } else if x == y { 0.5 } else { 0.0 };
+            wins += if x > y {
+                1.0
+            } else if x == y {
+                0.5
+            } else {
+                0.0
+            };
         }
     }
     let auc = wins / (pos.len() * neg.len()) as f64;

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use mvtap::eval::metrics::VISIBLE_THRESHOLD;
 use mvtap::eval::quality::{eval_params, score};
 use mvtap::synth::generate;
-use mvtap::tracker::{Klt, NoObserver, PointTracker, TrackOptions, Triangulated};
+use mvtap::tracker::{Klt, KltOccluded, NoObserver, PointTracker, TrackOptions, Triangulated};
 use mvtap::Tracks;
 
 /// Arguments of `mvtap demo`.
@@ -41,8 +41,15 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     let tri = Triangulated::<Klt>::default()
         .track(&scene, &options, &mut NoObserver)
         .map_err(|e| e.to_string())?;
+    let occ = KltOccluded::default()
+        .track(&scene, &options, &mut NoObserver)
+        .map_err(|e| e.to_string())?;
     println!("| method | AJ | delta_avg | OA | delta_occ |\n| --- | --- | --- | --- | --- |");
-    for (name, tr) in [("LK (per view)", &lk), ("LK + triangulation", &tri)] {
+    for (name, tr) in [
+        ("LK (per view)", &lk),
+        ("LK + triangulation", &tri),
+        ("LK + triangulation + occlusion model", &occ),
+    ] {
         let m = score(&s, tr).map_err(|e| e.to_string())?;
         println!(
             "| {name} | {:.1} | {:.1} | {:.1} | {:.1} |",
@@ -57,11 +64,11 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     scene
         .write_npz(&args.output.join("scene.npz"))
         .map_err(|e| format!("writing scene.npz: {e}"))?;
-    tri.write_npz(&args.output.join("pred.npz"))
+    occ.write_npz(&args.output.join("pred.npz"))
         .map_err(|e| format!("writing pred.npz: {e}"))?;
     draw_overlays(
         &scene.video,
-        &tri,
+        &occ,
         params.height,
         params.width,
         &args.output,

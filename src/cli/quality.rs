@@ -10,13 +10,13 @@ use mvtap::eval::quality::{
     EVAL_SEEDS, FIT_L2, FIT_STAYS,
 };
 use mvtap::eval::scene::{load_ground_truth, load_prediction};
-use mvtap::occlusion::{fit_model, OcclusionModel};
-use mvtap::Scene;
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
 use mvtap::occlusion::features::FEATURE_NAMES;
+use mvtap::occlusion::{fit_model, OcclusionModel};
 use mvtap::synth::SynthScene;
 use mvtap::tracker::Tracks;
+use mvtap::Scene;
 
 /// Arguments of `mvtap quality`.
 #[derive(clap::Args, Debug)]
@@ -109,7 +109,10 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
             "\nprior {:.4}, stay {:.2}, calibration a {:.4}, b {:.4}",
             m.prior, m.stay, m.calibration[0], m.calibration[1]
         );
-        println!("\nweights: {:?}", m.weights.map(|w| (w * 1e4).round() / 1e4));
+        println!(
+            "\nweights: {:?}",
+            m.weights.map(|w| (w * 1e4).round() / 1e4)
+        );
         if let Some(path) = &args.fit_out {
             let text = serde_json::to_string_pretty(&m).map_err(|e| e.to_string())?;
             std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
@@ -153,7 +156,12 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         None => benchmark(set, scenes, &methods, &klt, &refine, None),
     }
     .map_err(|e| e.to_string())?;
+    let (rows, always) = rows;
     print!("{}", markdown_table(&rows));
+    println!(
+        "\nalways visible would score OA {:.1} (the share of visible evaluated entries)",
+        100.0 * always
+    );
     if set == SceneSet::Eval {
         let lift = lift_accuracy(&EVAL_SEEDS[..scenes]).map_err(|e| e.to_string())?;
         println!(
@@ -168,7 +176,11 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
 }
 
 /// Fits the occlusion model on the scene npz files of `dir`.
-fn fit_from_dir(dir: &Path, klt: &KltParams, refine: &RefineParams) -> Result<OcclusionModel, String> {
+fn fit_from_dir(
+    dir: &Path,
+    klt: &KltParams,
+    refine: &RefineParams,
+) -> Result<OcclusionModel, String> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| format!("{}: {e}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))

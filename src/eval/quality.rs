@@ -11,9 +11,9 @@
 use crate::error::{Error, Result};
 use crate::geometry::refine::RefineParams;
 use crate::klt::KltParams;
+use crate::occlusion::{fit_model, fit_scene, FitScene, OcclusionModel, Prepared};
 use crate::scene::{Scene, Tracks};
 use crate::synth::{generate, SynthParams, SynthScene};
-use crate::occlusion::{fit_model, fit_scene, FitScene, OcclusionModel, Prepared};
 use crate::tracker::{
     Klt, KltOccluded, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated,
 };
@@ -213,7 +213,7 @@ pub type External<'a> = dyn FnMut(&SynthScene) -> Result<Option<Tracks>> + 'a;
 
 /// Generates the scenes of `set` (its first `scenes` seeds) and scores
 /// every method on each, plus `external` (row `external_label`) when it
-/// answers for every scene.
+/// answers for every scene. Also returns the mean OA of "always visible".
 pub fn benchmark(
     set: SceneSet,
     scenes: usize,
@@ -221,8 +221,9 @@ pub fn benchmark(
     klt: &KltParams,
     refine: &RefineParams,
     external: Option<(&str, &mut External<'_>)>,
-) -> Result<Vec<QualityRow>> {
+) -> Result<(Vec<QualityRow>, f64)> {
     let seeds = &set.seeds()[..scenes.min(set.seeds().len())];
+    let mut always = 0.0;
     let mut per: Vec<(Vec<Metrics>, f64)> = vec![(Vec::new(), 0.0); methods.len()];
     let mut ext: Option<(Vec<Metrics>, f64)> = Some((Vec::new(), 0.0));
     let (ext_label, mut ext_fn) = match external {
@@ -232,6 +233,7 @@ pub fn benchmark(
     for &seed in seeds {
         let s = generate(&set.params(seed)).map_err(|e| Error::Input(e.to_string()))?;
         let scene = s.scene();
+        always += always_visible_oa(&s)? / seeds.len() as f64;
         for (k, m) in methods.iter().enumerate() {
             let start = std::time::Instant::now();
             let tracks =
@@ -276,7 +278,7 @@ pub fn benchmark(
             );
         }
     }
-    Ok(rows)
+    Ok((rows, always))
 }
 
 /// Fits the occlusion model on the scenes of `set` (its first `scenes`
@@ -320,7 +322,22 @@ pub fn fit_data(
         )));
     }
     let prep = Prepared::run(scene, klt, refine)?;
-    Ok(fit_scene(&prep.inputs(scene, klt), gt_visible))
+    Ok(fit_scene(&prep.inputs(scene, klt, refine), gt_visible))
+}
+
+/// Occlusion accuracy of predicting every entry of `s` visible: the share
+/// of visible entries among the evaluated ones (a floor for OA).
+pub fn always_visible_oa(s: &SynthScene) -> Result<f64> {
+    let n = s.gt_visibility.len();
+    let all = Tracks {
+        tracks: s.gt_tracks.clone(),
+        visibility: vec![1.0; n],
+        confidence: vec![1.0; n],
+        views: s.params.views,
+        frames: s.params.frames,
+        points: s.params.points,
+    };
+    Ok(score(s, &all)?.occlusion_accuracy)
 }
 
 /// The table as Markdown: AJ, delta_avg, OA, delta_occ in percent.

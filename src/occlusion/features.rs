@@ -63,6 +63,11 @@ pub struct Inputs<'a> {
     pub placed: &'a [Placed],
     /// Patch radius of the appearance checks (pixels).
     pub radius: usize,
+    /// An entry is confidently visible when visibility x confidence
+    /// exceeds this (the triangulation's [`RefineParams::confident`]).
+    ///
+    /// [`RefineParams::confident`]: crate::geometry::refine::RefineParams::confident
+    pub confident: f32,
 }
 
 /// Grey level-0 frames `[V][T][H][W]` in [0, 1].
@@ -88,10 +93,10 @@ pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
         out.resize(side * side, 0.0);
         sample_patch(frame(v, f), h, w, x, y, r, out);
     };
-    let pos = |tr: &Tracks, i: usize| DVec2::new(tr.tracks[2 * i] as f64, tr.tracks[2 * i + 1] as f64);
-    let confident = |i: usize| {
-        inp.refined.visibility[i] * inp.refined.confidence[i] > crate::eval::metrics::VISIBLE_THRESHOLD
-    };
+    let pos =
+        |tr: &Tracks, i: usize| DVec2::new(tr.tracks[2 * i] as f64, tr.tracks[2 * i + 1] as f64);
+    let confident =
+        |i: usize| inp.refined.visibility[i] * inp.refined.confidence[i] > inp.confident;
     // Query patches and query frames.
     let mut query_patch = vec![Vec::new(); v_n * n];
     let mut query_t = vec![t_n; v_n * n];
@@ -157,10 +162,8 @@ pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
                 fe[6] = ncc(&query_patch[v * n + p], &patch);
                 fe[7] = e.age[i].ln_1p();
                 fe[16] = (f.abs_diff(qt) as f32).ln_1p();
-                let inside = u.x >= -0.5
-                    && u.y >= -0.5
-                    && u.x <= w as f64 - 0.5
-                    && u.y <= h as f64 - 0.5;
+                let inside =
+                    u.x >= -0.5 && u.y >= -0.5 && u.x <= w as f64 - 0.5 && u.y <= h as f64 - 0.5;
                 let point = inp.placed[f * n + p].point();
                 let proj = point.and_then(|x| cam.project(x));
                 fe[14] = (!inside || (point.is_some() && proj.is_none())) as u8 as f32;

@@ -112,7 +112,9 @@ mod tests {
             let x1 = (i % 40) as f64 / 10.0 - 2.0;
             let x2 = (i / 40) as f64 / 50.0 - 1.0;
             let p = sigmoid(truth[0] + truth[1] * x1 + truth[2] * x2);
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let u = (state >> 11) as f64 / (1u64 << 53) as f64;
             rows.push(vec![1.0, x1, x2]);
             labels.push(u < p);

@@ -36,11 +36,11 @@ pub fn smooth(p: &[f64], pinned: &[bool], prior: f64, stay: f64) -> Vec<f64> {
     // Forward: alpha[t] = P(state_t | obs_0..t), normalised.
     let mut alpha = vec![[0.0; 2]; t_n];
     let mut prev = [prior, 1.0 - prior];
-    for t in 0..t_n {
+    for (t, a) in alpha.iter_mut().enumerate() {
         let pred = if t == 0 { prev } else { step(prev) };
         let e = emit(t);
-        alpha[t] = norm([pred[0] * e[0], pred[1] * e[1]]);
-        prev = alpha[t];
+        *a = norm([pred[0] * e[0], pred[1] * e[1]]);
+        prev = *a;
     }
     // Backward: beta[t] proportional to P(obs_t+1.. | state_t).
     let mut out = vec![0.0; t_n];
@@ -69,11 +69,15 @@ mod tests {
         }
         let pinned: Vec<bool> = (0..12).map(|t| t == 0).collect();
         let s = smooth(&p, &pinned, 0.5, 0.9);
-        assert!(s[4] > 0.5, "one frame of weak evidence does not flip: {}", s[4]);
+        assert!(
+            s[4] > 0.5,
+            "one frame of weak evidence does not flip: {}",
+            s[4]
+        );
         assert!(s[10] < 0.2, "a run of occlusion is kept: {}", s[10]);
         assert_eq!(s[0], 1.0);
         // With stay = 0.5 the frames are independent: nothing changes.
-        let flat = smooth(&p, &vec![false; 12], 0.5, 0.5);
+        let flat = smooth(&p, &[false; 12], 0.5, 0.5);
         for (a, b) in flat.iter().zip(&p) {
             assert!((a - b).abs() < 1e-9);
         }

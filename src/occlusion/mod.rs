@@ -57,8 +57,8 @@ impl OcclusionModel {
     pub fn fitted() -> Self {
         Self {
             weights: [
-                2.8444, 0.2235, -0.0586, -0.1435, -1.5103, 0.0725, 1.0233, 0.1213, 0.6861,
-                -0.1969, 1.3723, -0.5008, -0.1727, -0.5516, 0.1443, -0.0057, -0.5796,
+                2.8444, 0.2235, -0.0586, -0.1435, -1.5103, 0.0725, 1.0233, 0.1213, 0.6861, -0.1969,
+                1.3723, -0.5008, -0.1727, -0.5516, 0.1443, -0.0057, -0.5796,
             ],
             prior: 0.7311,
             stay: 0.8,
@@ -77,7 +77,9 @@ impl OcclusionModel {
         if ok {
             Ok(())
         } else {
-            Err(Error::Input(format!("occlusion model out of range: {self:?}")))
+            Err(Error::Input(format!(
+                "occlusion model out of range: {self:?}"
+            )))
         }
     }
 
@@ -191,12 +193,16 @@ pub fn fit_model(scenes: &[FitScene], l2: f64, stays: &[f64]) -> Result<Occlusio
         let mut z = Vec::new();
         let mut y = Vec::new();
         for s in scenes {
-            let pf: Vec<f64> = s.features.iter().map(|x| model.frame_probability(x)).collect();
+            let pf: Vec<f64> = s
+                .features
+                .iter()
+                .map(|x| model.frame_probability(x))
+                .collect();
             let sm = model.smoothed(&pf, &s.mask, s.views, s.frames);
-            for i in 0..sm.len() {
+            for (i, &q) in sm.iter().enumerate() {
                 if s.mask[i] && s.counted[i] {
                     // smoothed() applied the identity calibration.
-                    z.push([1.0, logit(sm[i])]);
+                    z.push([1.0, logit(q)]);
                     y.push(s.visible[i]);
                 }
             }
@@ -282,8 +288,14 @@ impl Prepared {
         })
     }
 
-    /// The model's inputs (the patch radius is Lucas-Kanade's).
-    pub fn inputs<'a>(&'a self, scene: &'a Scene<'a>, klt: &KltParams) -> Inputs<'a> {
+    /// The model's inputs (the patch radius is Lucas-Kanade's, the
+    /// confident threshold the triangulation's).
+    pub fn inputs<'a>(
+        &'a self,
+        scene: &'a Scene<'a>,
+        klt: &KltParams,
+        refine: &RefineParams,
+    ) -> Inputs<'a> {
         Inputs {
             scene,
             cameras: &self.cameras,
@@ -292,6 +304,7 @@ impl Prepared {
             refined: &self.refined,
             placed: &self.placed,
             radius: klt.window / 2,
+            confident: refine.confident,
         }
     }
 }
@@ -306,7 +319,7 @@ pub fn track_with_occlusion(
 ) -> Result<Tracks> {
     let prep = Prepared::run(scene, klt, refine)?;
     let mut out = prep.refined.clone();
-    model.apply(&prep.inputs(scene, klt), &mut out)?;
+    model.apply(&prep.inputs(scene, klt, refine), &mut out)?;
     {
         // A second triangulation from the views the model finds visible:
         // hidden entries move to the reprojection of the better 3D point

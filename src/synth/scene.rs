@@ -341,8 +341,7 @@ pub(crate) const FIRST_OBJECT: usize = 2;
 impl World {
     /// A random world for `params`, drawn from `rng`.
     pub fn random(params: &SynthParams, rng: &mut Rng) -> Self {
-        let ground_tex =
-            Texture::with_pattern(
+        let ground_tex = Texture::with_pattern(
             rng,
             Pattern::Checker,
             (0.4 * params.texture_scale, 0.7 * params.texture_scale),
@@ -354,7 +353,11 @@ impl World {
         let count = rng.int_in(params.min_objects, params.max_objects);
         let mut objects = Vec::with_capacity(count);
         for _ in 0..count {
-            objects.push(random_object(rng, params.object_scale, params.texture_scale));
+            objects.push(random_object(
+                rng,
+                params.object_scale,
+                params.texture_scale,
+            ));
         }
         let mut meshes = vec![Mesh::ground(), Mesh::dome()];
         let mut textures = vec![ground_tex, dome_tex];

@@ -303,7 +303,10 @@ pub fn open(spec: &MethodSpec, has_cameras: bool) -> Result<Box<dyn PointTracker
                     params: spec.refine,
                 }),
                 Triangulation::Final => {
-                    let model = spec.occlusion.clone().unwrap_or_else(OcclusionModel::fitted);
+                    let model = spec
+                        .occlusion
+                        .clone()
+                        .unwrap_or_else(OcclusionModel::fitted);
                     model.validate()?;
                     Box::new(KltOccluded {
                         klt: spec.klt.clone(),

@@ -18,7 +18,8 @@ pub use crate::scene::{OwnedScene, Scene, Tracks};
 pub use kernels::gemm::{fast_unit, Precision};
 pub use learned::Tracker;
 pub use methods::{
-    open, Klt, KltOccluded, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation, WeightFree,
+    open, Klt, KltOccluded, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation,
+    WeightFree,
 };
 
 use crate::error::Result;
