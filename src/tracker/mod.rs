@@ -5,6 +5,7 @@
 //! * [`Klt`]: pyramidal Lucas-Kanade in each view, no weights;
 //! * [`KltWindowTriangulated`]: Lucas-Kanade triangulated after each window;
 //! * [`Triangulated`]: any tracker followed by triangulation across views;
+//! * [`KltOccluded`]: Lucas-Kanade, triangulation and the occlusion model;
 //! * [`WeightFree`]: KLT, triangulated when the scene has cameras;
 //! * [`SupportGrid`], [`Backward`]: CoTracker's predictor options (helper
 //!   points, tracking back from the query frames) around any tracker;
@@ -20,7 +21,8 @@ pub use crate::scene::{OwnedScene, Scene, Tracks};
 pub use kernels::gemm::{fast_unit, Precision};
 pub use learned::Tracker;
 pub use methods::{
-    open, Klt, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation, WeightFree,
+    open, Klt, KltOccluded, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation,
+    WeightFree,
 };
 pub use predictor::{time_reversed, Backward, SupportGrid, COTRACKER_SUPPORT_GRID};
 
