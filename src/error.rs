@@ -53,6 +53,9 @@ pub enum Error {
     /// A PyTorch checkpoint could not be read.
     #[error("checkpoint: {0}")]
     Checkpoint(#[from] crate::io::torch::CheckpointError),
+    /// Frames could not be read (a frame folder, a video file, a stream).
+    #[error(transparent)]
+    Frames(#[from] crate::io::frames::FrameError),
     /// An npz archive could not be read or written.
     #[cfg(feature = "npz")]
     #[error(transparent)]

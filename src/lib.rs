@@ -21,6 +21,7 @@ pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
+pub use io::frames::{FrameSource, Video};
 pub use scene::{OwnedScene, Scene, Tracks};
 pub use tracker::{
     fast_unit, Observer, PointTracker, Precision, Resolution, TrackOptions, Tracker,

@@ -126,12 +126,8 @@ pub fn lift_queries<'s>(
         }
     }
     let cams = SceneCameras::from_scene(scene)?;
-    let grey = |vi: usize, f: usize| -> Vec<f32> {
-        let o = (vi * t + f) * h * w * 3;
-        scene.video[o..o + h * w * 3]
-            .chunks_exact(3)
-            .map(luma)
-            .collect()
+    let grey = |vi: usize, f: usize| -> Result<Vec<f32>> {
+        Ok(scene.frame(vi, f)?.chunks_exact(3).map(luma).collect())
     };
     let depth_at = |vi: usize, f: usize, uv: DVec2| -> Option<f64> {
         let d = depth?.depth;
@@ -170,7 +166,10 @@ pub fn lift_queries<'s>(
         let src_cam = cams.at(view, tq);
         let mut found: Vec<(usize, DVec2)> = Vec::new();
         let src_patch = {
-            let g = cache.entry((view, tq)).or_insert_with(|| grey(view, tq));
+            if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((view, tq)) {
+                e.insert(grey(view, tq)?);
+            }
+            let g = &cache[&(view, tq)];
             let mut patch = vec![0.0; s * s];
             sample_patch(g, h, w, uv.x as f32, uv.y as f32, r, &mut patch);
             patch
@@ -189,7 +188,10 @@ pub fn lift_queries<'s>(
             } else if depth.is_some() {
                 None
             } else {
-                let g = cache.entry((vi, tq)).or_insert_with(|| grey(vi, tq));
+                if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((vi, tq)) {
+                    e.insert(grey(vi, tq)?);
+                }
+                let g = &cache[&(vi, tq)];
                 epipolar_search(g, h, w, src_cam, cam, uv, &src_patch, params)
             };
             match hit {

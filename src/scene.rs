@@ -6,26 +6,29 @@
 //! y down; intrinsics are pinhole K in pixels (only fx, fy, cx, cy are
 //! read); extrinsics are 4x4 world-to-camera matrices [R | t].
 //!
-//! Frames are held as bytes here; the model reads them through
-//! the model's `FrameSource` trait, the seam where a streaming frame source
-//! can later replace the in-memory video.
+//! Frames are a [`Video`]: bytes in memory (npz files, the C and wasm
+//! APIs) or a [`FrameSource`] read on demand (frame folders, video files),
+//! from which the trackers pull frames as their windows need them.
 
 use std::borrow::Cow;
+use std::sync::Arc;
 
 use crate::error::{Error, Result};
+use crate::io::frames::{FrameLayout, FrameSource, Video};
 
 /// Tolerance on R^T R = I and the last row of an extrinsic matrix.
 const RIGID_TOL: f64 = 1e-3;
 
 /// A multi-view video with its cameras and query points.
 ///
-/// The frames are borrowed or owned ([`Cow`]): a scene made from a
-/// benchmark or a synthetic scene borrows their video, a scene read from a
-/// file owns it ([`OwnedScene`]). The other arrays are small and owned.
+/// The frames are borrowed, owned or streamed ([`Video`]): a scene made
+/// from a benchmark or a synthetic scene borrows their video, a scene read
+/// from an npz owns it ([`OwnedScene`]), a scene on a frame folder reads
+/// frames when asked. The other arrays are small and owned.
 #[derive(Debug, Clone)]
 pub struct Scene<'a> {
-    /// `[V][T][H][W][3]` RGB bytes, row-major.
-    pub video: Cow<'a, [u8]>,
+    /// `[V][T][H][W][3]` RGB frames, in memory or streamed.
+    pub video: Video<'a>,
     /// `[V][N][3]` queries (t, x, y): frame index (truncated to an integer;
     /// `T` marks "not queried in this view") and pixel coordinates.
     pub queries: Vec<f32>,
@@ -82,13 +85,7 @@ impl<'a> Scene<'a> {
         if v == 0 || t == 0 || h == 0 || w == 0 || n == 0 {
             return bad(format!("empty scene: V={v} T={t} H={h} W={w} N={n}"));
         }
-        let need = v.checked_mul(t).and_then(|x| x.checked_mul(h * w * 3));
-        if need != Some(self.video.len()) {
-            return bad(format!(
-                "video has {} bytes, expected V*T*H*W*3 = {v}*{t}*{h}*{w}*3",
-                self.video.len()
-            ));
-        }
+        self.video.check(&self.layout()).map_err(Error::Input)?;
         if self.queries.len() != v * n * 3 {
             return bad(format!(
                 "queries have {} values, expected V*N*3 = {v}*{n}*3",
@@ -124,10 +121,56 @@ impl<'a> Scene<'a> {
         }
     }
 
-    /// The bytes `[H][W][3]` of frame `t` of `view`.
-    pub fn frame(&self, view: usize, t: usize) -> &[u8] {
-        let n = self.height * self.width * 3;
-        &self.video[(view * self.frames + t) * n..][..n]
+    /// A scene on a streamed frame source: its views, frames and size are
+    /// the source's, `queries` are `[V][N][3]` (t, x, y) and the cameras as
+    /// in the fields' docs. Validated.
+    pub fn streamed(
+        source: Arc<dyn FrameSource>,
+        queries: Vec<f32>,
+        intrinsics: Option<Vec<f32>>,
+        extrinsics: Option<Vec<f32>>,
+    ) -> Result<OwnedScene> {
+        let views = source.views();
+        let points = if views == 0 {
+            0
+        } else {
+            queries.len() / (3 * views)
+        };
+        let scene = Scene {
+            views,
+            frames: source.frames(),
+            height: source.height(),
+            width: source.width(),
+            points,
+            video: Video::Stream(source),
+            queries,
+            intrinsics,
+            extrinsics,
+        };
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Views, frames and frame size.
+    pub fn layout(&self) -> FrameLayout {
+        FrameLayout {
+            views: self.views,
+            frames: self.frames,
+            height: self.height,
+            width: self.width,
+        }
+    }
+
+    /// The bytes `[H][W][3]` of frame `t` of `view`: borrowed from an
+    /// in-memory video, read (and owned) from a stream.
+    pub fn frame(&self, view: usize, t: usize) -> Result<Cow<'_, [u8]>> {
+        Ok(self.video.frame(&self.layout(), view, t)?)
+    }
+
+    /// The name of `view` (a frame folder's or video file's name;
+    /// `view_<i>` for in-memory videos).
+    pub fn view_name(&self, view: usize) -> String {
+        self.video.view_name(view)
     }
 
     /// Whether the scene has intrinsics and extrinsics.
@@ -138,7 +181,7 @@ impl<'a> Scene<'a> {
     /// The same scene borrowing this one's frames (the small arrays are copied).
     pub fn borrowed(&self) -> Scene<'_> {
         Scene {
-            video: Cow::Borrowed(&self.video),
+            video: self.video.borrowed(),
             queries: self.queries.clone(),
             intrinsics: self.intrinsics.clone(),
             extrinsics: self.extrinsics.clone(),
@@ -146,10 +189,11 @@ impl<'a> Scene<'a> {
         }
     }
 
-    /// The same scene owning its frames (copies them if borrowed).
+    /// The same scene owning its frames (copies them if borrowed; a
+    /// stream is shared).
     pub fn into_owned(self) -> OwnedScene {
         Scene {
-            video: Cow::Owned(self.video.into_owned()),
+            video: self.video.into_owned(),
             queries: self.queries,
             intrinsics: self.intrinsics,
             extrinsics: self.extrinsics,
@@ -162,7 +206,7 @@ impl<'a> Scene<'a> {
     }
 
     /// Writes the scene npz that [`Scene::from_npz`] reads (video, queries,
-    /// and cameras when present).
+    /// and cameras when present). A streamed video is read whole for it.
     #[cfg(feature = "npz")]
     pub fn write_npz(&self, path: &std::path::Path) -> Result<()> {
         let (v, t, h, w, n) = (
@@ -173,7 +217,21 @@ impl<'a> Scene<'a> {
             self.points,
         );
         let mut z = crate::io::npz::NpzWriter::create(path)?;
-        z.add_u8("video", &[v, t, h, w, 3], &self.video)?;
+        let gathered;
+        let bytes = match self.video.bytes() {
+            Some(b) => b,
+            None => {
+                let mut all = Vec::with_capacity(v * t * h * w * 3);
+                for view in 0..v {
+                    for f in 0..t {
+                        all.extend_from_slice(&self.frame(view, f)?);
+                    }
+                }
+                gathered = all;
+                &gathered
+            }
+        };
+        z.add_u8("video", &[v, t, h, w, 3], bytes)?;
         z.add_f32("queries", &[v, n, 3], &self.queries)?;
         if let (Some(k), Some(e)) = (&self.intrinsics, &self.extrinsics) {
             z.add_f32("intrinsics", &[v, t, 3, 3], k)?;
@@ -281,7 +339,7 @@ impl<'a> Scene<'a> {
         }
         let [intrinsics, extrinsics] = cams;
         let scene = Scene {
-            video: Cow::Owned(video.data),
+            video: Video::Memory(Cow::Owned(video.data)),
             queries: queries.data,
             intrinsics,
             extrinsics,

@@ -124,14 +124,14 @@ fn unqueried_views_are_occluded_and_bad_params_rejected() {
         assert!(track_klt(&ps.scene, &bad).is_err(), "{bad:?}");
     }
     let mut broken = ps.scene.clone();
-    broken.video.to_mut().pop();
+    broken.video.bytes_mut().unwrap().pop();
     assert!(track_klt(&broken, &KltParams::default()).is_err());
 }
 
 #[test]
 fn flat_image_gives_no_visible_tracks() {
     let mut ps = plane_scene(1, 3, 40, 20.0, DVec3::ZERO, &[]);
-    ps.scene.video.to_mut().fill(128);
+    ps.scene.video.bytes_mut().unwrap().fill(128);
     let tr = track_klt(&ps.scene, &KltParams::default()).unwrap();
     let n = ps.scene.points;
     for i in n..3 * n {

@@ -73,7 +73,7 @@ fn lifts_along_epipolar_lines() {
 fn occluded_targets_and_bad_input() {
     // A flat image has no appearance to match: nothing is lifted.
     let mut ps = plane_scene(2, 1, 48, 15.0, DVec3::ZERO, &[]);
-    ps.scene.video.to_mut().fill(90);
+    ps.scene.video.bytes_mut().unwrap().fill(90);
     let (lifted, stats) = lift_queries(&ps.scene, 0, None, &LiftParams::default()).unwrap();
     assert_eq!(stats.lifted, 0);
     let n = ps.scene.points;

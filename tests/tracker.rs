@@ -43,7 +43,7 @@ fn weights_are_borrowed_from_the_map() {
 #[test]
 fn rejects_bad_shapes_and_values() {
     let mut s = tiny_scene();
-    s.video.to_mut().pop();
+    s.video.bytes_mut().unwrap().pop();
     assert!(input_error(&s).contains("video has"));
 
     let mut s = tiny_scene();
@@ -79,7 +79,7 @@ fn native_needs_divisible_sizes_and_model_resolution_resizes() {
     let (v, t, h, w) = (s.views, s.frames, s.height, s.width);
     let mut video = Vec::new();
     for f in 0..v * t {
-        video.extend_from_slice(&s.video[f * h * w * 3..f * h * w * 3 + (h - 2) * w * 3]);
+        video.extend_from_slice(&s.video.bytes().unwrap()[f * h * w * 3..f * h * w * 3 + (h - 2) * w * 3]);
     }
     s.video = video.into();
     s.height = h - 2;
@@ -156,7 +156,7 @@ fn truncated<'a>(s: &Scene<'a>, t: usize, total: usize) -> Scene<'a> {
     let video: Vec<u8> = (0..s.views)
         .flat_map(|v| {
             (0..total).flat_map(move |f| {
-                s.video[(v * s.frames + f.min(t - 1)) * frame..][..frame].to_vec()
+                s.video.bytes().unwrap()[(v * s.frames + f.min(t - 1)) * frame..][..frame].to_vec()
             })
         })
         .collect();
@@ -239,7 +239,7 @@ fn a_resized_run_scales_queries_cameras_and_tracks() {
     let mut big = s.clone();
     let mut video = vec![0u8; s.views * s.frames * h2 * w2 * 3];
     for f in 0..s.views * s.frames {
-        let src = &s.video[f * h * w * 3..(f + 1) * h * w * 3];
+        let src = &s.video.bytes().unwrap()[f * h * w * 3..(f + 1) * h * w * 3];
         let dst = &mut video[f * h2 * w2 * 3..(f + 1) * h2 * w2 * 3];
         for y in 0..h2 {
             for x in 0..w2 {

@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use std::borrow::Cow;
 
 use mvtap::config::Family;
 use mvtap::io::torch::CheckpointError;
@@ -156,7 +155,7 @@ impl Engine {
     pub fn track(&self, scene: &SceneRef<'_>, options: &mut Options<'_>) -> Result<Tracks, Error> {
         // The video is borrowed; the small arrays are copied.
         let lib_scene = Scene {
-            video: Cow::Borrowed(scene.video),
+            video: scene.video.into(),
             queries: scene.queries.to_vec(),
             intrinsics: scene.intrinsics.map(<[f32]>::to_vec),
             extrinsics: scene.extrinsics.map(<[f32]>::to_vec),

@@ -7,7 +7,6 @@ use mvtap::eval::metrics::VISIBLE_THRESHOLD;
 use mvtap::eval::quality::{eval_params, score};
 use mvtap::synth::generate;
 use mvtap::tracker::{Klt, NoObserver, PointTracker, TrackOptions, Triangulated};
-use mvtap::Tracks;
 
 /// Arguments of `mvtap demo`.
 #[derive(clap::Args, Debug)]
@@ -59,104 +58,14 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
         .map_err(|e| format!("writing scene.npz: {e}"))?;
     tri.write_npz(&args.output.join("pred.npz"))
         .map_err(|e| format!("writing pred.npz: {e}"))?;
-    draw_overlays(
-        &scene.video,
-        &tri,
-        params.height,
-        params.width,
-        &args.output,
-    )?;
+    super::overlay::write_pngs(&scene, &tri, VISIBLE_THRESHOLD, |v, f| {
+        args.output
+            .join(format!("view_{v}"))
+            .join(format!("frame_{f:03}.png"))
+    })?;
     eprintln!(
         "wrote {}/view_*/frame_*.png (filled: visible, hollow: occluded), scene.npz, pred.npz",
         args.output.display()
     );
-    Ok(())
-}
-
-/// A distinct colour per point (golden-angle hues).
-fn colour(p: usize) -> [u8; 3] {
-    let h = (p as f64 * 137.508) % 360.0 / 60.0;
-    let x = 1.0 - (h % 2.0 - 1.0).abs();
-    let (r, g, b) = match h as usize {
-        0 => (1.0, x, 0.0),
-        1 => (x, 1.0, 0.0),
-        2 => (0.0, 1.0, x),
-        3 => (0.0, x, 1.0),
-        4 => (x, 0.0, 1.0),
-        _ => (1.0, 0.0, x),
-    };
-    [(r * 255.0) as u8, (g * 255.0) as u8, (b * 255.0) as u8]
-}
-
-#[allow(clippy::too_many_arguments)]
-fn disc(img: &mut [u8], h: usize, w: usize, x: f32, y: f32, r: f32, hollow: bool, c: [u8; 3]) {
-    let ri = r.ceil() as i64 + 1;
-    let (cx, cy) = (x.round() as i64, y.round() as i64);
-    for yy in cy - ri..=cy + ri {
-        for xx in cx - ri..=cx + ri {
-            if xx < 0 || yy < 0 || xx >= w as i64 || yy >= h as i64 {
-                continue;
-            }
-            let d = ((xx as f32 - x).powi(2) + (yy as f32 - y).powi(2)).sqrt();
-            let on = if hollow { (d - r).abs() <= 0.7 } else { d <= r };
-            if on {
-                let o = (yy as usize * w + xx as usize) * 3;
-                img[o..o + 3].copy_from_slice(&c);
-            }
-        }
-    }
-}
-
-/// One PNG per view and frame: the frame, each point's trail over the last
-/// 8 frames, and a marker (filled when visible, hollow when occluded).
-fn draw_overlays(
-    video: &[u8],
-    tr: &Tracks,
-    h: usize,
-    w: usize,
-    dir: &std::path::Path,
-) -> Result<(), String> {
-    let (v, t, n) = (tr.views, tr.frames, tr.points);
-    for view in 0..v {
-        let vd = dir.join(format!("view_{view}"));
-        std::fs::create_dir_all(&vd).map_err(|e| format!("creating {}: {e}", vd.display()))?;
-        for f in 0..t {
-            let o = (view * t + f) * h * w * 3;
-            let mut img = video[o..o + h * w * 3].to_vec();
-            for p in 0..n {
-                let c = colour(p);
-                for g in f.saturating_sub(8)..f {
-                    let i = (view * t + g) * n + p;
-                    disc(
-                        &mut img,
-                        h,
-                        w,
-                        tr.tracks[2 * i],
-                        tr.tracks[2 * i + 1],
-                        0.8,
-                        false,
-                        c,
-                    );
-                }
-                let i = (view * t + f) * n + p;
-                let visible = tr.visibility[i] * tr.confidence[i] > VISIBLE_THRESHOLD;
-                disc(
-                    &mut img,
-                    h,
-                    w,
-                    tr.tracks[2 * i],
-                    tr.tracks[2 * i + 1],
-                    3.0,
-                    !visible,
-                    c,
-                );
-            }
-            let path = vd.join(format!("frame_{f:03}.png"));
-            image::RgbImage::from_raw(w as u32, h as u32, img)
-                .ok_or("overlay buffer size")?
-                .save(&path)
-                .map_err(|e| format!("writing {}: {e}", path.display()))?;
-        }
-    }
     Ok(())
 }

@@ -6,6 +6,7 @@ pub mod checkpoint;
 pub mod demo;
 pub mod eval;
 pub mod lift;
+pub mod overlay;
 mod progress;
 pub mod quality;
 pub mod synth;

@@ -246,7 +246,7 @@ impl BenchmarkScene {
     pub fn scene(&self) -> Scene<'_> {
         let g = &self.gt;
         Scene {
-            video: std::borrow::Cow::Borrowed(&self.video),
+            video: self.video.as_slice().into(),
             queries: g.queries.clone(),
             intrinsics: Some(self.intrinsics.clone()),
             extrinsics: Some(self.extrinsics.clone()),

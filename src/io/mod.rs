@@ -1,10 +1,12 @@
-//! File formats, independent of the model: NumPy `.npy` / `.npz`, the
+//! File formats, independent of the model: frame sources (in memory, frame
+//! folders, video files), NumPy `.npy` / `.npz`, the
 //! restricted pickle machine (and the pickled NumPy dicts read with it),
 //! PyTorch `torch.save` archives, safetensors, and read-only file mappings.
 //!
 //! Nothing here knows what a tensor means; `weights` and `checkpoint` build
 //! on these readers. Each format has its own error type.
 
+pub mod frames;
 pub(crate) mod npy;
 #[cfg(feature = "npz")]
 pub mod npz;

@@ -159,7 +159,7 @@ pub fn track_klt_windowed(
 ) -> Result<Tracks> {
     scene.validate()?;
     params.validate()?;
-    let engine = Engine::new(scene, params);
+    let mut engine = Engine::new(scene, params)?;
     let (v, t, n) = (scene.views, scene.frames, scene.points);
     let mut out = Tracks {
         tracks: vec![0.0; v * t * n * 2],
@@ -191,6 +191,7 @@ pub fn track_klt_windowed(
         };
         let mut window_start = 0;
         for (k, &f) in order.iter().enumerate() {
+            engine.load(&states, f, forward)?;
             engine.step_all(&mut states, f, forward);
             for (i, st) in states.iter().enumerate() {
                 if let Some(o) = st.out {
@@ -253,6 +254,17 @@ struct State {
 }
 
 impl State {
+    /// Whether [`Engine::step`] runs for this state at frame `f` (queried,
+    /// due in this direction, and not at the query frame itself).
+    fn steps_at(&self, f: usize, forward: bool, frames: usize) -> bool {
+        let due = if forward {
+            f >= self.query_t
+        } else {
+            f <= self.query_t
+        };
+        self.query_t < frames && due && f != self.query_t
+    }
+
     fn new(q: &[f32]) -> Self {
         let qt = q[0].trunc().max(0.0) as usize;
         Self {
@@ -269,35 +281,52 @@ impl State {
     }
 }
 
+/// Pyramids of the frames `keys` (`view * T + frame`), built in parallel
+/// from frames read from the scene (memory or stream).
+fn build_pyramids(scene: &Scene, params: &KltParams, keys: &[usize]) -> Result<Vec<Pyramid>> {
+    let (t, h, w) = (scene.frames, scene.height, scene.width);
+    let mut built: Vec<Option<Result<Pyramid>>> = (0..keys.len()).map(|_| None).collect();
+    kernels::par::for_each_chunk(&mut built, 1, |i, slot| {
+        let k = keys[i];
+        slot[0] = Some(
+            scene
+                .frame(k / t, k % t)
+                .map(|rgb| Pyramid::from_rgb(&rgb, h, w, params.levels, params.window)),
+        );
+    });
+    built
+        .into_iter()
+        .map(|p| p.expect("every slot is filled"))
+        .collect()
+}
+
 struct Engine<'a> {
     scene: &'a Scene<'a>,
     params: &'a KltParams,
     settings: LkSettings,
-    /// `[V][T]` pyramids.
-    pyramids: Vec<Pyramid>,
+    /// `[V][T]` pyramids, `Some` only for the frames the current step reads.
+    pyramids: Vec<Option<Pyramid>>,
     /// `[V][N]` query patches (level 0), empty when not queried.
     query_patches: Vec<Vec<f32>>,
 }
 
 impl<'a> Engine<'a> {
-    fn new(scene: &'a Scene, params: &'a KltParams) -> Self {
-        let (v, t, h, w, n) = (
-            scene.views,
-            scene.frames,
-            scene.height,
-            scene.width,
-            scene.points,
-        );
-        let frame_len = h * w * 3;
-        let mut pyramids: Vec<Option<Pyramid>> = vec![None; v * t];
-        let min_side = params.window;
-        kernels::par::for_each_chunk(&mut pyramids, 1, |i, slot| {
-            let rgb = &scene.video[i * frame_len..(i + 1) * frame_len];
-            slot[0] = Some(Pyramid::from_rgb(rgb, h, w, params.levels, min_side));
-        });
-        let pyramids: Vec<Pyramid> = pyramids.into_iter().map(|p| p.expect("built")).collect();
+    /// Samples the query patches, reading each query frame once; no
+    /// pyramid is kept (frames are loaded per step by [`Engine::load`]).
+    fn new(scene: &'a Scene, params: &'a KltParams) -> Result<Self> {
+        let (v, t, n) = (scene.views, scene.frames, scene.points);
         let r = params.window / 2;
         let s = 2 * r + 1;
+        // The distinct (view, query frame) pairs, each read once.
+        let mut keys: Vec<usize> = (0..v * n)
+            .filter_map(|i| {
+                let qt = scene.queries[i * 3].trunc() as usize;
+                (qt < t).then_some((i / n) * t + qt)
+            })
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let levels = build_pyramids(scene, params, &keys)?;
         let query_patches = (0..v * n)
             .map(|i| {
                 let q = &scene.queries[i * 3..i * 3 + 3];
@@ -305,19 +334,60 @@ impl<'a> Engine<'a> {
                 if qt >= t {
                     return Vec::new();
                 }
-                let l0 = &pyramids[(i / n) * t + qt].levels[0];
+                let k = keys
+                    .binary_search(&((i / n) * t + qt))
+                    .expect("every query frame was read");
+                let l0 = &levels[k].levels[0];
                 let mut patch = vec![0.0; s * s];
                 sample_patch(&l0.img, l0.h, l0.w, q[1], q[2], r, &mut patch);
                 patch
             })
             .collect();
-        Self {
+        Ok(Self {
             scene,
             params,
             settings: params.settings(),
-            pyramids,
+            pyramids: vec![None; v * t],
             query_patches,
+        })
+    }
+
+    /// Makes the pyramids [`Engine::step_all`] at frame `f` reads resident
+    /// — frame `f` of every view and the anchor frame of every point that
+    /// steps — and drops the others, so at most V frames plus the
+    /// distinct anchors are held.
+    fn load(&mut self, states: &[State], f: usize, forward: bool) -> Result<()> {
+        let (t, n) = (self.scene.frames, self.scene.points);
+        let mut need = vec![false; self.pyramids.len()];
+        for view in 0..self.scene.views {
+            need[view * t + f] = true;
         }
+        for (i, st) in states.iter().enumerate() {
+            if st.steps_at(f, forward, t) {
+                need[(i / n) * t + st.anchor_t] = true;
+            }
+        }
+        for (slot, &keep) in self.pyramids.iter_mut().zip(&need) {
+            if !keep {
+                *slot = None;
+            }
+        }
+        let missing: Vec<usize> = (0..need.len())
+            .filter(|&k| need[k] && self.pyramids[k].is_none())
+            .collect();
+        for (k, p) in missing
+            .iter()
+            .zip(build_pyramids(self.scene, self.params, &missing)?)
+        {
+            self.pyramids[*k] = Some(p);
+        }
+        Ok(())
+    }
+
+    fn pyramid(&self, view: usize, f: usize) -> &Pyramid {
+        self.pyramids[view * self.scene.frames + f]
+            .as_ref()
+            .expect("Engine::load made the frames of this step resident")
     }
 
     /// Advances every state to frame `f` in one direction.
@@ -367,9 +437,8 @@ impl<'a> Engine<'a> {
         scratch: &mut LkScratch,
         patches: &mut (Vec<f32>, Vec<f32>),
     ) -> Obs {
-        let t = self.scene.frames;
-        let src = &self.pyramids[view * t + st.anchor_t];
-        let dst = &self.pyramids[view * t + f];
+        let src = self.pyramid(view, st.anchor_t);
+        let dst = self.pyramid(view, f);
         let guess = [st.last[0] + st.vel[0], st.last[1] + st.vel[1]];
         let r = self.params.window / 2;
         let mut verdict = None;

@@ -34,10 +34,11 @@ use encoder::Encoder;
 use features::FramePyramid;
 use refiner::Refiner;
 
-/// Supplies the frames the model runs on.
+/// Supplies the frames the model runs on, at the model's resolution
+/// (reading them may fail: a streamed file can be unreadable).
 pub(crate) trait FrameSource: Sync {
     /// Writes frame `t` of `view` as `[H][W][3]` RGB values in 0..=255.
-    fn frame(&self, view: usize, t: usize, out: &mut [f32]);
+    fn frame(&self, view: usize, t: usize, out: &mut [f32]) -> Result<()>;
 }
 
 /// What the tracker reports while it runs.
@@ -206,10 +207,10 @@ impl Model {
         view: usize,
         t: usize,
         obs: &mut dyn Observer,
-    ) -> FramePyramid {
+    ) -> Result<FramePyramid> {
         let (h, w) = (input.height, input.width);
         let mut hwc = vec![0f32; h * w * 3];
-        input.frames.frame(view, t, &mut hwc);
+        input.frames.frame(view, t, &mut hwc)?;
         for v in hwc.iter_mut() {
             *v = 2.0 * (*v / 255.0) - 1.0;
         }
@@ -232,7 +233,14 @@ impl Model {
             obs.encoder_output(view, t, [c, h4, w4], &chw);
         }
         obs.progress(Progress::FrameEncoded);
-        FramePyramid::from_hwc(out, c, h4, w4, self.config.corr_levels, self.l2_guard())
+        Ok(FramePyramid::from_hwc(
+            out,
+            c,
+            h4,
+            w4,
+            self.config.corr_levels,
+            self.l2_guard(),
+        ))
     }
 
     /// Tracks every query through the video.

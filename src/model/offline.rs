@@ -24,8 +24,9 @@ impl Model {
             conf_logits: vec![0f32; v_ * t_ * n_],
         };
         for v in 0..v_ {
-            let pyramids: Vec<FramePyramid> =
-                (0..t_).map(|t| self.encode(input, v, t, obs)).collect();
+            let pyramids: Vec<FramePyramid> = (0..t_)
+                .map(|t| self.encode(input, v, t, obs))
+                .collect::<Result<_>>()?;
             let mut feats = vec![0f32; n_ * tf_len];
             let mut coords = vec![0f32; t_ * n_ * 2];
             for n in 0..n_ {

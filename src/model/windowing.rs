@@ -61,9 +61,9 @@ impl Model {
             for v in 0..v_ {
                 for s in 0..s_ {
                     let f = (ind + s).min(t_ - 1);
-                    cache
-                        .entry((v, f))
-                        .or_insert_with(|| self.encode(input, v, f, obs));
+                    if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((v, f)) {
+                        e.insert(self.encode(input, v, f, obs)?);
+                    }
                 }
             }
             // Track features of queries that become active in this window.
@@ -74,9 +74,9 @@ impl Model {
                         // The query's frame is in this window or the last one
                         // (still cached); frames past T repeat frame T-1.
                         let f = qframe[i].min(t_ - 1);
-                        cache
-                            .entry((v, f))
-                            .or_insert_with(|| self.encode(input, v, f, obs));
+                        if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((v, f)) {
+                            e.insert(self.encode(input, v, f, obs)?);
+                        }
                         let [x, y] = qxy[i];
                         self.track_features(
                             &cache[&(v, f)],

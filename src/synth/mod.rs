@@ -259,7 +259,7 @@ impl SynthScene {
     pub fn scene(&self) -> crate::scene::Scene<'_> {
         let p = &self.params;
         crate::scene::Scene {
-            video: std::borrow::Cow::Borrowed(&self.video),
+            video: self.video.as_slice().into(),
             queries: self.queries.clone(),
             intrinsics: Some(self.intrinsics.clone()),
             extrinsics: Some(self.extrinsics.clone()),

@@ -193,7 +193,7 @@ fn scene_cameras(k: &[f32], e: &[f32], sx: f64, sy: f64) -> Vec<PinholeCamera> {
         .collect()
 }
 
-/// Frames resized one at a time from the scene's bytes.
+/// Frames resized one at a time from the scene's video (in memory or streamed).
 struct ResizedFrames<'a> {
     scene: &'a Scene<'a>,
     height: usize,
@@ -201,9 +201,11 @@ struct ResizedFrames<'a> {
 }
 
 impl FrameSource for ResizedFrames<'_> {
-    fn frame(&self, view: usize, t: usize, out: &mut [f32]) {
+    fn frame(&self, view: usize, t: usize, out: &mut [f32]) -> Result<()> {
         let s = self.scene;
-        let src = s.frame(view, t);
+        // Borrowed for an in-memory video; read (and dropped after) for a stream.
+        let src = s.frame(view, t)?;
+        let src: &[u8] = &src;
         if (self.height, self.width) == (s.height, s.width) {
             for (o, &b) in out.iter_mut().zip(src) {
                 *o = b as f32;
@@ -219,6 +221,7 @@ impl FrameSource for ResizedFrames<'_> {
                 out,
             );
         }
+        Ok(())
     }
 }
 

@@ -4,7 +4,6 @@
 //! library that refuses). The wasm exports in `exports.rs` only move
 //! numbers and handles; the native tests call these functions directly.
 
-use std::borrow::Cow;
 
 use mvtap::lift::{lift_queries, LiftParams};
 use mvtap::synth::{generate, SynthParams, SynthScene};
@@ -80,7 +79,7 @@ pub fn scene<'a>(a: &SceneArgs<'a>) -> Result<Scene<'a>, String> {
         a.queries.len() / (3 * a.views as usize)
     };
     let scene = Scene {
-        video: Cow::Borrowed(a.video),
+        video: a.video.into(),
         queries: a.queries.to_vec(),
         intrinsics: a.intrinsics.map(<[f32]>::to_vec),
         extrinsics: a.extrinsics.map(<[f32]>::to_vec),

@@ -1,0 +1,162 @@
+//! A folder of PNG or JPEG frames: one view, frames in natural name order
+//! (`2.png` before `10.png`). Each frame is decoded when it is read.
+
+use std::path::{Path, PathBuf};
+
+use super::{natural_cmp, FrameError, ViewFrames};
+
+/// Extensions read as frames (compared without case).
+pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+/// Whether `path` has an image extension of [`IMAGE_EXTENSIONS`].
+pub fn is_image(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| IMAGE_EXTENSIONS.iter().any(|x| e.eq_ignore_ascii_case(x)))
+}
+
+/// The entries of `dir`, sorted by name in natural order.
+pub fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
+    let io = |source| FrameError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut paths = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        paths.push(entry.map_err(io)?.path());
+    }
+    paths.sort_by(|a, b| {
+        natural_cmp(
+            &a.file_name().unwrap_or_default().to_string_lossy(),
+            &b.file_name().unwrap_or_default().to_string_lossy(),
+        )
+    });
+    Ok(paths)
+}
+
+/// One view's frames: the image files of a folder.
+#[derive(Debug, Clone)]
+pub struct ImageSequence {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+    height: usize,
+    width: usize,
+}
+
+impl ImageSequence {
+    /// Lists the image files of `dir` in natural order and reads every
+    /// file's header: all frames must have the first one's size (the error
+    /// names the file that differs), and a file whose header cannot be
+    /// read is an error naming it.
+    pub fn open(dir: &Path) -> Result<Self, FrameError> {
+        let files: Vec<PathBuf> = sorted_entries(dir)?
+            .into_iter()
+            .filter(|p| p.is_file() && is_image(p))
+            .collect();
+        let Some(first) = files.first() else {
+            return Err(FrameError::Layout(format!(
+                "{}: no PNG or JPEG frames in this folder",
+                dir.display()
+            )));
+        };
+        let (width, height) = dimensions(first)?;
+        for f in &files[1..] {
+            let (w, h) = dimensions(f)?;
+            if (w, h) != (width, height) {
+                return Err(FrameError::Layout(format!(
+                    "{}: frame is {w}x{h}, the folder's first frame {} is {width}x{height}",
+                    f.display(),
+                    first.display()
+                )));
+            }
+        }
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            files,
+            height,
+            width,
+        })
+    }
+
+    /// The frame files in order.
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+}
+
+/// (width, height) from an image file's header.
+fn dimensions(path: &Path) -> Result<(usize, usize), FrameError> {
+    let decode = |e: image::ImageError| FrameError::Decode {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let reader = image::ImageReader::open(path)
+        .map_err(|source| FrameError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?
+        .with_guessed_format()
+        .map_err(|source| FrameError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    let (w, h) = reader.into_dimensions().map_err(decode)?;
+    Ok((w as usize, h as usize))
+}
+
+impl ViewFrames for ImageSequence {
+    fn frames(&self) -> usize {
+        self.files.len()
+    }
+    fn size(&self) -> (usize, usize) {
+        (self.height, self.width)
+    }
+    fn origin(&self) -> String {
+        self.dir.display().to_string()
+    }
+    fn read(&self, t: usize, out: &mut [u8]) -> Result<(), FrameError> {
+        let path = self.files.get(t).ok_or_else(|| {
+            FrameError::Layout(format!(
+                "{}: frame {t} does not exist ({} frames)",
+                self.dir.display(),
+                self.files.len()
+            ))
+        })?;
+        let decode = |message: String| FrameError::Decode {
+            path: path.clone(),
+            message,
+        };
+        let img = image::ImageReader::open(path)
+            .map_err(|source| FrameError::Io {
+                path: path.clone(),
+                source,
+            })?
+            .with_guessed_format()
+            .map_err(|source| FrameError::Io {
+                path: path.clone(),
+                source,
+            })?
+            .decode()
+            .map_err(|e| decode(e.to_string()))?
+            .into_rgb8();
+        if (img.height() as usize, img.width() as usize) != (self.height, self.width) {
+            return Err(decode(format!(
+                "decoded {}x{}, its header said {}x{}",
+                img.width(),
+                img.height(),
+                self.width,
+                self.height
+            )));
+        }
+        let raw = img.as_raw();
+        if out.len() != raw.len() {
+            return Err(decode(format!(
+                "frame has {} bytes, the buffer {}",
+                raw.len(),
+                out.len()
+            )));
+        }
+        out.copy_from_slice(raw);
+        Ok(())
+    }
+}
