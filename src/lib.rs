@@ -18,6 +18,8 @@ pub mod model;
 mod scene;
 pub mod synth;
 pub mod tracker;
+#[cfg(feature = "files")]
+pub mod track_files;
 pub mod weights;
 
 pub use error::{Error, Result};

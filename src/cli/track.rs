@@ -1,4 +1,5 @@
-//! `mvtap track`: track a scene npz and write predictions.
+//! `mvtap track`: track a scene npz (or frames from `--video`) and write
+//! predictions (.npz, .csv or .json by extension; `--overlay` videos).
 //!
 //! Without `--weights` the method is `klt` (pyramidal Lucas-Kanade in each
 //! view) refined by triangulation across the cameras; with `--weights` it
@@ -52,11 +53,17 @@ pub struct TrackArgs {
     pub weights: Option<PathBuf>,
     /// Scene npz: video (V,T,H,W,3) u8, queries (V,N,3) t,x,y px,
     /// intrinsics (V,T,3,3), extrinsics (V,T,4,4) world-to-camera.
-    #[arg(long)]
-    pub input: PathBuf,
-    /// Where to write tracks (V,T,N,2), visibility and confidence (V,T,N).
+    #[arg(long, required_unless_present = "video", conflicts_with = "video")]
+    pub input: Option<PathBuf>,
+    #[command(flatten)]
+    pub frames: super::input_video::VideoArgs,
+    /// Where to write tracks (V,T,N,2), visibility and confidence (V,T,N):
+    /// .npz, .csv (view,frame,point,x,y,visible,visibility,confidence) or
+    /// .json, by extension.
     #[arg(long)]
     pub output: PathBuf,
+    #[command(flatten)]
+    pub out: super::output::OutputArgs,
     /// klt, mvtap or cotracker3 [default: klt without --weights, the
     /// weights' model with them].
     #[arg(long, value_enum)]
@@ -165,8 +172,14 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
 }
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
-    let scene = Scene::from_npz(&args.input)
-        .map_err(|e| format!("reading {}: {e}", args.input.display()))?;
+    args.out.check(&args.output)?;
+    let (scene, source) = match &args.input {
+        Some(input) => (
+            Scene::from_npz(input).map_err(|e| format!("reading {}: {e}", input.display()))?,
+            input.display().to_string(),
+        ),
+        None => (args.frames.scene()?, "--video".to_string()),
+    };
     let spec = spec(&args, scene.has_cameras())?;
     let tracker = tracker::open(&spec, scene.has_cameras()).map_err(|e| match &args.weights {
         Some(w) => format!("loading weights {}: {e}", w.display()),
@@ -185,9 +198,7 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
     let mut bar = Bar::new((scene.views * scene.frames) as u64, args.quiet || !learned);
     let tracks = tracker
         .track(&scene, &options, &mut bar)
-        .map_err(|e| format!("tracking {}: {e}", args.input.display()))?;
+        .map_err(|e| format!("tracking {source}: {e}"))?;
     bar.finish();
-    tracks
-        .write_npz(&args.output)
-        .map_err(|e| format!("writing {}: {e}", args.output.display()))
+    args.out.write(&scene, &tracks, &args.output)
 }
