@@ -48,6 +48,19 @@ pub struct BenchArgs {
     /// lands from the exact one.
     #[arg(long, default_value_t = 0)]
     pub accuracy_scenes: u64,
+    /// Instead of timing stages, track this many frames streamed from PNG
+    /// folders (a --frames-long synthetic clip played back and forth) and
+    /// print the peak RSS: the memory of the streaming path.
+    #[arg(long)]
+    pub stream_frames: Option<usize>,
+    /// Where --stream-frames writes its folders (kept) [default: a
+    /// temporary folder, removed after].
+    #[arg(long, requires = "stream_frames")]
+    pub stream_dir: Option<std::path::PathBuf>,
+    /// With --stream-frames: track with the weight-free klt tracker instead
+    /// of MV-TAP.
+    #[arg(long, requires = "stream_frames")]
+    pub stream_klt: bool,
 }
 
 #[derive(Default)]
@@ -88,17 +101,26 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         .ok_or_else(|| format!("--size `{size}` is not HxW"))?;
     let threads = rayon::current_num_threads();
     let peak = kernels::simd::peak::peak_gflops(threads);
-    let cfg = ModelConfig::mvtap_released();
-    let store = formula_store(&cfg).map_err(|e| e.to_string())?;
-    let tracker = Tracker::new(&store).map_err(|e| e.to_string())?;
     let synth = synthetic_scene(1, (views, frames, h, w, points))?;
-    let scene = synth.scene();
     let opts = TrackOptions {
         iters: args.iters,
         resolution: Resolution::Native,
         precision: args.precision,
     };
+    if let (Some(stream_frames), true) = (args.stream_frames, args.stream_klt) {
+        let klt = mvtap::tracker::Klt::default();
+        let dir = args.stream_dir.clone();
+        return super::bench_stream::run(&klt, synth, stream_frames, dir, &opts, peak_rss);
+    }
+    let cfg = ModelConfig::mvtap_released();
+    let store = formula_store(&cfg).map_err(|e| e.to_string())?;
+    let tracker = Tracker::new(&store).map_err(|e| e.to_string())?;
     super::note_precision(args.precision);
+    if let Some(stream_frames) = args.stream_frames {
+        let dir = args.stream_dir.clone();
+        return super::bench_stream::run(&tracker, synth, stream_frames, dir, &opts, peak_rss);
+    }
+    let scene = synth.scene();
     tracker.track(&scene, &opts).map_err(|e| e.to_string())?;
     let mut best: Option<(f64, Timings)> = None;
     for _ in 0..args.repeat.max(1) {
