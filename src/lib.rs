@@ -17,9 +17,9 @@ pub mod lift;
 pub mod model;
 mod scene;
 pub mod synth;
-pub mod tracker;
 #[cfg(feature = "files")]
 pub mod track_files;
+pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};

@@ -145,12 +145,20 @@ impl Tracks {
                 return Err(bad(k + 1, format!("expected 8 fields, found {}", f.len())));
             }
             let idx = |j: usize| {
-                f[j].parse::<usize>()
-                    .map_err(|_| bad(k + 1, format!("field {} is not an index: {:?}", j + 1, f[j])))
+                f[j].parse::<usize>().map_err(|_| {
+                    bad(
+                        k + 1,
+                        format!("field {} is not an index: {:?}", j + 1, f[j]),
+                    )
+                })
             };
             let num = |j: usize| {
-                f[j].parse::<f32>()
-                    .map_err(|_| bad(k + 1, format!("field {} is not a number: {:?}", j + 1, f[j])))
+                f[j].parse::<f32>().map_err(|_| {
+                    bad(
+                        k + 1,
+                        format!("field {} is not a number: {:?}", j + 1, f[j]),
+                    )
+                })
             };
             rows.push((
                 [idx(0)?, idx(1)?, idx(2)?],
@@ -235,8 +243,12 @@ impl Tracks {
             json_num(s, self.tracks[2 * i + 1]);
             s.push(']');
         });
-        nested(&mut s, "visibility", &|s, i| json_num(s, self.visibility[i]));
-        nested(&mut s, "confidence", &|s, i| json_num(s, self.confidence[i]));
+        nested(&mut s, "visibility", &|s, i| {
+            json_num(s, self.visibility[i])
+        });
+        nested(&mut s, "confidence", &|s, i| {
+            json_num(s, self.confidence[i])
+        });
         nested(&mut s, "visible", &|s, i| {
             s.push_str(if self.visible_at(i, threshold) {
                 "true"
@@ -275,14 +287,13 @@ impl Tracks {
             len_v == v && (0..v).all(|i| inner(i).len() == t && inner(i).iter().all(|&k| k == n))
         };
         let nan = |x: Option<f32>| x.unwrap_or(f32::NAN);
-        if !shape_ok(doc.tracks.len(), &|i| doc.tracks[i].iter().map(Vec::len).collect())
-            || !shape_ok(doc.visibility.len(), &|i| {
-                doc.visibility[i].iter().map(Vec::len).collect()
-            })
-            || !shape_ok(doc.confidence.len(), &|i| {
-                doc.confidence[i].iter().map(Vec::len).collect()
-            })
-        {
+        if !shape_ok(doc.tracks.len(), &|i| {
+            doc.tracks[i].iter().map(Vec::len).collect()
+        }) || !shape_ok(doc.visibility.len(), &|i| {
+            doc.visibility[i].iter().map(Vec::len).collect()
+        }) || !shape_ok(doc.confidence.len(), &|i| {
+            doc.confidence[i].iter().map(Vec::len).collect()
+        }) {
             return Err(bad(format!(
                 "arrays do not have the shapes views x frames x points = {v} x {t} x {n}"
             )));

@@ -135,7 +135,9 @@ fn klt_on_png_folders_equals_the_npz_bit_for_bit() {
     let (memory, streamed) = both(&dir.0);
     let o = TrackOptions::default();
     let a = Klt::default().track(&memory, &o, &mut NoObserver).unwrap();
-    let b = Klt::default().track(&streamed, &o, &mut NoObserver).unwrap();
+    let b = Klt::default()
+        .track(&streamed, &o, &mut NoObserver)
+        .unwrap();
     assert_same(&a, &b);
     let tri = Triangulated::<Klt>::default();
     let a = tri.track(&memory, &o, &mut NoObserver).unwrap();
@@ -191,7 +193,10 @@ fn views_are_picked_and_ordered_by_name() {
         .err()
         .unwrap()
         .to_string();
-    assert!(err.contains("cam9") && err.contains("cam0, cam1, cam2"), "{err}");
+    assert!(
+        err.contains("cam9") && err.contains("cam0, cam1, cam2"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -204,7 +209,10 @@ fn mismatched_views_are_errors_naming_the_view() {
         .err()
         .unwrap()
         .to_string();
-    assert!(err.contains("view cam1") && err.contains("11 frames"), "{err}");
+    assert!(
+        err.contains("view cam1") && err.contains("11 frames"),
+        "{err}"
+    );
     std::fs::remove_dir_all(root.join("cam1")).unwrap();
     // cam2's frames at another size.
     for t in 0..12 {
@@ -302,7 +310,10 @@ fn csv_and_json_round_trip() {
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(doc["view_names"], serde_json::json!(["a", "b", "c"]));
-    assert!(doc["tracks"][0][0][1][1].is_null(), "NaN is written as null");
+    assert!(
+        doc["tracks"][0][0][1][1].is_null(),
+        "NaN is written as null"
+    );
     let i = (2 * tr.frames + 5) * tr.points + 3;
     assert_eq!(
         doc["visible"][2][5][3].as_bool().unwrap(),
@@ -357,7 +368,11 @@ fn track_writes_csv_and_overlay_and_checks_the_extension_first() {
         .arg(&png_dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let tr = Tracks::from_csv(&csv).unwrap();
     assert_eq!((tr.views, tr.frames), (3, 12));
     for v in 0..3 {
@@ -378,10 +393,14 @@ fn track_writes_csv_and_overlay_and_checks_the_extension_first() {
             .arg(&mp4_dir)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         for v in 0..3 {
-            let mp4 = frames::ffmpeg::FfmpegVideo::open(&mp4_dir.join(format!("view_{v}.mp4")))
-                .unwrap();
+            let mp4 =
+                frames::ffmpeg::FfmpegVideo::open(&mp4_dir.join(format!("view_{v}.mp4"))).unwrap();
             assert_eq!((mp4.frames(), mp4.size()), (12, (64, 64)));
         }
     } else {
@@ -441,14 +460,29 @@ fn video_files_through_ffmpeg_equal_the_frames() {
     .unwrap();
     // Forwards, backwards (decoder restarts) and jumping about.
     let mut buf = vec![0u8; 64 * 64 * 3];
-    for &(v, t) in &[(0, 0), (0, 11), (0, 3), (1, 10), (1, 9), (2, 0), (0, 2), (1, 11)] {
+    for &(v, t) in &[
+        (0, 0),
+        (0, 11),
+        (0, 3),
+        (1, 10),
+        (1, 9),
+        (2, 0),
+        (0, 2),
+        (1, 11),
+    ] {
         src.read_frame(v, t, &mut buf).unwrap();
-        assert_eq!(&buf[..], &memory.frame(v, t).unwrap()[..], "view {v} frame {t}");
+        assert_eq!(
+            &buf[..],
+            &memory.frame(v, t).unwrap()[..],
+            "view {v} frame {t}"
+        );
     }
     let o = TrackOptions::default();
     assert_same(
         &Klt::default().track(&memory, &o, &mut NoObserver).unwrap(),
-        &Klt::default().track(&streamed, &o, &mut NoObserver).unwrap(),
+        &Klt::default()
+            .track(&streamed, &o, &mut NoObserver)
+            .unwrap(),
     );
     // A file that is not a video names the file.
     std::fs::write(dir.0.join("broken.mp4"), b"garbage").unwrap();

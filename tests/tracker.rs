@@ -79,7 +79,9 @@ fn native_needs_divisible_sizes_and_model_resolution_resizes() {
     let (v, t, h, w) = (s.views, s.frames, s.height, s.width);
     let mut video = Vec::new();
     for f in 0..v * t {
-        video.extend_from_slice(&s.video.bytes().unwrap()[f * h * w * 3..f * h * w * 3 + (h - 2) * w * 3]);
+        video.extend_from_slice(
+            &s.video.bytes().unwrap()[f * h * w * 3..f * h * w * 3 + (h - 2) * w * 3],
+        );
     }
     s.video = video.into();
     s.height = h - 2;

@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-
 use mvtap::config::Family;
 use mvtap::io::torch::CheckpointError;
 use mvtap::tracker::{Progress, WeightFree};

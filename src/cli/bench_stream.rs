@@ -78,8 +78,14 @@ pub fn run(
     let p = clip.params.clone();
     let scene = clip.scene();
     let (v, tc) = (p.views, p.frames);
-    let intrinsics = scene.intrinsics.as_ref().map(|k| reindex(k, v, tc, &index, 9));
-    let extrinsics = scene.extrinsics.as_ref().map(|e| reindex(e, v, tc, &index, 16));
+    let intrinsics = scene
+        .intrinsics
+        .as_ref()
+        .map(|k| reindex(k, v, tc, &index, 9));
+    let extrinsics = scene
+        .extrinsics
+        .as_ref()
+        .map(|e| reindex(e, v, tc, &index, 16));
     let queries = scene.queries.clone();
     drop(scene);
     drop(clip);

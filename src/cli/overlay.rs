@@ -71,7 +71,16 @@ pub fn draw_frame(
         let c = colour(p);
         for g in f.saturating_sub(TRAIL)..f {
             let i = (view * t + g) * n + p;
-            disc(img, h, w, tr.tracks[2 * i], tr.tracks[2 * i + 1], 0.8, false, c);
+            disc(
+                img,
+                h,
+                w,
+                tr.tracks[2 * i],
+                tr.tracks[2 * i + 1],
+                0.8,
+                false,
+                c,
+            );
         }
         let i = (view * t + f) * n + p;
         let visible = tr.visibility[i] * tr.confidence[i] > threshold;
@@ -89,10 +98,21 @@ pub fn draw_frame(
 }
 
 /// Frame `f` of `view` with the tracks drawn.
-fn drawn(scene: &Scene, tr: &Tracks, view: usize, f: usize, threshold: f32) -> Result<Vec<u8>, String> {
+fn drawn(
+    scene: &Scene,
+    tr: &Tracks,
+    view: usize,
+    f: usize,
+    threshold: f32,
+) -> Result<Vec<u8>, String> {
     let mut img = scene
         .frame(view, f)
-        .map_err(|e| format!("overlay: reading frame {f} of view {}: {e}", scene.view_name(view)))?
+        .map_err(|e| {
+            format!(
+                "overlay: reading frame {f} of view {}: {e}",
+                scene.view_name(view)
+            )
+        })?
         .into_owned();
     draw_frame(&mut img, scene.height, scene.width, tr, view, f, threshold);
     Ok(img)
@@ -169,7 +189,9 @@ fn encode_view(
     path: &Path,
 ) -> Result<(), String> {
     let mut child = Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s"])
+        .args([
+            "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s",
+        ])
         .arg(format!("{}x{}", scene.width, scene.height))
         .args(["-r", &FPS.to_string(), "-i", "-"])
         .args([

@@ -4,7 +4,6 @@
 //! library that refuses). The wasm exports in `exports.rs` only move
 //! numbers and handles; the native tests call these functions directly.
 
-
 use mvtap::lift::{lift_queries, LiftParams};
 use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::tracker::{Progress, WeightFree};

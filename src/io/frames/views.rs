@@ -59,9 +59,7 @@ impl MultiView {
         }
         for (i, (name, _)) in views.iter().enumerate() {
             if views[..i].iter().any(|(n, _)| n == name) {
-                return Err(FrameError::Layout(format!(
-                    "view {name} is given twice"
-                )));
+                return Err(FrameError::Layout(format!("view {name} is given twice")));
             }
         }
         let (names, views) = views.into_iter().unzip();
