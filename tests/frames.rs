@@ -420,7 +420,7 @@ fn video_files_through_ffmpeg_equal_the_frames() {
     std::fs::write(&files[0], b"not decoded").unwrap();
     let out = mvtap()
         .env("PATH", "")
-        .args(["track", "--video"])
+        .args(["track", "--grid", "2", "--video"])
         .arg(&files[0])
         .args(["--output", "x.csv"])
         .output()
@@ -491,4 +491,38 @@ fn video_files_through_ffmpeg_equal_the_frames() {
         .unwrap()
         .to_string();
     assert!(err.contains("broken.mp4"), "{err}");
+}
+
+#[test]
+fn track_video_with_a_grid_equals_the_npz_with_that_grid() {
+    let dir = TempDir::new("cli_video");
+    let (_, _) = both(&dir.0);
+    let run = |input: &[&std::ffi::OsStr], out: &Path| {
+        let o = mvtap()
+            .args(["track", "--quiet", "--refine", "none", "--grid", "3"])
+            .args(input)
+            .arg("--output")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(out).unwrap()
+    };
+    let npz = dir.0.join("scene.npz");
+    let frames = dir.0.join("frames");
+    let a = run(&["--input".as_ref(), npz.as_os_str()], &dir.0.join("a.csv"));
+    let b = run(
+        &["--video".as_ref(), frames.as_os_str()],
+        &dir.0.join("b.csv"),
+    );
+    assert_eq!(a, b, "the CSV from frame folders differs from the npz's");
+    let o = mvtap()
+        .args(["track", "--video"])
+        .arg(&frames)
+        .arg("--output")
+        .arg(dir.0.join("c.csv"))
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && msg.contains("--queries"), "{msg}");
 }

@@ -6,7 +6,9 @@ use std::sync::Arc;
 
 use clap::Args;
 use mvtap::io::frames;
-use mvtap::{FrameSource, OwnedScene};
+use mvtap::{FrameSource, OwnedScene, Scene, Video};
+
+use super::input_cameras::SceneNames;
 
 /// Where the frames come from when they are not in a scene npz.
 #[derive(Args, Debug, Clone, Default)]
@@ -24,26 +26,30 @@ pub struct VideoArgs {
 }
 
 impl VideoArgs {
-    /// Opens the views (every frame header is read; frames are decoded
-    /// later, as the tracker asks for them).
-    pub fn open(&self) -> Result<Arc<dyn FrameSource>, String> {
+    /// The scene to track: the frames of --video, with no queries or
+    /// cameras yet (`CameraQueryArgs::apply` adds them), and the names
+    /// camera and query files are matched against (view folder or file
+    /// names; frame file names of frame folders).
+    pub fn scene(&self) -> Result<(OwnedScene, SceneNames), String> {
         let views = frames::open(&self.video, self.views.as_deref())
             .map_err(|e| format!("--video: {e}"))?;
-        Ok(Arc::new(views))
-    }
-
-    /// The scene to track: the frames of --video with queries and cameras
-    /// from their own flags. Those flags are not part of this build yet,
-    /// so after checking the frames this says what is missing; the library
-    /// path is [`mvtap::Scene::streamed`].
-    pub fn scene(&self) -> Result<OwnedScene, String> {
-        let source = self.open()?;
-        Err(format!(
-            "--video needs --queries (and --cameras for the camera-aware model and triangulation), which this build does not have yet; the frames were read fine ({} views x {} frames, {}x{}). Until then pack the scene into an npz for --input, or build the scene with mvtap::Scene::streamed from the library",
-            source.views(),
-            source.frames(),
-            source.width(),
-            source.height()
-        ))
+        let names = SceneNames {
+            views: views.names().to_vec(),
+            frame_files: (0..views.views()).map(|v| views.frame_names(v)).collect(),
+        };
+        let source: Arc<dyn FrameSource> = Arc::new(views);
+        let scene = Scene {
+            views: source.views(),
+            frames: source.frames(),
+            height: source.height(),
+            width: source.width(),
+            points: 0,
+            video: Video::Stream(source),
+            queries: Vec::new(),
+            intrinsics: None,
+            extrinsics: None,
+            distortion: None,
+        };
+        Ok((scene, names))
     }
 }

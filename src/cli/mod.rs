@@ -6,6 +6,7 @@ mod bench_stream;
 pub mod checkpoint;
 pub mod demo;
 pub mod eval;
+pub mod input_cameras;
 pub mod input_video;
 pub mod lift;
 pub mod output;

@@ -14,6 +14,7 @@ use mvtap::klt::KltParams;
 use mvtap::tracker::{self, MethodSpec, Triangulation};
 use mvtap::{Precision, Resolution, Scene, TrackOptions};
 
+use super::input_cameras::{CameraQueryArgs, SceneNames};
 use super::progress::Bar;
 
 /// The tracking method.
@@ -106,6 +107,9 @@ pub struct TrackArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Cameras, queries and predictor options.
+    #[command(flatten)]
+    pub inputs: CameraQueryArgs,
 }
 
 /// The method layer's description of what the flags ask for; the flags'
@@ -173,18 +177,30 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
     args.out.check(&args.output)?;
-    let (scene, source) = match &args.input {
-        Some(input) => (
-            Scene::from_npz(input).map_err(|e| format!("reading {}: {e}", input.display()))?,
-            input.display().to_string(),
-        ),
-        None => (args.frames.scene()?, "--video".to_string()),
+    let (mut scene, names, source) = match &args.input {
+        Some(input) => {
+            let scene =
+                Scene::from_npz(input).map_err(|e| format!("reading {}: {e}", input.display()))?;
+            let names = SceneNames::numbered(scene.views);
+            (scene, names, input.display().to_string())
+        }
+        None => {
+            if args.inputs.queries.is_none() && args.inputs.grid.is_none() {
+                return Err(
+                    "--video needs --queries FILE or --grid N (frames carry no queries)".into(),
+                );
+            }
+            let (scene, names) = args.frames.scene()?;
+            (scene, names, "--video".to_string())
+        }
     };
+    args.inputs.apply(&mut scene, &names)?;
     let spec = spec(&args, scene.has_cameras())?;
     let tracker = tracker::open(&spec, scene.has_cameras()).map_err(|e| match &args.weights {
         Some(w) => format!("loading weights {}: {e}", w.display()),
         None => e.to_string(),
     })?;
+    let tracker = args.inputs.wrap(tracker);
     let options = TrackOptions {
         iters: args.iters,
         resolution: args.resolution,
@@ -195,7 +211,10 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
     if learned {
         super::note_precision(args.precision);
     }
-    let mut bar = Bar::new((scene.views * scene.frames) as u64, args.quiet || !learned);
+    let mut bar = Bar::new(
+        (scene.views * scene.frames) as u64 * args.inputs.passes(),
+        args.quiet || !learned,
+    );
     let tracks = tracker
         .track(&scene, &options, &mut bar)
         .map_err(|e| format!("tracking {source}: {e}"))?;

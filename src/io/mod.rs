@@ -1,16 +1,24 @@
 //! File formats, independent of the model: frame sources (in memory, frame
 //! folders, video files), NumPy `.npy` / `.npz`, the
 //! restricted pickle machine (and the pickled NumPy dicts read with it),
-//! PyTorch `torch.save` archives, safetensors, and read-only file mappings.
+//! PyTorch `torch.save` archives, safetensors, read-only file mappings,
+//! and (feature `files`) camera calibrations and query lists.
 //!
 //! Nothing here knows what a tensor means; `weights` and `checkpoint` build
 //! on these readers. Each format has its own error type.
 
+#[cfg(feature = "files")]
+pub mod cameras;
 pub mod frames;
+pub mod grid;
+#[cfg(feature = "files")]
+pub mod input_file;
 pub(crate) mod npy;
 #[cfg(feature = "npz")]
 pub mod npz;
 pub mod pickle;
+#[cfg(feature = "files")]
+pub mod queries;
 pub mod safetensors;
 pub mod torch;
 
@@ -26,6 +34,14 @@ pub use mmap::{map_file, Mapped};
 #[cfg(not(feature = "mmap"))]
 #[derive(Debug)]
 pub enum Mapped {}
+
+#[cfg(not(feature = "mmap"))]
+impl Mapped {
+    /// Nothing to release without mappings.
+    pub fn release_resident_pages(&self) {
+        match *self {}
+    }
+}
 
 #[cfg(not(feature = "mmap"))]
 impl std::ops::Deref for Mapped {

@@ -114,6 +114,17 @@ impl ViewFrames for ImageSequence {
     fn origin(&self) -> String {
         self.dir.display().to_string()
     }
+    fn frame_names(&self) -> Vec<String> {
+        self.files
+            .iter()
+            .map(|p| {
+                p.file_name()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect()
+    }
     fn read(&self, t: usize, out: &mut [u8]) -> Result<(), FrameError> {
         let path = self.files.get(t).ok_or_else(|| {
             FrameError::Layout(format!(

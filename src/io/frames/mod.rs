@@ -260,6 +260,36 @@ impl<'a> Video<'a> {
     }
 }
 
+/// A source played backwards: frame `t` is the inner source's `T - 1 - t`.
+pub struct TimeReversed(pub Arc<dyn FrameSource>);
+
+impl FrameSource for TimeReversed {
+    fn views(&self) -> usize {
+        self.0.views()
+    }
+    fn frames(&self) -> usize {
+        self.0.frames()
+    }
+    fn height(&self) -> usize {
+        self.0.height()
+    }
+    fn width(&self) -> usize {
+        self.0.width()
+    }
+    fn view_name(&self, view: usize) -> Cow<'_, str> {
+        self.0.view_name(view)
+    }
+    fn read_frame(&self, view: usize, t: usize, out: &mut [u8]) -> Result<(), FrameError> {
+        let n = self.0.frames();
+        if t >= n {
+            return Err(FrameError::Layout(format!(
+                "frame {t} of view {view} does not exist ({n} frames)"
+            )));
+        }
+        self.0.read_frame(view, n - 1 - t, out)
+    }
+}
+
 /// Compares file names in natural order: runs of digits compare by value
 /// (`2.png` < `10.png`, `frame_9` < `frame_10`), everything else by
 /// character; equal values with more leading zeros sort first so distinct

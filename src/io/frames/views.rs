@@ -15,6 +15,11 @@ pub trait ViewFrames: Send + Sync {
     fn origin(&self) -> String;
     /// Writes frame `t` as `[H][W][3]` RGB bytes into `out`.
     fn read(&self, t: usize, out: &mut [u8]) -> Result<(), FrameError>;
+    /// The frames' file names in order (frame folders; empty for a video
+    /// file), for matching camera files that name images.
+    fn frame_names(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// Views, each a named [`ViewFrames`], checked to agree.
@@ -75,6 +80,13 @@ impl MultiView {
     /// The view names, in view order.
     pub fn names(&self) -> &[String] {
         &self.names
+    }
+
+    /// The frame file names of `view` ([`ViewFrames::frame_names`]).
+    pub fn frame_names(&self, view: usize) -> Vec<String> {
+        self.views
+            .get(view)
+            .map_or_else(Vec::new, |v| v.frame_names())
     }
 }
 
