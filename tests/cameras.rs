@@ -792,7 +792,9 @@ fn cli_tracks_with_camera_and_query_files() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_mvtap"))
         .args(["track", "--quiet", "--input"])
         .arg(&npz)
-        .args(["--output", "/dev/null", "--cameras"])
+        .arg("--output")
+        .arg(dir.join("never_written.npz"))
+        .arg("--cameras")
         .arg(&bad)
         .output()
         .unwrap();
