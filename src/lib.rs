@@ -18,10 +18,13 @@ pub mod model;
 pub mod occlusion;
 mod scene;
 pub mod synth;
+#[cfg(feature = "files")]
+pub mod track_files;
 pub mod tracker;
 pub mod weights;
 
 pub use error::{Error, Result};
+pub use io::frames::{FrameSource, Video};
 pub use scene::{OwnedScene, Scene, Tracks};
 pub use tracker::{
     fast_unit, Observer, PointTracker, Precision, Resolution, TrackOptions, Tracker,

@@ -270,7 +270,7 @@ fn backward_fills_frames_before_the_query_frame() {
     let s = synth(QueryMode::Random);
     let scene = s.scene();
     let reversed = time_reversed(&scene);
-    assert_eq!(time_reversed(&reversed).video, scene.video);
+    assert_eq!(time_reversed(&reversed).video.bytes(), scene.video.bytes());
     assert_eq!(time_reversed(&reversed).extrinsics, scene.extrinsics);
     // KLT (already tracking both ways from the query frame on its own).
     let fwd = run(&Klt::default(), &scene);

@@ -2,11 +2,15 @@
 //! context a user needs; `main` prints it as one line and exits non-zero.
 
 pub mod bench;
+mod bench_stream;
 pub mod checkpoint;
 pub mod demo;
 pub mod eval;
 pub mod input_cameras;
+pub mod input_video;
 pub mod lift;
+pub mod output;
+pub mod overlay;
 mod progress;
 pub mod quality;
 pub mod synth;

@@ -322,7 +322,7 @@ pub fn fit_data(
         )));
     }
     let prep = Prepared::run(scene, klt, refine)?;
-    Ok(fit_scene(&prep.inputs(scene, klt, refine), gt_visible))
+    fit_scene(&prep.inputs(scene, klt, refine), gt_visible)
 }
 
 /// Occlusion accuracy of predicting every entry of `s` visible: the share

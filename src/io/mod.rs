@@ -1,4 +1,5 @@
-//! File formats, independent of the model: NumPy `.npy` / `.npz`, the
+//! File formats, independent of the model: frame sources (in memory, frame
+//! folders, video files), NumPy `.npy` / `.npz`, the
 //! restricted pickle machine (and the pickled NumPy dicts read with it),
 //! PyTorch `torch.save` archives, safetensors, read-only file mappings,
 //! and (feature `files`) camera calibrations and query lists.
@@ -8,6 +9,7 @@
 
 #[cfg(feature = "files")]
 pub mod cameras;
+pub mod frames;
 pub mod grid;
 #[cfg(feature = "files")]
 pub mod input_file;

@@ -28,7 +28,7 @@ impl Model {
         for v in 0..v_ {
             let pyramids: Vec<FramePyramid> = (0..t_)
                 .map(|t| self.encode(input, v, t, &mut enc, obs))
-                .collect();
+                .collect::<Result<_>>()?;
             let mut feats = vec![0f32; n_ * tf_len];
             let mut coords = vec![0f32; t_ * n_ * 2];
             for n in 0..n_ {

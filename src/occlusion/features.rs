@@ -8,6 +8,7 @@
 use glam::{DVec2, DVec3};
 use kernels::lk::{ncc, sample_patch};
 
+use crate::error::Result;
 use crate::geometry::refine::Placed;
 use crate::geometry::SceneCameras;
 use crate::klt::KltEvidence;
@@ -70,28 +71,32 @@ pub struct Inputs<'a> {
     pub confident: f32,
 }
 
-/// Grey level-0 frames `[V][T][H][W]` in [0, 1].
-fn grey_frames(scene: &Scene<'_>) -> Vec<f32> {
-    scene
-        .video
-        .chunks_exact(3)
-        .map(crate::klt::pyramid::luma)
+/// Grey level-0 frame `f` of every view, `[V][H][W]` in [0, 1]. Frames are
+/// read one frame index at a time, so a streamed video is never held whole.
+fn grey_frames_at(scene: &Scene<'_>, f: usize) -> Result<Vec<Vec<f32>>> {
+    (0..scene.views)
+        .map(|v| {
+            Ok(scene
+                .frame(v, f)?
+                .chunks_exact(3)
+                .map(crate::klt::pyramid::luma)
+                .collect())
+        })
         .collect()
 }
 
 /// Feature vectors `[V][T][N][FEATURES]` and a mask of the entries the
-/// model decides (queried views, frames other than the query frame).
-pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
+/// model decides (queried views, frames other than the query frame); an
+/// error when a frame cannot be read.
+pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
     let s = inp.scene;
     let (v_n, t_n, n, h, w) = (s.views, s.frames, s.points, s.height, s.width);
     let idx = |v: usize, f: usize, p: usize| (v * t_n + f) * n + p;
-    let grey = grey_frames(s);
-    let frame = |v: usize, f: usize| &grey[(v * t_n + f) * h * w..][..h * w];
     let r = inp.radius;
     let side = 2 * r + 1;
-    let patch_at = |v: usize, f: usize, x: f32, y: f32, out: &mut Vec<f32>| {
+    let patch_at = |frame: &[f32], x: f32, y: f32, out: &mut Vec<f32>| {
         out.resize(side * side, 0.0);
-        sample_patch(frame(v, f), h, w, x, y, r, out);
+        sample_patch(frame, h, w, x, y, r, out);
     };
     let pos =
         |tr: &Tracks, i: usize| DVec2::new(tr.tracks[2 * i] as f64, tr.tracks[2 * i + 1] as f64);
@@ -102,13 +107,26 @@ pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
     let mut query_t = vec![t_n; v_n * n];
     for v in 0..v_n {
         for p in 0..n {
-            let q = &s.queries[(v * n + p) * 3..][..3];
-            let qt = q[0].trunc().max(0.0) as usize;
+            let qt = s.queries[(v * n + p) * 3].trunc().max(0.0) as usize;
             if qt < t_n {
                 query_t[v * n + p] = qt;
-                let mut patch = Vec::new();
-                patch_at(v, qt, q[1], q[2], &mut patch);
-                query_patch[v * n + p] = patch;
+            }
+        }
+    }
+    // Query patches, reading each query frame once.
+    let mut query_frames: Vec<usize> = query_t.iter().copied().filter(|&t| t < t_n).collect();
+    query_frames.sort_unstable();
+    query_frames.dedup();
+    for &qf in &query_frames {
+        let grey = grey_frames_at(s, qf)?;
+        for v in 0..v_n {
+            for p in 0..n {
+                if query_t[v * n + p] == qf {
+                    let q = &s.queries[(v * n + p) * 3..][..3];
+                    let mut patch = Vec::new();
+                    patch_at(&grey[v], q[1], q[2], &mut patch);
+                    query_patch[v * n + p] = patch;
+                }
             }
         }
     }
@@ -117,6 +135,7 @@ pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
     let mut mask = vec![false; v_n * t_n * n];
     let mut patch = Vec::new();
     for f in 0..t_n {
+        let grey = grey_frames_at(s, f)?;
         // Patches of the confident entries of this frame, per view.
         let mut conf_patch: Vec<Option<Vec<f32>>> = vec![None; v_n * n];
         for v in 0..v_n {
@@ -125,7 +144,7 @@ pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
                 if confident(i) && query_t[v * n + p] < t_n {
                     let u = pos(inp.refined, i);
                     let mut pt = Vec::new();
-                    patch_at(v, f, u.x as f32, u.y as f32, &mut pt);
+                    patch_at(&grey[v], u.x as f32, u.y as f32, &mut pt);
                     conf_patch[v * n + p] = Some(pt);
                 }
             }
@@ -158,7 +177,7 @@ pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
                 fe[4] = e.solved[i] as u8 as f32;
                 fe[5] = if e.solved[i] { e.ncc_anchor[i] } else { 0.0 };
                 let u = pos(inp.refined, i);
-                patch_at(v, f, u.x as f32, u.y as f32, &mut patch);
+                patch_at(&grey[v], u.x as f32, u.y as f32, &mut patch);
                 fe[6] = ncc(&query_patch[v * n + p], &patch);
                 fe[7] = e.age[i].ln_1p();
                 fe[16] = (f.abs_diff(qt) as f32).ln_1p();
@@ -208,5 +227,5 @@ pub fn compute(inp: &Inputs<'_>) -> (Vec<[f32; FEATURES]>, Vec<bool>) {
             }
         }
     }
-    (feats, mask)
+    Ok((feats, mask))
 }

@@ -129,7 +129,7 @@ impl OcclusionModel {
     pub fn apply(&self, inputs: &Inputs<'_>, tracks: &mut Tracks) -> Result<()> {
         self.validate()?;
         let s = inputs.scene;
-        let (feats, mask) = features::compute(inputs);
+        let (feats, mask) = features::compute(inputs)?;
         let per_frame: Vec<f64> = feats.iter().map(|x| self.frame_probability(x)).collect();
         let prob = self.smoothed(&per_frame, &mask, s.views, s.frames);
         for (i, &m) in mask.iter().enumerate() {
@@ -227,10 +227,10 @@ pub fn fit_model(scenes: &[FitScene], l2: f64, stays: &[f64]) -> Result<Occlusio
 }
 
 /// Fitting data from a scene's inputs and ground truth `gt_visible`
-/// (`[V][T][N]`).
-pub fn fit_scene(inputs: &Inputs<'_>, gt_visible: &[bool]) -> FitScene {
+/// (`[V][T][N]`); an error when a frame cannot be read.
+pub fn fit_scene(inputs: &Inputs<'_>, gt_visible: &[bool]) -> Result<FitScene> {
     let s = inputs.scene;
-    let (features, mask) = features::compute(inputs);
+    let (features, mask) = features::compute(inputs)?;
     let (t_n, n) = (s.frames, s.points);
     let counted = (0..mask.len())
         .map(|i| {
@@ -239,14 +239,14 @@ pub fn fit_scene(inputs: &Inputs<'_>, gt_visible: &[bool]) -> FitScene {
             (f as f32) > qt
         })
         .collect();
-    FitScene {
+    Ok(FitScene {
         features,
         mask,
         counted,
         visible: gt_visible.to_vec(),
         views: s.views,
         frames: s.frames,
-    }
+    })
 }
 
 /// Lucas-Kanade, triangulation and the inputs of the occlusion model for

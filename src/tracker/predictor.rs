@@ -29,8 +29,10 @@
 //! visibility at 0.9; mvtap does neither (its outputs stay raw).
 
 use std::borrow::Cow;
+use std::sync::Arc;
 
 use crate::error::Result;
+use crate::io::frames::{TimeReversed, Video};
 use crate::io::grid::grid_queries;
 use crate::model::Observer;
 use crate::scene::{OwnedScene, Scene, Tracks};
@@ -175,16 +177,23 @@ fn merge_frames(scene: &Scene<'_>) -> Vec<usize> {
 
 /// The scene played backwards: frame f of the result is frame T-1-f, with
 /// its cameras; a query at frame t moves to T-1-t ("not queried" stays T).
-/// Only [`Scene::frame`] is read from the video, so a streaming frame
-/// source can replace the copy with an index map.
+/// An in-memory video is copied in reverse; a streamed one is wrapped
+/// ([`TimeReversed`]: frames still read on demand, nothing copied).
 pub fn time_reversed(scene: &Scene<'_>) -> OwnedScene {
     let (v, t) = (scene.views, scene.frames);
-    let mut video = Vec::with_capacity(scene.video.len());
-    for view in 0..v {
-        for f in (0..t).rev() {
-            video.extend_from_slice(scene.frame(view, f));
+    let video = match &scene.video {
+        Video::Memory(bytes) => {
+            let n = scene.height * scene.width * 3;
+            let mut out = Vec::with_capacity(bytes.len());
+            for view in 0..v {
+                for f in (0..t).rev() {
+                    out.extend_from_slice(&bytes[(view * t + f) * n..][..n]);
+                }
+            }
+            Video::Memory(Cow::Owned(out))
         }
-    }
+        Video::Stream(s) => Video::Stream(Arc::new(TimeReversed(Arc::clone(s)))),
+    };
     let reverse = |a: &Option<Vec<f32>>, per: usize| {
         a.as_ref().map(|a| {
             let mut out = Vec::with_capacity(a.len());
@@ -204,7 +213,7 @@ pub fn time_reversed(scene: &Scene<'_>) -> OwnedScene {
         }
     }
     Scene {
-        video: Cow::Owned(video),
+        video,
         queries,
         intrinsics: reverse(&scene.intrinsics, 9),
         extrinsics: reverse(&scene.extrinsics, 16),
