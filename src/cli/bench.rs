@@ -57,8 +57,9 @@ pub struct BenchArgs {
     /// temporary folder, removed after].
     #[arg(long, requires = "stream_frames")]
     pub stream_dir: Option<std::path::PathBuf>,
-    /// With --stream-frames: track with the weight-free klt tracker instead
-    /// of MV-TAP.
+    /// With --stream-frames: track with the weight-free tracker (what
+    /// `mvtap track` runs without weights: KLT, triangulation, occlusion
+    /// model) instead of MV-TAP.
     #[arg(long, requires = "stream_frames")]
     pub stream_klt: bool,
 }
@@ -122,7 +123,9 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         precision: args.precision,
     };
     if let (Some(stream_frames), true) = (args.stream_frames, args.stream_klt) {
-        let klt = mvtap::tracker::Klt::default();
+        // What `mvtap track` runs without weights: KLT, triangulated, with
+        // the occlusion model (the scene has cameras).
+        let klt = mvtap::tracker::WeightFree::default();
         let dir = args.stream_dir.clone();
         return super::bench_stream::run(&klt, synth, stream_frames, dir, &opts, peak_rss);
     }
