@@ -302,3 +302,55 @@ fn cli_scores_a_folder_of_scenes_end_to_end() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `mvtap eval` scores the CSV and JSON files `mvtap track` writes exactly
+/// as it scores its npz: same numbers from the three formats.
+#[test]
+fn eval_reads_track_csv_and_json() {
+    let dir = std::env::temp_dir().join(format!("mvtap_eval_files_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mvtap"))
+            .args(args)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "mvtap {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    run(&[
+        "synth",
+        "--seed",
+        "4",
+        "--views",
+        "2",
+        "--frames",
+        "6",
+        "--size",
+        "64x80",
+        "--points",
+        "8",
+        "--output",
+        "scene.npz",
+    ]);
+    let mut scores = Vec::new();
+    for pred in ["pred.npz", "pred.csv", "pred.json"] {
+        run(&["track", "--input", "scene.npz", "--output", pred]);
+        scores.push(run(&[
+            "eval",
+            "--gt",
+            "scene.npz",
+            "--pred",
+            pred,
+            "--json",
+        ]));
+    }
+    assert!(scores[0].contains("average_jaccard"), "{}", scores[0]);
+    assert_eq!(scores[0], scores[1], "csv scores differ from npz");
+    assert_eq!(scores[0], scores[2], "json scores differ from npz");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,6 +1,7 @@
 //! `mvtap eval`: score predictions, or a tracker on a whole benchmark.
 //!
-//! * `mvtap eval --gt scene.npz --pred pred.npz [--json]`: one scene;
+//! * `mvtap eval --gt scene.npz --pred pred.npz|pred.csv|pred.json [--json]`:
+//!   one scene (predictions as `mvtap track` writes them);
 //! * `mvtap eval --gt SCENES/ --pred PREDS/`: every `SCENES/x.npz` with
 //!   `PREDS/x.npz`, per-scene rows and their mean;
 //! * `mvtap eval --dataset NAME --root DIR [--views K --sampling fps]
@@ -27,8 +28,9 @@ pub struct EvalArgs {
     /// Ground-truth scene npz, or a folder of them.
     #[arg(long, conflicts_with = "dataset")]
     pub gt: Option<PathBuf>,
-    /// Prediction npz (tracks, visibility, confidence), or a folder of them
-    /// named as the scenes; with --dataset, saved predictions to score.
+    /// Prediction npz (tracks, visibility, confidence), `.csv` or `.json` as
+    /// `mvtap track` writes them, or a folder of npz named as the scenes;
+    /// with --dataset, saved predictions to score.
     #[arg(long)]
     pub pred: Option<PathBuf>,
     /// Print JSON (fractions, the reference's key names) instead of a table.
@@ -130,9 +132,21 @@ pub fn run(args: EvalArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// Predictions from `mvtap track`'s files: `.csv` and `.json` as it writes
+/// them, anything else as a prediction npz.
+fn read_prediction(pred: &Path) -> Result<mvtap::Tracks, String> {
+    use mvtap::track_files::TrackFormat;
+    let read = match TrackFormat::from_path(pred) {
+        Ok(TrackFormat::Csv) => mvtap::Tracks::from_csv(pred).map_err(|e| e.to_string()),
+        Ok(TrackFormat::Json) => mvtap::Tracks::from_json(pred).map_err(|e| e.to_string()),
+        _ => load_prediction(pred).map_err(|e| e.to_string()),
+    };
+    read.map_err(|e| format!("eval: prediction: {e}"))
+}
+
 fn eval_pair(gt: &Path, pred: &Path, opts: &MetricOptions) -> Result<SceneReport, String> {
     let g = load_ground_truth(gt).map_err(|e| format!("eval: ground truth: {e}"))?;
-    let p = load_prediction(pred).map_err(|e| format!("eval: prediction: {e}"))?;
+    let p = read_prediction(pred)?;
     let input = g.input(&p).ok_or_else(|| {
         format!(
             "eval: {} has (V, T, N) = {:?} but {} has {:?}",
