@@ -74,3 +74,77 @@ fn errors_are_one_line_and_non_zero() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("divisible by the stride"));
 }
+
+/// `mvtap lift --output x.csv` writes the query file `--queries` reads: the
+/// lifted queries track exactly like the lifted scene npz.
+#[test]
+fn lift_csv_queries_track_like_the_lifted_npz() {
+    let dir = std::env::temp_dir().join(format!("mvtap_lift_csv_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mvtap"))
+            .args(args)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "mvtap {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    run(&[
+        "synth",
+        "--seed",
+        "5",
+        "--views",
+        "2",
+        "--frames",
+        "8",
+        "--size",
+        "96x128",
+        "--points",
+        "10",
+        "--output",
+        "scene.npz",
+    ]);
+    run(&[
+        "lift",
+        "--input",
+        "scene.npz",
+        "--view",
+        "0",
+        "--output",
+        "lifted.csv",
+    ]);
+    run(&[
+        "lift",
+        "--input",
+        "scene.npz",
+        "--view",
+        "0",
+        "--output",
+        "lifted.npz",
+    ]);
+    let csv = std::fs::read_to_string(dir.join("lifted.csv")).unwrap();
+    assert!(
+        csv.starts_with("point,view,t,x,y\n") && csv.lines().count() > 10,
+        "{csv}"
+    );
+    run(&[
+        "track",
+        "--input",
+        "scene.npz",
+        "--queries",
+        "lifted.csv",
+        "--output",
+        "a.npz",
+    ]);
+    run(&["track", "--input", "lifted.npz", "--output", "b.npz"]);
+    assert_eq!(
+        std::fs::read(dir.join("a.npz")).unwrap(),
+        std::fs::read(dir.join("b.npz")).unwrap(),
+        "tracks from the lifted CSV differ from the lifted npz"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -68,6 +68,39 @@ fn fail(path: &Path, at: Where, m: String) -> InputFileError {
     }
 }
 
+/// Writes `[V][N][3]` (t, x, y) queries as the CSV [`read_queries`] reads:
+/// header `point,view,t,x,y`, one row per view in which a point is queried
+/// (t < `frames`), views by `view_names`, values written so that they read
+/// back bit for bit.
+pub fn write_queries_csv(
+    path: &Path,
+    queries: &[f32],
+    view_names: &[String],
+    frames: usize,
+) -> Result<(), InputFileError> {
+    let views = view_names.len();
+    if views == 0 || queries.len() % (views * 3) != 0 {
+        return Err(InputFileError::new(
+            path,
+            format!(
+                "{} query values do not fill {views} views x N x 3",
+                queries.len()
+            ),
+        ));
+    }
+    let n = queries.len() / (views * 3);
+    let mut text = String::from("point,view,t,x,y\n");
+    for p in 0..n {
+        for (v, name) in view_names.iter().enumerate() {
+            let q = &queries[(v * n + p) * 3..][..3];
+            if (q[0].trunc() as usize) < frames {
+                text.push_str(&format!("{p},{name},{},{},{}\n", q[0].trunc(), q[1], q[2]));
+            }
+        }
+    }
+    std::fs::write(path, text).map_err(|e| InputFileError::new(path, e.to_string()))
+}
+
 /// Reads CSV or JSON queries (by content: JSON starts with `[` or `{`).
 pub fn read_queries(path: &Path, request: &QueryRequest<'_>) -> Result<Queries, InputFileError> {
     let text = read_text(path)?;
