@@ -75,24 +75,35 @@ fn errors_are_one_line_and_non_zero() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("divisible by the stride"));
 }
 
+/// Runs `mvtap args` in `dir`; its stdout, or a panic with its stderr.
+fn mvtap_in(dir: &std::path::Path, args: &[&str]) -> String {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mvtap"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "mvtap {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// A fresh temporary folder for one test.
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("mvtap_cli_{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
 /// `mvtap lift --output x.csv` writes the query file `--queries` reads: the
 /// lifted queries track exactly like the lifted scene npz.
 #[test]
 fn lift_csv_queries_track_like_the_lifted_npz() {
-    let dir = std::env::temp_dir().join(format!("mvtap_lift_csv_{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let run = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mvtap"))
-            .args(args)
-            .current_dir(&dir)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "mvtap {args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    };
+    let dir = temp_dir("lift_csv");
+    let run = |args: &[&str]| mvtap_in(&dir, args);
     run(&[
         "synth",
         "--seed",
@@ -146,5 +157,44 @@ fn lift_csv_queries_track_like_the_lifted_npz() {
         std::fs::read(dir.join("b.npz")).unwrap(),
         "tracks from the lifted CSV differ from the lifted npz"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `mvtap eval` scores the CSV and JSON files `mvtap track` writes exactly
+/// as it scores its npz: same numbers from the three formats.
+#[test]
+fn eval_reads_track_csv_and_json() {
+    let dir = temp_dir("eval_files");
+    let run = |args: &[&str]| mvtap_in(&dir, args);
+    run(&[
+        "synth",
+        "--seed",
+        "4",
+        "--views",
+        "2",
+        "--frames",
+        "6",
+        "--size",
+        "64x80",
+        "--points",
+        "8",
+        "--output",
+        "scene.npz",
+    ]);
+    let mut scores = Vec::new();
+    for pred in ["pred.npz", "pred.csv", "pred.json"] {
+        run(&["track", "--input", "scene.npz", "--output", pred]);
+        scores.push(run(&[
+            "eval",
+            "--gt",
+            "scene.npz",
+            "--pred",
+            pred,
+            "--json",
+        ]));
+    }
+    assert!(scores[0].contains("average_jaccard"), "{}", scores[0]);
+    assert_eq!(scores[0], scores[1], "csv scores differ from npz");
+    assert_eq!(scores[0], scores[2], "json scores differ from npz");
     let _ = std::fs::remove_dir_all(&dir);
 }
