@@ -2,8 +2,10 @@
 //! over views (MV-TAP), and over space through virtual tracks.
 //!
 //! Token layout: `[views][tokens][frames][hidden]`, the `num_virtual_tracks`
-//! learned tokens after the N point tokens of every view. Every block works
-//! in place on this one tensor (see [`super::blocks`]).
+//! learned tokens after the N point tokens of every view. The time and space
+//! blocks work in place on one view's rows of this tensor at a time; the
+//! view blocks on a chunk of rows gathered from every view (see
+//! [`super::blocks`]), so the workspace is one view's size.
 
 use std::ops::Range;
 
