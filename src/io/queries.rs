@@ -79,7 +79,7 @@ pub fn write_queries_csv(
     frames: usize,
 ) -> Result<(), InputFileError> {
     let views = view_names.len();
-    if views == 0 || queries.len() % (views * 3) != 0 {
+    if views == 0 || !queries.len().is_multiple_of(views * 3) {
         return Err(InputFileError::new(
             path,
             format!(
