@@ -24,7 +24,7 @@ use kernels::lk::{ncc, sample_patch};
 use crate::error::{Error, Result};
 use crate::geometry::triangulate::{triangulate_ransac, RansacParams};
 use crate::geometry::{PinholeCamera, SceneCameras};
-use crate::klt::pyramid::luma;
+use crate::klt::pyramid::grey as grey_image;
 use crate::scene::Scene;
 
 /// Settings of [`lift_queries`].
@@ -126,9 +126,7 @@ pub fn lift_queries<'s>(
         }
     }
     let cams = SceneCameras::from_scene(scene)?;
-    let grey = |vi: usize, f: usize| -> Result<Vec<f32>> {
-        Ok(scene.frame(vi, f)?.chunks_exact(3).map(luma).collect())
-    };
+    let grey = |vi: usize, f: usize| -> Result<Vec<f32>> { Ok(grey_image(&scene.frame(vi, f)?)) };
     let depth_at = |vi: usize, f: usize, uv: DVec2| -> Option<f64> {
         let d = depth?.depth;
         if uv.x < -0.5 || uv.y < -0.5 || uv.x > w as f64 - 0.5 || uv.y > h as f64 - 0.5 {

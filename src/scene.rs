@@ -411,6 +411,20 @@ impl<'a> Scene<'a> {
 }
 
 impl Tracks {
+    /// Zero tracks, visibility and confidence for `views` x `frames` x
+    /// `points` entries, to be filled in.
+    pub fn zeros(views: usize, frames: usize, points: usize) -> Self {
+        let n = views * frames * points;
+        Self {
+            tracks: vec![0.0; n * 2],
+            visibility: vec![0.0; n],
+            confidence: vec![0.0; n],
+            views,
+            frames,
+            points,
+        }
+    }
+
     /// Reads `tracks` (V,T,N,2), `visibility` (V,T,N) and, if present,
     /// `confidence` (V,T,N; 1 everywhere when absent) from an npz file.
     #[cfg(feature = "npz")]

@@ -174,14 +174,7 @@ impl Tracks {
                 rows.len()
             )));
         }
-        let mut out = Tracks {
-            tracks: vec![0.0; v * t * n * 2],
-            visibility: vec![0.0; v * t * n],
-            confidence: vec![0.0; v * t * n],
-            views: v,
-            frames: t,
-            points: n,
-        };
+        let mut out = Tracks::zeros(v, t, n);
         let mut seen = vec![false; v * t * n];
         for ([vi, fi, pi], [x, y, vis, conf]) in rows {
             let i = (vi * t + fi) * n + pi;

@@ -211,14 +211,7 @@ fn track_klt_inner(
     params.validate()?;
     let mut engine = Engine::new(scene, params)?;
     let (v, t, n) = (scene.views, scene.frames, scene.points);
-    let mut out = Tracks {
-        tracks: vec![0.0; v * t * n * 2],
-        visibility: vec![0.0; v * t * n],
-        confidence: vec![0.0; v * t * n],
-        views: v,
-        frames: t,
-        points: n,
-    };
+    let mut out = Tracks::zeros(v, t, n);
     let mut evidence = KltEvidence::new(v * t * n);
     // Placeholders: the query position everywhere, visibility 0.
     for view in 0..v {

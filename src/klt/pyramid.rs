@@ -29,6 +29,12 @@ pub struct Pyramid {
     pub levels: Vec<Level>,
 }
 
+/// The grey image (`[h][w]`, [`luma`] in [0, 1]) of an RGB frame
+/// (`[h][w][3]` bytes).
+pub fn grey(rgb: &[u8]) -> Vec<f32> {
+    rgb.chunks_exact(3).map(luma).collect()
+}
+
 /// Grey value of an RGB byte triple in [0, 1] (Rec. 601 luma).
 #[inline]
 pub fn luma(rgb: &[u8]) -> f32 {
@@ -61,8 +67,7 @@ impl Pyramid {
     /// (`[h][w][3]` bytes); coarser levels stop once a side would fall
     /// below `min_side` pixels.
     pub fn from_rgb(rgb: &[u8], h: usize, w: usize, levels: usize, min_side: usize) -> Self {
-        let grey: Vec<f32> = rgb.chunks_exact(3).map(luma).collect();
-        Self::from_grey(grey, h, w, levels, min_side)
+        Self::from_grey(grey(rgb), h, w, levels, min_side)
     }
 
     /// Builds the pyramid of a grey `[h][w]` image.

@@ -75,13 +75,7 @@ pub struct Inputs<'a> {
 /// read one frame index at a time, so a streamed video is never held whole.
 fn grey_frames_at(scene: &Scene<'_>, f: usize) -> Result<Vec<Vec<f32>>> {
     (0..scene.views)
-        .map(|v| {
-            Ok(scene
-                .frame(v, f)?
-                .chunks_exact(3)
-                .map(crate::klt::pyramid::luma)
-                .collect())
-        })
+        .map(|v| Ok(crate::klt::pyramid::grey(&scene.frame(v, f)?)))
         .collect()
 }
 
