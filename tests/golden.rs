@@ -33,7 +33,9 @@ fn run_case(name: &str) {
         .unwrap();
     let exp = &mut case.expected;
 
-    // Encoder.
+    // Encoder (its worst relative difference is printed: the exact mode's
+    // convolutions are Winograd F(2x2, 3x3) where the shape allows).
+    let mut encoder_rel = 0f32;
     if exp.contains("fnet_out") {
         let e = exp.read_f32("fnet_out").unwrap();
         let (tp, plane) = (e.shape[1], e.shape[2] * e.shape[3] * e.shape[4]);
@@ -41,23 +43,26 @@ fn run_case(name: &str) {
             for f in 0..tp {
                 let got = &obs.encoder[&(vi, f.min(t - 1))];
                 let want = &e.data[(vi * tp + f) * plane..(vi * tp + f + 1) * plane];
-                assert_close_rel_max(
+                encoder_rel = encoder_rel.max(assert_close_rel_max(
                     &format!("{name} fnet_out v{vi} f{f}"),
                     &got.data,
                     want,
                     STAGE_REL,
-                );
+                ));
             }
         }
     } else {
         let e = exp.read_f32("fnet_out_first").unwrap();
-        assert_close_rel_max(
+        encoder_rel = assert_close_rel_max(
             &format!("{name} fnet_out_first"),
             &obs.encoder[&(0, 0)].data,
             &e.data,
             STAGE_REL,
         );
     }
+    eprintln!(
+        "{name}: encoder max |diff| {encoder_rel:.2e} x max|want| (tolerance {STAGE_REL:.0e})"
+    );
     // Stages recorded per iteration or per window.
     for key in exp.names() {
         let e = exp.read_f32(&key).unwrap();

@@ -6,6 +6,7 @@
 use crate::activation::Activation;
 use crate::gemm::bf16::{copy_short, to_bf16_slice, BF16_DEPTH};
 use crate::gemm::{fast_unit_kind, gemm, ASource, Epilogue, PackedB, Precision};
+use crate::winograd::Winograd3x3;
 
 /// Shape of a convolution: input channels, kernel, stride and zero padding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,10 +32,14 @@ impl Conv2d {
     }
 }
 
-/// A convolution with its filters packed for the GEMM.
+/// A convolution with its filters packed for the GEMM (and, for 3x3
+/// stride-1 padding-1 shapes, transformed for [`Winograd3x3`], which the
+/// exact mode runs: 2.25x fewer multiply-adds; the fast mode's bf16 units
+/// run the direct product).
 pub struct PackedConv {
     pub shape: Conv2d,
     packed: PackedB,
+    winograd: Option<Winograd3x3>,
 }
 
 impl PackedConv {
@@ -47,12 +52,18 @@ impl PackedConv {
             let (ky, kx) = (tap / k, tap % k);
             weight[((o * ci + c) * k + ky) * k + kx]
         });
-        Self { shape, packed }
+        let winograd = (k == 3 && shape.stride == 1 && shape.padding == 1)
+            .then(|| Winograd3x3::new(ci, co, weight));
+        Self {
+            shape,
+            packed,
+            winograd,
+        }
     }
 
-    /// Bytes of the packed filters.
+    /// Bytes of the packed filters (both forms where there are two).
     pub fn packed_bytes(&self) -> usize {
-        self.packed.bytes()
+        self.packed.bytes() + self.winograd.as_ref().map_or(0, Winograd3x3::packed_bytes)
     }
 
     /// Convolves `input` (`[h][w][in]`) into `out` (`[ho][wo][out]`, bias
@@ -80,9 +91,13 @@ impl PackedConv {
             "conv: output is not {ho}x{wo}x{}",
             s.out_channels
         );
+        let fast = precision == Precision::Fast && fast_unit_kind().is_some();
+        if let (Some(wg), false) = (&self.winograd, fast) {
+            return wg.forward(input, h, w, bias, out);
+        }
         // The fast mode rounds the input once (each value feeds k^2 taps)
         // and gathers bf16 patches straight into the GEMM's tiles.
-        let rounded = (precision == Precision::Fast && fast_unit_kind().is_some()).then(|| {
+        let rounded = fast.then(|| {
             let mut xb = vec![0u16; input.len()];
             to_bf16_slice(input, &mut xb);
             xb

@@ -28,3 +28,4 @@ pub mod resize;
 pub mod sample;
 pub mod simd;
 pub mod vec;
+pub mod winograd;

@@ -8,11 +8,13 @@ use common::{assert_close, values};
 
 use mvtap_kernels::activation::{activate, activate_scalar, Activation};
 use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
+use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d};
 use mvtap_kernels::gemm::{gemm, linear_scalar, Epilogue, PackedB, Precision, RowMajor};
 use mvtap_kernels::norm::{
     instance_norm_hwc, instance_norm_hwc_scalar, layer_norm, layer_norm_scalar,
 };
 use mvtap_kernels::simd::{available, with_level, Level};
+use mvtap_kernels::winograd::Winograd3x3;
 
 /// Runs `f` at every level, saying which ran.
 fn each_level(what: &str, f: impl Fn(Level)) {
@@ -86,6 +88,56 @@ fn gemm_matches_reference_with_every_epilogue() {
                     );
                     let w3: Vec<f32> = want.iter().zip(&old).map(|(a, b)| a + b).collect();
                     assert_close(&format!("{level:?} gemm acc {m}x{k}x{n}"), &out, &w3, 1e-4);
+                }
+            }
+        }
+    });
+}
+
+#[test]
+fn winograd_matches_the_direct_reference() {
+    // Channels straddling the vector width; images with odd sides (a half
+    // tile at the border), a single pixel, a tile row longer than the
+    // 48-tile group (w = 98: 49 tiles) and several bands.
+    each_level("winograd", |level| {
+        for &(ci, co) in &[(1usize, 1usize), (3, 5), (17, 9), (70, 66)] {
+            for &(h, w) in &[
+                (1usize, 1usize),
+                (2, 2),
+                (3, 5),
+                (7, 1),
+                (1, 9),
+                (13, 29),
+                (50, 7),
+                (21, 98),
+            ] {
+                let cfg = Conv2d {
+                    in_channels: ci,
+                    out_channels: co,
+                    kernel: 3,
+                    stride: 1,
+                    padding: 1,
+                };
+                let x = values(ci * h * w, 21);
+                let wt = values(co * ci * 9, 22);
+                let b = values(co, 23);
+                let mut want = vec![0.0; co * h * w];
+                conv2d_hwc_scalar(&cfg, &x, h, w, &wt, Some(&b), &mut want);
+                let mut got = vec![f32::NAN; co * h * w];
+                Winograd3x3::new(ci, co, &wt).forward(&x, h, w, Some(&b), &mut got);
+                // The sums have 9 ci terms of magnitude < 1.
+                let tol = 1e-6 * (9 * ci) as f32;
+                assert_close(
+                    &format!("{} winograd {ci}->{co} {h}x{w}", level.name()),
+                    &got,
+                    &want,
+                    tol,
+                );
+                let mut unbiased = vec![f32::NAN; co * h * w];
+                Winograd3x3::new(ci, co, &wt).forward(&x, h, w, None, &mut unbiased);
+                for (i, (u, g)) in unbiased.iter().zip(&got).enumerate() {
+                    let d = (g - u - b[i % co]).abs();
+                    assert!(d <= 1e-5 * (1.0 + g.abs()), "bias {ci}->{co} {h}x{w}[{i}]");
                 }
             }
         }

@@ -104,14 +104,22 @@ pub fn assert_close_abs(name: &str, got: &[f32], want: &[f32], tol: f32) {
     assert!(d <= tol, "{name}: max abs diff {d:e} > {tol:e}");
 }
 
-/// Asserts |got - want| <= rel * max|want| everywhere.
-pub fn assert_close_rel_max(name: &str, got: &[f32], want: &[f32], rel: f32) {
+/// max |got - want| / max |want| (0 when `want` is all zeros and matched).
+pub fn rel_max_diff(name: &str, got: &[f32], want: &[f32]) -> f32 {
     let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
     let d = max_abs_diff(name, got, want);
-    assert!(
-        d <= rel * scale,
-        "{name}: max abs diff {d:e} > {rel:e} x {scale:e}"
-    );
+    if d == 0.0 {
+        0.0
+    } else {
+        d / scale
+    }
+}
+
+/// Asserts |got - want| <= rel * max|want| everywhere; returns the ratio.
+pub fn assert_close_rel_max(name: &str, got: &[f32], want: &[f32], rel: f32) -> f32 {
+    let r = rel_max_diff(name, got, want);
+    assert!(r <= rel, "{name}: max abs diff {r:e} x max|want| > {rel:e}");
+    r
 }
 
 /// Tolerances of fixtures/README.md.

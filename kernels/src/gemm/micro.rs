@@ -171,6 +171,29 @@ pub(super) fn gemm_f32(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usiz
     });
 }
 
+/// [`gemm`] in f32 on the calling thread only, for callers that already
+/// split their work across threads (the same arithmetic per output as
+/// [`gemm`], so the same bits).
+pub fn gemm_seq(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epilogue) {
+    if !check(a, b, out, ldc, epi) {
+        return;
+    }
+    let (m, n) = (a.rows(), b.n());
+    let out = &mut out[..(m - 1) * ldc + n];
+    for (block, c) in out.chunks_mut(MC * ldc).enumerate() {
+        let r0 = block * MC;
+        dispatch(Task {
+            a,
+            b,
+            c,
+            ldc,
+            r0,
+            rows: MC.min(m - r0),
+            epi,
+        });
+    }
+}
+
 /// One row block of [`gemm`].
 struct Task<'a, 'b, A: ASource> {
     a: &'a A,

@@ -19,7 +19,7 @@ mod bf16_x86;
 mod micro;
 mod packed;
 
-pub use micro::{gemm, ASource, Epilogue, RowMajor, MC, MR};
+pub use micro::{gemm, gemm_seq, ASource, Epilogue, RowMajor, MC, MR};
 pub use packed::{PackedB, PANEL};
 
 #[cfg(target_arch = "x86_64")]
