@@ -194,6 +194,11 @@ pub fn gemm_seq(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi:
     }
 }
 
+thread_local! {
+    /// [`Task`]'s packed A tiles, reused from task to task on each thread.
+    static A_PACK: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
 /// One row block of [`gemm`].
 struct Task<'a, 'b, A: ASource> {
     a: &'a A,
@@ -248,7 +253,13 @@ impl<A: ASource> Task<'_, '_, A> {
             }
         }
         let tiles = rows.div_ceil(MR);
-        let mut apack = vec![0f32; tiles * KC * MR];
+        // The packed A tiles live in a per-thread buffer: allocating and
+        // zeroing them per task cost ~5% on small products (every value
+        // read below is written by `pack` first).
+        let mut apack = A_PACK.take();
+        if apack.len() < tiles * KC * MR {
+            apack.resize(tiles * KC * MR, 0.0);
+        }
         let mut k0 = 0;
         while k0 < k {
             let kc = KC.min(k - k0);
@@ -290,6 +301,7 @@ impl<A: ASource> Task<'_, '_, A> {
             }
             k0 += kc;
         }
+        A_PACK.set(apack);
         if epi.act != Activation::None {
             for i in 0..rows {
                 map_in_place(s, &mut c[i * ldc..i * ldc + n], epi.act);
