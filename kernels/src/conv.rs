@@ -32,13 +32,14 @@ impl Conv2d {
     }
 }
 
-/// A convolution with its filters packed for the GEMM (and, for 3x3
-/// stride-1 padding-1 shapes, transformed for [`Winograd3x3`], which the
-/// exact mode runs: 2.25x fewer multiply-adds; the fast mode's bf16 units
-/// run the direct product).
+/// A convolution with its filters packed for the GEMM, or, for 3x3
+/// stride-1 padding-1 shapes, transformed for [`Winograd3x3`] (2.25x fewer
+/// multiply-adds), which the exact mode runs. The direct packing of those
+/// shapes is kept only where the CPU has a bf16 unit, for the fast mode
+/// (which multiplies the direct product in bf16).
 pub struct PackedConv {
     pub shape: Conv2d,
-    packed: PackedB,
+    direct: Option<PackedB>,
     winograd: Option<Winograd3x3>,
 }
 
@@ -47,23 +48,26 @@ impl PackedConv {
     pub fn new(shape: Conv2d, weight: &[f32]) -> Self {
         let (ci, co, k) = (shape.in_channels, shape.out_channels, shape.kernel);
         assert_eq!(weight.len(), co * ci * k * k, "conv: weight shape");
-        let packed = PackedB::from_fn(k * k * ci, co, |d, o| {
-            let (tap, c) = (d / ci, d % ci);
-            let (ky, kx) = (tap / k, tap % k);
-            weight[((o * ci + c) * k + ky) * k + kx]
-        });
         let winograd = (k == 3 && shape.stride == 1 && shape.padding == 1)
             .then(|| Winograd3x3::new(ci, co, weight));
+        let direct = (winograd.is_none() || fast_unit_kind().is_some()).then(|| {
+            PackedB::from_fn(k * k * ci, co, |d, o| {
+                let (tap, c) = (d / ci, d % ci);
+                let (ky, kx) = (tap / k, tap % k);
+                weight[((o * ci + c) * k + ky) * k + kx]
+            })
+        });
         Self {
             shape,
-            packed,
+            direct,
             winograd,
         }
     }
 
     /// Bytes of the packed filters (both forms where there are two).
     pub fn packed_bytes(&self) -> usize {
-        self.packed.bytes() + self.winograd.as_ref().map_or(0, Winograd3x3::packed_bytes)
+        self.direct.as_ref().map_or(0, PackedB::bytes)
+            + self.winograd.as_ref().map_or(0, Winograd3x3::packed_bytes)
     }
 
     /// Convolves `input` (`[h][w][in]`) into `out` (`[ho][wo][out]`, bias
@@ -92,9 +96,13 @@ impl PackedConv {
             s.out_channels
         );
         let fast = precision == Precision::Fast && fast_unit_kind().is_some();
-        if let (Some(wg), false) = (&self.winograd, fast) {
-            return wg.forward(input, h, w, bias, out);
-        }
+        let direct = match (&self.direct, &self.winograd) {
+            (Some(direct), None) => direct,
+            (Some(direct), Some(_)) if fast => direct,
+            // Exact, or no direct packing (no bf16 unit when it was made).
+            (_, Some(wg)) => return wg.forward(input, h, w, bias, out),
+            (None, None) => unreachable!("PackedConv::new keeps at least one packing"),
+        };
         // The fast mode rounds the input once (each value feeds k^2 taps)
         // and gathers bf16 patches straight into the GEMM's tiles.
         let rounded = fast.then(|| {
@@ -116,7 +124,7 @@ impl PackedConv {
             act: Activation::None,
             accumulate: false,
         };
-        gemm(&src, &self.packed, out, s.out_channels, epi, precision);
+        gemm(&src, direct, out, s.out_channels, epi, precision);
     }
 }
 
