@@ -198,6 +198,14 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         "",
         100.0 * rate / peak
     );
+    // FLOPs are the direct algorithms' (a Winograd convolution counts as the
+    // direct one it replaces), so rates compare across versions and with
+    // PyTorch; the floor is that work at the probe's peak.
+    println!(
+        "  work {:.0} GFLOP (direct-algorithm count; the exact mode's Winograd convolutions do fewer): {:.2} s at the measured peak",
+        all_flops / 1e9,
+        all_flops / 1e9 / peak
+    );
     if let Some(cpu) = cpu {
         println!(
             "  CPU time {cpu:.2} s over all threads ({:.2} s per thread; well below the wall time means other processes had the cores)",

@@ -26,6 +26,12 @@ pub trait ASource: Sync {
     /// copy contiguous runs).
     fn pack(&self, r0: usize, rows: usize, k0: usize, kc: usize, dst: &mut [f32]);
 
+    /// The source as a row-major slice and its row stride, if it is one:
+    /// the GEMM then reads whole row tiles in place instead of packing them.
+    fn rows_view(&self) -> Option<(&[f32], usize)> {
+        None
+    }
+
     /// For the bf16 GEMM: writes rows `r0..r0 + 32` already rounded to bf16
     /// in its A layout (row `r`, column `k` at
     /// `dst[(k / 32) * 1024 + r * 32 + k % 32]`, zero past the rows and the
@@ -80,6 +86,9 @@ impl ASource for RowMajor<'_> {
                 d.fill(0.0);
             }
         }
+    }
+    fn rows_view(&self) -> Option<(&[f32], usize)> {
+        Some((self.data, self.ld))
     }
     fn pack_bf16(&self, r0: usize, dst: &mut [u16]) -> bool {
         #[cfg(target_arch = "x86_64")]
@@ -260,26 +269,45 @@ impl<A: ASource> Task<'_, '_, A> {
         if apack.len() < tiles * KC * MR {
             apack.resize(tiles * KC * MR, 0.0);
         }
+        // Whole row tiles of a row-major A are read in place (stride ld);
+        // the rest is packed (stride kc). Same products, same order.
+        let view = a.rows_view();
+        let in_place = |t: usize| view.is_some() && (t + 1) * MR <= rows;
         let mut k0 = 0;
         while k0 < k {
             let kc = KC.min(k - k0);
-            for t in 0..tiles {
+            for t in (0..tiles).filter(|&t| !in_place(t)) {
                 a.pack(r0 + t * MR, MR, k0, kc, &mut apack[t * KC * MR..]);
             }
             for p in 0..b.panels() {
                 let bp = &b.panel(p)[k0 * PANEL..];
                 let cols = PANEL.min(n - p * PANEL);
                 for t in 0..tiles {
-                    let ap = &apack[t * KC * MR..][..kc * MR];
+                    let (ap, lda) = match view {
+                        Some((data, ld)) if in_place(t) => {
+                            let first = (r0 + t * MR) * ld + k0;
+                            (&data[first..first + (MR - 1) * ld + kc], ld)
+                        }
+                        _ => (&apack[t * KC * MR..][..kc * MR], kc),
+                    };
                     let rows_t = MR.min(rows - t * MR);
                     let c0 = t * MR * ldc + p * PANEL;
                     if rows_t == MR && cols == PANEL {
                         // Full tile, in place. The slice bounds the writes.
                         let ct = &mut c[c0..c0 + (MR - 1) * ldc + PANEL];
-                        // SAFETY: `ap` holds kc*MR values, `bp` kc rows of
-                        // PANEL, `ct` MR rows of stride ldc and PANEL columns.
+                        // SAFETY: `ap` holds MR rows of stride lda and kc
+                        // columns, `bp` kc rows of PANEL, `ct` MR rows of
+                        // stride ldc and PANEL columns.
                         unsafe {
-                            tile::<S, NV>(s, kc, ap.as_ptr(), bp.as_ptr(), ct.as_mut_ptr(), ldc)
+                            tile::<S, NV>(
+                                s,
+                                kc,
+                                ap.as_ptr(),
+                                lda,
+                                bp.as_ptr(),
+                                ct.as_mut_ptr(),
+                                ldc,
+                            )
                         };
                     } else {
                         // Edge tile: through a full-size copy.
@@ -290,7 +318,15 @@ impl<A: ASource> Task<'_, '_, A> {
                         }
                         // SAFETY: as above with `tmp` (MR rows of PANEL).
                         unsafe {
-                            tile::<S, NV>(s, kc, ap.as_ptr(), bp.as_ptr(), tmp.as_mut_ptr(), PANEL)
+                            tile::<S, NV>(
+                                s,
+                                kc,
+                                ap.as_ptr(),
+                                lda,
+                                bp.as_ptr(),
+                                tmp.as_mut_ptr(),
+                                PANEL,
+                            )
                         };
                         for r in 0..rows_t {
                             c[c0 + r * ldc..c0 + r * ldc + cols]
@@ -314,34 +350,37 @@ impl<A: ASource> Task<'_, '_, A> {
 /// microkernel calls side by side.
 ///
 /// # Safety
-/// `a` readable for `kc * MR`, `b` for `kc * PANEL`, `c` readable and
-/// writable for `(MR - 1) * ldc + PANEL` values.
+/// `a` readable for `(MR - 1) * lda + kc`, `b` for `kc * PANEL`, `c`
+/// readable and writable for `(MR - 1) * ldc + PANEL` values.
 #[inline(always)]
 unsafe fn tile<S: Isa, const NV: usize>(
     s: S,
     kc: usize,
     a: *const f32,
+    lda: usize,
     b: *const f32,
     c: *mut f32,
     ldc: usize,
 ) {
     for j in (0..PANEL).step_by(NV * S::LANES) {
         // SAFETY: column j + NV * LANES <= PANEL, within the caller's bounds.
-        unsafe { micro::<S, NV>(s, kc, a, b.add(j), c.add(j), ldc) };
+        unsafe { micro::<S, NV>(s, kc, a, lda, b.add(j), c.add(j), ldc) };
     }
 }
 
-/// `C[MR][NV*LANES] += A B` over `kc` steps: `a` is `[MR][kc]`, `b` rows of
-/// stride `PANEL`, `c` rows of stride `ldc`.
+/// `C[MR][NV*LANES] += A B` over `kc` steps: `a` is MR rows of stride
+/// `lda`, `b` rows of stride `PANEL`, `c` rows of stride `ldc`.
 ///
 /// # Safety
-/// `a` readable for `kc * MR`, `b` for `(kc - 1) * PANEL + NV * LANES`, `c`
-/// readable and writable for `(MR - 1) * ldc + NV * LANES` values.
+/// `a` readable for `(MR - 1) * lda + kc`, `b` for
+/// `(kc - 1) * PANEL + NV * LANES`, `c` readable and writable for
+/// `(MR - 1) * ldc + NV * LANES` values.
 #[inline(always)]
 unsafe fn micro<S: Isa, const NV: usize>(
     s: S,
     kc: usize,
     a: *const f32,
+    lda: usize,
     b: *const f32,
     c: *mut f32,
     ldc: usize,
@@ -363,7 +402,7 @@ unsafe fn micro<S: Isa, const NV: usize>(
             }
             let ak = a.add(k);
             for (r, row) in acc.iter_mut().enumerate() {
-                let ar = s.splat(*ak.add(r * kc));
+                let ar = s.splat(*ak.add(r * lda));
                 for (x, &bvv) in row.iter_mut().zip(&bv) {
                     *x = s.fma(ar, bvv, *x);
                 }
