@@ -2,6 +2,8 @@
 //! the GEMM's rows, `(ky, kx, ci)` its depth, output channels its columns.
 //! Patches are gathered straight into the GEMM's packed row tiles (no im2col
 //! buffer); filters are packed once ([`PackedConv::new`]), bias fused.
+//! 3x3 stride-1 padding-1 convolutions run as [`Winograd3x3`] in the exact
+//! mode (2.25x fewer multiply-adds, the same f32 accuracy or better).
 
 use crate::activation::Activation;
 use crate::gemm::bf16::{copy_short, to_bf16_slice, BF16_DEPTH};

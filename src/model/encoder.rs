@@ -1,7 +1,9 @@
 //! The CNN encoder (`fnet`, CoTracker's BasicEncoder): one frame in, a
 //! `latent_dim`-channel map at 1/4 resolution out. Activations are HWC
 //! (`[h][w][c]`) throughout: each convolution is one implicit GEMM over the
-//! output pixels, and the output is already in the layout sampling wants.
+//! output pixels (the exact mode's 3x3 stride-1 convolutions, most of the
+//! work, are Winograd F(2x2, 3x3): `kernels::winograd`), and the output is
+//! already in the layout sampling wants.
 
 use kernels::conv::{Conv2d, PackedConv};
 use kernels::gemm::Precision;
