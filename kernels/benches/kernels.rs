@@ -193,8 +193,19 @@ fn main() {
             flops / sb / 1e9
         );
         println!(
-            "conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): {:.1} GFLOP/s",
+            "conv {ci}->{co} k{k}/{st} {h}x{w} ({what}): {:.1} GFLOP/s (direct-convolution FLOPs)",
             flops / s / 1e9
         );
+        if k == 3 && st == 1 {
+            // The exact mode runs these as Winograd F(2x2, 3x3); the
+            // direct implicit GEMM alongside, for comparison.
+            let direct = PackedConv::new_direct(cfg, &wt);
+            let sd = time(|| direct.forward(&x, h, w, None, &mut out, Precision::Exact));
+            println!(
+                "  direct implicit GEMM: {:.1} GFLOP/s (Winograd {:.2}x faster)",
+                flops / sd / 1e9,
+                sd / s
+            );
+        }
     }
 }

@@ -48,9 +48,13 @@ pub struct PackedConv {
 impl PackedConv {
     /// Packs `weight` (PyTorch's `[out][in][k][k]`).
     pub fn new(shape: Conv2d, weight: &[f32]) -> Self {
+        Self::new_with(shape, weight, true)
+    }
+
+    fn new_with(shape: Conv2d, weight: &[f32], allow_winograd: bool) -> Self {
         let (ci, co, k) = (shape.in_channels, shape.out_channels, shape.kernel);
         assert_eq!(weight.len(), co * ci * k * k, "conv: weight shape");
-        let winograd = (k == 3 && shape.stride == 1 && shape.padding == 1)
+        let winograd = (allow_winograd && k == 3 && shape.stride == 1 && shape.padding == 1)
             .then(|| Winograd3x3::new(ci, co, weight));
         let direct = (winograd.is_none() || fast_unit_kind().is_some()).then(|| {
             PackedB::from_fn(k * k * ci, co, |d, o| {
@@ -64,6 +68,12 @@ impl PackedConv {
             direct,
             winograd,
         }
+    }
+
+    /// Packs `weight` for the direct implicit GEMM only, whatever the shape
+    /// (benchmarks and tests compare it with the Winograd path).
+    pub fn new_direct(shape: Conv2d, weight: &[f32]) -> Self {
+        Self::new_with(shape, weight, false)
     }
 
     /// Bytes of the packed filters (both forms where there are two).

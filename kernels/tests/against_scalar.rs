@@ -58,6 +58,15 @@ fn convolutions() {
                 &o2,
                 1e-4,
             );
+            // The direct implicit GEMM (what the 3x3 stride-1 shapes run
+            // as Winograd) against the same reference.
+            PackedConv::new_direct(cfg, &wt).forward(&x, h, w, Some(&b), &mut o1, Precision::Exact);
+            assert_close(
+                &format!("direct conv {ci}->{co} k{k} s{s} {h}x{w}"),
+                &o1,
+                &o2,
+                1e-4,
+            );
         }
     }
 }
