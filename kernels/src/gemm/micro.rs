@@ -251,14 +251,20 @@ impl<A: ASource> Task<'_, '_, A> {
             epi,
         } = self;
         let (k, n) = (b.k(), b.n());
-        // Start every row from its bias (and old value when accumulating).
-        for i in 0..rows {
-            let row = &mut c[i * ldc..i * ldc + n];
-            match (epi.bias, epi.accumulate) {
-                (Some(bias), true) => row.iter_mut().zip(bias).for_each(|(o, b)| *o += b),
-                (Some(bias), false) => row.copy_from_slice(bias),
-                (None, true) => {}
-                (None, false) => row.fill(0.0),
+        // Without `accumulate`, the first K block starts its accumulators
+        // from the bias (or zero) instead of reading C, so C needs no pass
+        // beforehand; the same values enter the same sums. Accumulating
+        // rows start from their old value plus the bias, set up front.
+        let fresh = !epi.accumulate && k > 0;
+        if !fresh {
+            for i in 0..rows {
+                let row = &mut c[i * ldc..i * ldc + n];
+                match (epi.bias, epi.accumulate) {
+                    (Some(bias), true) => row.iter_mut().zip(bias).for_each(|(o, b)| *o += b),
+                    (Some(bias), false) => row.copy_from_slice(bias),
+                    (None, true) => {}
+                    (None, false) => row.fill(0.0),
+                }
             }
         }
         let tiles = rows.div_ceil(MR);
@@ -282,6 +288,13 @@ impl<A: ASource> Task<'_, '_, A> {
             for p in 0..b.panels() {
                 let bp = &b.panel(p)[k0 * PANEL..];
                 let cols = PANEL.min(n - p * PANEL);
+                // What this K block's accumulators start from.
+                let bias = epi.bias.map(|b| &b[p * PANEL..p * PANEL + cols]);
+                let start = match (fresh && k0 == 0, bias) {
+                    (false, _) => Start::Load,
+                    (true, None) => Start::Zero,
+                    (true, Some(b)) => Start::Bias(b.as_ptr()),
+                };
                 for t in 0..tiles {
                     let (ap, lda) = match view {
                         Some((data, ld)) if in_place(t) => {
@@ -307,14 +320,21 @@ impl<A: ASource> Task<'_, '_, A> {
                                 bp.as_ptr(),
                                 ct.as_mut_ptr(),
                                 ldc,
+                                start,
                             )
                         };
                     } else {
                         // Edge tile: through a full-size copy.
                         let mut tmp = [0f32; MR * PANEL];
                         for r in 0..rows_t {
-                            tmp[r * PANEL..r * PANEL + cols]
-                                .copy_from_slice(&c[c0 + r * ldc..c0 + r * ldc + cols]);
+                            let t = &mut tmp[r * PANEL..r * PANEL + cols];
+                            match (start, bias) {
+                                (Start::Load, _) => {
+                                    t.copy_from_slice(&c[c0 + r * ldc..c0 + r * ldc + cols])
+                                }
+                                (_, Some(b)) => t.copy_from_slice(b),
+                                (_, None) => {} // already zero
+                            }
                         }
                         // SAFETY: as above with `tmp` (MR rows of PANEL).
                         unsafe {
@@ -326,6 +346,7 @@ impl<A: ASource> Task<'_, '_, A> {
                                 bp.as_ptr(),
                                 tmp.as_mut_ptr(),
                                 PANEL,
+                                Start::Load,
                             )
                         };
                         for r in 0..rows_t {
@@ -351,7 +372,8 @@ impl<A: ASource> Task<'_, '_, A> {
 ///
 /// # Safety
 /// `a` readable for `(MR - 1) * lda + kc`, `b` for `kc * PANEL`, `c`
-/// readable and writable for `(MR - 1) * ldc + PANEL` values.
+/// readable and writable for `(MR - 1) * ldc + PANEL` values, a
+/// [`Start::Bias`] pointer readable for `PANEL` values.
 #[inline(always)]
 unsafe fn tile<S: Isa, const NV: usize>(
     s: S,
@@ -361,10 +383,34 @@ unsafe fn tile<S: Isa, const NV: usize>(
     b: *const f32,
     c: *mut f32,
     ldc: usize,
+    start: Start,
 ) {
     for j in (0..PANEL).step_by(NV * S::LANES) {
         // SAFETY: column j + NV * LANES <= PANEL, within the caller's bounds.
-        unsafe { micro::<S, NV>(s, kc, a, lda, b.add(j), c.add(j), ldc) };
+        unsafe { micro::<S, NV>(s, kc, a, lda, b.add(j), c.add(j), ldc, start.offset(j)) };
+    }
+}
+
+/// Where a microkernel's accumulators start.
+#[derive(Clone, Copy)]
+enum Start {
+    /// From C (a later K block, or accumulating into C).
+    Load,
+    /// From zero (the first K block, no bias).
+    Zero,
+    /// From the bias of the tile's columns (the first K block).
+    Bias(*const f32),
+}
+
+impl Start {
+    /// The same start `j` columns further right (the pointer is only read
+    /// by [`micro`], within the bounds its caller guarantees).
+    #[inline(always)]
+    fn offset(self, j: usize) -> Self {
+        match self {
+            Start::Bias(b) => Start::Bias(b.wrapping_add(j)),
+            other => other,
+        }
     }
 }
 
@@ -374,7 +420,8 @@ unsafe fn tile<S: Isa, const NV: usize>(
 /// # Safety
 /// `a` readable for `(MR - 1) * lda + kc`, `b` for
 /// `(kc - 1) * PANEL + NV * LANES`, `c` readable and writable for
-/// `(MR - 1) * ldc + NV * LANES` values.
+/// `(MR - 1) * ldc + NV * LANES` values, a [`Start::Bias`] pointer
+/// readable for `NV * LANES` values.
 #[inline(always)]
 unsafe fn micro<S: Isa, const NV: usize>(
     s: S,
@@ -384,6 +431,7 @@ unsafe fn micro<S: Isa, const NV: usize>(
     b: *const f32,
     c: *mut f32,
     ldc: usize,
+    start: Start,
 ) {
     // SAFETY (whole body): every offset stays within the bounds the caller
     // guarantees.
@@ -391,7 +439,11 @@ unsafe fn micro<S: Isa, const NV: usize>(
         let mut acc = [[s.zero(); NV]; MR];
         for (r, row) in acc.iter_mut().enumerate() {
             for (v, x) in row.iter_mut().enumerate() {
-                *x = s.loadu(c.add(r * ldc + v * S::LANES));
+                *x = match start {
+                    Start::Load => s.loadu(c.add(r * ldc + v * S::LANES)),
+                    Start::Zero => s.zero(),
+                    Start::Bias(bias) => s.loadu(bias.add(v * S::LANES)),
+                };
             }
         }
         for k in 0..kc {
