@@ -305,53 +305,60 @@ impl<A: ASource> Task<'_, '_, A> {
                     };
                     let rows_t = MR.min(rows - t * MR);
                     let c0 = t * MR * ldc + p * PANEL;
-                    if rows_t == MR && cols == PANEL {
-                        // Full tile, in place. The slice bounds the writes.
-                        let ct = &mut c[c0..c0 + (MR - 1) * ldc + PANEL];
-                        // SAFETY: `ap` holds MR rows of stride lda and kc
-                        // columns, `bp` kc rows of PANEL, `ct` MR rows of
-                        // stride ldc and PANEL columns.
-                        unsafe {
-                            tile::<S, NV>(
-                                s,
-                                kc,
-                                ap.as_ptr(),
-                                lda,
-                                bp.as_ptr(),
-                                ct.as_mut_ptr(),
-                                ldc,
-                                start,
-                            )
-                        };
-                    } else {
-                        // Edge tile: through a full-size copy.
+                    // Strips of NV vectors across the panel's columns: whole
+                    // strips of a whole row tile run in place; a partial
+                    // strip (the panel's last columns) or a partial row tile
+                    // runs through a copy with only the vectors it needs.
+                    // Strips past the last column are skipped.
+                    let w = NV * S::LANES;
+                    for j in (0..cols).step_by(w) {
+                        let width = w.min(cols - j);
+                        let (a_ptr, b_ptr) = (ap.as_ptr(), bp[j..].as_ptr());
+                        if rows_t == MR && width == w {
+                            let ct = &mut c[c0 + j..c0 + j + (MR - 1) * ldc + w];
+                            // SAFETY: `ap` holds MR rows of stride lda and kc
+                            // columns, `bp[j..]` kc rows of stride PANEL with
+                            // j + w <= PANEL, `ct` MR rows of stride ldc and
+                            // w columns, a bias pointer `cols` columns.
+                            unsafe {
+                                micro::<S, NV>(
+                                    s,
+                                    kc,
+                                    a_ptr,
+                                    lda,
+                                    b_ptr,
+                                    ct.as_mut_ptr(),
+                                    ldc,
+                                    start.offset(j),
+                                )
+                            };
+                            continue;
+                        }
                         let mut tmp = [0f32; MR * PANEL];
                         for r in 0..rows_t {
-                            let t = &mut tmp[r * PANEL..r * PANEL + cols];
+                            let t = &mut tmp[r * w..r * w + width];
+                            let at = c0 + r * ldc + j;
                             match (start, bias) {
-                                (Start::Load, _) => {
-                                    t.copy_from_slice(&c[c0 + r * ldc..c0 + r * ldc + cols])
-                                }
-                                (_, Some(b)) => t.copy_from_slice(b),
+                                (Start::Load, _) => t.copy_from_slice(&c[at..at + width]),
+                                (_, Some(b)) => t.copy_from_slice(&b[j..j + width]),
                                 (_, None) => {} // already zero
                             }
                         }
-                        // SAFETY: as above with `tmp` (MR rows of PANEL).
+                        let o = tmp.as_mut_ptr();
+                        // SAFETY: as above with `tmp` (MR rows of stride w
+                        // >= the vectors' columns, w <= PANEL); the strip's
+                        // vectors stay within the panel (j + w <= PANEL).
                         unsafe {
-                            tile::<S, NV>(
-                                s,
-                                kc,
-                                ap.as_ptr(),
-                                lda,
-                                bp.as_ptr(),
-                                tmp.as_mut_ptr(),
-                                PANEL,
-                                Start::Load,
-                            )
+                            match width.div_ceil(S::LANES) {
+                                1 => micro::<S, 1>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
+                                2 => micro::<S, 2>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
+                                3 => micro::<S, 3>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
+                                _ => micro::<S, NV>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
+                            }
                         };
                         for r in 0..rows_t {
-                            c[c0 + r * ldc..c0 + r * ldc + cols]
-                                .copy_from_slice(&tmp[r * PANEL..r * PANEL + cols]);
+                            let at = c0 + r * ldc + j;
+                            c[at..at + width].copy_from_slice(&tmp[r * w..r * w + width]);
                         }
                     }
                 }
@@ -364,30 +371,6 @@ impl<A: ASource> Task<'_, '_, A> {
                 map_in_place(s, &mut c[i * ldc..i * ldc + n], epi.act);
             }
         }
-    }
-}
-
-/// `C[MR][PANEL] += A B` over `kc` steps, as `PANEL / (NV * LANES)`
-/// microkernel calls side by side.
-///
-/// # Safety
-/// `a` readable for `(MR - 1) * lda + kc`, `b` for `kc * PANEL`, `c`
-/// readable and writable for `(MR - 1) * ldc + PANEL` values, a
-/// [`Start::Bias`] pointer readable for `PANEL` values.
-#[inline(always)]
-unsafe fn tile<S: Isa, const NV: usize>(
-    s: S,
-    kc: usize,
-    a: *const f32,
-    lda: usize,
-    b: *const f32,
-    c: *mut f32,
-    ldc: usize,
-    start: Start,
-) {
-    for j in (0..PANEL).step_by(NV * S::LANES) {
-        // SAFETY: column j + NV * LANES <= PANEL, within the caller's bounds.
-        unsafe { micro::<S, NV>(s, kc, a, lda, b.add(j), c.add(j), ldc, start.offset(j)) };
     }
 }
 
