@@ -26,12 +26,6 @@ pub trait ASource: Sync {
     /// copy contiguous runs).
     fn pack(&self, r0: usize, rows: usize, k0: usize, kc: usize, dst: &mut [f32]);
 
-    /// The source as a row-major slice and its row stride, if it is one:
-    /// the GEMM then reads whole row tiles in place instead of packing them.
-    fn rows_view(&self) -> Option<(&[f32], usize)> {
-        None
-    }
-
     /// For the bf16 GEMM: writes rows `r0..r0 + 32` already rounded to bf16
     /// in its A layout (row `r`, column `k` at
     /// `dst[(k / 32) * 1024 + r * 32 + k % 32]`, zero past the rows and the
@@ -86,9 +80,6 @@ impl ASource for RowMajor<'_> {
                 d.fill(0.0);
             }
         }
-    }
-    fn rows_view(&self) -> Option<(&[f32], usize)> {
-        Some((self.data, self.ld))
     }
     fn pack_bf16(&self, r0: usize, dst: &mut [u16]) -> bool {
         #[cfg(target_arch = "x86_64")]
@@ -275,14 +266,13 @@ impl<A: ASource> Task<'_, '_, A> {
         if apack.len() < tiles * KC * MR {
             apack.resize(tiles * KC * MR, 0.0);
         }
-        // Whole row tiles of a row-major A are read in place (stride ld);
-        // the rest is packed (stride kc). Same products, same order.
-        let view = a.rows_view();
-        let in_place = |t: usize| view.is_some() && (t + 1) * MR <= rows;
+        // (Reading whole row tiles of a row-major A in place, without the
+        // packing copy, measured 2-3% slower on the refiner's shapes: the
+        // packed tiles are contiguous.)
         let mut k0 = 0;
         while k0 < k {
             let kc = KC.min(k - k0);
-            for t in (0..tiles).filter(|&t| !in_place(t)) {
+            for t in 0..tiles {
                 a.pack(r0 + t * MR, MR, k0, kc, &mut apack[t * KC * MR..]);
             }
             for p in 0..b.panels() {
@@ -296,13 +286,8 @@ impl<A: ASource> Task<'_, '_, A> {
                     (true, Some(b)) => Start::Bias(b.as_ptr()),
                 };
                 for t in 0..tiles {
-                    let (ap, lda) = match view {
-                        Some((data, ld)) if in_place(t) => {
-                            let first = (r0 + t * MR) * ld + k0;
-                            (&data[first..first + (MR - 1) * ld + kc], ld)
-                        }
-                        _ => (&apack[t * KC * MR..][..kc * MR], kc),
-                    };
+                    // A packed tile: MR rows of stride kc.
+                    let (ap, lda) = (&apack[t * KC * MR..][..kc * MR], kc);
                     let rows_t = MR.min(rows - t * MR);
                     let c0 = t * MR * ldc + p * PANEL;
                     // Strips of NV vectors across the panel's columns: whole
