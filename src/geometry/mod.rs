@@ -11,6 +11,7 @@
 
 pub mod distortion;
 pub mod refine;
+pub mod trajectory;
 pub mod triangulate;
 
 use glam::{DMat4, DVec2, DVec3, DVec4};

@@ -26,6 +26,7 @@
 pub mod features;
 pub mod fit;
 pub mod hmm;
+pub mod image_motion;
 
 use crate::error::{Error, Result};
 use crate::geometry::refine::{refine_in_place, refine_with_points, Placed, RefineParams};

@@ -1,0 +1,350 @@
+//! Development diagnostic of where the weight-free tracker puts hidden
+//! points: for the ground-truth occluded, in-frame, evaluated entries, the
+//! share and accuracy (mean PCK at 1-16 px on the 256 grid) by how the final
+//! position was produced, and the full metrics of the default pipeline.
+//!
+//! ```sh
+//! cargo run --release --example occ_diagnosis -- fit 9001 9012
+//! cargo run --release --example occ_diagnosis -- heldout 7101 7112
+//! ```
+//!
+//! Use it on development seeds only (fitting seeds 9001-9012, or fresh
+//! seeds of the held-out preset such as 7101-7112), never on the
+//! evaluation (101-808) or held-out (7001-7008) seeds.
+
+use mvtap::eval::quality::{eval_params, heldout_params, score};
+use mvtap::eval::Metrics;
+use mvtap::geometry::refine::{refine_with_points, Placed, RefineParams};
+use mvtap::geometry::trajectory::{place_hidden, HiddenParams, HiddenScope, TrajectoryParams};
+use mvtap::klt::KltParams;
+use mvtap::occlusion::image_motion::{image_motion_estimates, ImageMotionParams};
+use mvtap::occlusion::{OcclusionModel, Prepared};
+use mvtap::synth::generate;
+
+/// Per category: entries and summed PCK (mean over the 5 thresholds).
+#[derive(Default, Clone, Copy)]
+struct Cat {
+    n: usize,
+    pck: f64,
+}
+
+impl Cat {
+    fn add(&mut self, d256: f64) {
+        self.n += 1;
+        self.pck += [1.0, 2.0, 4.0, 8.0, 16.0]
+            .iter()
+            .filter(|&&t| d256 < t)
+            .count() as f64
+            / 5.0;
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let [preset, a, b] = args.as_slice() else {
+        return Err("usage: occ_diagnosis (fit|heldout) FIRST_SEED LAST_SEED".into());
+    };
+    let (a, b): (u64, u64) = (a.parse()?, b.parse()?);
+    for s in a..=b {
+        if (101..=808).contains(&s) || (7001..=7008).contains(&s) {
+            return Err(format!("seed {s} belongs to the evaluation or held-out set").into());
+        }
+    }
+    let klt = KltParams::default();
+    let refine = RefineParams::default();
+    let model = OcclusionModel::fitted();
+    let names = [
+        "triangulated",
+        "propagated",
+        "no 3D, own moved",
+        "no 3D, lk own",
+    ];
+    let mut cats = [Cat::default(); 4];
+    // Oracles: 2D hold of the truth from the nearest ground-truth visible
+    // frame of the view; 3D hold and 3D interpolation of the true point
+    // between frames where some view sees it; our 3D (placed) interpolated.
+    let mut oracle = [Cat::default(); 4];
+    let mut gap_hist = [0usize; 5];
+    // Triangulated frames: hidden-view PCK by inlier count (2, 3, 4+);
+    // confident entries that are truly visible; truly occluded but confident.
+    let mut by_inliers = [Cat::default(); 3];
+    let mut conf_vis = Cat::default();
+    let mut conf_occ = 0usize;
+    let mut cats_im = [Cat::default(); 4];
+    let mut cats_im_n = [0usize; 4];
+    let mut im_none = Vec::new();
+    let mut im_all = Vec::new();
+    let mut gt_views = [Cat::default(); 3];
+    let mut metrics: Vec<Metrics> = Vec::new();
+    let mut lk_raw = Cat::default();
+    let variants = variants(&refine);
+    let mut per_variant: Vec<Vec<Metrics>> = vec![Vec::new(); variants.len()];
+    for seed in a..=b {
+        let params = match preset.as_str() {
+            "heldout" => heldout_params(seed),
+            _ => eval_params(seed),
+        };
+        let syn = generate(&params)?;
+        let scene = syn.scene();
+        let prep = Prepared::run(&scene, &klt, &refine)?;
+        let mut out = prep.refined.clone();
+        model.apply(&prep.inputs(&scene, &klt, &refine), &mut out)?;
+        let mut second = out.clone();
+        let (_, placed) = refine_with_points(
+            &mut second,
+            &prep.cameras,
+            scene.width,
+            scene.height,
+            0..scene.frames,
+            &refine,
+        )?;
+        out.tracks = second.tracks.clone();
+        metrics.push(score(&syn, &out)?);
+        for (k, (_, hp)) in variants.iter().enumerate() {
+            let mut alt = out.clone();
+            place_hidden(&mut alt, &prep.cameras, &placed, hp);
+            per_variant[k].push(score(&syn, &alt)?);
+        }
+        let (v, t, n) = (scene.views, scene.frames, scene.points);
+        let est = image_motion_estimates(
+            &out,
+            scene.width,
+            scene.height,
+            &ImageMotionParams::default(),
+        );
+        {
+            let mut a = out.clone();
+            let mut b = out.clone();
+            for (i, e) in est.iter().enumerate() {
+                if let Some(e) = e {
+                    let (f, p) = ((i / n) % t, i % n);
+                    a.tracks[2 * i] = e[0];
+                    a.tracks[2 * i + 1] = e[1];
+                    if placed[f * n + p].point().is_none() {
+                        b.tracks[2 * i] = e[0];
+                        b.tracks[2 * i + 1] = e[1];
+                    }
+                }
+            }
+            im_all.push(score(&syn, &a)?);
+            im_none.push(score(&syn, &b)?);
+        }
+        let (sx, sy) = (256.0 / scene.width as f64, 256.0 / scene.height as f64);
+        let dist = |tr: &[f32], i: usize| {
+            let dx = (tr[2 * i] - syn.gt_tracks[2 * i]) as f64 * sx;
+            let dy = (tr[2 * i + 1] - syn.gt_tracks[2 * i + 1]) as f64 * sy;
+            (dx * dx + dy * dy).sqrt()
+        };
+        for vi in 0..v {
+            for p in 0..n {
+                let q = syn.queries[(vi * n + p) * 3].round_ties_even();
+                if q >= t as f32 {
+                    continue;
+                }
+                for f in (q.max(0.0) as usize + 1)..t {
+                    let i = (vi * t + f) * n + p;
+                    let (gx, gy) = (syn.gt_tracks[2 * i] as f64, syn.gt_tracks[2 * i + 1] as f64);
+                    let inside = gx >= 0.0
+                        && gy >= 0.0
+                        && gx <= scene.width as f64 - 1.0
+                        && gy <= scene.height as f64 - 1.0;
+                    let is_conf = out.visibility[i] * out.confidence[i] > 0.6;
+                    if syn.gt_visibility[i] && is_conf {
+                        conf_vis.add(dist(&out.tracks, i));
+                    }
+                    if !syn.gt_visibility[i] && is_conf {
+                        conf_occ += 1;
+                    }
+                    if syn.gt_visibility[i] || !inside {
+                        continue;
+                    }
+                    if let Placed::Triangulated(_, k) = placed[f * n + p] {
+                        by_inliers[k.clamp(2, 4) - 2].add(dist(&out.tracks, i));
+                    }
+                    let d = dist(&out.tracks, i);
+                    let moved = (out.tracks[2 * i] - prep.lk.tracks[2 * i]).abs() > 1e-3
+                        || (out.tracks[2 * i + 1] - prep.lk.tracks[2 * i + 1]).abs() > 1e-3;
+                    let c = match placed[f * n + p] {
+                        Placed::Triangulated(..) => 0,
+                        Placed::Propagated(_) => 1,
+                        Placed::None if moved => 2,
+                        Placed::None => 3,
+                    };
+                    cats[c].add(d);
+                    {
+                        let px = |x: [f32; 2]| {
+                            let dx = (x[0] - syn.gt_tracks[2 * i]) as f64 * sx;
+                            let dy = (x[1] - syn.gt_tracks[2 * i + 1]) as f64 * sy;
+                            (dx * dx + dy * dy).sqrt()
+                        };
+                        let vis_v = |g: usize| syn.gt_visibility[(vi * t + g) * n + p];
+                        let near2d = (0..t)
+                            .filter(|&g| vis_v(g))
+                            .min_by_key(|&g| g.abs_diff(f));
+                        oracle[0].add(near2d.map_or(d, |g| {
+                            let j = (vi * t + g) * n + p;
+                            px([syn.gt_tracks[2 * j], syn.gt_tracks[2 * j + 1]])
+                        }));
+                        let any = |g: usize| (0..v).any(|w| syn.gt_visibility[(w * t + g) * n + p]);
+                        let x3 = |g: usize| {
+                            let k = (g * n + p) * 3;
+                            glam::DVec3::new(
+                                syn.gt_points3d[k] as f64,
+                                syn.gt_points3d[k + 1] as f64,
+                                syn.gt_points3d[k + 2] as f64,
+                            )
+                        };
+                        let proj = |x: glam::DVec3| {
+                            prep.cameras
+                                .at(vi, f)
+                                .project(x)
+                                .map_or(d, |(u, _)| px([u.x as f32, u.y as f32]))
+                        };
+                        let before = (0..f).rev().find(|&g| any(g));
+                        let after = (f + 1..t).find(|&g| any(g));
+                        let gap = match (before, after) {
+                            (Some(a), Some(b)) => (f - a).min(b - f),
+                            (Some(a), None) => f - a,
+                            (None, Some(b)) => b - f,
+                            _ => 99,
+                        };
+                        gap_hist[match gap { 1 => 0, 2 => 1, 3..=4 => 2, 5..=8 => 3, _ => 4 }] += 1;
+                        let nearest = match (before, after) {
+                            (Some(a), Some(b)) => Some(if f - a <= b - f { a } else { b }),
+                            (a, b) => a.or(b),
+                        };
+                        oracle[1].add(nearest.map_or(d, |g| proj(x3(g))));
+                        let interp = |a: Option<usize>, b: Option<usize>, x: &dyn Fn(usize) -> Option<glam::DVec3>| match (a, b) {
+                            (Some(a), Some(b)) => match (x(a), x(b)) {
+                                (Some(xa), Some(xb)) => Some(xa + (xb - xa) * ((f - a) as f64 / (b - a) as f64)),
+                                (xa, xb) => xa.or(xb),
+                            },
+                            (a, b) => a.or(b).and_then(x),
+                        };
+                        oracle[2].add(interp(before, after, &|g| Some(x3(g))).map_or(d, proj));
+                        let pb = (0..f).rev().find(|&g| placed[g * n + p].point().is_some());
+                        let pa = (f + 1..t).find(|&g| placed[g * n + p].point().is_some());
+                        oracle[3].add(match placed[f * n + p].point() {
+                            Some(_) => d,
+                            None => interp(pb, pa, &|g| placed[g * n + p].point()).map_or(d, proj),
+                        });
+                    }
+                    match est[i] {
+                        Some(e) => {
+                            cats_im_n[c] += 1;
+                            let dx = (e[0] - syn.gt_tracks[2 * i]) as f64 * sx;
+                            let dy = (e[1] - syn.gt_tracks[2 * i + 1]) as f64 * sy;
+                            cats_im[c].add((dx * dx + dy * dy).sqrt());
+                        }
+                        None => cats_im[c].add(d),
+                    }
+                    lk_raw.add(dist(&prep.lk.tracks, i));
+                    let seen = (0..v)
+                        .filter(|&w| syn.gt_visibility[(w * t + f) * n + p])
+                        .count();
+                    gt_views[seen.min(2)].add(d);
+                }
+            }
+        }
+        eprintln!("seed {seed} done");
+    }
+    let m = Metrics::mean(&metrics).ok_or("no scenes")?;
+    println!(
+        "default pipeline: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
+        100.0 * m.average_jaccard,
+        100.0 * m.average_pts_within_thresh,
+        100.0 * m.occlusion_accuracy,
+        100.0 * m.occluded_pts_within_thresh
+    );
+    for (name, ms) in [("image motion, all hidden", &im_all), ("image motion, no 3D", &im_none)] {
+        let m = Metrics::mean(ms).ok_or("no scenes")?;
+        println!(
+            "{name:<32}: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
+            100.0 * m.average_jaccard,
+            100.0 * m.average_pts_within_thresh,
+            100.0 * m.occlusion_accuracy,
+            100.0 * m.occluded_pts_within_thresh
+        );
+    }
+    for ((name, _), ms) in variants.iter().zip(&per_variant) {
+        let m = Metrics::mean(ms).ok_or("no scenes")?;
+        println!(
+            "variant {name:<24}: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
+            100.0 * m.average_jaccard,
+            100.0 * m.average_pts_within_thresh,
+            100.0 * m.occlusion_accuracy,
+            100.0 * m.occluded_pts_within_thresh
+        );
+    }
+    let total: usize = cats.iter().map(|c| c.n).sum();
+    println!("GT-occluded in-frame evaluated entries: {total} (pooled PCK, not per-scene mean)");
+    let row = |name: &str, c: &Cat| {
+        println!(
+            "  {name:<28} {:>6} ({:>4.1}%)  PCK {:>5.1}",
+            c.n,
+            100.0 * c.n as f64 / total.max(1) as f64,
+            100.0 * c.pck / c.n.max(1) as f64
+        )
+    };
+    println!("by the final position's source (second triangulation):");
+    for (k, (name, c)) in names.iter().zip(&cats).enumerate() {
+        row(name, c);
+        println!(
+            "      with image motion where it has one ({} of them): PCK {:.1}",
+            cats_im_n[k],
+            100.0 * cats_im[k].pck / cats_im[k].n.max(1) as f64
+        );
+    }
+    println!("by ground-truth views seeing the point at that frame:");
+    for (name, c) in ["0 views", "1 view", ">= 2 views"].iter().zip(&gt_views) {
+        row(name, c);
+    }
+    row("LK's raw estimate (all)", &lk_raw);
+    for (name, c) in [
+        "oracle: 2D hold of truth",
+        "oracle: 3D hold of truth",
+        "oracle: 3D interp of truth",
+        "our 3D interpolated (no-3D only)",
+    ]
+    .iter()
+    .zip(&oracle)
+    {
+        row(name, c);
+    }
+    for (name, c) in ["triangulated from 2", "triangulated from 3", "triangulated from 4"].iter().zip(&by_inliers) {
+        row(name, c);
+    }
+    row("confident and truly visible", &conf_vis);
+    println!("confident but truly occluded: {conf_occ}");
+    println!("frames to the nearest frame some view sees it (1, 2, 3-4, 5-8, more): {gap_hist:?}");
+    Ok(())
+}
+
+/// Hidden-entry placements compared against the default.
+fn variants(_base: &RefineParams) -> Vec<(String, HiddenParams)> {
+    let mk = |scope, pw: f64, hw: usize, bridge: bool| {
+        (
+            format!("{scope:?} prop {pw} hw {hw} bridge {bridge}"),
+            HiddenParams {
+                trajectory: TrajectoryParams {
+                    half_window: hw,
+                    ..TrajectoryParams::default()
+                },
+                propagated_weight: pw,
+                scope,
+                bridge,
+                ..HiddenParams::default()
+            },
+        )
+    };
+    vec![
+        mk(HiddenScope::Unplaced, 0.5, 4, false),
+        mk(HiddenScope::Unplaced, 0.5, 4, true),
+        mk(HiddenScope::Unplaced, 0.0, 4, true),
+        mk(HiddenScope::Unplaced, 1.0, 0, true),
+        mk(HiddenScope::Unplaced, 0.5, 2, true),
+        mk(HiddenScope::NotTriangulated, 0.5, 4, true),
+        mk(HiddenScope::All, 0.5, 4, true),
+        mk(HiddenScope::All, 0.5, 6, true),
+    ]
+}

@@ -1,0 +1,288 @@
+//! A point's 3D trajectory from its scattered, noisy 3D samples: a robust
+//! local-linear fit in time (LOESS with bisquare reweighting), evaluated at
+//! every frame — between samples it interpolates, near them it averages
+//! out the triangulation noise, beyond the last sample it extrapolates a
+//! few frames at most.
+//!
+//! Triangulated positions are noisy (two-view triangulations are barely
+//! constrained along the epipolar line, Lucas-Kanade drifts), and a hidden
+//! point's position in its hidden views is their reprojection; objects move
+//! smoothly, so a fit over neighbouring frames is both a better estimate at
+//! a sampled frame and the natural estimate at a frame with no sample.
+
+use glam::{DVec2, DVec3};
+
+use super::refine::Placed;
+use super::SceneCameras;
+use crate::scene::Tracks;
+
+/// Settings of [`smooth_trajectory`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryParams {
+    /// Half-width of the fit's window in frames (samples farther away
+    /// weigh nothing).
+    pub half_window: usize,
+    /// Farthest a fit reaches beyond the first or last sample, in frames.
+    pub max_extrapolation: usize,
+    /// Robust reweighting rounds (bisquare on the residuals).
+    pub robust_rounds: usize,
+}
+
+impl Default for TrajectoryParams {
+    fn default() -> Self {
+        Self {
+            half_window: 4,
+            max_extrapolation: 3,
+            robust_rounds: 2,
+        }
+    }
+}
+
+/// The fitted trajectory at every frame of `samples` (a 3D sample or none
+/// per frame, with a weight `w >= 0` each): `None` where no sample lies
+/// within the window, or the frame is more than
+/// [`TrajectoryParams::max_extrapolation`] frames outside the sampled span.
+pub fn smooth_trajectory(
+    samples: &[Option<(DVec3, f64)>],
+    params: &TrajectoryParams,
+) -> Vec<Option<DVec3>> {
+    let t = samples.len();
+    let pts: Vec<(usize, DVec3, f64)> = samples
+        .iter()
+        .enumerate()
+        .filter_map(|(j, s)| s.and_then(|(x, w)| (x.is_finite() && w > 0.0).then_some((j, x, w))))
+        .collect();
+    if pts.is_empty() {
+        return vec![None; t];
+    }
+    let (first, last) = (pts[0].0, pts[pts.len() - 1].0);
+    let mut robust = vec![1.0; pts.len()];
+    let h = params.half_window as f64 + 1.0;
+    let fit_at = |k: usize, robust: &[f64]| -> Option<DVec3> {
+        // Weighted least squares of x = a + b (j - k), per coordinate.
+        let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
+        let (mut m0, mut m1) = (DVec3::ZERO, DVec3::ZERO);
+        for (idx, &(j, x, w)) in pts.iter().enumerate() {
+            let u = (j as f64 - k as f64) / h;
+            if u.abs() >= 1.0 {
+                continue;
+            }
+            let tri = (1.0 - u.abs().powi(3)).powi(3);
+            let wt = w * tri * robust[idx];
+            let d = j as f64 - k as f64;
+            s0 += wt;
+            s1 += wt * d;
+            s2 += wt * d * d;
+            m0 += wt * x;
+            m1 += wt * d * x;
+        }
+        if s0 <= 1e-12 {
+            return None;
+        }
+        let det = s0 * s2 - s1 * s1;
+        // A slope needs spread in time; otherwise the weighted mean.
+        let a = if det > 1e-6 * s0 * s0 {
+            (m0 * s2 - m1 * s1) / det
+        } else {
+            m0 / s0
+        };
+        a.is_finite().then_some(a)
+    };
+    for _ in 0..params.robust_rounds {
+        let res: Vec<f64> = pts
+            .iter()
+            .map(|&(j, x, _)| fit_at(j, &robust).map_or(0.0, |y| (y - x).length()))
+            .collect();
+        let mut sorted = res.clone();
+        sorted.sort_by(|a, b| a.total_cmp(b));
+        let scale = 6.0 * sorted[sorted.len() / 2];
+        if scale <= 1e-12 {
+            break;
+        }
+        for (r, e) in robust.iter_mut().zip(&res) {
+            let u = e / scale;
+            *r = if u < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
+        }
+    }
+    (0..t)
+        .map(|k| {
+            let outside = k + params.max_extrapolation < first || k > last + params.max_extrapolation;
+            if outside {
+                None
+            } else {
+                fit_at(k, &robust)
+            }
+        })
+        .collect()
+}
+
+/// Which hidden entries [`place_hidden`] moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HiddenScope {
+    /// Only frames where the point has no 3D position.
+    Unplaced,
+    /// Frames with no 3D position or a propagated one.
+    NotTriangulated,
+    /// Every frame.
+    All,
+}
+
+/// Settings of [`place_hidden`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HiddenParams {
+    /// The trajectory fit.
+    pub trajectory: TrajectoryParams,
+    /// Weight of a propagated 3D position as a sample (0: not used);
+    /// a triangulation from `k` views weighs `k - 1`.
+    pub propagated_weight: f64,
+    /// Which entries move.
+    pub scope: HiddenScope,
+    /// An entry is confident when `visibility * confidence` exceeds this.
+    pub confident: f32,
+    /// Frames the fit leaves without a position get one anyway: linear
+    /// interpolation between the nearest fitted frames, or the nearest
+    /// fitted position held beyond them.
+    pub bridge: bool,
+}
+
+impl Default for HiddenParams {
+    fn default() -> Self {
+        Self {
+            bridge: true,
+            trajectory: TrajectoryParams::default(),
+            propagated_weight: 0.0,
+            scope: HiddenScope::Unplaced,
+            confident: 0.6,
+        }
+    }
+}
+
+/// Moves the entries of `tracks` that are not confident to the
+/// reprojection of the point's fitted trajectory ([`smooth_trajectory`]
+/// of its 3D positions `placed`, `[T][N]`), on the frames `params.scope`
+/// names; visibility and confidence stay. Returns how many entries moved.
+pub fn place_hidden(
+    tracks: &mut Tracks,
+    cameras: &SceneCameras,
+    placed: &[Placed],
+    params: &HiddenParams,
+) -> usize {
+    let (v, t, n) = (tracks.views, tracks.frames, tracks.points);
+    let mut moved = 0;
+    for p in 0..n {
+        let samples: Vec<Option<(DVec3, f64)>> = (0..t)
+            .map(|f| match placed[f * n + p] {
+                Placed::Triangulated(x, k) => Some((x, k.saturating_sub(1).max(1) as f64)),
+                Placed::Propagated(x) if params.propagated_weight > 0.0 => {
+                    Some((x, params.propagated_weight))
+                }
+                _ => None,
+            })
+            .collect();
+        let mut fitted = smooth_trajectory(&samples, &params.trajectory);
+        if params.bridge {
+            bridge_gaps(&mut fitted);
+        }
+        for (f, x) in fitted.iter().enumerate() {
+            let Some(x) = *x else { continue };
+            let here = placed[f * n + p];
+            let wanted = match params.scope {
+                HiddenScope::Unplaced => matches!(here, Placed::None),
+                HiddenScope::NotTriangulated => !matches!(here, Placed::Triangulated(..)),
+                HiddenScope::All => true,
+            };
+            if !wanted {
+                continue;
+            }
+            for view in 0..v {
+                let i = (view * t + f) * n + p;
+                if tracks.visibility[i] * tracks.confidence[i] > params.confident {
+                    continue;
+                }
+                let Some((uv, _)) = cameras.at(view, f).project(x) else {
+                    continue;
+                };
+                let uv: DVec2 = uv;
+                if uv.is_finite() {
+                    tracks.tracks[2 * i] = uv.x as f32;
+                    tracks.tracks[2 * i + 1] = uv.y as f32;
+                    moved += 1;
+                }
+            }
+        }
+    }
+    moved
+}
+
+/// Fills the `None` frames of `x` by linear interpolation between the
+/// nearest known frames, or the nearest one held beyond the known span
+/// (nothing when no frame is known).
+pub fn bridge_gaps(x: &mut [Option<DVec3>]) {
+    let known: Vec<usize> = (0..x.len()).filter(|&k| x[k].is_some()).collect();
+    let (Some(&first), Some(&last)) = (known.first(), known.last()) else {
+        return;
+    };
+    for k in 0..x.len() {
+        if x[k].is_some() {
+            continue;
+        }
+        x[k] = if k < first {
+            x[first]
+        } else if k > last {
+            x[last]
+        } else {
+            let a = known[known.partition_point(|&j| j < k) - 1];
+            let b = known[known.partition_point(|&j| j < k)];
+            let (xa, xb) = (x[a].unwrap_or_default(), x[b].unwrap_or_default());
+            Some(xa + (xb - xa) * ((k - a) as f64 / (b - a) as f64))
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn linear_motion_is_reproduced_between_and_beyond_samples() {
+        let x = |k: usize| DVec3::new(1.0 + 0.5 * k as f64, -2.0, 0.25 * k as f64);
+        let mut s = vec![None; 20];
+        for k in [2, 3, 4, 9, 10, 11, 12] {
+            s[k] = Some((x(k), 1.0));
+        }
+        let out = smooth_trajectory(&s, &TrajectoryParams::default());
+        // Interpolated inside the gap 5..=8, extrapolated up to 3 frames.
+        for k in 0..=15 {
+            let y = out[k].unwrap_or_else(|| panic!("frame {k} has no estimate"));
+            assert!((y - x(k)).length() < 1e-9, "frame {k}: {y} vs {}", x(k));
+        }
+        // Beyond max_extrapolation (3) of the span 2..=12: nothing.
+        assert!(out[16..].iter().all(|y| y.is_none()));
+    }
+
+    #[test]
+    fn a_gross_outlier_is_rejected() {
+        let mut s: Vec<Option<(DVec3, f64)>> = (0..12)
+            .map(|k| Some((DVec3::new(k as f64 * 0.1, 0.0, 5.0), 1.0)))
+            .collect();
+        s[6] = Some((DVec3::new(0.6, 3.0, 9.0), 1.0));
+        let out = smooth_trajectory(&s, &TrajectoryParams::default());
+        let y = out[6].expect("estimate");
+        assert!((y - DVec3::new(0.6, 0.0, 5.0)).length() < 0.05, "{y}");
+        // Without the robust rounds the outlier drags the estimate.
+        let plain = smooth_trajectory(
+            &s,
+            &TrajectoryParams {
+                robust_rounds: 0,
+                ..TrajectoryParams::default()
+            },
+        );
+        assert!((plain[6].expect("estimate") - DVec3::new(0.6, 0.0, 5.0)).length() > 0.5);
+    }
+
+    #[test]
+    fn no_samples_no_estimates() {
+        let out = smooth_trajectory(&[None; 5], &TrajectoryParams::default());
+        assert!(out.iter().all(|x| x.is_none()));
+    }
+}
