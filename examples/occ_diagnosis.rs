@@ -110,7 +110,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &out,
             scene.width,
             scene.height,
-            &ImageMotionParams::default(),
+            &ImageMotionParams {
+                neighbours: hold_neighbours(),
+                ..ImageMotionParams::default()
+            },
         );
         {
             let mut a = out.clone();
@@ -337,14 +340,21 @@ fn variants(_base: &RefineParams) -> Vec<(String, HiddenParams)> {
             },
         )
     };
-    vec![
-        mk(HiddenScope::Unplaced, 0.5, 4, false),
-        mk(HiddenScope::Unplaced, 0.5, 4, true),
-        mk(HiddenScope::Unplaced, 0.0, 4, true),
-        mk(HiddenScope::Unplaced, 1.0, 0, true),
-        mk(HiddenScope::Unplaced, 0.5, 2, true),
-        mk(HiddenScope::NotTriangulated, 0.5, 4, true),
-        mk(HiddenScope::All, 0.5, 4, true),
-        mk(HiddenScope::All, 0.5, 6, true),
-    ]
+    let mut v = vec![mk(HiddenScope::All, 0.5, 12, true)];
+    for (hw, pow, ext) in [(12usize, 2.0, 3usize), (16, 2.0, 3), (24, 2.0, 3), (16, 3.0, 3), (16, 2.0, 8), (24, 2.0, 24)] {
+        let mut x = mk(HiddenScope::All, 0.5, hw, true);
+        x.0 += &format!(" pow {pow} ext {ext}");
+        x.1.inlier_power = pow;
+        x.1.trajectory.max_extrapolation = ext;
+        v.push(x);
+    }
+    v
+}
+
+/// Neighbours of the image-motion estimate (env OCC_IM_NEIGHBOURS, default 0: hold).
+fn hold_neighbours() -> usize {
+    std::env::var("OCC_IM_NEIGHBOURS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0)
 }

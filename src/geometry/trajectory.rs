@@ -133,8 +133,10 @@ pub struct HiddenParams {
     /// The trajectory fit.
     pub trajectory: TrajectoryParams,
     /// Weight of a propagated 3D position as a sample (0: not used);
-    /// a triangulation from `k` views weighs `k - 1`.
+    /// a triangulation from `k` views weighs `(k - 1)^inlier_power`.
     pub propagated_weight: f64,
+    /// Exponent of a triangulation's weight (see `propagated_weight`).
+    pub inlier_power: f64,
     /// Which entries move.
     pub scope: HiddenScope,
     /// An entry is confident when `visibility * confidence` exceeds this.
@@ -149,6 +151,7 @@ impl Default for HiddenParams {
     fn default() -> Self {
         Self {
             bridge: true,
+            inlier_power: 1.0,
             trajectory: TrajectoryParams::default(),
             propagated_weight: 0.0,
             scope: HiddenScope::Unplaced,
@@ -172,7 +175,10 @@ pub fn place_hidden(
     for p in 0..n {
         let samples: Vec<Option<(DVec3, f64)>> = (0..t)
             .map(|f| match placed[f * n + p] {
-                Placed::Triangulated(x, k) => Some((x, k.saturating_sub(1).max(1) as f64)),
+                Placed::Triangulated(x, k) => Some((
+                    x,
+                    (k.saturating_sub(1).max(1) as f64).powf(params.inlier_power),
+                )),
                 Placed::Propagated(x) if params.propagated_weight > 0.0 => {
                     Some((x, params.propagated_weight))
                 }

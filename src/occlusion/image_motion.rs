@@ -21,7 +21,8 @@ pub struct ImageMotionParams {
     /// Neighbour search radius at the anchor frame, in pixels of a frame
     /// whose larger side is 256 (scaled with the frame).
     pub radius_256: f64,
-    /// Most neighbours used (the nearest at the anchor frame).
+    /// Most neighbours used (the nearest at the anchor frame); 0 holds the
+    /// anchor's position (linear interpolation between the two anchors).
     pub neighbours: usize,
     /// Least neighbours for an estimate from one anchor.
     pub min_neighbours: usize,
@@ -71,6 +72,10 @@ pub fn image_motion_estimates(
         // From anchor frame `a` (where `p` is confident) to frame `f`.
         let from = |p: usize, a: usize, f: usize| -> Option<[f32; 2]> {
             let pa = at(a, p);
+            if params.neighbours == 0 {
+                // No neighbours asked for: hold the anchor's position.
+                return Some(pa);
+            }
             let mut near: Vec<(f32, [f32; 2])> = (0..n)
                 .filter(|&q| q != p && conf[a * n + q] && conf[f * n + q])
                 .filter_map(|q| {
