@@ -15,9 +15,10 @@
 use mvtap::eval::quality::{eval_params, heldout_params, score};
 use mvtap::eval::Metrics;
 use mvtap::geometry::refine::{refine_with_points, Placed, RefineParams};
-use mvtap::geometry::trajectory::{place_hidden, HiddenParams, HiddenScope, TrajectoryParams};
+use mvtap::geometry::trajectory::{
+    fitted_trajectories, place_hidden, HiddenParams, TrajectoryParams,
+};
 use mvtap::klt::KltParams;
-use mvtap::occlusion::image_motion::{image_motion_estimates, ImageMotionParams};
 use mvtap::occlusion::{OcclusionModel, Prepared};
 use mvtap::synth::generate;
 
@@ -70,15 +71,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut by_inliers = [Cat::default(); 3];
     let mut conf_vis = Cat::default();
     let mut conf_occ = 0usize;
-    let mut cats_im = [Cat::default(); 4];
-    let mut cats_im_n = [0usize; 4];
-    let mut im_none = Vec::new();
-    let mut im_all = Vec::new();
+    // Confident entries by the distance (256 grid) of their position from
+    // the fitted trajectory's reprojection (<4, 4-8, 8-16, >=16): truly
+    // visible / truly occluded, PCK of the own position and of the
+    // reprojection.
+    let mut conf_by_gap = [[(Cat::default(), Cat::default()); 2]; 4];
+
     let mut gt_views = [Cat::default(); 3];
     let mut metrics: Vec<Metrics> = Vec::new();
     let mut lk_raw = Cat::default();
     let variants = variants(&refine);
     let mut per_variant: Vec<Vec<Metrics>> = vec![Vec::new(); variants.len()];
+    let mut union = Vec::new();
     for seed in a..=b {
         let params = match preset.as_str() {
             "heldout" => heldout_params(seed),
@@ -100,38 +104,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )?;
         out.tracks = second.tracks.clone();
         metrics.push(score(&syn, &out)?);
+        {
+            // Union of the two triangulations' samples.
+            let merged: Vec<Placed> = placed
+                .iter()
+                .zip(&prep.placed)
+                .map(|(a, b)| match (a, b) {
+                    (Placed::Triangulated(..), _) => *a,
+                    (_, Placed::Triangulated(..)) => *b,
+                    _ => *a,
+                })
+                .collect();
+            let mut alt = out.clone();
+            place_hidden(&mut alt, &prep.cameras, &merged, &HiddenParams::default());
+            union.push(score(&syn, &alt)?);
+        }
         for (k, (_, hp)) in variants.iter().enumerate() {
             let mut alt = out.clone();
             place_hidden(&mut alt, &prep.cameras, &placed, hp);
             per_variant[k].push(score(&syn, &alt)?);
         }
         let (v, t, n) = (scene.views, scene.frames, scene.points);
-        let est = image_motion_estimates(
-            &out,
-            scene.width,
-            scene.height,
-            &ImageMotionParams {
-                neighbours: hold_neighbours(),
-                ..ImageMotionParams::default()
-            },
-        );
-        {
-            let mut a = out.clone();
-            let mut b = out.clone();
-            for (i, e) in est.iter().enumerate() {
-                if let Some(e) = e {
-                    let (f, p) = ((i / n) % t, i % n);
-                    a.tracks[2 * i] = e[0];
-                    a.tracks[2 * i + 1] = e[1];
-                    if placed[f * n + p].point().is_none() {
-                        b.tracks[2 * i] = e[0];
-                        b.tracks[2 * i + 1] = e[1];
-                    }
-                }
-            }
-            im_all.push(score(&syn, &a)?);
-            im_none.push(score(&syn, &b)?);
-        }
+        let fitted = fitted_trajectories(&placed, t, n, &HiddenParams::default());
         let (sx, sy) = (256.0 / scene.width as f64, 256.0 / scene.height as f64);
         let dist = |tr: &[f32], i: usize| {
             let dx = (tr[2 * i] - syn.gt_tracks[2 * i]) as f64 * sx;
@@ -157,6 +151,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                     if !syn.gt_visibility[i] && is_conf {
                         conf_occ += 1;
+                    }
+                    if is_conf && inside {
+                        if let Some((uv, _)) = fitted[f * n + p]
+                            .and_then(|x| prep.cameras.at(vi, f).project(x))
+                        {
+                            let gdx = (uv.x - out.tracks[2 * i] as f64) * sx;
+                            let gdy = (uv.y - out.tracks[2 * i + 1] as f64) * sy;
+                            let g = (gdx * gdx + gdy * gdy).sqrt();
+                            let b = if g < 4.0 { 0 } else if g < 8.0 { 1 } else if g < 16.0 { 2 } else { 3 };
+                            let rx = (uv.x - syn.gt_tracks[2 * i] as f64) * sx;
+                            let ry = (uv.y - syn.gt_tracks[2 * i + 1] as f64) * sy;
+                            let e = &mut conf_by_gap[b][(!syn.gt_visibility[i]) as usize];
+                            e.0.add(dist(&out.tracks, i));
+                            e.1.add((rx * rx + ry * ry).sqrt());
+                        }
                     }
                     if syn.gt_visibility[i] || !inside {
                         continue;
@@ -232,15 +241,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             None => interp(pb, pa, &|g| placed[g * n + p].point()).map_or(d, proj),
                         });
                     }
-                    match est[i] {
-                        Some(e) => {
-                            cats_im_n[c] += 1;
-                            let dx = (e[0] - syn.gt_tracks[2 * i]) as f64 * sx;
-                            let dy = (e[1] - syn.gt_tracks[2 * i + 1]) as f64 * sy;
-                            cats_im[c].add((dx * dx + dy * dy).sqrt());
-                        }
-                        None => cats_im[c].add(d),
-                    }
                     lk_raw.add(dist(&prep.lk.tracks, i));
                     let seen = (0..v)
                         .filter(|&w| syn.gt_visibility[(w * t + f) * n + p])
@@ -253,23 +253,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let m = Metrics::mean(&metrics).ok_or("no scenes")?;
     println!(
-        "default pipeline: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
+        "before (second triangulation only): AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
         100.0 * m.average_jaccard,
         100.0 * m.average_pts_within_thresh,
         100.0 * m.occlusion_accuracy,
         100.0 * m.occluded_pts_within_thresh
     );
-    for (name, ms) in [("image motion, all hidden", &im_all), ("image motion, no 3D", &im_none)] {
-        let m = Metrics::mean(ms).ok_or("no scenes")?;
-        println!(
-            "{name:<32}: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
-            100.0 * m.average_jaccard,
-            100.0 * m.average_pts_within_thresh,
-            100.0 * m.occlusion_accuracy,
-            100.0 * m.occluded_pts_within_thresh
-        );
-    }
-    for ((name, _), ms) in variants.iter().zip(&per_variant) {
+    for ((name, _), ms) in variants
+        .iter()
+        .chain(std::iter::once(&("shipped, both triangulations' samples".to_string(), HiddenParams::default())))
+        .zip(per_variant.iter().chain(std::iter::once(&union)))
+    {
         let m = Metrics::mean(ms).ok_or("no scenes")?;
         println!(
             "variant {name:<24}: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
@@ -290,13 +284,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )
     };
     println!("by the final position's source (second triangulation):");
-    for (k, (name, c)) in names.iter().zip(&cats).enumerate() {
+    for (name, c) in names.iter().zip(&cats) {
         row(name, c);
-        println!(
-            "      with image motion where it has one ({} of them): PCK {:.1}",
-            cats_im_n[k],
-            100.0 * cats_im[k].pck / cats_im[k].n.max(1) as f64
-        );
     }
     println!("by ground-truth views seeing the point at that frame:");
     for (name, c) in ["0 views", "1 view", ">= 2 views"].iter().zip(&gt_views) {
@@ -319,42 +308,43 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     row("confident and truly visible", &conf_vis);
     println!("confident but truly occluded: {conf_occ}");
+    for (b, name) in ["<4", "4-8", "8-16", ">=16"].iter().enumerate() {
+        for (g, gname) in ["visible", "occluded"].iter().enumerate() {
+            let (own, rep) = &conf_by_gap[b][g];
+            println!(
+                "  confident, {gname:<8} own-vs-trajectory {name:>4} px: {:>6}  PCK own {:>5.1} trajectory {:>5.1}",
+                own.n,
+                100.0 * own.pck / own.n.max(1) as f64,
+                100.0 * rep.pck / rep.n.max(1) as f64
+            );
+        }
+    }
     println!("frames to the nearest frame some view sees it (1, 2, 3-4, 5-8, more): {gap_hist:?}");
     Ok(())
 }
 
 /// Hidden-entry placements compared against the default.
 fn variants(_base: &RefineParams) -> Vec<(String, HiddenParams)> {
-    let mk = |scope, pw: f64, hw: usize, bridge: bool| {
-        (
-            format!("{scope:?} prop {pw} hw {hw} bridge {bridge}"),
+    let mut v = vec![("shipped (HiddenParams::default())".to_string(), HiddenParams::default())];
+    for pow in [2.0, 4.0] {
+        v.push((
+            format!("shipped, inlier power {pow}"),
             HiddenParams {
-                trajectory: TrajectoryParams {
-                    half_window: hw,
-                    ..TrajectoryParams::default()
-                },
-                propagated_weight: pw,
-                scope,
-                bridge,
+                inlier_power: pow,
                 ..HiddenParams::default()
             },
-        )
-    };
-    let mut v = vec![mk(HiddenScope::All, 0.5, 12, true)];
-    for (hw, pow, ext) in [(12usize, 2.0, 3usize), (16, 2.0, 3), (24, 2.0, 3), (16, 3.0, 3), (16, 2.0, 8), (24, 2.0, 24)] {
-        let mut x = mk(HiddenScope::All, 0.5, hw, true);
-        x.0 += &format!(" pow {pow} ext {ext}");
-        x.1.inlier_power = pow;
-        x.1.trajectory.max_extrapolation = ext;
-        v.push(x);
+        ));
     }
+    v.push((
+        "shipped, half window 12".into(),
+        HiddenParams {
+            trajectory: TrajectoryParams {
+                half_window: 12,
+                ..TrajectoryParams::default()
+            },
+            ..HiddenParams::default()
+        },
+    ));
     v
 }
 
-/// Neighbours of the image-motion estimate (env OCC_IM_NEIGHBOURS, default 0: hold).
-fn hold_neighbours() -> usize {
-    std::env::var("OCC_IM_NEIGHBOURS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0)
-}

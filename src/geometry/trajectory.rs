@@ -31,8 +31,8 @@ pub struct TrajectoryParams {
 impl Default for TrajectoryParams {
     fn default() -> Self {
         Self {
-            half_window: 4,
-            max_extrapolation: 3,
+            half_window: 24,
+            max_extrapolation: 24,
             robust_rounds: 2,
         }
     }
@@ -151,10 +151,10 @@ impl Default for HiddenParams {
     fn default() -> Self {
         Self {
             bridge: true,
-            inlier_power: 1.0,
+            inlier_power: 3.0,
             trajectory: TrajectoryParams::default(),
             propagated_weight: 0.0,
-            scope: HiddenScope::Unplaced,
+            scope: HiddenScope::All,
             confident: 0.6,
         }
     }
@@ -171,24 +171,10 @@ pub fn place_hidden(
     params: &HiddenParams,
 ) -> usize {
     let (v, t, n) = (tracks.views, tracks.frames, tracks.points);
+    let fitted_all = fitted_trajectories(placed, t, n, params);
     let mut moved = 0;
     for p in 0..n {
-        let samples: Vec<Option<(DVec3, f64)>> = (0..t)
-            .map(|f| match placed[f * n + p] {
-                Placed::Triangulated(x, k) => Some((
-                    x,
-                    (k.saturating_sub(1).max(1) as f64).powf(params.inlier_power),
-                )),
-                Placed::Propagated(x) if params.propagated_weight > 0.0 => {
-                    Some((x, params.propagated_weight))
-                }
-                _ => None,
-            })
-            .collect();
-        let mut fitted = smooth_trajectory(&samples, &params.trajectory);
-        if params.bridge {
-            bridge_gaps(&mut fitted);
-        }
+        let fitted: Vec<Option<DVec3>> = (0..t).map(|f| fitted_all[f * n + p]).collect();
         for (f, x) in fitted.iter().enumerate() {
             let Some(x) = *x else { continue };
             let here = placed[f * n + p];
@@ -218,6 +204,41 @@ pub fn place_hidden(
         }
     }
     moved
+}
+
+/// The fitted 3D trajectory of every point, `[T][N]` like `placed`
+/// ([`smooth_trajectory`] of its triangulated and, weighted by
+/// `params.propagated_weight`, propagated positions; bridged when
+/// `params.bridge`).
+pub fn fitted_trajectories(
+    placed: &[Placed],
+    t: usize,
+    n: usize,
+    params: &HiddenParams,
+) -> Vec<Option<DVec3>> {
+    let mut out = vec![None; t * n];
+    for p in 0..n {
+        let samples: Vec<Option<(DVec3, f64)>> = (0..t)
+            .map(|f| match placed[f * n + p] {
+                Placed::Triangulated(x, k) => Some((
+                    x,
+                    (k.saturating_sub(1).max(1) as f64).powf(params.inlier_power),
+                )),
+                Placed::Propagated(x) if params.propagated_weight > 0.0 => {
+                    Some((x, params.propagated_weight))
+                }
+                _ => None,
+            })
+            .collect();
+        let mut fitted = smooth_trajectory(&samples, &params.trajectory);
+        if params.bridge {
+            bridge_gaps(&mut fitted);
+        }
+        for (f, x) in fitted.into_iter().enumerate() {
+            out[f * n + p] = x;
+        }
+    }
+    out
 }
 
 /// Fills the `None` frames of `x` by linear interpolation between the
@@ -256,7 +277,12 @@ mod tests {
         for k in [2, 3, 4, 9, 10, 11, 12] {
             s[k] = Some((x(k), 1.0));
         }
-        let out = smooth_trajectory(&s, &TrajectoryParams::default());
+        let params = TrajectoryParams {
+            half_window: 4,
+            max_extrapolation: 3,
+            robust_rounds: 2,
+        };
+        let out = smooth_trajectory(&s, &params);
         // Interpolated inside the gap 5..=8, extrapolated up to 3 frames.
         for k in 0..=15 {
             let y = out[k].unwrap_or_else(|| panic!("frame {k} has no estimate"));
@@ -272,7 +298,11 @@ mod tests {
             .map(|k| Some((DVec3::new(k as f64 * 0.1, 0.0, 5.0), 1.0)))
             .collect();
         s[6] = Some((DVec3::new(0.6, 3.0, 9.0), 1.0));
-        let out = smooth_trajectory(&s, &TrajectoryParams::default());
+        let params = TrajectoryParams {
+            half_window: 4,
+            ..TrajectoryParams::default()
+        };
+        let out = smooth_trajectory(&s, &params);
         let y = out[6].expect("estimate");
         assert!((y - DVec3::new(0.6, 0.0, 5.0)).length() < 0.05, "{y}");
         // Without the robust rounds the outlier drags the estimate.
@@ -280,10 +310,115 @@ mod tests {
             &s,
             &TrajectoryParams {
                 robust_rounds: 0,
-                ..TrajectoryParams::default()
+                ..params
             },
         );
         assert!((plain[6].expect("estimate") - DVec3::new(0.6, 0.0, 5.0)).length() > 0.5);
+    }
+
+    /// A camera `distance` from the origin, turned `yaw` radians about the
+    /// vertical, looking at the origin (f = 200 px, 128x128).
+    fn camera(yaw: f64, distance: f64) -> super::super::PinholeCamera {
+        let rot = glam::DMat4::from_rotation_y(yaw);
+        let world_to_camera = glam::DMat4::from_translation(DVec3::new(0.0, 0.0, distance)) * rot;
+        super::super::PinholeCamera {
+            fx: 200.0,
+            fy: 200.0,
+            cx: 64.0,
+            cy: 64.0,
+            world_to_camera,
+            distortion: None,
+        }
+    }
+
+    #[test]
+    fn hidden_views_follow_the_trajectory_across_a_gap() {
+        // Two points, three views, 10 frames. Point 0 moves linearly and is
+        // triangulated (2 views) on frames 0-2 and 7-9 only; view 2 never
+        // sees it. Point 1 has no 3D position anywhere.
+        let (v, t, n) = (3, 10, 2);
+        let x = |f: usize| DVec3::new(-0.5 + 0.1 * f as f64, 0.2, 0.05 * f as f64);
+        let cams: Vec<_> = (0..v)
+            .flat_map(|view| {
+                let yaw = [0.0, 0.5, -0.5][view];
+                (0..t).map(move |_| camera(yaw, 6.0))
+            })
+            .collect();
+        let cameras = SceneCameras {
+            views: v,
+            frames: t,
+            cameras: cams,
+        };
+        let mut tracks = Tracks::zeros(v, t, n);
+        let mut placed = vec![Placed::None; t * n];
+        for f in 0..t {
+            for view in 0..2 {
+                let i = (view * t + f) * n;
+                tracks.visibility[i] = 1.0;
+                tracks.confidence[i] = 1.0;
+                let (uv, _) = cameras.at(view, f).project(x(f)).unwrap();
+                tracks.tracks[2 * i] = uv.x as f32;
+                tracks.tracks[2 * i + 1] = uv.y as f32;
+            }
+            if !(3..7).contains(&f) {
+                placed[f * n] = Placed::Triangulated(x(f), 2);
+            }
+            // Garbage positions of the hidden entries.
+            for p in 0..n {
+                let i = (2 * t + f) * n + p;
+                tracks.tracks[2 * i] = -100.0;
+                tracks.tracks[2 * i + 1] = 500.0;
+            }
+        }
+        let before = tracks.clone();
+        let moved = place_hidden(&mut tracks, &cameras, &placed, &HiddenParams::default());
+        assert_eq!(moved, t, "view 2 of point 0 at every frame");
+        for f in 0..t {
+            let i = (2 * t + f) * n;
+            let (uv, _) = cameras.at(2, f).project(x(f)).unwrap();
+            let got = DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
+            assert!((got - uv).length() < 1e-3, "frame {f}: {got} vs {uv}");
+            // Confident entries and the point without 3D stay as they were.
+            for j in [i + 1, (2 * t + f) * n + 1, f * n, (t + f) * n] {
+                assert_eq!(tracks.tracks[2 * j], before.tracks[2 * j], "entry {j}");
+            }
+        }
+        // No bridge and a window of one frame: only the frames next to a
+        // sample (3 and 6) are reached, the middle of the gap keeps garbage.
+        let mut held = before.clone();
+        let params = HiddenParams {
+            bridge: false,
+            trajectory: TrajectoryParams {
+                half_window: 1,
+                max_extrapolation: 0,
+                robust_rounds: 0,
+            },
+            ..HiddenParams::default()
+        };
+        assert_eq!(place_hidden(&mut held, &cameras, &placed, &params), 8);
+        for f in [4, 5] {
+            assert_eq!(held.tracks[2 * ((2 * t + f) * n)], -100.0);
+        }
+    }
+
+    #[test]
+    fn bridging_interpolates_and_holds() {
+        let mut x = vec![None, Some(DVec3::X), None, None, Some(DVec3::new(4.0, 0.0, 3.0)), None];
+        bridge_gaps(&mut x);
+        let want = [
+            DVec3::X,
+            DVec3::X,
+            DVec3::new(2.0, 0.0, 1.0),
+            DVec3::new(3.0, 0.0, 2.0),
+            DVec3::new(4.0, 0.0, 3.0),
+            DVec3::new(4.0, 0.0, 3.0),
+        ];
+        for (k, w) in want.iter().enumerate() {
+            assert!((x[k].unwrap() - *w).length() < 1e-12, "frame {k}");
+        }
+        let mut none: Vec<Option<DVec3>> = vec![None; 3];
+        bridge_gaps(&mut none);
+        assert!(none.iter().all(|y| y.is_none()));
     }
 
     #[test]

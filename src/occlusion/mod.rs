@@ -26,10 +26,10 @@
 pub mod features;
 pub mod fit;
 pub mod hmm;
-pub mod image_motion;
 
 use crate::error::{Error, Result};
-use crate::geometry::refine::{refine_in_place, refine_with_points, Placed, RefineParams};
+use crate::geometry::refine::{refine_with_points, Placed, RefineParams};
+use crate::geometry::trajectory::{place_hidden, HiddenParams};
 use crate::geometry::SceneCameras;
 use crate::klt::{track_klt_evidence, KltEvidence, KltParams};
 use crate::scene::{Scene, Tracks};
@@ -326,7 +326,7 @@ pub fn track_with_occlusion(
         // hidden entries move to the reprojection of the better 3D point
         // (visibility and confidence stay the model's).
         let mut second = out.clone();
-        refine_in_place(
+        let (_, placed) = refine_with_points(
             &mut second,
             &prep.cameras,
             scene.width,
@@ -335,6 +335,20 @@ pub fn track_with_occlusion(
             refine,
         )?;
         out.tracks = second.tracks;
+        // Then every hidden entry moves to the reprojection of the point's
+        // fitted 3D trajectory (robust local-linear in time over its
+        // triangulated and propagated positions, bridged across the frames
+        // with none): less noisy than one frame's two-view triangulation,
+        // and defined where the point has no 3D position at all.
+        place_hidden(
+            &mut out,
+            &prep.cameras,
+            &placed,
+            &HiddenParams {
+                confident: refine.confident,
+                ..HiddenParams::default()
+            },
+        );
     }
     Ok(out)
 }
