@@ -74,8 +74,17 @@ fn visibility_is_a_probability_and_beats_the_flags() {
         mo.average_jaccard,
         mt.average_jaccard
     );
-    // The second triangulation only moves hidden entries.
+    // The second triangulation and the trajectory placement only move
+    // hidden entries.
     assert!(mo.average_pts_within_thresh >= mt.average_pts_within_thresh - 0.01);
+    // Hidden points follow their 3D trajectory instead of Lucas-Kanade's
+    // coasting: better placed than the triangulated flags' tracks.
+    assert!(
+        mo.occluded_pts_within_thresh > mt.occluded_pts_within_thresh,
+        "delta_occ {:.3} vs {:.3}",
+        mo.occluded_pts_within_thresh,
+        mt.occluded_pts_within_thresh
+    );
 }
 
 #[test]
