@@ -71,6 +71,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut by_inliers = [Cat::default(); 3];
     let mut conf_vis = Cat::default();
     let mut conf_occ = 0usize;
+    // After the shipped placement: hidden (not confident) truly occluded
+    // entries with / without a trajectory at that frame, and the confident
+    // truly occluded ones.
+    let mut shipped_cats = [Cat::default(); 3];
     // Confident entries by the distance (256 grid) of their position from
     // the fitted trajectory's reprojection (<4, 4-8, 8-16, >=16): truly
     // visible / truly occluded, PCK of the own position and of the
@@ -83,6 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let variants = variants(&refine);
     let mut per_variant: Vec<Vec<Metrics>> = vec![Vec::new(); variants.len()];
     let mut union = Vec::new();
+
     for seed in a..=b {
         let params = match preset.as_str() {
             "heldout" => heldout_params(seed),
@@ -153,13 +158,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         conf_occ += 1;
                     }
                     if is_conf && inside {
-                        if let Some((uv, _)) = fitted[f * n + p]
-                            .and_then(|x| prep.cameras.at(vi, f).project(x))
+                        if let Some((uv, _)) =
+                            fitted[f * n + p].and_then(|x| prep.cameras.at(vi, f).project(x))
                         {
                             let gdx = (uv.x - out.tracks[2 * i] as f64) * sx;
                             let gdy = (uv.y - out.tracks[2 * i + 1] as f64) * sy;
                             let g = (gdx * gdx + gdy * gdy).sqrt();
-                            let b = if g < 4.0 { 0 } else if g < 8.0 { 1 } else if g < 16.0 { 2 } else { 3 };
+                            let b = if g < 4.0 {
+                                0
+                            } else if g < 8.0 {
+                                1
+                            } else if g < 16.0 {
+                                2
+                            } else {
+                                3
+                            };
                             let rx = (uv.x - syn.gt_tracks[2 * i] as f64) * sx;
                             let ry = (uv.y - syn.gt_tracks[2 * i + 1] as f64) * sy;
                             let e = &mut conf_by_gap[b][(!syn.gt_visibility[i]) as usize];
@@ -169,6 +182,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                     if syn.gt_visibility[i] || !inside {
                         continue;
+                    }
+                    {
+                        let mut d_ship = dist(&out.tracks, i);
+                        let c = if is_conf {
+                            2
+                        } else if let Some((uv, _)) =
+                            fitted[f * n + p].and_then(|x| prep.cameras.at(vi, f).project(x))
+                        {
+                            let rx = (uv.x - syn.gt_tracks[2 * i] as f64) * sx;
+                            let ry = (uv.y - syn.gt_tracks[2 * i + 1] as f64) * sy;
+                            d_ship = (rx * rx + ry * ry).sqrt();
+                            0
+                        } else {
+                            1
+                        };
+                        shipped_cats[c].add(d_ship);
                     }
                     if let Placed::Triangulated(_, k) = placed[f * n + p] {
                         by_inliers[k.clamp(2, 4) - 2].add(dist(&out.tracks, i));
@@ -190,9 +219,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             (dx * dx + dy * dy).sqrt()
                         };
                         let vis_v = |g: usize| syn.gt_visibility[(vi * t + g) * n + p];
-                        let near2d = (0..t)
-                            .filter(|&g| vis_v(g))
-                            .min_by_key(|&g| g.abs_diff(f));
+                        let near2d = (0..t).filter(|&g| vis_v(g)).min_by_key(|&g| g.abs_diff(f));
                         oracle[0].add(near2d.map_or(d, |g| {
                             let j = (vi * t + g) * n + p;
                             px([syn.gt_tracks[2 * j], syn.gt_tracks[2 * j + 1]])
@@ -220,19 +247,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             (None, Some(b)) => b - f,
                             _ => 99,
                         };
-                        gap_hist[match gap { 1 => 0, 2 => 1, 3..=4 => 2, 5..=8 => 3, _ => 4 }] += 1;
+                        gap_hist[match gap {
+                            1 => 0,
+                            2 => 1,
+                            3..=4 => 2,
+                            5..=8 => 3,
+                            _ => 4,
+                        }] += 1;
                         let nearest = match (before, after) {
                             (Some(a), Some(b)) => Some(if f - a <= b - f { a } else { b }),
                             (a, b) => a.or(b),
                         };
                         oracle[1].add(nearest.map_or(d, |g| proj(x3(g))));
-                        let interp = |a: Option<usize>, b: Option<usize>, x: &dyn Fn(usize) -> Option<glam::DVec3>| match (a, b) {
-                            (Some(a), Some(b)) => match (x(a), x(b)) {
-                                (Some(xa), Some(xb)) => Some(xa + (xb - xa) * ((f - a) as f64 / (b - a) as f64)),
-                                (xa, xb) => xa.or(xb),
-                            },
-                            (a, b) => a.or(b).and_then(x),
-                        };
+                        let interp =
+                            |a: Option<usize>,
+                             b: Option<usize>,
+                             x: &dyn Fn(usize) -> Option<glam::DVec3>| {
+                                match (a, b) {
+                                    (Some(a), Some(b)) => match (x(a), x(b)) {
+                                        (Some(xa), Some(xb)) => {
+                                            Some(xa + (xb - xa) * ((f - a) as f64 / (b - a) as f64))
+                                        }
+                                        (xa, xb) => xa.or(xb),
+                                    },
+                                    (a, b) => a.or(b).and_then(x),
+                                }
+                            };
                         oracle[2].add(interp(before, after, &|g| Some(x3(g))).map_or(d, proj));
                         let pb = (0..f).rev().find(|&g| placed[g * n + p].point().is_some());
                         let pa = (f + 1..t).find(|&g| placed[g * n + p].point().is_some());
@@ -261,7 +301,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     for ((name, _), ms) in variants
         .iter()
-        .chain(std::iter::once(&("shipped, both triangulations' samples".to_string(), HiddenParams::default())))
+        .chain(std::iter::once(&(
+            "shipped, both triangulations' samples".to_string(),
+            HiddenParams::default(),
+        )))
         .zip(per_variant.iter().chain(std::iter::once(&union)))
     {
         let m = Metrics::mean(ms).ok_or("no scenes")?;
@@ -303,11 +346,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         row(name, c);
     }
-    for (name, c) in ["triangulated from 2", "triangulated from 3", "triangulated from 4"].iter().zip(&by_inliers) {
+    for (name, c) in [
+        "triangulated from 2",
+        "triangulated from 3",
+        "triangulated from 4",
+    ]
+    .iter()
+    .zip(&by_inliers)
+    {
         row(name, c);
     }
     row("confident and truly visible", &conf_vis);
     println!("confident but truly occluded: {conf_occ}");
+    println!("after the shipped placement:");
+    for (name, c) in [
+        "hidden, on the trajectory",
+        "hidden, no trajectory",
+        "confident (own position)",
+    ]
+    .iter()
+    .zip(&shipped_cats)
+    {
+        row(name, c);
+    }
     for (b, name) in ["<4", "4-8", "8-16", ">=16"].iter().enumerate() {
         for (g, gname) in ["visible", "occluded"].iter().enumerate() {
             let (own, rep) = &conf_by_gap[b][g];
@@ -325,7 +386,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
 /// Hidden-entry placements compared against the default.
 fn variants(_base: &RefineParams) -> Vec<(String, HiddenParams)> {
-    let mut v = vec![("shipped (HiddenParams::default())".to_string(), HiddenParams::default())];
+    let mut v = vec![(
+        "shipped (HiddenParams::default())".to_string(),
+        HiddenParams::default(),
+    )];
     for pow in [2.0, 4.0] {
         v.push((
             format!("shipped, inlier power {pow}"),
@@ -347,4 +411,3 @@ fn variants(_base: &RefineParams) -> Vec<(String, HiddenParams)> {
     ));
     v
 }
-

@@ -106,7 +106,8 @@ pub fn smooth_trajectory(
     }
     (0..t)
         .map(|k| {
-            let outside = k + params.max_extrapolation < first || k > last + params.max_extrapolation;
+            let outside =
+                k + params.max_extrapolation < first || k > last + params.max_extrapolation;
             if outside {
                 None
             } else {
@@ -170,25 +171,38 @@ pub fn place_hidden(
     placed: &[Placed],
     params: &HiddenParams,
 ) -> usize {
+    let (t, n) = (tracks.frames, tracks.points);
+    let mut fitted = fitted_trajectories(placed, t, n, params);
+    for (x, here) in fitted.iter_mut().zip(placed) {
+        let wanted = match params.scope {
+            HiddenScope::Unplaced => matches!(here, Placed::None),
+            HiddenScope::NotTriangulated => !matches!(here, Placed::Triangulated(..)),
+            HiddenScope::All => true,
+        };
+        if !wanted {
+            *x = None;
+        }
+    }
+    reproject_hidden(tracks, cameras, &fitted, params.confident)
+}
+
+/// Moves every entry of `tracks` that is not confident (`visibility *
+/// confidence <= confident`) to the reprojection of `points` (`[T][N]`
+/// world positions, `None`: the entry stays). Returns how many moved.
+pub fn reproject_hidden(
+    tracks: &mut Tracks,
+    cameras: &SceneCameras,
+    points: &[Option<DVec3>],
+    confident: f32,
+) -> usize {
     let (v, t, n) = (tracks.views, tracks.frames, tracks.points);
-    let fitted_all = fitted_trajectories(placed, t, n, params);
     let mut moved = 0;
-    for p in 0..n {
-        let fitted: Vec<Option<DVec3>> = (0..t).map(|f| fitted_all[f * n + p]).collect();
-        for (f, x) in fitted.iter().enumerate() {
-            let Some(x) = *x else { continue };
-            let here = placed[f * n + p];
-            let wanted = match params.scope {
-                HiddenScope::Unplaced => matches!(here, Placed::None),
-                HiddenScope::NotTriangulated => !matches!(here, Placed::Triangulated(..)),
-                HiddenScope::All => true,
-            };
-            if !wanted {
-                continue;
-            }
+    for f in 0..t {
+        for p in 0..n {
+            let Some(x) = points[f * n + p] else { continue };
             for view in 0..v {
                 let i = (view * t + f) * n + p;
-                if tracks.visibility[i] * tracks.confidence[i] > params.confident {
+                if tracks.visibility[i] * tracks.confidence[i] > confident {
                     continue;
                 }
                 let Some((uv, _)) = cameras.at(view, f).project(x) else {
@@ -284,8 +298,8 @@ mod tests {
         };
         let out = smooth_trajectory(&s, &params);
         // Interpolated inside the gap 5..=8, extrapolated up to 3 frames.
-        for k in 0..=15 {
-            let y = out[k].unwrap_or_else(|| panic!("frame {k} has no estimate"));
+        for (k, y) in out.iter().enumerate().take(16) {
+            let y = y.unwrap_or_else(|| panic!("frame {k} has no estimate"));
             assert!((y - x(k)).length() < 1e-9, "frame {k}: {y} vs {}", x(k));
         }
         // Beyond max_extrapolation (3) of the span 2..=12: nothing.
@@ -403,7 +417,14 @@ mod tests {
 
     #[test]
     fn bridging_interpolates_and_holds() {
-        let mut x = vec![None, Some(DVec3::X), None, None, Some(DVec3::new(4.0, 0.0, 3.0)), None];
+        let mut x = vec![
+            None,
+            Some(DVec3::X),
+            None,
+            None,
+            Some(DVec3::new(4.0, 0.0, 3.0)),
+            None,
+        ];
         bridge_gaps(&mut x);
         let want = [
             DVec3::X,
