@@ -1,8 +1,11 @@
 //! A point's 3D trajectory from its scattered, noisy 3D samples: a robust
 //! local-linear fit in time (LOESS with bisquare reweighting), evaluated at
 //! every frame — between samples it interpolates, near them it averages
-//! out the triangulation noise, beyond the last sample it extrapolates a
-//! few frames at most.
+//! out the triangulation noise, beyond the first and last samples it
+//! extrapolates up to [`TrajectoryParams::max_extrapolation`] frames.
+//! [`place_hidden`] moves the weight-free tracker's hidden entries onto
+//! it; the defaults were chosen on development seeds (docs/klt.md, "Where
+//! hidden points go").
 //!
 //! Triangulated positions are noisy (two-view triangulations are barely
 //! constrained along the epipolar line, Lucas-Kanade drifts), and a hidden

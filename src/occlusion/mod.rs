@@ -311,7 +311,9 @@ impl Prepared {
 }
 
 /// The weight-free tracker with occlusion reasoning: Lucas-Kanade,
-/// triangulation, then `model`'s visibility. The scene needs cameras.
+/// triangulation, then `model`'s visibility, a second triangulation from
+/// the views the model finds visible, and hidden entries moved onto the
+/// point's fitted 3D trajectory ([`place_hidden`]). The scene needs cameras.
 pub fn track_with_occlusion(
     scene: &Scene<'_>,
     klt: &KltParams,
@@ -337,9 +339,10 @@ pub fn track_with_occlusion(
         out.tracks = second.tracks;
         // Then every hidden entry moves to the reprojection of the point's
         // fitted 3D trajectory (robust local-linear in time over its
-        // triangulated and propagated positions, bridged across the frames
-        // with none): less noisy than one frame's two-view triangulation,
-        // and defined where the point has no 3D position at all.
+        // triangulated positions, held beyond them): less noisy than one
+        // frame's two-view triangulation, and defined where the point has
+        // no 3D position at that frame (the propagation's estimate was
+        // worse there on the development seeds, see docs/klt.md).
         place_hidden(
             &mut out,
             &prep.cameras,

@@ -134,7 +134,9 @@ impl PointTracker for KltWindowTriangulated {
 
 /// Lucas-Kanade, triangulation on the final tracks, then the occlusion
 /// model of [`crate::occlusion`]: visibility is a calibrated probability
-/// (positions are those of [`Triangulated`]). The scene needs cameras.
+/// (positions: those of [`Triangulated`] where the model finds the point
+/// visible, the reprojection of its fitted 3D trajectory where hidden).
+/// The scene needs cameras.
 #[derive(Debug, Clone)]
 pub struct KltOccluded {
     /// Lucas-Kanade settings.
