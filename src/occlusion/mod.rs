@@ -28,7 +28,8 @@ pub mod fit;
 pub mod hmm;
 
 use crate::error::{Error, Result};
-use crate::geometry::refine::{refine_in_place, refine_with_points, Placed, RefineParams};
+use crate::geometry::refine::{refine_with_points, Placed, RefineParams};
+use crate::geometry::trajectory::{place_hidden, HiddenParams};
 use crate::geometry::SceneCameras;
 use crate::klt::{track_klt_evidence, KltEvidence, KltParams};
 use crate::scene::{Scene, Tracks};
@@ -310,7 +311,9 @@ impl Prepared {
 }
 
 /// The weight-free tracker with occlusion reasoning: Lucas-Kanade,
-/// triangulation, then `model`'s visibility. The scene needs cameras.
+/// triangulation, then `model`'s visibility, a second triangulation from
+/// the views the model finds visible, and hidden entries moved onto the
+/// point's fitted 3D trajectory ([`place_hidden`]). The scene needs cameras.
 pub fn track_with_occlusion(
     scene: &Scene<'_>,
     klt: &KltParams,
@@ -325,7 +328,7 @@ pub fn track_with_occlusion(
         // hidden entries move to the reprojection of the better 3D point
         // (visibility and confidence stay the model's).
         let mut second = out.clone();
-        refine_in_place(
+        let (_, placed) = refine_with_points(
             &mut second,
             &prep.cameras,
             scene.width,
@@ -334,6 +337,21 @@ pub fn track_with_occlusion(
             refine,
         )?;
         out.tracks = second.tracks;
+        // Then every hidden entry moves to the reprojection of the point's
+        // fitted 3D trajectory (robust local-linear in time over its
+        // triangulated positions, held beyond them): less noisy than one
+        // frame's two-view triangulation, and defined where the point has
+        // no 3D position at that frame (the propagation's estimate was
+        // worse there on the development seeds, see docs/klt.md).
+        place_hidden(
+            &mut out,
+            &prep.cameras,
+            &placed,
+            &HiddenParams {
+                confident: refine.confident,
+                ..HiddenParams::default()
+            },
+        );
     }
     Ok(out)
 }
