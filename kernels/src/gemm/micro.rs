@@ -158,16 +158,7 @@ pub(super) fn gemm_f32(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usiz
     let (m, n) = (a.rows(), b.n());
     let out = &mut out[..(m - 1) * ldc + n];
     crate::par::for_each_chunk(out, MC * ldc, |block, c| {
-        let r0 = block * MC;
-        dispatch(Task {
-            a,
-            b,
-            c,
-            ldc,
-            r0,
-            rows: MC.min(m - r0),
-            epi,
-        });
+        row_block(a, b, c, ldc, block, epi)
     });
 }
 
@@ -181,17 +172,29 @@ pub fn gemm_seq(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi:
     let (m, n) = (a.rows(), b.n());
     let out = &mut out[..(m - 1) * ldc + n];
     for (block, c) in out.chunks_mut(MC * ldc).enumerate() {
-        let r0 = block * MC;
-        dispatch(Task {
-            a,
-            b,
-            c,
-            ldc,
-            r0,
-            rows: MC.min(m - r0),
-            epi,
-        });
+        row_block(a, b, c, ldc, block, epi);
     }
+}
+
+/// Rows `block * MC ..` of the product into `c`, their rows of the output.
+fn row_block(
+    a: &impl ASource,
+    b: &PackedB,
+    c: &mut [f32],
+    ldc: usize,
+    block: usize,
+    epi: Epilogue,
+) {
+    let r0 = block * MC;
+    dispatch(Task {
+        a,
+        b,
+        c,
+        ldc,
+        r0,
+        rows: MC.min(a.rows() - r0),
+        epi,
+    });
 }
 
 thread_local! {
