@@ -293,11 +293,24 @@ impl<A: ASource> Task<'_, '_, A> {
                     let (ap, lda) = (&apack[t * KC * MR..][..kc * MR], kc);
                     let rows_t = MR.min(rows - t * MR);
                     let c0 = t * MR * ldc + p * PANEL;
-                    // Strips of NV vectors across the panel's columns: whole
-                    // strips of a whole row tile run in place; a partial
-                    // strip (the panel's last columns) or a partial row tile
-                    // runs through a copy with only the vectors it needs.
-                    // Strips past the last column are skipped.
+                    // Edge tiles (a partial panel or row tile), in strips of
+                    // NV vectors: whole strips of a whole row tile run in
+                    // place; a partial strip or a partial row tile runs
+                    // through a copy with only the vectors it needs.
+                    if rows_t == MR && cols == PANEL {
+                        // Whole tile, in place: the panel's strips side by
+                        // side (the hot path, kept as one tight loop).
+                        let ct = &mut c[c0..c0 + (MR - 1) * ldc + PANEL];
+                        // SAFETY: `ap` holds MR rows of stride lda and kc
+                        // columns, `bp` kc rows of PANEL, `ct` MR rows of
+                        // stride ldc and PANEL columns, a bias pointer a
+                        // whole panel.
+                        unsafe {
+                            let (a_ptr, b_ptr) = (ap.as_ptr(), bp.as_ptr());
+                            tile::<S, NV>(s, kc, a_ptr, lda, b_ptr, ct.as_mut_ptr(), ldc, start)
+                        };
+                        continue;
+                    }
                     let w = NV * S::LANES;
                     for j in (0..cols).step_by(w) {
                         let width = w.min(cols - j);
@@ -359,6 +372,30 @@ impl<A: ASource> Task<'_, '_, A> {
                 map_in_place(s, &mut c[i * ldc..i * ldc + n], epi.act);
             }
         }
+    }
+}
+
+/// `C[MR][PANEL] += A B` over `kc` steps, as `PANEL / (NV * LANES)`
+/// microkernel calls side by side.
+///
+/// # Safety
+/// `a` readable for `(MR - 1) * lda + kc`, `b` for `kc * PANEL`, `c`
+/// readable and writable for `(MR - 1) * ldc + PANEL` values, a
+/// [`Start::Bias`] pointer readable for `PANEL` values.
+#[inline(always)]
+unsafe fn tile<S: Isa, const NV: usize>(
+    s: S,
+    kc: usize,
+    a: *const f32,
+    lda: usize,
+    b: *const f32,
+    c: *mut f32,
+    ldc: usize,
+    start: Start,
+) {
+    for j in (0..PANEL).step_by(NV * S::LANES) {
+        // SAFETY: column j + NV * LANES <= PANEL, within the caller's bounds.
+        unsafe { micro::<S, NV>(s, kc, a, lda, b.add(j), c.add(j), ldc, start.offset(j)) };
     }
 }
 
