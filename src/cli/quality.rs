@@ -1,20 +1,21 @@
 //! `mvtap quality`: the no-weights tracker on the fixed evaluation set (or
-//! the held-out set), with OpenCV's pyramidal LK as a baseline row when
-//! python3 with cv2 is available; `--fit` refits the occlusion model.
+//! the held-out set, or the scene files of a folder with `--dir`), with
+//! OpenCV's pyramidal LK as a baseline row when python3 with cv2 is
+//! available; `--fit` refits the occlusion model.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use mvtap::eval::quality::{
-    benchmark, fit_data, fit_occlusion, lift_accuracy, markdown_table, Method, SceneSet,
-    EVAL_SEEDS, FIT_L2, FIT_STAYS,
+    benchmark, fit_data, fit_occlusion, lift_accuracy, markdown_table, External, LabelledScene,
+    Method, QualityRow, SceneSet, EVAL_SEEDS, FIT_L2, FIT_STAYS,
 };
 use mvtap::eval::scene::{load_ground_truth, load_prediction};
+use mvtap::eval::scene_dir::{benchmark_files, scene_files};
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
 use mvtap::occlusion::features::FEATURE_NAMES;
 use mvtap::occlusion::{fit_model, OcclusionModel};
-use mvtap::synth::SynthScene;
 use mvtap::tracker::Tracks;
 use mvtap::Scene;
 
@@ -29,6 +30,11 @@ pub struct QualityArgs {
     /// fitting scenes, seeds 9001-9012).
     #[arg(long, value_enum, default_value_t = SetArg::Eval)]
     pub set: SetArg,
+    /// Score every scene npz of this folder (with ground truth, in the
+    /// `mvtap synth` layout, e.g. written by tools/render_scenes.py)
+    /// instead of a generated set.
+    #[arg(long, conflicts_with_all = ["scenes", "set", "fit"])]
+    pub dir: Option<PathBuf>,
     /// Window length of the per-window triangulation row.
     #[arg(long, default_value_t = 8)]
     pub window: usize,
@@ -95,7 +101,10 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         neighbour_radius: args.neighbour_radius,
         ..RefineParams::default()
     };
-    eprintln!("{} (first {scenes} used)", set.describe());
+    match &args.dir {
+        Some(dir) => eprintln!("scene files of {}", dir.display()),
+        None => eprintln!("{} (first {scenes} used)", set.describe()),
+    }
     if args.fit {
         let m = match &args.fit_dir {
             None => fit_occlusion(set, scenes, &klt, &refine).map_err(|e| e.to_string())?,
@@ -141,28 +150,30 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
             }
         }
     };
-    let rows = match &opencv {
-        Some(cv) => {
-            let mut f = |s: &SynthScene| cv.track(s).map(Some);
-            benchmark(
-                set,
-                scenes,
-                &methods,
-                &klt,
-                &refine,
-                Some(("OpenCV LK (21x21, 3 levels)", &mut f)),
-            )
+    let label = "OpenCV LK (21x21, 3 levels)";
+    let mut cv_fn = opencv
+        .as_ref()
+        .map(|cv| move |s: &LabelledScene<'_>| cv.track(s).map(Some));
+    let external = cv_fn.as_mut().map(|f| (label, f as &mut External<'_>));
+    let rows: Result<(Vec<QualityRow>, f64), String> = match &args.dir {
+        Some(dir) => {
+            let files = scene_files(dir).map_err(|e| e.to_string())?;
+            benchmark_files(&files, &methods, &klt, &refine, external, |p| {
+                eprintln!("quality: {}", p.display())
+            })
+            .map_err(|e| e.to_string())
         }
-        None => benchmark(set, scenes, &methods, &klt, &refine, None),
-    }
-    .map_err(|e| e.to_string())?;
-    let (rows, always) = rows;
+        None => {
+            benchmark(set, scenes, &methods, &klt, &refine, external).map_err(|e| e.to_string())
+        }
+    };
+    let (rows, always) = rows?;
     print!("{}", markdown_table(&rows));
     println!(
         "\nalways visible would score OA {:.1} (the share of visible evaluated entries)",
         100.0 * always
     );
-    if set == SceneSet::Eval {
+    if set == SceneSet::Eval && args.dir.is_none() {
         let lift = lift_accuracy(&EVAL_SEEDS[..scenes]).map_err(|e| e.to_string())?;
         println!(
             "\nlift (epipolar search, view 0 to the others): {} of {} visible targets lifted; {:.1}% within 2 px, {:.1}% within 8 px",
@@ -227,11 +238,10 @@ impl OpenCv {
         Ok(Self { script, err, dir })
     }
 
-    fn track(&self, s: &SynthScene) -> mvtap::Result<Tracks> {
-        let scene = self.dir.join(format!("scene_{}.npz", s.params.seed));
-        let pred = self.dir.join(format!("pred_{}.npz", s.params.seed));
-        s.write_npz(&scene)
-            .map_err(|e| mvtap::Error::Input(e.to_string()))?;
+    fn track(&self, s: &LabelledScene<'_>) -> mvtap::Result<Tracks> {
+        let scene = self.dir.join(format!("scene_{}.npz", s.name));
+        let pred = self.dir.join(format!("pred_{}.npz", s.name));
+        s.scene.write_npz(&scene)?;
         let mut cmd = Command::new("python3");
         cmd.arg(&self.script).arg(&scene).arg(&pred);
         if let Some(e) = self.err {

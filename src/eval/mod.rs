@@ -6,6 +6,7 @@
 //! * [`agreement`]: how far two runs on one scene land apart (fast vs exact);
 //! * [`view_sampling`]: `fps`, `nearest` and `random` choice of K views;
 //! * [`scene`] (feature `npz`): ground truth and predictions as npz files;
+//! * [`scene_dir`] (feature `npz`): the quality table on a folder of scene files;
 //! * [`datasets`] (feature `datasets`): DexYCB, Panoptic Studio, Harmony4D,
 //!   Kubric and `mvtap synth` folders turned into [`scene::BenchmarkScene`]s.
 
@@ -21,6 +22,8 @@ pub mod datasets;
 
 #[cfg(feature = "npz")]
 pub mod scene;
+#[cfg(feature = "npz")]
+pub mod scene_dir;
 
 pub use agreement::Agreement;
 pub use metrics::{evaluate, evaluate_scene, EvalInput, MetricOptions, Metrics, SceneReport};

@@ -176,24 +176,74 @@ impl Method {
     }
 }
 
+/// A scene to score: the tracker's input and its ground truth, from the
+/// generator ([`LabelledScene::from_synth`]) or from a scene file
+/// ([`crate::eval::scene_dir`]).
+#[derive(Debug, Clone)]
+pub struct LabelledScene<'a> {
+    /// A name for messages and temporary files (`seed_101`, a file stem).
+    pub name: String,
+    /// Frames, queries `(V, N, 3)` as (t, x, y) and cameras.
+    pub scene: Scene<'a>,
+    /// `(V, T, N, 2)` ground-truth (x, y) in pixels.
+    pub gt_tracks: &'a [f32],
+    /// `(V, T, N)` ground-truth visibility.
+    pub gt_visible: &'a [bool],
+}
+
+impl<'a> LabelledScene<'a> {
+    /// A generated scene with its ground truth (frames borrowed).
+    pub fn from_synth(s: &'a SynthScene) -> Self {
+        LabelledScene {
+            name: format!("seed_{}", s.params.seed),
+            scene: s.scene(),
+            gt_tracks: &s.gt_tracks,
+            gt_visible: &s.gt_visibility,
+        }
+    }
+
+    /// Scores `tracks` against the ground truth (all views pooled; MV-TAP
+    /// protocol, 256x256 grid, `visibility * confidence > 0.6`).
+    pub fn score(&self, tracks: &Tracks) -> Result<Metrics> {
+        let sc = &self.scene;
+        let input = EvalInput {
+            views: sc.views,
+            frames: sc.frames,
+            points: sc.points,
+            width: sc.width as f64,
+            height: sc.height as f64,
+            queries: &sc.queries,
+            gt_tracks: self.gt_tracks,
+            gt_visible: self.gt_visible,
+            pred_tracks: &tracks.tracks,
+            pred_visibility: &tracks.visibility,
+            pred_confidence: Some(&tracks.confidence),
+        };
+        evaluate(&input, &MetricOptions::default())
+            .map_err(|e| Error::Input(format!("eval of {}: {e}", self.name)))
+    }
+
+    /// Occlusion accuracy of predicting every entry visible: the share of
+    /// visible entries among the evaluated ones (a floor for OA).
+    pub fn always_visible_oa(&self) -> Result<f64> {
+        let sc = &self.scene;
+        let n = self.gt_visible.len();
+        let all = Tracks {
+            tracks: self.gt_tracks.to_vec(),
+            visibility: vec![1.0; n],
+            confidence: vec![1.0; n],
+            views: sc.views,
+            frames: sc.frames,
+            points: sc.points,
+        };
+        Ok(self.score(&all)?.occlusion_accuracy)
+    }
+}
+
 /// Scores `tracks` against a generated scene's ground truth (all views
 /// pooled; MV-TAP protocol, 256x256 grid, `visibility * confidence > 0.6`).
 pub fn score(s: &SynthScene, tracks: &Tracks) -> Result<Metrics> {
-    let p = &s.params;
-    let input = EvalInput {
-        views: p.views,
-        frames: p.frames,
-        points: p.points,
-        width: p.width as f64,
-        height: p.height as f64,
-        queries: &s.queries,
-        gt_tracks: &s.gt_tracks,
-        gt_visible: &s.gt_visibility,
-        pred_tracks: &tracks.tracks,
-        pred_visibility: &tracks.visibility,
-        pred_confidence: Some(&tracks.confidence),
-    };
-    evaluate(&input, &MetricOptions::default()).map_err(|e| Error::Input(format!("eval: {e}")))
+    LabelledScene::from_synth(s).score(tracks)
 }
 
 /// One row of the quality table: a method's metrics, mean over scenes.
@@ -208,77 +258,124 @@ pub struct QualityRow {
 }
 
 /// A tracker outside this crate (e.g. OpenCV through a script): given a
-/// generated scene, its tracks, or `None` to leave its row out.
-pub type External<'a> = dyn FnMut(&SynthScene) -> Result<Option<Tracks>> + 'a;
+/// scene, its tracks, or `None` to leave its row out.
+pub type External<'a> = dyn FnMut(&LabelledScene<'_>) -> Result<Option<Tracks>> + 'a;
+
+/// The quality table under construction: every method scored on one
+/// scene after another ([`QualityTally::add`]), then averaged
+/// ([`QualityTally::finish`]). [`benchmark`] feeds it generated scenes,
+/// [`crate::eval::scene_dir::benchmark_files`] scene files.
+pub struct QualityTally<'m, 'e> {
+    methods: &'m [Method],
+    klt: &'m KltParams,
+    refine: &'m RefineParams,
+    external: Option<(String, &'e mut External<'e>)>,
+    per: Vec<(Vec<Metrics>, f64)>,
+    /// `None` once the external tracker declined a scene.
+    ext: Option<(Vec<Metrics>, f64)>,
+    always: Vec<f64>,
+}
+
+impl<'m, 'e> QualityTally<'m, 'e> {
+    /// An empty tally of `methods`, plus `external` (row `label`) when given.
+    pub fn new(
+        methods: &'m [Method],
+        klt: &'m KltParams,
+        refine: &'m RefineParams,
+        external: Option<(&str, &'e mut External<'e>)>,
+    ) -> Self {
+        QualityTally {
+            methods,
+            klt,
+            refine,
+            external: external.map(|(l, f)| (l.to_string(), f)),
+            per: vec![(Vec::new(), 0.0); methods.len()],
+            ext: Some((Vec::new(), 0.0)),
+            always: Vec::new(),
+        }
+    }
+
+    /// Tracks `s` with every method (and the external tracker) and scores it.
+    pub fn add(&mut self, s: &LabelledScene<'_>) -> Result<()> {
+        self.always.push(s.always_visible_oa()?);
+        for (k, m) in self.methods.iter().enumerate() {
+            let start = std::time::Instant::now();
+            let tracks = m.tracker(self.klt, self.refine).track(
+                &s.scene,
+                &TrackOptions::default(),
+                &mut NoObserver,
+            )?;
+            self.per[k].1 += start.elapsed().as_secs_f64();
+            self.per[k].0.push(s.score(&tracks)?);
+        }
+        if let Some((_, f)) = self.external.as_mut() {
+            let start = std::time::Instant::now();
+            match f(s)? {
+                Some(tracks) => {
+                    if let Some(e) = self.ext.as_mut() {
+                        e.1 += start.elapsed().as_secs_f64();
+                        e.0.push(s.score(&tracks)?);
+                    }
+                }
+                None => self.ext = None,
+            }
+        }
+        Ok(())
+    }
+
+    /// The rows (the external tracker's first, when it answered for every
+    /// scene) and the mean OA of "always visible".
+    pub fn finish(self) -> Result<(Vec<QualityRow>, f64)> {
+        if self.always.is_empty() {
+            return Err(Error::Input("quality: no scenes".into()));
+        }
+        let always = self.always.iter().sum::<f64>() / self.always.len() as f64;
+        let mut rows: Vec<QualityRow> = self
+            .methods
+            .iter()
+            .zip(self.per)
+            .map(|(method, (ms, seconds))| {
+                Ok(QualityRow {
+                    label: method.label(),
+                    metrics: Metrics::mean(&ms).ok_or_else(|| Error::Input("no scenes".into()))?,
+                    seconds,
+                })
+            })
+            .collect::<Result<_>>()?;
+        if let (Some((label, _)), Some((ms, seconds))) = (self.external, self.ext) {
+            if let Some(metrics) = Metrics::mean(&ms) {
+                rows.insert(
+                    0,
+                    QualityRow {
+                        label,
+                        metrics,
+                        seconds,
+                    },
+                );
+            }
+        }
+        Ok((rows, always))
+    }
+}
 
 /// Generates the scenes of `set` (its first `scenes` seeds) and scores
 /// every method on each, plus `external` (row `external_label`) when it
 /// answers for every scene. Also returns the mean OA of "always visible".
-pub fn benchmark(
+pub fn benchmark<'e>(
     set: SceneSet,
     scenes: usize,
     methods: &[Method],
     klt: &KltParams,
     refine: &RefineParams,
-    external: Option<(&str, &mut External<'_>)>,
+    external: Option<(&str, &'e mut External<'e>)>,
 ) -> Result<(Vec<QualityRow>, f64)> {
     let seeds = &set.seeds()[..scenes.min(set.seeds().len())];
-    let mut always = 0.0;
-    let mut per: Vec<(Vec<Metrics>, f64)> = vec![(Vec::new(), 0.0); methods.len()];
-    let mut ext: Option<(Vec<Metrics>, f64)> = Some((Vec::new(), 0.0));
-    let (ext_label, mut ext_fn) = match external {
-        Some((l, f)) => (l.to_string(), Some(f)),
-        None => (String::new(), None),
-    };
+    let mut tally = QualityTally::new(methods, klt, refine, external);
     for &seed in seeds {
         let s = generate(&set.params(seed)).map_err(|e| Error::Input(e.to_string()))?;
-        let scene = s.scene();
-        always += always_visible_oa(&s)? / seeds.len() as f64;
-        for (k, m) in methods.iter().enumerate() {
-            let start = std::time::Instant::now();
-            let tracks =
-                m.tracker(klt, refine)
-                    .track(&scene, &TrackOptions::default(), &mut NoObserver)?;
-            per[k].1 += start.elapsed().as_secs_f64();
-            per[k].0.push(score(&s, &tracks)?);
-        }
-        if let Some(f) = ext_fn.as_mut() {
-            let start = std::time::Instant::now();
-            match f(&s)? {
-                Some(tracks) => {
-                    if let Some(e) = ext.as_mut() {
-                        e.1 += start.elapsed().as_secs_f64();
-                        e.0.push(score(&s, &tracks)?);
-                    }
-                }
-                None => ext = None,
-            }
-        }
+        tally.add(&LabelledScene::from_synth(&s))?;
     }
-    let mut rows: Vec<QualityRow> = methods
-        .iter()
-        .zip(per)
-        .map(|(method, (ms, seconds))| {
-            Ok(QualityRow {
-                label: method.label(),
-                metrics: Metrics::mean(&ms).ok_or_else(|| Error::Input("no scenes".into()))?,
-                seconds,
-            })
-        })
-        .collect::<Result<_>>()?;
-    if let (Some(_), Some((ms, seconds))) = (ext_fn, ext) {
-        if let Some(metrics) = Metrics::mean(&ms) {
-            rows.insert(
-                0,
-                QualityRow {
-                    label: ext_label,
-                    metrics,
-                    seconds,
-                },
-            );
-        }
-    }
-    Ok((rows, always))
+    tally.finish()
 }
 
 /// Fits the occlusion model on the scenes of `set` (its first `scenes`
@@ -328,16 +425,7 @@ pub fn fit_data(
 /// Occlusion accuracy of predicting every entry of `s` visible: the share
 /// of visible entries among the evaluated ones (a floor for OA).
 pub fn always_visible_oa(s: &SynthScene) -> Result<f64> {
-    let n = s.gt_visibility.len();
-    let all = Tracks {
-        tracks: s.gt_tracks.clone(),
-        visibility: vec![1.0; n],
-        confidence: vec![1.0; n],
-        views: s.params.views,
-        frames: s.params.frames,
-        points: s.params.points,
-    };
-    Ok(score(s, &all)?.occlusion_accuracy)
+    LabelledScene::from_synth(s).always_visible_oa()
 }
 
 /// The table as Markdown: AJ, delta_avg, OA, delta_occ in percent.
