@@ -446,8 +446,9 @@ def make_bodies(rng, frames, photos, count):
         else:
             shape = Cylinder(rng.uniform(0.15, 0.45), rng.uniform(0.2, 0.7))
         motion = rng.choice(["roll", "slide", "hover", "tumble", "throw"], p=[0.25, 0.25, 0.2, 0.15, 0.15])
-        if motion == "roll" and shape.kind != "sphere":
-            motion = "slide"
+        # balls roll, other shapes slide on their base
+        if motion in ("roll", "slide"):
+            motion = "roll" if shape.kind == "sphere" else "slide"
         ts = np.arange(frames, dtype=np.float64)
         start = rng.uniform(-2.2, 2.2, 2)
         # many objects cross the middle of the room (where the cameras look)
@@ -461,8 +462,6 @@ def make_bodies(rng, frames, photos, count):
         speed = rng.uniform(0.015, 0.09)  # metres per frame (0.4-2.2 m/s at 24 fps)
         xy = start[None] + ts[:, None] * speed * heading[None]
         base = random_rotation(rng) if motion in ("hover", "tumble", "throw") else rot_axis_angle([0, 0, 1], rng.uniform(0, 2 * math.pi))
-        if motion in ("slide", "roll") and shape.kind == "cylinder" and rng.random() < 0.3:
-            pass  # stands upright
         rotations = np.empty((frames, 3, 3))
         if motion == "roll":
             axis = np.array([-heading[1], heading[0], 0.0])
