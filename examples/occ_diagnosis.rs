@@ -82,11 +82,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut conf_by_gap = [[(Cat::default(), Cat::default()); 2]; 4];
 
     let mut gt_views = [Cat::default(); 3];
+    let mut oracle_traj = Cat::default();
+    let mut conf_vis_hist = [0usize; 5];
+    let mut gross = [[0usize; 2]; 2];
+    let mut conf_vis_hist_lk = [0usize; 5];
     let mut metrics: Vec<Metrics> = Vec::new();
     let mut lk_raw = Cat::default();
     let variants = variants(&refine);
     let mut per_variant: Vec<Vec<Metrics>> = vec![Vec::new(); variants.len()];
     let mut union = Vec::new();
+    let mut extra: Vec<Vec<Metrics>> = vec![Vec::new(); 8];
+    let mut strict_metrics: Vec<Vec<Metrics>> = vec![Vec::new(); SAMPLE_CONFIDENT.len()];
 
     for seed in a..=b {
         let params = match preset.as_str() {
@@ -124,6 +130,104 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             place_hidden(&mut alt, &prep.cameras, &merged, &HiddenParams::default());
             union.push(score(&syn, &alt)?);
         }
+        {
+            // V1: the first triangulation's (LK flags) samples only;
+            // V2: also move the entries LK itself found occluded;
+            // V3: V2 with the second triangulation's samples.
+            let mut alt = out.clone();
+            place_hidden(
+                &mut alt,
+                &prep.cameras,
+                &prep.placed,
+                &HiddenParams::default(),
+            );
+            extra[0].push(score(&syn, &alt)?);
+            // V7: the second triangulation without coasting entries (LK
+            // occluded and unmoved by the first triangulation), its
+            // samples, coasting entries moved too.
+            let coasting: Vec<bool> = (0..out.confidence.len())
+                .map(|i| {
+                    prep.lk.visibility[i] < 0.5
+                        && prep.refined.tracks[2 * i] == prep.lk.tracks[2 * i]
+                        && prep.refined.tracks[2 * i + 1] == prep.lk.tracks[2 * i + 1]
+                })
+                .collect();
+            let mut masked = out.clone();
+            masked.tracks.clone_from(&prep.refined.tracks);
+            for (c, &coast) in masked.confidence.iter_mut().zip(&coasting) {
+                if coast {
+                    *c = 0.0;
+                }
+            }
+            let (_, placed7) = refine_with_points(
+                &mut masked,
+                &prep.cameras,
+                scene.width,
+                scene.height,
+                0..scene.frames,
+                &refine,
+            )?;
+            for (slot, move_coasting) in [(6usize, true), (7, false)] {
+                let mut alt = out.clone();
+                alt.tracks.clone_from(&masked.tracks);
+                if move_coasting {
+                    for (c, &coast) in alt.confidence.iter_mut().zip(&coasting) {
+                        if coast {
+                            *c = 0.0;
+                        }
+                    }
+                }
+                place_hidden(&mut alt, &prep.cameras, &placed7, &HiddenParams::default());
+                alt.confidence.clone_from(&out.confidence);
+                extra[slot].push(score(&syn, &alt)?);
+            }
+            for (slot, pl) in [(4usize, &placed), (5, &prep.placed)] {
+                let mut alt = out.clone();
+                for i in 0..alt.confidence.len() {
+                    let coasting = prep.lk.visibility[i] < 0.5
+                        && alt.tracks[2 * i] == prep.lk.tracks[2 * i]
+                        && alt.tracks[2 * i + 1] == prep.lk.tracks[2 * i + 1];
+                    if coasting {
+                        alt.confidence[i] = 0.0;
+                    }
+                }
+                place_hidden(&mut alt, &prep.cameras, pl, &HiddenParams::default());
+                alt.confidence.clone_from(&out.confidence);
+                extra[slot].push(score(&syn, &alt)?);
+            }
+            for (slot, pl) in [(1usize, &prep.placed), (2, &placed), (3, &prep.placed)] {
+                let mut alt = out.clone();
+                if slot == 3 {
+                    alt.tracks.clone_from(&prep.refined.tracks);
+                }
+                for i in 0..alt.confidence.len() {
+                    if prep.lk.visibility[i] < 0.5 {
+                        alt.confidence[i] = 0.0;
+                    }
+                }
+                place_hidden(&mut alt, &prep.cameras, pl, &HiddenParams::default());
+                alt.confidence.clone_from(&out.confidence);
+                extra[slot].push(score(&syn, &alt)?);
+            }
+        }
+        for (k, &c) in SAMPLE_CONFIDENT.iter().enumerate() {
+            let mut third = out.clone();
+            let strict = RefineParams {
+                confident: c,
+                ..refine
+            };
+            let (_, placed_c) = refine_with_points(
+                &mut third,
+                &prep.cameras,
+                scene.width,
+                scene.height,
+                0..scene.frames,
+                &strict,
+            )?;
+            let mut alt = out.clone();
+            place_hidden(&mut alt, &prep.cameras, &placed_c, &HiddenParams::default());
+            strict_metrics[k].push(score(&syn, &alt)?);
+        }
         for (k, (_, hp)) in variants.iter().enumerate() {
             let mut alt = out.clone();
             place_hidden(&mut alt, &prep.cameras, &placed, hp);
@@ -131,6 +235,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let (v, t, n) = (scene.views, scene.frames, scene.points);
         let fitted = fitted_trajectories(&placed, t, n, &HiddenParams::default());
+        // Oracle: the same fit on the true 3D points at the frames our
+        // second triangulation placed the point.
+        let true_placed: Vec<Placed> = placed
+            .iter()
+            .enumerate()
+            .map(|(i, pl)| match *pl {
+                Placed::Triangulated(_, k) => Placed::Triangulated(
+                    glam::DVec3::new(
+                        syn.gt_points3d[3 * i] as f64,
+                        syn.gt_points3d[3 * i + 1] as f64,
+                        syn.gt_points3d[3 * i + 2] as f64,
+                    ),
+                    k,
+                ),
+                other => other,
+            })
+            .collect();
+        let fitted_true = fitted_trajectories(&true_placed, t, n, &HiddenParams::default());
         let (sx, sy) = (256.0 / scene.width as f64, 256.0 / scene.height as f64);
         let dist = |tr: &[f32], i: usize| {
             let dx = (tr[2 * i] - syn.gt_tracks[2 * i]) as f64 * sx;
@@ -153,6 +275,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let is_conf = out.visibility[i] * out.confidence[i] > 0.6;
                     if syn.gt_visibility[i] && is_conf {
                         conf_vis.add(dist(&out.tracks, i));
+                        let dd = dist(&out.tracks, i);
+                        for (h, th) in conf_vis_hist.iter_mut().zip([1.0, 2.0, 4.0, 8.0, 16.0]) {
+                            *h += (dd < th) as usize;
+                        }
+                        let dl = dist(&prep.lk.tracks, i);
+                        let lkv = prep.lk.visibility[i] > 0.5;
+                        let b = (dd >= 16.0) as usize;
+                        gross[lkv as usize][b] += 1;
+                        for (h, th) in conf_vis_hist_lk.iter_mut().zip([1.0, 2.0, 4.0, 8.0, 16.0]) {
+                            *h += (dl < th) as usize;
+                        }
                     }
                     if !syn.gt_visibility[i] && is_conf {
                         conf_occ += 1;
@@ -193,6 +326,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             let rx = (uv.x - syn.gt_tracks[2 * i] as f64) * sx;
                             let ry = (uv.y - syn.gt_tracks[2 * i + 1] as f64) * sy;
                             d_ship = (rx * rx + ry * ry).sqrt();
+                            if let Some((uv, _)) = fitted_true[f * n + p]
+                                .and_then(|x| prep.cameras.at(vi, f).project(x))
+                            {
+                                let rx = (uv.x - syn.gt_tracks[2 * i] as f64) * sx;
+                                let ry = (uv.y - syn.gt_tracks[2 * i + 1] as f64) * sy;
+                                oracle_traj.add((rx * rx + ry * ry).sqrt());
+                            }
                             0
                         } else {
                             1
@@ -316,6 +456,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             100.0 * m.occluded_pts_within_thresh
         );
     }
+    for (name, ms) in [
+        "V1 first-triangulation samples",
+        "V2 V1 + move LK-occluded",
+        "V3 second samples + move LK-occluded",
+        "V4 V2 on first-triangulation tracks",
+        "V5 second samples, move coasting",
+        "V6 first samples, move coasting",
+        "V7 second tri w/o coasting, move coasting",
+        "V8 second tri w/o coasting",
+    ]
+    .iter()
+    .zip(&extra)
+    {
+        let m = Metrics::mean(ms).ok_or("no scenes")?;
+        println!(
+            "variant {name}: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
+            100.0 * m.average_jaccard,
+            100.0 * m.average_pts_within_thresh,
+            100.0 * m.occlusion_accuracy,
+            100.0 * m.occluded_pts_within_thresh
+        );
+    }
+    for (c, ms) in SAMPLE_CONFIDENT.iter().zip(&strict_metrics) {
+        let m = Metrics::mean(ms).ok_or("no scenes")?;
+        println!(
+            "variant samples from views above {c}: AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
+            100.0 * m.average_jaccard,
+            100.0 * m.average_pts_within_thresh,
+            100.0 * m.occlusion_accuracy,
+            100.0 * m.occluded_pts_within_thresh
+        );
+    }
     let total: usize = cats.iter().map(|c| c.n).sum();
     println!("GT-occluded in-frame evaluated entries: {total} (pooled PCK, not per-scene mean)");
     let row = |name: &str, c: &Cat| {
@@ -357,6 +529,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         row(name, c);
     }
     row("confident and truly visible", &conf_vis);
+    println!(
+        "  within 1/2/4/8/16 px: {:?} (final) {:?} (LK) of {}",
+        conf_vis_hist, conf_vis_hist_lk, conf_vis.n
+    );
+    println!("  [LK occluded, LK visible] x [<16 px, >=16 px]: {gross:?}");
     println!("confident but truly occluded: {conf_occ}");
     println!("after the shipped placement:");
     for (name, c) in [
@@ -369,6 +546,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         row(name, c);
     }
+    row("  oracle: same fit, true 3D samples", &oracle_traj);
     for (b, name) in ["<4", "4-8", "8-16", ">=16"].iter().enumerate() {
         for (g, gname) in ["visible", "occluded"].iter().enumerate() {
             let (own, rep) = &conf_by_gap[b][g];
@@ -385,6 +563,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 }
 
 /// Hidden-entry placements compared against the default.
+/// Confident thresholds of the trajectory's samples' triangulation.
+const SAMPLE_CONFIDENT: [f32; 3] = [0.7, 0.8, 0.9];
+
 fn variants(_base: &RefineParams) -> Vec<(String, HiddenParams)> {
     let mut v = vec![(
         "shipped (HiddenParams::default())".to_string(),

@@ -138,3 +138,35 @@ fn flat_image_gives_no_visible_tracks() {
         assert_eq!(tr.visibility[i], 0.0, "a flat patch cannot be tracked");
     }
 }
+
+#[test]
+fn gain_compensation_tracks_through_flicker() {
+    // The plane of the sub-pixel test, with every frame's exposure changed
+    // (a gain of up to +-20%, as auto-exposure or flicker would).
+    let (v, t, s) = (2, 8, 64);
+    let mut ps = plane_scene(v, t, s, 20.0, DVec3::new(0.03, 0.02, 0.0), &[]);
+    let gains = [1.0, 0.8, 1.2, 0.85, 1.15, 0.8, 1.1, 0.9];
+    let frame = s * s * 3;
+    let bytes = ps.scene.video.bytes_mut().unwrap();
+    for (k, px) in bytes.chunks_mut(frame).enumerate() {
+        let g = gains[k % t];
+        for b in px {
+            *b = (*b as f32 * g).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    let mean_error = |gain_compensation| {
+        let params = KltParams {
+            gain_compensation,
+            ..Default::default()
+        };
+        let tr = track_klt(&ps.scene, &params).unwrap();
+        let n = ps.scene.points;
+        let (mean, _, count) = errors(&ps, &tr.tracks, |vi, f, p| ps.visible[(vi * t + f) * n + p]);
+        assert!(count > 150, "{count}");
+        mean
+    };
+    let (with, without) = (mean_error(true), mean_error(false));
+    eprintln!("mean error with gain compensation {with:.3} px, without {without:.3} px");
+    assert!(with < 0.2, "with gain compensation: {with:.3} px");
+    assert!(with < 0.7 * without, "{with:.3} vs {without:.3} px");
+}

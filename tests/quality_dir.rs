@@ -10,6 +10,7 @@ use mvtap::eval::scene_dir::{benchmark_files, scene_files, SceneDirError};
 use mvtap::geometry::refine::RefineParams;
 use mvtap::io::npz::NpzWriter;
 use mvtap::klt::KltParams;
+use mvtap::occlusion::OcclusionModel;
 use mvtap::synth::{generate, SynthParams, SynthScene};
 
 const METHODS: [Method; 4] = [
@@ -58,13 +59,20 @@ fn a_folder_scores_like_the_scenes_in_memory() {
     let files = scene_files(&dir).unwrap();
     assert_eq!(files.len(), 2, "{files:?}");
     let mut seen = Vec::new();
-    let (rows, always) = benchmark_files(&files, &METHODS, &klt, &refine, None, |p| {
-        seen.push(p.to_path_buf())
-    })
+    let (rows, always) = benchmark_files(
+        &files,
+        &METHODS,
+        &klt,
+        &refine,
+        &OcclusionModel::fitted(),
+        None,
+        |p| seen.push(p.to_path_buf()),
+    )
     .unwrap();
     assert_eq!(seen, files);
 
-    let mut tally = QualityTally::new(&METHODS, &klt, &refine, None);
+    let occlusion = OcclusionModel::fitted();
+    let mut tally = QualityTally::new(&METHODS, &klt, &refine, &occlusion, None);
     for s in &scenes {
         tally.add(&LabelledScene::from_synth(s)).unwrap();
     }
@@ -106,7 +114,8 @@ fn the_cli_prints_the_same_table() {
     );
     let text = String::from_utf8(out.stdout).unwrap();
     let (klt, refine) = (KltParams::default(), RefineParams::default());
-    let mut tally = QualityTally::new(&METHODS, &klt, &refine, None);
+    let occlusion = OcclusionModel::fitted();
+    let mut tally = QualityTally::new(&METHODS, &klt, &refine, &occlusion, None);
     for s in &scenes {
         tally.add(&LabelledScene::from_synth(s)).unwrap();
     }
@@ -142,7 +151,16 @@ fn error_of(dir: &Path) -> SceneDirError {
         Err(e) => return e,
     };
     let (klt, refine) = (KltParams::default(), RefineParams::default());
-    benchmark_files(&files, &METHODS[..1], &klt, &refine, None, |_| {}).unwrap_err()
+    benchmark_files(
+        &files,
+        &METHODS[..1],
+        &klt,
+        &refine,
+        &OcclusionModel::fitted(),
+        None,
+        |_| {},
+    )
+    .unwrap_err()
 }
 
 #[test]

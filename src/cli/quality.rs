@@ -27,7 +27,8 @@ pub struct QualityArgs {
     pub scenes: Option<usize>,
     /// Scene set: eval (seeds 101-808), heldout (another generator
     /// configuration, seeds 7001-7008) or fit (the occlusion model's
-    /// fitting scenes, seeds 9001-9012).
+    /// fitting scenes: seeds 9001-9012 in the evaluation configuration,
+    /// 7101-7112 in the held-out one).
     #[arg(long, value_enum, default_value_t = SetArg::Eval)]
     pub set: SetArg,
     /// Score every scene npz of this folder (with ground truth, in the
@@ -56,6 +57,10 @@ pub struct QualityArgs {
     /// --occlusion-model`).
     #[arg(long, requires = "fit")]
     pub fit_out: Option<PathBuf>,
+    /// The occlusion model of the last row (JSON, as `--fit --fit-out`
+    /// writes it); the shipped fit by default.
+    #[arg(long, conflicts_with = "fit")]
+    pub occlusion_model: Option<PathBuf>,
     /// Leave out OpenCV's row.
     #[arg(long)]
     pub no_opencv: bool,
@@ -155,17 +160,20 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         .as_ref()
         .map(|cv| move |s: &LabelledScene<'_>| cv.track(s).map(Some));
     let external = cv_fn.as_mut().map(|f| (label, f as &mut External<'_>));
+    let occlusion = match &args.occlusion_model {
+        Some(path) => super::track::read_occlusion_model(path)?,
+        None => OcclusionModel::fitted(),
+    };
     let rows: Result<(Vec<QualityRow>, f64), String> = match &args.dir {
         Some(dir) => {
             let files = scene_files(dir).map_err(|e| e.to_string())?;
-            benchmark_files(&files, &methods, &klt, &refine, external, |p| {
+            benchmark_files(&files, &methods, &klt, &refine, &occlusion, external, |p| {
                 eprintln!("quality: {}", p.display())
             })
             .map_err(|e| e.to_string())
         }
-        None => {
-            benchmark(set, scenes, &methods, &klt, &refine, external).map_err(|e| e.to_string())
-        }
+        None => benchmark(set, scenes, &methods, &klt, &refine, &occlusion, external)
+            .map_err(|e| e.to_string()),
     };
     let (rows, always) = rows?;
     print!("{}", markdown_table(&rows));

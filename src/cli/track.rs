@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
+use mvtap::occlusion::OcclusionModel;
 use mvtap::tracker::{self, MethodSpec, Triangulation};
 use mvtap::{Precision, Resolution, Scene, TrackOptions};
 
@@ -143,17 +144,11 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
             min_views: args.min_views,
             ..RefineParams::default()
         },
-        occlusion: match &args.occlusion_model {
-            None => None,
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
-                Some(
-                    serde_json::from_str(&text)
-                        .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?,
-                )
-            }
-        },
+        occlusion: args
+            .occlusion_model
+            .as_deref()
+            .map(read_occlusion_model)
+            .transpose()?,
         no_occlusion: args.no_occlusion,
     };
     let resolved = spec.resolved_method();
@@ -240,4 +235,17 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
         .map_err(|e| format!("tracking {source}: {e}"))?;
     bar.finish();
     args.out.write(&scene, &tracks, &args.output)
+}
+
+/// Reads `--occlusion-model`'s JSON (as `mvtap quality --fit --fit-out`
+/// writes it), checked; errors name the flag and the file.
+pub fn read_occlusion_model(path: &std::path::Path) -> Result<OcclusionModel, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
+    let model: OcclusionModel = serde_json::from_str(&text)
+        .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
+    model
+        .validate()
+        .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
+    Ok(model)
 }

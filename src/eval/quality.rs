@@ -5,8 +5,9 @@
 //! The set is [`EVAL_SEEDS`] with [`eval_params`]: 4 views, 24 frames,
 //! 256x256, 256 points, static cameras, the generator's defaults otherwise.
 //! The occlusion model ([`crate::occlusion`]) is fitted on [`FIT_SEEDS`]
-//! with the same parameters (disjoint seeds); [`HELDOUT_SEEDS`] with
-//! [`heldout_params`] is a differently configured held-out set.
+//! with the same parameters and [`FIT_HELDOUT_CONFIG_SEEDS`] with
+//! [`heldout_params`] (seeds disjoint from both sets); [`HELDOUT_SEEDS`]
+//! with [`heldout_params`] is a differently configured held-out set.
 
 use crate::error::{Error, Result};
 use crate::geometry::refine::RefineParams;
@@ -23,10 +24,23 @@ use super::{evaluate, EvalInput, MetricOptions, Metrics};
 /// Seeds of the evaluation scenes.
 pub const EVAL_SEEDS: [u64; 8] = [101, 202, 303, 404, 505, 606, 707, 808];
 
-/// Seeds of the scenes the occlusion model is fitted on ([`eval_params`]),
-/// disjoint from [`EVAL_SEEDS`] and [`HELDOUT_SEEDS`].
+/// Seeds of the scenes the occlusion model is fitted on with
+/// [`eval_params`], disjoint from [`EVAL_SEEDS`] and [`HELDOUT_SEEDS`].
 pub const FIT_SEEDS: [u64; 12] = [
     9001, 9002, 9003, 9004, 9005, 9006, 9007, 9008, 9009, 9010, 9011, 9012,
+];
+
+/// Seeds of the scenes the occlusion model is also fitted on, with
+/// [`heldout_params`] (the held-out configuration, other seeds than
+/// [`HELDOUT_SEEDS`]), so that the fit sees both configurations.
+pub const FIT_HELDOUT_CONFIG_SEEDS: [u64; 12] = [
+    7101, 7102, 7103, 7104, 7105, 7106, 7107, 7108, 7109, 7110, 7111, 7112,
+];
+
+/// [`SceneSet::Fit`]: [`FIT_SEEDS`] then [`FIT_HELDOUT_CONFIG_SEEDS`].
+const FIT_SET: [u64; 24] = [
+    9001, 9002, 9003, 9004, 9005, 9006, 9007, 9008, 9009, 9010, 9011, 9012, 7101, 7102, 7103, 7104,
+    7105, 7106, 7107, 7108, 7109, 7110, 7111, 7112,
 ];
 
 /// Seeds of the held-out scenes ([`heldout_params`]).
@@ -71,7 +85,9 @@ pub enum SceneSet {
     Eval,
     /// [`HELDOUT_SEEDS`] with [`heldout_params`].
     Heldout,
-    /// [`FIT_SEEDS`] with [`eval_params`].
+    /// The occlusion model's fitting scenes: [`FIT_SEEDS`] with
+    /// [`eval_params`] and [`FIT_HELDOUT_CONFIG_SEEDS`] with
+    /// [`heldout_params`].
     Fit,
 }
 
@@ -81,7 +97,7 @@ impl SceneSet {
         match self {
             SceneSet::Eval => &EVAL_SEEDS,
             SceneSet::Heldout => &HELDOUT_SEEDS,
-            SceneSet::Fit => &FIT_SEEDS,
+            SceneSet::Fit => &FIT_SET,
         }
     }
 
@@ -89,12 +105,20 @@ impl SceneSet {
     pub fn params(&self, seed: u64) -> SynthParams {
         match self {
             SceneSet::Heldout => heldout_params(seed),
+            SceneSet::Fit if FIT_HELDOUT_CONFIG_SEEDS.contains(&seed) => heldout_params(seed),
             _ => eval_params(seed),
         }
     }
 
     /// A one-line description for the table's header.
     pub fn describe(&self) -> String {
+        if *self == SceneSet::Fit {
+            let (a, b) = (eval_params(0), heldout_params(0));
+            return format!(
+                "fitting set: seeds {:?} ({}x{}, evaluation configuration) and {:?} ({}x{}, held-out configuration), {} views, {} frames, {} points",
+                FIT_SEEDS, a.height, a.width, FIT_HELDOUT_CONFIG_SEEDS, b.height, b.width, a.views, a.frames, a.points
+            );
+        }
         let p = self.params(0);
         format!(
             "{}: seeds {:?}, {} views, {} frames, {}x{} (HxW), {} points",
@@ -151,8 +175,14 @@ impl Method {
         }
     }
 
-    /// The method as a tracker.
-    pub fn tracker(&self, klt: &KltParams, refine: &RefineParams) -> Box<dyn PointTracker> {
+    /// The method as a tracker (`occlusion`: the model of
+    /// [`Method::Occlusion`]).
+    pub fn tracker(
+        &self,
+        klt: &KltParams,
+        refine: &RefineParams,
+        occlusion: &OcclusionModel,
+    ) -> Box<dyn PointTracker> {
         let per_view = Klt {
             params: klt.clone(),
         };
@@ -170,7 +200,7 @@ impl Method {
             Method::Occlusion => Box::new(KltOccluded {
                 klt: klt.clone(),
                 params: *refine,
-                model: OcclusionModel::fitted(),
+                model: occlusion.clone(),
             }),
         }
     }
@@ -269,6 +299,7 @@ pub struct QualityTally<'m, 'e> {
     methods: &'m [Method],
     klt: &'m KltParams,
     refine: &'m RefineParams,
+    occlusion: &'m OcclusionModel,
     external: Option<(String, &'e mut External<'e>)>,
     per: Vec<(Vec<Metrics>, f64)>,
     /// `None` once the external tracker declined a scene.
@@ -282,12 +313,14 @@ impl<'m, 'e> QualityTally<'m, 'e> {
         methods: &'m [Method],
         klt: &'m KltParams,
         refine: &'m RefineParams,
+        occlusion: &'m OcclusionModel,
         external: Option<(&str, &'e mut External<'e>)>,
     ) -> Self {
         QualityTally {
             methods,
             klt,
             refine,
+            occlusion,
             external: external.map(|(l, f)| (l.to_string(), f)),
             per: vec![(Vec::new(), 0.0); methods.len()],
             ext: Some((Vec::new(), 0.0)),
@@ -300,7 +333,7 @@ impl<'m, 'e> QualityTally<'m, 'e> {
         self.always.push(s.always_visible_oa()?);
         for (k, m) in self.methods.iter().enumerate() {
             let start = std::time::Instant::now();
-            let tracks = m.tracker(self.klt, self.refine).track(
+            let tracks = m.tracker(self.klt, self.refine, self.occlusion).track(
                 &s.scene,
                 &TrackOptions::default(),
                 &mut NoObserver,
@@ -367,10 +400,11 @@ pub fn benchmark<'e>(
     methods: &[Method],
     klt: &KltParams,
     refine: &RefineParams,
+    occlusion: &OcclusionModel,
     external: Option<(&str, &'e mut External<'e>)>,
 ) -> Result<(Vec<QualityRow>, f64)> {
     let seeds = &set.seeds()[..scenes.min(set.seeds().len())];
-    let mut tally = QualityTally::new(methods, klt, refine, external);
+    let mut tally = QualityTally::new(methods, klt, refine, occlusion, external);
     for &seed in seeds {
         let s = generate(&set.params(seed)).map_err(|e| Error::Input(e.to_string()))?;
         tally.add(&LabelledScene::from_synth(&s))?;

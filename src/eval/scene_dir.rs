@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use crate::error::Error;
 use crate::geometry::refine::RefineParams;
 use crate::klt::KltParams;
+use crate::occlusion::OcclusionModel;
 use crate::scene::{OwnedScene, Scene};
 
 use super::quality::{External, LabelledScene, Method, QualityRow, QualityTally};
@@ -130,10 +131,11 @@ pub fn benchmark_files<'e>(
     methods: &[Method],
     klt: &KltParams,
     refine: &RefineParams,
+    occlusion: &OcclusionModel,
     external: Option<(&str, &'e mut External<'e>)>,
     mut progress: impl FnMut(&Path),
 ) -> Result<(Vec<QualityRow>, f64), SceneDirError> {
-    let mut tally = QualityTally::new(methods, klt, refine, external);
+    let mut tally = QualityTally::new(methods, klt, refine, occlusion, external);
     for path in files {
         progress(path);
         let (scene, gt) = load_scene_file(path)?;

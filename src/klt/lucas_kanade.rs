@@ -1,11 +1,12 @@
 //! Pyramidal, inverse-compositional Lucas-Kanade for one point between two
-//! frames (translation warp, bias-compensated residual).
+//! frames (translation warp, gain- and bias-compensated residual).
 //!
 //! At each level from coarse to fine, the template is the patch around the
 //! point in the source frame, its gradients give a fixed 2x2 Gauss-Newton
 //! Hessian, and each iteration warps the target patch at the current
 //! estimate p, solves `H dp = sum grad(T) (W - T - mean(W - T))` and
-//! updates `p <- p - dp` until `|dp|` falls below `epsilon`.
+//! updates `p <- p - dp` until `|dp|` falls below `epsilon`. With gain
+//! compensation, W is first mapped onto T's mean and standard deviation.
 
 use kernels::lk::{hessian, residual, sample_patch};
 
@@ -23,6 +24,9 @@ pub struct LkSettings {
     /// Smallest accepted eigenvalue of the per-pixel Hessian at level 0
     /// (intensities in [0, 1] per pixel, squared); flatter patches fail.
     pub min_eigen: f32,
+    /// Map each warped patch onto the template's mean and contrast
+    /// before the residual (gain and bias compensation).
+    pub gain_compensation: bool,
 }
 
 /// Scratch buffers of one solve (reused across calls).
@@ -79,11 +83,15 @@ pub fn track(
         sample_patch(&a.img, a.h, a.w, q[0], q[1], r, &mut scratch.template);
         sample_patch(&a.gx, a.h, a.w, q[0], q[1], r, &mut scratch.tgx);
         sample_patch(&a.gy, a.h, a.w, q[0], q[1], r, &mut scratch.tgy);
+        let template_stats = mean_std(&scratch.template);
+        // Bias compensation: the residual's mean is removed, so the
+        // Hessian of the projected problem loses the mean-gradient term.
+        // With gain compensation the warped patch is first mapped onto the
+        // template's mean and contrast (a 2-parameter photometric model
+        // solved in closed form at every iteration).
         let [hxx, hxy, hyy] = hessian(&scratch.tgx, &scratch.tgy);
         let sgx: f32 = scratch.tgx.iter().sum();
         let sgy: f32 = scratch.tgy.iter().sum();
-        // Bias compensation: the residual's mean is removed, so the
-        // Hessian of the projected problem loses the mean-gradient term.
         let (mx, my) = (sgx / n as f32, sgy / n as f32);
         let (hxx, hxy, hyy) = (
             hxx - n as f32 * mx * mx,
@@ -103,6 +111,9 @@ pub fn track(
         }
         for _ in 0..s.iterations.max(1) {
             sample_patch(&b.img, b.h, b.w, p[0], p[1], r, &mut scratch.warped);
+            if s.gain_compensation {
+                match_gain(&mut scratch.warped, template_stats);
+            }
             let [bx, by, _sse, se] = residual(
                 &scratch.tgx,
                 &scratch.tgy,
@@ -139,4 +150,24 @@ pub fn track(
         return None;
     }
     Some(LkResult { pos })
+}
+
+/// Mean and standard deviation of a patch.
+fn mean_std(a: &[f32]) -> (f32, f32) {
+    let n = a.len().max(1) as f32;
+    let m = a.iter().sum::<f32>() / n;
+    let v = a.iter().map(|x| (x - m) * (x - m)).sum::<f32>() / n;
+    (m, v.sqrt())
+}
+
+/// Maps `w` affinely onto the template's mean and contrast (gain
+/// compensation), unless `w` is flat.
+fn match_gain(w: &mut [f32], (mt, st): (f32, f32)) {
+    let (mw, sw) = mean_std(w);
+    if sw > 1e-6 {
+        let g = st / sw;
+        for x in w.iter_mut() {
+            *x = mt + (*x - mw) * g;
+        }
+    }
 }

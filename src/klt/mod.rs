@@ -65,6 +65,10 @@ pub struct KltParams {
     /// Velocity damping per occluded frame, in [0, 1] (0: hold the last
     /// position, 1: constant velocity).
     pub coast_damping: f32,
+    /// Gain compensation: each warped patch is mapped onto the template's
+    /// mean and contrast before the residual, so that exposure changes and
+    /// flicker (a gain, not only an offset) do not bias the solve.
+    pub gain_compensation: bool,
 }
 
 impl Default for KltParams {
@@ -79,6 +83,7 @@ impl Default for KltParams {
             query_ncc_threshold: 0.5,
             min_eigen: 1e-5,
             coast_damping: 0.8,
+            gain_compensation: true,
         }
     }
 }
@@ -130,6 +135,7 @@ impl KltParams {
             iterations: self.iterations,
             epsilon: self.epsilon,
             min_eigen: self.min_eigen,
+            gain_compensation: self.gain_compensation,
         }
     }
 }

@@ -54,16 +54,17 @@ pub struct OcclusionModel {
 }
 
 impl OcclusionModel {
-    /// The model fitted on `mvtap::eval::quality::FIT_SEEDS` (see docs/klt.md).
+    /// The model fitted on `mvtap::eval::quality::SceneSet::Fit` (both
+    /// generator configurations; see docs/klt.md).
     pub fn fitted() -> Self {
         Self {
             weights: [
-                2.8444, 0.2235, -0.0586, -0.1435, -1.5103, 0.0725, 1.0233, 0.1213, 0.6861, -0.1969,
-                1.3723, -0.5008, -0.1727, -0.5516, 0.1443, -0.0057, -0.5796,
+                1.9915, 0.0354, 0.005, -0.1607, -0.6884, 0.2219, 0.9684, 0.0334, 0.8904, -0.1667,
+                1.244, -0.5978, -0.1209, -0.4494, -1.8096, 0.0757, -0.591,
             ],
-            prior: 0.7311,
-            stay: 0.8,
-            calibration: [0.437, 1.0413],
+            prior: 0.6612,
+            stay: 0.9,
+            calibration: [0.325, 0.723],
         }
     }
 
