@@ -91,15 +91,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let variants = variants(&refine);
     let mut per_variant: Vec<Vec<Metrics>> = vec![Vec::new(); variants.len()];
     let mut union = Vec::new();
+    let mut always_oa: Vec<f64> = Vec::new();
     let mut extra: Vec<Vec<Metrics>> = vec![Vec::new(); 8];
     let mut strict_metrics: Vec<Vec<Metrics>> = vec![Vec::new(); SAMPLE_CONFIDENT.len()];
 
     for seed in a..=b {
         let params = match preset.as_str() {
             "heldout" => heldout_params(seed),
+            // A rig whose cameras stand far apart (as around a capture
+            // volume): the evaluation configuration otherwise.
+            "wide" => mvtap::synth::SynthParams {
+                view_spacing_deg: [50.0, 110.0],
+                ..eval_params(seed)
+            },
             _ => eval_params(seed),
         };
+        // OCC_NOISE=N: sensor noise of N grey levels (SynthParams::noise).
+        let params = match std::env::var("OCC_NOISE").ok().and_then(|v| v.parse().ok()) {
+            Some(noise) => mvtap::synth::SynthParams { noise, ..params },
+            None => params,
+        };
         let syn = generate(&params)?;
+        always_oa.push(mvtap::eval::quality::always_visible_oa(&syn)?);
         let scene = syn.scene();
         let prep = Prepared::run(&scene, &klt, &refine)?;
         let mut out = prep.refined.clone();
@@ -433,6 +446,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let m = Metrics::mean(&metrics).ok_or("no scenes")?;
     println!(
+        "always visible OA {:.1}",
+        100.0 * always_oa.iter().sum::<f64>() / always_oa.len().max(1) as f64
+    );
+    println!(
         "before (second triangulation only): AJ {:.1} delta_avg {:.1} OA {:.1} delta_occ {:.1}",
         100.0 * m.average_jaccard,
         100.0 * m.average_pts_within_thresh,
@@ -576,6 +593,15 @@ fn variants(_base: &RefineParams) -> Vec<(String, HiddenParams)> {
             format!("shipped, inlier power {pow}"),
             HiddenParams {
                 inlier_power: pow,
+                ..HiddenParams::default()
+            },
+        ));
+    }
+    for c in [0.4f32, 0.5, 0.7] {
+        v.push((
+            format!("shipped, move below {c}"),
+            HiddenParams {
+                confident: c,
                 ..HiddenParams::default()
             },
         ));

@@ -543,3 +543,35 @@ fn output_is_pinned_across_machines_and_features() {
     let d = digest(&s);
     assert_eq!(d, 0x0dcc_d401_ac8a_c01e, "digest {d:#018x}");
 }
+
+#[test]
+fn sensor_noise_changes_only_the_pixels_and_repeats() {
+    let clean = scene(&small(11));
+    let noisy_params = SynthParams {
+        noise: 4.0,
+        ..small(11)
+    };
+    let (a, b) = (scene(&noisy_params), scene(&noisy_params));
+    assert_eq!(a.video, b.video, "the same seed gives the same noise");
+    assert_eq!(a.gt_tracks, clean.gt_tracks);
+    assert_eq!(a.gt_visibility, clean.gt_visibility);
+    assert_eq!(a.queries, clean.queries);
+    // Gaussian with sd 4 * sqrt((16 + l) / 144): at mid-grey about 4 grey
+    // levels; clipping at 0 and 255 only shrinks it.
+    let diffs: Vec<f64> = a
+        .video
+        .iter()
+        .zip(&clean.video)
+        .map(|(&x, &y)| x as f64 - y as f64)
+        .collect();
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let sd =
+        (diffs.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / diffs.len() as f64).sqrt();
+    assert!(mean.abs() < 0.5, "mean {mean}");
+    assert!((1.5..6.0).contains(&sd), "sd {sd}");
+    let bad = SynthParams {
+        noise: -1.0,
+        ..small(11)
+    };
+    assert!(generate(&bad).is_err());
+}

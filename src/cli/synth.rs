@@ -45,6 +45,10 @@ pub struct SynthArgs {
     /// Supersampling factor S (S x S samples per pixel).
     #[arg(long, default_value_t = 3)]
     pub supersample: usize,
+    /// Sensor noise: standard deviation in grey levels at mid-grey (read
+    /// plus shot noise, deterministic from the seed); 0: none.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
     /// Generator configuration: `default` (the flags above) or `heldout`
     /// (the held-out set of `mvtap quality --set heldout`; only --seed and
     /// the outputs are read).
@@ -96,6 +100,7 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         max_objects,
         moving_cameras: args.moving_cameras,
         supersample: args.supersample,
+        noise: args.noise,
         query_mode: match args.query_mode {
             QueryArg::First => QueryMode::First,
             QueryArg::Random => QueryMode::Random,

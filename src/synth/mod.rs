@@ -126,6 +126,11 @@ pub struct SynthParams {
     /// colour multiplied by `1 + flicker * sin(2.1 t + 1.3 v)` (clipped to
     /// [0, 255]); 0 turns it off.
     pub flicker: f64,
+    /// Sensor noise, in grey levels at mid-grey: every colour sample at
+    /// level `l` gets Gaussian noise of standard deviation `noise *
+    /// sqrt((16 + l) / 144)` (read noise plus shot noise), drawn from the
+    /// seed per view and frame, then rounded and clipped; 0 turns it off.
+    pub noise: f64,
 }
 
 impl Default for SynthParams {
@@ -153,6 +158,7 @@ impl Default for SynthParams {
             object_scale: 1.0,
             texture_scale: 1.0,
             flicker: 0.0,
+            noise: 0.0,
         }
     }
 }
@@ -231,6 +237,12 @@ impl SynthParams {
             if !(0.1..=10.0).contains(&x) {
                 return err(format!("{name} must be in [0.1, 10], got {x}"));
             }
+        }
+        if !(0.0..=50.0).contains(&self.noise) {
+            return err(format!(
+                "noise must be in [0, 50] grey levels, got {}",
+                self.noise
+            ));
         }
         if !(0.0..=0.9).contains(&self.flicker) {
             return err(format!("flicker must be in [0, 0.9], got {}", self.flicker));
@@ -370,6 +382,13 @@ pub fn generate(params: &SynthParams) -> Result<SynthScene, SynthError> {
             for px in &mut image {
                 *px = (*px as f64 * gain).round().clamp(0.0, 255.0) as u8;
             }
+        }
+        if params.noise > 0.0 {
+            add_sensor_noise(
+                &mut image,
+                params.noise,
+                &mut Rng::new(params.seed, 1000 + j as u64),
+            );
         }
         let (tracks, visible) = cands
             .iter()
@@ -577,5 +596,17 @@ impl SynthScene {
         z.add_bool("query_unseen", &[v, n], &self.query_unseen)
             .map_err(wrap)?;
         z.finish().map_err(wrap)
+    }
+}
+
+/// Adds [`SynthParams::noise`]'s sensor noise to an RGB image in place.
+fn add_sensor_noise(image: &mut [u8], noise: f64, rng: &mut Rng) {
+    for px in image {
+        // Box-Muller: 1 - u is in (0, 1], so the logarithm is finite.
+        let (u, w) = (1.0 - rng.f64(), rng.f64());
+        let g = libm::sqrt(-2.0 * libm::log(u)) * libm::cos(std::f64::consts::TAU * w);
+        let level = *px as f64;
+        let sd = noise * libm::sqrt((16.0 + level) / 144.0);
+        *px = libm::round(level + sd * g).clamp(0.0, 255.0) as u8;
     }
 }
