@@ -53,7 +53,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let klt = KltParams::default();
     let refine = RefineParams::default();
-    let model = OcclusionModel::fitted();
+    // OCC_MODEL=model.json: another fit (as `mvtap quality --fit --fit-out` writes).
+    let model = match std::env::var("OCC_MODEL") {
+        Ok(path) => serde_json::from_str(&std::fs::read_to_string(path)?)?,
+        Err(_) => OcclusionModel::fitted(),
+    };
     let names = [
         "triangulated",
         "propagated",

@@ -170,3 +170,43 @@ fn gain_compensation_tracks_through_flicker() {
     assert!(with < 0.2, "with gain compensation: {with:.3} px");
     assert!(with < 0.7 * without, "{with:.3} vs {without:.3} px");
 }
+
+#[test]
+fn noise_aware_appearance_checks_keep_noisy_points_visible() {
+    // The plane of the sub-pixel test at a fifth of its contrast, seen by
+    // a noisy camera: Gaussian noise of 8 grey levels (Box-Muller on a
+    // fixed xorshift sequence).
+    let (v, t, s) = (2, 8, 64);
+    let mut ps = plane_scene(v, t, s, 20.0, DVec3::new(0.03, 0.02, 0.0), &[]);
+    let mut state = 0x2545_F491_4F6C_DD1Du64;
+    let mut uniform = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    for b in ps.scene.video.bytes_mut().unwrap() {
+        let g = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+        let dim = 128.0 + 0.2 * (*b as f64 - 128.0);
+        *b = (dim + 8.0 * g).round().clamp(0.0, 255.0) as u8;
+    }
+    let visible_count = |noise_aware_ncc| {
+        let params = KltParams {
+            noise_aware_ncc,
+            ..Default::default()
+        };
+        let tr = track_klt(&ps.scene, &params).unwrap();
+        let n = ps.scene.points;
+        let (mean, _, count) = errors(&ps, &tr.tracks, |vi, f, p| {
+            let i = (vi * t + f) * n + p;
+            ps.visible[i] && tr.visibility[i] > 0.5
+        });
+        (count, mean)
+    };
+    let ((with, err_with), (without, err_without)) = (visible_count(true), visible_count(false));
+    eprintln!(
+        "visible and called visible: {with} (mean error {err_with:.3} px) with the noise-aware checks, {without} ({err_without:.3} px) without"
+    );
+    assert!(with > without, "{with} vs {without}");
+    assert!(err_with < 1.0, "{err_with}");
+}

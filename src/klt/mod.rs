@@ -28,6 +28,7 @@
 //! [`crate::geometry::refine`]): corrected positions of occluded points
 //! re-seed the tracker for the next window.
 
+pub mod appearance;
 pub(crate) mod lucas_kanade;
 pub(crate) mod pyramid;
 
@@ -35,6 +36,7 @@ use kernels::lk::{ncc, sample_patch};
 
 use crate::error::{Error, Result};
 use crate::scene::{Scene, Tracks};
+use appearance::ncc_with_noise;
 use lucas_kanade::{track, LkScratch, LkSettings};
 use pyramid::Pyramid;
 
@@ -69,6 +71,11 @@ pub struct KltParams {
     /// mean and contrast before the residual, so that exposure changes and
     /// flicker (a gain, not only an offset) do not bias the solve.
     pub gain_compensation: bool,
+    /// The appearance checks (NCC with the anchor's and the query's
+    /// patch) divide out the attenuation by each frame's estimated sensor
+    /// noise ([`appearance::ncc_with_noise`]); the occlusion model's NCC
+    /// features do the same.
+    pub noise_aware_ncc: bool,
 }
 
 impl Default for KltParams {
@@ -84,6 +91,7 @@ impl Default for KltParams {
             min_eigen: 1e-5,
             coast_damping: 0.8,
             gain_compensation: true,
+            noise_aware_ncc: true,
         }
     }
 }
@@ -384,6 +392,8 @@ struct Engine<'a> {
     pyramids: Vec<Option<Pyramid>>,
     /// `[V][N]` query patches (level 0), empty when not queried.
     query_patches: Vec<Vec<f32>>,
+    /// `[V][N]` noise of each query's frame ([`Pyramid::noise`]).
+    query_noise: Vec<f32>,
 }
 
 impl<'a> Engine<'a> {
@@ -419,12 +429,20 @@ impl<'a> Engine<'a> {
                 patch
             })
             .collect();
+        let query_noise = (0..v * n)
+            .map(|i| {
+                let qt = scene.queries[i * 3].trunc() as usize;
+                keys.binary_search(&((i / n) * t + qt))
+                    .map_or(0.0, |k| levels[k].noise)
+            })
+            .collect();
         Ok(Self {
             scene,
             params,
             settings: params.settings(),
             pyramids: vec![None; v * t],
             query_patches,
+            query_noise,
         })
     }
 
@@ -541,11 +559,23 @@ impl<'a> Engine<'a> {
                 r,
                 &mut patches.1,
             );
-            let ncc_anchor = ncc(&patches.0, &patches.1);
-            let ncc_query = ncc(
-                &self.query_patches[view * self.scene.points + p],
-                &patches.1,
-            );
+            let qi = view * self.scene.points + p;
+            let (ncc_anchor, ncc_query) = if self.params.noise_aware_ncc {
+                (
+                    ncc_with_noise(&patches.0, &patches.1, src.noise, dst.noise),
+                    ncc_with_noise(
+                        &self.query_patches[qi],
+                        &patches.1,
+                        self.query_noise[qi],
+                        dst.noise,
+                    ),
+                )
+            } else {
+                (
+                    ncc(&patches.0, &patches.1),
+                    ncc(&self.query_patches[qi], &patches.1),
+                )
+            };
             measured = (fb, ncc_anchor, ncc_query, true);
             if fb <= self.params.fb_threshold
                 && ncc_anchor >= self.params.ncc_threshold

@@ -27,6 +27,9 @@ pub struct Level {
 pub struct Pyramid {
     /// Levels, `levels[0]` the full-resolution frame.
     pub levels: Vec<Level>,
+    /// The frame's noise, standard deviation in level-0 intensity units
+    /// ([`super::appearance::noise_sigma`]).
+    pub noise: f32,
 }
 
 /// The grey image (`[h][w]`, [`luma`] in [0, 1]) of an RGB frame
@@ -72,6 +75,7 @@ impl Pyramid {
 
     /// Builds the pyramid of a grey `[h][w]` image.
     pub fn from_grey(grey: Vec<f32>, h: usize, w: usize, levels: usize, min_side: usize) -> Self {
+        let noise = super::appearance::noise_sigma(&grey, h, w);
         let mut out = vec![Level::new(grey, h, w)];
         while out.len() < levels.max(1) {
             let prev = out.last().expect("one level");
@@ -82,7 +86,7 @@ impl Pyramid {
             let img = downsample(&prev.img, prev.h, prev.w);
             out.push(Level::new(img, nh, nw));
         }
-        Self { levels: out }
+        Self { levels: out, noise }
     }
 }
 

@@ -6,7 +6,9 @@
 //! tracker's history (frames since the point was last seen).
 
 use glam::{DVec2, DVec3};
-use kernels::lk::{ncc, sample_patch};
+use kernels::lk::sample_patch;
+
+use crate::klt::appearance::{ncc_with_noise, noise_sigma};
 
 use crate::error::Result;
 use crate::geometry::refine::Placed;
@@ -69,13 +71,25 @@ pub struct Inputs<'a> {
     ///
     /// [`RefineParams::confident`]: crate::geometry::refine::RefineParams::confident
     pub confident: f32,
+    /// Divide the estimated sensor noise out of the NCC features
+    /// ([`KltParams::noise_aware_ncc`](crate::klt::KltParams::noise_aware_ncc)).
+    pub noise_aware_ncc: bool,
 }
 
-/// Grey level-0 frame `f` of every view, `[V][H][W]` in [0, 1]. Frames are
-/// read one frame index at a time, so a streamed video is never held whole.
-fn grey_frames_at(scene: &Scene<'_>, f: usize) -> Result<Vec<Vec<f32>>> {
+/// Grey level-0 frame `f` of every view, `[V][H][W]` in [0, 1], with its
+/// estimated noise (0 unless `noise`). Frames are read one frame index at
+/// a time, so a streamed video is never held whole.
+fn grey_frames_at(scene: &Scene<'_>, f: usize, noise: bool) -> Result<Vec<(Vec<f32>, f32)>> {
     (0..scene.views)
-        .map(|v| Ok(crate::klt::pyramid::grey(&scene.frame(v, f)?)))
+        .map(|v| {
+            let g = crate::klt::pyramid::grey(&scene.frame(v, f)?);
+            let sigma = if noise {
+                noise_sigma(&g, scene.height, scene.width)
+            } else {
+                0.0
+            };
+            Ok((g, sigma))
+        })
         .collect()
 }
 
@@ -99,6 +113,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
     // Query patches and query frames.
     let mut query_patch = vec![Vec::new(); v_n * n];
     let mut query_t = vec![t_n; v_n * n];
+    let mut query_noise = vec![0.0f32; v_n * n];
     for v in 0..v_n {
         for p in 0..n {
             let qt = s.queries[(v * n + p) * 3].trunc().max(0.0) as usize;
@@ -112,14 +127,15 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
     query_frames.sort_unstable();
     query_frames.dedup();
     for &qf in &query_frames {
-        let grey = grey_frames_at(s, qf)?;
+        let grey = grey_frames_at(s, qf, inp.noise_aware_ncc)?;
         for v in 0..v_n {
             for p in 0..n {
                 if query_t[v * n + p] == qf {
                     let q = &s.queries[(v * n + p) * 3..][..3];
                     let mut patch = Vec::new();
-                    patch_at(&grey[v], q[1], q[2], &mut patch);
+                    patch_at(&grey[v].0, q[1], q[2], &mut patch);
                     query_patch[v * n + p] = patch;
+                    query_noise[v * n + p] = grey[v].1;
                 }
             }
         }
@@ -129,7 +145,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
     let mut mask = vec![false; v_n * t_n * n];
     let mut patch = Vec::new();
     for f in 0..t_n {
-        let grey = grey_frames_at(s, f)?;
+        let grey = grey_frames_at(s, f, inp.noise_aware_ncc)?;
         // Patches of the confident entries of this frame, per view.
         let mut conf_patch: Vec<Option<Vec<f32>>> = vec![None; v_n * n];
         for v in 0..v_n {
@@ -138,7 +154,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 if confident(i) && query_t[v * n + p] < t_n {
                     let u = pos(inp.refined, i);
                     let mut pt = Vec::new();
-                    patch_at(&grey[v], u.x as f32, u.y as f32, &mut pt);
+                    patch_at(&grey[v].0, u.x as f32, u.y as f32, &mut pt);
                     conf_patch[v * n + p] = Some(pt);
                 }
             }
@@ -171,8 +187,13 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 fe[4] = e.solved[i] as u8 as f32;
                 fe[5] = if e.solved[i] { e.ncc_anchor[i] } else { 0.0 };
                 let u = pos(inp.refined, i);
-                patch_at(&grey[v], u.x as f32, u.y as f32, &mut patch);
-                fe[6] = ncc(&query_patch[v * n + p], &patch);
+                patch_at(&grey[v].0, u.x as f32, u.y as f32, &mut patch);
+                fe[6] = ncc_with_noise(
+                    &query_patch[v * n + p],
+                    &patch,
+                    query_noise[v * n + p],
+                    grey[v].1,
+                );
                 fe[7] = e.age[i].ln_1p();
                 fe[16] = (f.abs_diff(qt) as f32).ln_1p();
                 let inside =
@@ -186,7 +207,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 for o in (0..v_n).filter(|&o| o != v) {
                     if let Some(pt) = &conf_patch[o * n + p] {
                         others += 1;
-                        best = best.max(ncc(pt, &patch));
+                        best = best.max(ncc_with_noise(pt, &patch, grey[o].1, grey[v].1));
                     }
                 }
                 fe[10] = others as f32 / (v_n.max(2) - 1) as f32;

@@ -59,12 +59,12 @@ impl OcclusionModel {
     pub fn fitted() -> Self {
         Self {
             weights: [
-                1.9915, 0.0354, 0.005, -0.1607, -0.6884, 0.2219, 0.9684, 0.0334, 0.8904, -0.1667,
-                1.244, -0.5978, -0.1209, -0.4494, -1.8096, 0.0757, -0.591,
+                1.9912, 0.0337, 0.0102, -0.1603, -0.6907, 0.2236, 0.9629, 0.0336, 0.8889, -0.1662,
+                1.2458, -0.5953, -0.1211, -0.4515, -1.8142, 0.076, -0.5909,
             ],
             prior: 0.6612,
             stay: 0.9,
-            calibration: [0.325, 0.723],
+            calibration: [0.3249, 0.7228],
         }
     }
 
@@ -306,6 +306,7 @@ impl Prepared {
             refined: &self.refined,
             placed: &self.placed,
             radius: klt.window / 2,
+            noise_aware_ncc: klt.noise_aware_ncc,
             confident: refine.confident,
         }
     }
