@@ -83,7 +83,7 @@ pub fn track(
         sample_patch(&a.img, a.h, a.w, q[0], q[1], r, &mut scratch.template);
         sample_patch(&a.gx, a.h, a.w, q[0], q[1], r, &mut scratch.tgx);
         sample_patch(&a.gy, a.h, a.w, q[0], q[1], r, &mut scratch.tgy);
-        let template_stats = mean_std(&scratch.template);
+        let template_stats = s.gain_compensation.then(|| mean_std(&scratch.template));
         // Bias compensation: the residual's mean is removed, so the
         // Hessian of the projected problem loses the mean-gradient term.
         // With gain compensation the warped patch is first mapped onto the
@@ -111,8 +111,8 @@ pub fn track(
         }
         for _ in 0..s.iterations.max(1) {
             sample_patch(&b.img, b.h, b.w, p[0], p[1], r, &mut scratch.warped);
-            if s.gain_compensation {
-                match_gain(&mut scratch.warped, template_stats);
+            if let Some(stats) = template_stats {
+                match_gain(&mut scratch.warped, stats);
             }
             let [bx, by, _sse, se] = residual(
                 &scratch.tgx,

@@ -32,7 +32,7 @@ pub mod appearance;
 pub(crate) mod lucas_kanade;
 pub(crate) mod pyramid;
 
-use kernels::lk::{ncc, sample_patch};
+use kernels::lk::sample_patch;
 
 use crate::error::{Error, Result};
 use crate::scene::{Scene, Tracks};
@@ -164,11 +164,16 @@ pub struct KltEvidence {
     pub solved: Vec<bool>,
     /// Frames since the anchor (the last confidently visible frame).
     pub age: Vec<f32>,
+    /// `[V][T]` each frame's estimated noise ([`appearance::noise_sigma`],
+    /// grey levels in [0, 1]); 0 when [`KltParams::noise_aware_ncc`] is off.
+    pub noise: Vec<f32>,
 }
 
 impl KltEvidence {
-    fn new(len: usize) -> Self {
+    fn new(views: usize, frames: usize, points: usize) -> Self {
+        let len = views * frames * points;
         Self {
+            noise: vec![0.0; views * frames],
             fb: vec![0.0; len],
             ncc_anchor: vec![1.0; len],
             ncc_query: vec![1.0; len],
@@ -226,7 +231,7 @@ fn track_klt_inner(
     let mut engine = Engine::new(scene, params)?;
     let (v, t, n) = (scene.views, scene.frames, scene.points);
     let mut out = Tracks::zeros(v, t, n);
-    let mut evidence = KltEvidence::new(v * t * n);
+    let mut evidence = KltEvidence::new(v, t, n);
     // Placeholders: the query position everywhere, visibility 0.
     for view in 0..v {
         for p in 0..n {
@@ -250,6 +255,9 @@ fn track_klt_inner(
         let mut window_start = 0;
         for (k, &f) in order.iter().enumerate() {
             engine.load(&states, f, forward)?;
+            for view in 0..v {
+                evidence.noise[view * t + f] = engine.pyramid(view, f).noise;
+            }
             engine.step_all(&mut states, f, forward);
             for (i, st) in states.iter().enumerate() {
                 if let Some(o) = st.out {
@@ -372,11 +380,13 @@ fn build_pyramids(scene: &Scene, params: &KltParams, keys: &[usize]) -> Result<V
     let mut built: Vec<Option<Result<Pyramid>>> = (0..keys.len()).map(|_| None).collect();
     kernels::par::for_each_chunk(&mut built, 1, |i, slot| {
         let k = keys[i];
-        slot[0] = Some(
-            scene
-                .frame(k / t, k % t)
-                .map(|rgb| Pyramid::from_rgb(&rgb, h, w, params.levels, params.window)),
-        );
+        slot[0] = Some(scene.frame(k / t, k % t).map(|rgb| {
+            let mut p = Pyramid::from_rgb(&rgb, h, w, params.levels, params.window);
+            if params.noise_aware_ncc {
+                p.noise = appearance::noise_sigma(&p.levels[0].img, h, w);
+            }
+            p
+        }));
     });
     built
         .into_iter()
@@ -392,7 +402,8 @@ struct Engine<'a> {
     pyramids: Vec<Option<Pyramid>>,
     /// `[V][N]` query patches (level 0), empty when not queried.
     query_patches: Vec<Vec<f32>>,
-    /// `[V][N]` noise of each query's frame ([`Pyramid::noise`]).
+    /// `[V][N]` noise of each query's frame ([`Pyramid::noise`], 0 when
+    /// not estimated).
     query_noise: Vec<f32>,
 }
 
@@ -560,22 +571,14 @@ impl<'a> Engine<'a> {
                 &mut patches.1,
             );
             let qi = view * self.scene.points + p;
-            let (ncc_anchor, ncc_query) = if self.params.noise_aware_ncc {
-                (
-                    ncc_with_noise(&patches.0, &patches.1, src.noise, dst.noise),
-                    ncc_with_noise(
-                        &self.query_patches[qi],
-                        &patches.1,
-                        self.query_noise[qi],
-                        dst.noise,
-                    ),
-                )
-            } else {
-                (
-                    ncc(&patches.0, &patches.1),
-                    ncc(&self.query_patches[qi], &patches.1),
-                )
-            };
+            // The noise is 0 unless `noise_aware_ncc`: then plain NCC.
+            let ncc_anchor = ncc_with_noise(&patches.0, &patches.1, src.noise, dst.noise);
+            let ncc_query = ncc_with_noise(
+                &self.query_patches[qi],
+                &patches.1,
+                self.query_noise[qi],
+                dst.noise,
+            );
             measured = (fb, ncc_anchor, ncc_query, true);
             if fb <= self.params.fb_threshold
                 && ncc_anchor >= self.params.ncc_threshold

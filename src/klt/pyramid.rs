@@ -28,7 +28,7 @@ pub struct Pyramid {
     /// Levels, `levels[0]` the full-resolution frame.
     pub levels: Vec<Level>,
     /// The frame's noise, standard deviation in level-0 intensity units
-    /// ([`super::appearance::noise_sigma`]).
+    /// ([`super::appearance::noise_sigma`]); 0 when not estimated.
     pub noise: f32,
 }
 
@@ -75,7 +75,6 @@ impl Pyramid {
 
     /// Builds the pyramid of a grey `[h][w]` image.
     pub fn from_grey(grey: Vec<f32>, h: usize, w: usize, levels: usize, min_side: usize) -> Self {
-        let noise = super::appearance::noise_sigma(&grey, h, w);
         let mut out = vec![Level::new(grey, h, w)];
         while out.len() < levels.max(1) {
             let prev = out.last().expect("one level");
@@ -86,7 +85,10 @@ impl Pyramid {
             let img = downsample(&prev.img, prev.h, prev.w);
             out.push(Level::new(img, nh, nw));
         }
-        Self { levels: out, noise }
+        Self {
+            levels: out,
+            noise: 0.0,
+        }
     }
 }
 

@@ -8,7 +8,7 @@
 use glam::{DVec2, DVec3};
 use kernels::lk::sample_patch;
 
-use crate::klt::appearance::{ncc_with_noise, noise_sigma};
+use crate::klt::appearance::ncc_with_noise;
 
 use crate::error::Result;
 use crate::geometry::refine::Placed;
@@ -71,25 +71,13 @@ pub struct Inputs<'a> {
     ///
     /// [`RefineParams::confident`]: crate::geometry::refine::RefineParams::confident
     pub confident: f32,
-    /// Divide the estimated sensor noise out of the NCC features
-    /// ([`KltParams::noise_aware_ncc`](crate::klt::KltParams::noise_aware_ncc)).
-    pub noise_aware_ncc: bool,
 }
 
-/// Grey level-0 frame `f` of every view, `[V][H][W]` in [0, 1], with its
-/// estimated noise (0 unless `noise`). Frames are read one frame index at
-/// a time, so a streamed video is never held whole.
-fn grey_frames_at(scene: &Scene<'_>, f: usize, noise: bool) -> Result<Vec<(Vec<f32>, f32)>> {
+/// Grey level-0 frame `f` of every view, `[V][H][W]` in [0, 1]. Frames are
+/// read one frame index at a time, so a streamed video is never held whole.
+fn grey_frames_at(scene: &Scene<'_>, f: usize) -> Result<Vec<Vec<f32>>> {
     (0..scene.views)
-        .map(|v| {
-            let g = crate::klt::pyramid::grey(&scene.frame(v, f)?);
-            let sigma = if noise {
-                noise_sigma(&g, scene.height, scene.width)
-            } else {
-                0.0
-            };
-            Ok((g, sigma))
-        })
+        .map(|v| Ok(crate::klt::pyramid::grey(&scene.frame(v, f)?)))
         .collect()
 }
 
@@ -110,10 +98,12 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
         |tr: &Tracks, i: usize| DVec2::new(tr.tracks[2 * i] as f64, tr.tracks[2 * i + 1] as f64);
     let confident =
         |i: usize| inp.refined.visibility[i] * inp.refined.confidence[i] > inp.confident;
+    // The noise Lucas-Kanade estimated for frame f of view v (0 when off,
+    // which makes `ncc_with_noise` the plain NCC).
+    let noise = |v: usize, f: usize| inp.evidence.noise[v * t_n + f];
     // Query patches and query frames.
     let mut query_patch = vec![Vec::new(); v_n * n];
     let mut query_t = vec![t_n; v_n * n];
-    let mut query_noise = vec![0.0f32; v_n * n];
     for v in 0..v_n {
         for p in 0..n {
             let qt = s.queries[(v * n + p) * 3].trunc().max(0.0) as usize;
@@ -127,15 +117,14 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
     query_frames.sort_unstable();
     query_frames.dedup();
     for &qf in &query_frames {
-        let grey = grey_frames_at(s, qf, inp.noise_aware_ncc)?;
+        let grey = grey_frames_at(s, qf)?;
         for v in 0..v_n {
             for p in 0..n {
                 if query_t[v * n + p] == qf {
                     let q = &s.queries[(v * n + p) * 3..][..3];
                     let mut patch = Vec::new();
-                    patch_at(&grey[v].0, q[1], q[2], &mut patch);
+                    patch_at(&grey[v], q[1], q[2], &mut patch);
                     query_patch[v * n + p] = patch;
-                    query_noise[v * n + p] = grey[v].1;
                 }
             }
         }
@@ -145,7 +134,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
     let mut mask = vec![false; v_n * t_n * n];
     let mut patch = Vec::new();
     for f in 0..t_n {
-        let grey = grey_frames_at(s, f, inp.noise_aware_ncc)?;
+        let grey = grey_frames_at(s, f)?;
         // Patches of the confident entries of this frame, per view.
         let mut conf_patch: Vec<Option<Vec<f32>>> = vec![None; v_n * n];
         for v in 0..v_n {
@@ -154,7 +143,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 if confident(i) && query_t[v * n + p] < t_n {
                     let u = pos(inp.refined, i);
                     let mut pt = Vec::new();
-                    patch_at(&grey[v].0, u.x as f32, u.y as f32, &mut pt);
+                    patch_at(&grey[v], u.x as f32, u.y as f32, &mut pt);
                     conf_patch[v * n + p] = Some(pt);
                 }
             }
@@ -187,13 +176,8 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 fe[4] = e.solved[i] as u8 as f32;
                 fe[5] = if e.solved[i] { e.ncc_anchor[i] } else { 0.0 };
                 let u = pos(inp.refined, i);
-                patch_at(&grey[v].0, u.x as f32, u.y as f32, &mut patch);
-                fe[6] = ncc_with_noise(
-                    &query_patch[v * n + p],
-                    &patch,
-                    query_noise[v * n + p],
-                    grey[v].1,
-                );
+                patch_at(&grey[v], u.x as f32, u.y as f32, &mut patch);
+                fe[6] = ncc_with_noise(&query_patch[v * n + p], &patch, noise(v, qt), noise(v, f));
                 fe[7] = e.age[i].ln_1p();
                 fe[16] = (f.abs_diff(qt) as f32).ln_1p();
                 let inside =
@@ -207,7 +191,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 for o in (0..v_n).filter(|&o| o != v) {
                     if let Some(pt) = &conf_patch[o * n + p] {
                         others += 1;
-                        best = best.max(ncc_with_noise(pt, &patch, grey[o].1, grey[v].1));
+                        best = best.max(ncc_with_noise(pt, &patch, noise(o, f), noise(v, f)));
                     }
                 }
                 fe[10] = others as f32 / (v_n.max(2) - 1) as f32;

@@ -306,7 +306,6 @@ impl Prepared {
             refined: &self.refined,
             placed: &self.placed,
             radius: klt.window / 2,
-            noise_aware_ncc: klt.noise_aware_ncc,
             confident: refine.confident,
         }
     }
