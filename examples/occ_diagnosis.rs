@@ -14,12 +14,12 @@
 
 use mvtap::eval::quality::{eval_params, heldout_params, score};
 use mvtap::eval::Metrics;
-use mvtap::geometry::refine::{refine_with_points, Placed, RefineParams};
+use mvtap::geometry::refine::{Placed, RefineParams};
 use mvtap::geometry::trajectory::{
     fitted_trajectories, place_hidden, HiddenParams, TrajectoryParams,
 };
 use mvtap::klt::KltParams;
-use mvtap::occlusion::{OcclusionModel, Prepared};
+use mvtap::occlusion::{retriangulate, OcclusionModel, Prepared};
 use mvtap::synth::generate;
 
 /// Per category: entries and summed PCK (mean over the 5 thresholds).
@@ -121,17 +121,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let prep = Prepared::run(&scene, &klt, &refine)?;
         let mut out = prep.refined.clone();
         model.apply(&prep.inputs(&scene, &klt, &refine), &mut out)?;
-        let mut second = out.clone();
-        let (_, placed) = refine_with_points(
-            &mut second,
-            &prep.cameras,
-            scene.width,
-            scene.height,
-            0..scene.frames,
-            &refine,
-        )?;
-        out.tracks = second.tracks.clone();
+        let (w, h) = (scene.width, scene.height);
+        let placed = retriangulate(&mut out, &prep.cameras, w, h, &refine)?;
         metrics.push(score(&syn, &out)?);
+        // The shipped placement on `tracks` (visibility and confidence:
+        // `out`'s), with the entries of `also_move` moved too.
+        let place = |tracks: &[f32], also_move: &dyn Fn(usize) -> bool, samples: &[Placed]| {
+            let mut alt = out.clone();
+            alt.tracks.copy_from_slice(tracks);
+            for (i, c) in alt.confidence.iter_mut().enumerate() {
+                if also_move(i) {
+                    *c = 0.0;
+                }
+            }
+            place_hidden(&mut alt, &prep.cameras, samples, &HiddenParams::default());
+            alt.confidence.clone_from(&out.confidence);
+            score(&syn, &alt)
+        };
+        let none = |_: usize| false;
         {
             // Union of the two triangulations' samples.
             let merged: Vec<Placed> = placed
@@ -143,89 +150,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     _ => *a,
                 })
                 .collect();
-            let mut alt = out.clone();
-            place_hidden(&mut alt, &prep.cameras, &merged, &HiddenParams::default());
-            union.push(score(&syn, &alt)?);
+            union.push(place(&out.tracks, &none, &merged)?);
         }
         {
-            // V1: the first triangulation's (LK flags) samples only;
-            // V2: also move the entries LK itself found occluded;
-            // V3: V2 with the second triangulation's samples.
-            let mut alt = out.clone();
-            place_hidden(
-                &mut alt,
-                &prep.cameras,
-                &prep.placed,
-                &HiddenParams::default(),
-            );
-            extra[0].push(score(&syn, &alt)?);
-            // V7: the second triangulation without coasting entries (LK
-            // occluded and unmoved by the first triangulation), its
-            // samples, coasting entries moved too.
-            let coasting: Vec<bool> = (0..out.confidence.len())
-                .map(|i| {
-                    prep.lk.visibility[i] < 0.5
-                        && prep.refined.tracks[2 * i] == prep.lk.tracks[2 * i]
-                        && prep.refined.tracks[2 * i + 1] == prep.lk.tracks[2 * i + 1]
-                })
-                .collect();
+            // Entries Lucas-Kanade found occluded, and those of them still
+            // at its coasting guess after the first triangulation, in the
+            // first triangulation's tracks (`refined`) or in `out`.
+            let lk_occluded = |i: usize| prep.lk.visibility[i] < 0.5;
+            let unmoved = |tr: &[f32], i: usize| {
+                tr[2 * i] == prep.lk.tracks[2 * i] && tr[2 * i + 1] == prep.lk.tracks[2 * i + 1]
+            };
+            let coasting = |i: usize| lk_occluded(i) && unmoved(&prep.refined.tracks, i);
+            let coasting_in_out = |i: usize| lk_occluded(i) && unmoved(&out.tracks, i);
+            // The second triangulation without the coasting entries.
             let mut masked = out.clone();
             masked.tracks.clone_from(&prep.refined.tracks);
-            for (c, &coast) in masked.confidence.iter_mut().zip(&coasting) {
-                if coast {
+            for (i, c) in masked.confidence.iter_mut().enumerate() {
+                if coasting(i) {
                     *c = 0.0;
                 }
             }
-            let (_, placed7) = refine_with_points(
-                &mut masked,
-                &prep.cameras,
-                scene.width,
-                scene.height,
-                0..scene.frames,
-                &refine,
-            )?;
-            for (slot, move_coasting) in [(6usize, true), (7, false)] {
-                let mut alt = out.clone();
-                alt.tracks.clone_from(&masked.tracks);
-                if move_coasting {
-                    for (c, &coast) in alt.confidence.iter_mut().zip(&coasting) {
-                        if coast {
-                            *c = 0.0;
-                        }
-                    }
-                }
-                place_hidden(&mut alt, &prep.cameras, &placed7, &HiddenParams::default());
-                alt.confidence.clone_from(&out.confidence);
-                extra[slot].push(score(&syn, &alt)?);
-            }
-            for (slot, pl) in [(4usize, &placed), (5, &prep.placed)] {
-                let mut alt = out.clone();
-                for i in 0..alt.confidence.len() {
-                    let coasting = prep.lk.visibility[i] < 0.5
-                        && alt.tracks[2 * i] == prep.lk.tracks[2 * i]
-                        && alt.tracks[2 * i + 1] == prep.lk.tracks[2 * i + 1];
-                    if coasting {
-                        alt.confidence[i] = 0.0;
-                    }
-                }
-                place_hidden(&mut alt, &prep.cameras, pl, &HiddenParams::default());
-                alt.confidence.clone_from(&out.confidence);
-                extra[slot].push(score(&syn, &alt)?);
-            }
-            for (slot, pl) in [(1usize, &prep.placed), (2, &placed), (3, &prep.placed)] {
-                let mut alt = out.clone();
-                if slot == 3 {
-                    alt.tracks.clone_from(&prep.refined.tracks);
-                }
-                for i in 0..alt.confidence.len() {
-                    if prep.lk.visibility[i] < 0.5 {
-                        alt.confidence[i] = 0.0;
-                    }
-                }
-                place_hidden(&mut alt, &prep.cameras, pl, &HiddenParams::default());
-                alt.confidence.clone_from(&out.confidence);
-                extra[slot].push(score(&syn, &alt)?);
-            }
+            let placed7 = retriangulate(&mut masked, &prep.cameras, w, h, &refine)?;
+            extra[0].push(place(&out.tracks, &none, &prep.placed)?);
+            extra[1].push(place(&out.tracks, &lk_occluded, &prep.placed)?);
+            extra[2].push(place(&out.tracks, &lk_occluded, &placed)?);
+            extra[3].push(place(&prep.refined.tracks, &lk_occluded, &prep.placed)?);
+            extra[4].push(place(&out.tracks, &coasting_in_out, &placed)?);
+            extra[5].push(place(&out.tracks, &coasting_in_out, &prep.placed)?);
+            extra[6].push(place(&masked.tracks, &coasting, &placed7)?);
+            extra[7].push(place(&masked.tracks, &none, &placed7)?);
         }
         for (k, &c) in SAMPLE_CONFIDENT.iter().enumerate() {
             let mut third = out.clone();
@@ -233,17 +186,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 confident: c,
                 ..refine
             };
-            let (_, placed_c) = refine_with_points(
-                &mut third,
-                &prep.cameras,
-                scene.width,
-                scene.height,
-                0..scene.frames,
-                &strict,
-            )?;
-            let mut alt = out.clone();
-            place_hidden(&mut alt, &prep.cameras, &placed_c, &HiddenParams::default());
-            strict_metrics[k].push(score(&syn, &alt)?);
+            let placed_c = retriangulate(&mut third, &prep.cameras, w, h, &strict)?;
+            strict_metrics[k].push(place(&out.tracks, &none, &placed_c)?);
         }
         for (k, (_, hp)) in variants.iter().enumerate() {
             let mut alt = out.clone();

@@ -311,6 +311,26 @@ impl Prepared {
     }
 }
 
+/// The second triangulation of [`track_with_occlusion`], from the views
+/// whose `visibility * confidence` in `tracks` exceeds `refine.confident`
+/// (the occlusion model's): positions move as [`refine_with_points`] moves
+/// them (hidden entries to the reprojection of the better 3D point), while
+/// visibility and confidence stay those of `tracks`. Returns the 3D
+/// positions `[T][N]`.
+pub fn retriangulate(
+    tracks: &mut Tracks,
+    cameras: &SceneCameras,
+    width: usize,
+    height: usize,
+    refine: &RefineParams,
+) -> Result<Vec<Placed>> {
+    let mut second = tracks.clone();
+    let frames = tracks.frames;
+    let (_, placed) = refine_with_points(&mut second, cameras, width, height, 0..frames, refine)?;
+    tracks.tracks = second.tracks;
+    Ok(placed)
+}
+
 /// The weight-free tracker with occlusion reasoning: Lucas-Kanade,
 /// triangulation, then `model`'s visibility, a second triangulation from
 /// the views the model finds visible, and hidden entries moved onto the
@@ -325,19 +345,7 @@ pub fn track_with_occlusion(
     let mut out = prep.refined.clone();
     model.apply(&prep.inputs(scene, klt, refine), &mut out)?;
     {
-        // A second triangulation from the views the model finds visible:
-        // hidden entries move to the reprojection of the better 3D point
-        // (visibility and confidence stay the model's).
-        let mut second = out.clone();
-        let (_, placed) = refine_with_points(
-            &mut second,
-            &prep.cameras,
-            scene.width,
-            scene.height,
-            0..scene.frames,
-            refine,
-        )?;
-        out.tracks = second.tracks;
+        let placed = retriangulate(&mut out, &prep.cameras, scene.width, scene.height, refine)?;
         // Then every hidden entry moves to the reprojection of the point's
         // fitted 3D trajectory (robust local-linear in time over its
         // triangulated positions, held beyond them): less noisy than one
