@@ -38,10 +38,19 @@ pub const FIT_HELDOUT_CONFIG_SEEDS: [u64; 12] = [
 ];
 
 /// [`SceneSet::Fit`]: [`FIT_SEEDS`] then [`FIT_HELDOUT_CONFIG_SEEDS`].
-const FIT_SET: [u64; 24] = [
-    9001, 9002, 9003, 9004, 9005, 9006, 9007, 9008, 9009, 9010, 9011, 9012, 7101, 7102, 7103, 7104,
-    7105, 7106, 7107, 7108, 7109, 7110, 7111, 7112,
-];
+const FIT_SET: [u64; FIT_SEEDS.len() + FIT_HELDOUT_CONFIG_SEEDS.len()] = {
+    let mut out = [0; FIT_SEEDS.len() + FIT_HELDOUT_CONFIG_SEEDS.len()];
+    let mut i = 0;
+    while i < out.len() {
+        out[i] = if i < FIT_SEEDS.len() {
+            FIT_SEEDS[i]
+        } else {
+            FIT_HELDOUT_CONFIG_SEEDS[i - FIT_SEEDS.len()]
+        };
+        i += 1;
+    }
+    out
+};
 
 /// Seeds of the held-out scenes ([`heldout_params`]).
 pub const HELDOUT_SEEDS: [u64; 8] = [7001, 7002, 7003, 7004, 7005, 7006, 7007, 7008];
