@@ -575,3 +575,67 @@ fn sensor_noise_changes_only_the_pixels_and_repeats() {
     };
     assert!(generate(&bad).is_err());
 }
+
+#[test]
+fn shadows_only_darken_and_keep_the_ground_truth() {
+    let lit = scene(&small(12));
+    let shadowed = scene(&SynthParams {
+        shadows: true,
+        ..small(12)
+    });
+    assert_eq!(shadowed.gt_tracks, lit.gt_tracks);
+    assert_eq!(shadowed.gt_visibility, lit.gt_visibility);
+    assert_eq!(shadowed.queries, lit.queries);
+    // A shadow only removes sunlight: no sample gets brighter, and
+    // (up to rounding) a pixel darkens where the sun's term is lost.
+    let mut darker = 0usize;
+    for (&s, &l) in shadowed.video.iter().zip(&lit.video) {
+        assert!(s <= l, "a shadowed sample got brighter: {s} > {l}");
+        darker += usize::from(l - s >= 8);
+    }
+    // The objects stand in the sun over a lit ground: some area falls in
+    // shadow, but far from most of the image.
+    let share = darker as f64 / lit.video.len() as f64;
+    assert!((0.002..0.3).contains(&share), "darkened share {share}");
+}
+
+#[test]
+fn camera_response_differs_per_view_and_repeats() {
+    let plain = scene(&small(13));
+    let params = SynthParams {
+        camera_response: 1.0,
+        ..small(13)
+    };
+    let (a, b) = (scene(&params), scene(&params));
+    assert_eq!(a.video, b.video, "the same seed gives the same response");
+    assert_eq!(a.gt_tracks, plain.gt_tracks);
+    assert_eq!(a.gt_visibility, plain.gt_visibility);
+    // Per view and channel, the mean level over the clip against the
+    // plain render: the ratios differ between views (gain, white balance).
+    let per_view = plain.video.len() / 3;
+    let ratio = |v: usize, c: usize| -> f64 {
+        let range = v * per_view..(v + 1) * per_view;
+        let mean = |video: &[u8]| {
+            let vals = video[range.clone()].iter().skip(c).step_by(3);
+            vals.map(|&x| x as f64).sum::<f64>()
+        };
+        mean(&a.video) / mean(&plain.video)
+    };
+    let r: Vec<[f64; 3]> = (0..3)
+        .map(|v| std::array::from_fn(|c| ratio(v, c)))
+        .collect();
+    let spread = |c: usize| {
+        let vals = r.iter().map(|x| x[c]);
+        vals.clone().fold(f64::MIN, f64::max) - vals.fold(f64::MAX, f64::min)
+    };
+    assert!(
+        (0..3).any(|c| spread(c) > 0.05),
+        "views respond alike: {r:?}"
+    );
+    let bad = SynthParams {
+        camera_response: 1.5,
+        ..small(13)
+    };
+    let msg = generate(&bad).unwrap_err().to_string();
+    assert!(msg.contains("camera_response"), "{msg}");
+}

@@ -49,9 +49,16 @@ pub struct SynthArgs {
     /// plus shot noise, deterministic from the seed); 0: none.
     #[arg(long, default_value_t = 0.0)]
     pub noise: f64,
+    /// Objects cast shadows from the sun.
+    #[arg(long)]
+    pub shadows: bool,
+    /// Strength in [0, 1] of each camera's own colour response (gain,
+    /// white balance, vignetting, tone curve, exposure jitter); 0: none.
+    #[arg(long, default_value_t = 0.0)]
+    pub camera_response: f64,
     /// Generator configuration: `default` (the flags above) or `heldout`
-    /// (the held-out set of `mvtap quality --set heldout`; only --seed and
-    /// the outputs are read).
+    /// (the held-out set of `mvtap quality --set heldout`; only --seed,
+    /// --noise, --shadows, --camera-response and the outputs are read).
     #[arg(long, value_enum, default_value_t = PresetArg::Default)]
     pub preset: PresetArg,
 }
@@ -101,6 +108,8 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         moving_cameras: args.moving_cameras,
         supersample: args.supersample,
         noise: args.noise,
+        shadows: args.shadows,
+        camera_response: args.camera_response,
         query_mode: match args.query_mode {
             QueryArg::First => QueryMode::First,
             QueryArg::Random => QueryMode::Random,
@@ -109,7 +118,12 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
     };
     let params = match args.preset {
         PresetArg::Default => params,
-        PresetArg::Heldout => heldout_params(args.seed),
+        PresetArg::Heldout => SynthParams {
+            noise: args.noise,
+            shadows: args.shadows,
+            camera_response: args.camera_response,
+            ..heldout_params(args.seed)
+        },
     };
     let (height, width) = (params.height, params.width);
     let start = std::time::Instant::now();

@@ -28,6 +28,8 @@ mod camera;
 mod raster;
 mod rng;
 mod scene;
+mod sensor;
+mod shadow;
 mod texture;
 mod truth;
 
@@ -38,9 +40,11 @@ pub use texture::{Pattern, Texture};
 use glam::{DMat3, DVec2};
 use serde::{Deserialize, Serialize};
 
-use raster::FrameGeometry;
+use raster::{FrameGeometry, LitFrame};
 use rng::Rng;
 use scene::World;
+use sensor::{add_sensor_noise, CameraResponse};
+use shadow::ShadowMap;
 
 /// Errors of the generator.
 #[derive(Debug, thiserror::Error)]
@@ -131,6 +135,15 @@ pub struct SynthParams {
     /// sqrt((16 + l) / 144)` (read noise plus shot noise), drawn from the
     /// seed per view and frame, then rounded and clipped; 0 turns it off.
     pub noise: f64,
+    /// Whether the objects cast shadows from the sun (onto the ground and
+    /// onto each other); shadowed surfaces keep only the ambient light.
+    pub shadows: bool,
+    /// Strength in [0, 1] of each camera's own colour response (0: off):
+    /// a gain of up to 1 +- 0.25 s, white balance 1 +- 0.1 s per channel,
+    /// vignetting of 0.2 s to 0.4 s at the corners, a tone-curve exponent
+    /// 1 +- 0.2 s, all drawn per view, and a per-frame exposure jitter of
+    /// up to 6 s percent.
+    pub camera_response: f64,
 }
 
 impl Default for SynthParams {
@@ -159,6 +172,8 @@ impl Default for SynthParams {
             texture_scale: 1.0,
             flicker: 0.0,
             noise: 0.0,
+            shadows: false,
+            camera_response: 0.0,
         }
     }
 }
@@ -242,6 +257,12 @@ impl SynthParams {
             return err(format!(
                 "noise must be in [0, 50] grey levels, got {}",
                 self.noise
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.camera_response) {
+            return err(format!(
+                "camera_response must be in [0, 1], got {}",
+                self.camera_response
             ));
         }
         if !(0.0..=0.9).contains(&self.flicker) {
@@ -373,15 +394,30 @@ pub fn generate(params: &SynthParams) -> Result<SynthScene, SynthError> {
         .map(|c| (0..t_n).map(|t| c.extrinsic(clip_time(t, t_n))).collect())
         .collect();
 
+    let mut response_rng = Rng::new(params.seed, 4);
+    let responses: Vec<CameraResponse> = (0..v_n)
+        .map(|_| CameraResponse::random(params.camera_response, &mut response_rng))
+        .collect();
+
     let job = |j: usize| -> ViewFrame {
         let (v, t) = (j / t_n, j % t_n);
         let geom = FrameGeometry::build(&world, &poses[t], &exts[v][t], &ks[v], w, h);
-        let mut image = geom.render(&world, &poses[t], params.supersample);
+        let shadow = params.shadows.then(|| ShadowMap::build(&world, &poses[t]));
+        let lit = LitFrame {
+            world: &world,
+            poses: &poses[t],
+            shadow: shadow.as_ref(),
+        };
+        let mut image = geom.render(&lit, params.supersample);
         if params.flicker != 0.0 {
             let gain = 1.0 + params.flicker * libm::sin(2.1 * t as f64 + 1.3 * v as f64);
             for px in &mut image {
                 *px = (*px as f64 * gain).round().clamp(0.0, 255.0) as u8;
             }
+        }
+        if params.camera_response > 0.0 {
+            let mut exposure_rng = Rng::new(params.seed, 1_000_000_000 + j as u64);
+            responses[v].apply(&mut image, w, h, &mut exposure_rng);
         }
         if params.noise > 0.0 {
             add_sensor_noise(
@@ -596,17 +632,5 @@ impl SynthScene {
         z.add_bool("query_unseen", &[v, n], &self.query_unseen)
             .map_err(wrap)?;
         z.finish().map_err(wrap)
-    }
-}
-
-/// Adds [`SynthParams::noise`]'s sensor noise to an RGB image in place.
-fn add_sensor_noise(image: &mut [u8], noise: f64, rng: &mut Rng) {
-    for px in image {
-        // Box-Muller: 1 - u is in (0, 1], so the logarithm is finite.
-        let (u, w) = (1.0 - rng.f64(), rng.f64());
-        let g = libm::sqrt(-2.0 * libm::log(u)) * libm::cos(std::f64::consts::TAU * w);
-        let level = *px as f64;
-        let sd = noise * libm::sqrt((16.0 + level) / 144.0);
-        *px = libm::round(level + sd * g).clamp(0.0, 255.0) as u8;
     }
 }

@@ -13,6 +13,7 @@ use glam::{DMat3, DVec2, DVec3};
 
 use super::camera::Extrinsic;
 use super::scene::{Pose, Shading, World};
+use super::shadow::ShadowMap;
 
 /// Near clipping plane (world units along the optical axis).
 pub const NEAR: f64 = 0.05;
@@ -57,6 +58,15 @@ impl ScreenTri {
     fn local(&self, l: [f64; 3], z: f64) -> DVec3 {
         (self.az[0] * l[0] + self.az[1] * l[1] + self.az[2] * l[2]) * z
     }
+}
+
+/// What lights one frame: the world, every surface's pose at that frame and,
+/// with shadows on, the objects' shadow map (which darkens the sunlit term
+/// where it is cast).
+pub(crate) struct LitFrame<'a> {
+    pub world: &'a World,
+    pub poses: &'a [Pose],
+    pub shadow: Option<&'a ShadowMap>,
 }
 
 /// One view at one frame, projected and binned, ready to render or query.
@@ -206,13 +216,13 @@ impl FrameGeometry {
 
     /// Renders the frame: `height * width * 3` bytes, RGB, row-major, with
     /// `ss * ss` samples per pixel on a regular grid.
-    pub fn render(&self, world: &World, poses: &[Pose], ss: usize) -> Vec<u8> {
+    pub fn render(&self, lit: &LitFrame, ss: usize) -> Vec<u8> {
         let band = |ty: usize| -> Vec<u8> {
             let y0 = ty * TILE;
             let rows = TILE.min(self.height - y0);
             let mut out = vec![0u8; rows * self.width * 3];
             for tx in 0..self.tiles_x {
-                self.render_tile(world, poses, ss, tx, ty, &mut out);
+                self.render_tile(lit, ss, tx, ty, &mut out);
             }
             out
         };
@@ -226,15 +236,7 @@ impl FrameGeometry {
         bands.concat()
     }
 
-    fn render_tile(
-        &self,
-        world: &World,
-        poses: &[Pose],
-        ss: usize,
-        tx: usize,
-        ty: usize,
-        out: &mut [u8],
-    ) {
+    fn render_tile(&self, lit: &LitFrame, ss: usize, tx: usize, ty: usize, out: &mut [u8]) {
         let (px0, py0) = (tx * TILE, ty * TILE);
         let cols = TILE.min(self.width - px0);
         let rows = TILE.min(self.height - py0);
@@ -286,7 +288,7 @@ impl FrameGeometry {
                     for a in c * ss..(c + 1) * ss {
                         let ti = id[b * sw + a];
                         if ti != u32::MAX {
-                            sum += self.shade(world, poses, ti, sample(a, b));
+                            sum += self.shade(lit, ti, sample(a, b));
                         }
                     }
                 }
@@ -300,7 +302,8 @@ impl FrameGeometry {
     }
 
     /// Shaded colour of triangle `ti` at image point `q` (which it covers).
-    fn shade(&self, world: &World, poses: &[Pose], ti: u32, q: DVec2) -> DVec3 {
+    fn shade(&self, lit: &LitFrame, ti: u32, q: DVec2) -> DVec3 {
+        let (world, poses) = (lit.world, lit.poses);
         let t = &self.tris[ti as usize];
         // The sample was covered in the depth pass; clamp in case of
         // rounding on the edge.
@@ -319,7 +322,10 @@ impl FrameGeometry {
                 (rot * DVec3::new(local.x, local.y, 0.0)).normalize_or(t.normal)
             }
         };
-        let lambert = n.dot(world.light).max(0.0);
+        let mut lambert = n.dot(world.light).max(0.0);
+        if let (Some(map), true) = (lit.shadow, lambert > 0.0) {
+            lambert *= map.lit(poses[surface].apply(local));
+        }
         albedo * (world.ambient + (1.0 - world.ambient) * lambert)
     }
 }
