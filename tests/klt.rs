@@ -210,3 +210,41 @@ fn noise_aware_appearance_checks_keep_noisy_points_visible() {
     assert!(with > without, "{with} vs {without}");
     assert!(err_with < 1.0, "{err_with}");
 }
+
+#[test]
+fn robust_solve_tracks_through_a_static_shadow() {
+    // The sub-pixel test's plane under a fixed shadow band (columns 26-33
+    // at 45% of the light in every frame, as a pole's shadow on moving
+    // ground): the band's edges do not move with the texture, so a
+    // least-squares solve whose window straddles one is held back by it.
+    let (v, t, s) = (2, 8, 64);
+    let mut ps = plane_scene(v, t, s, 20.0, DVec3::new(0.03, 0.02, 0.0), &[]);
+    let bytes = ps.scene.video.bytes_mut().unwrap();
+    for (i, px) in bytes.chunks_mut(3).enumerate() {
+        if (26..34).contains(&(i % s)) {
+            for b in px {
+                *b = (*b as f32 * 0.45).round() as u8;
+            }
+        }
+    }
+    let n = ps.scene.points;
+    let mean_error = |robust| {
+        let params = KltParams {
+            robust,
+            ..Default::default()
+        };
+        let tr = track_klt(&ps.scene, &params).unwrap();
+        // Entries whose true position puts the band inside the window.
+        let near_band = |vi: usize, f: usize, p: usize| {
+            let x = ps.gt[((vi * t + f) * n + p) * 2];
+            ps.visible[(vi * t + f) * n + p] && (19.0..41.0).contains(&x)
+        };
+        let (mean, _, count) = errors(&ps, &tr.tracks, near_band);
+        assert!(count > 30, "{count}");
+        mean
+    };
+    let (with, without) = (mean_error(true), mean_error(false));
+    eprintln!("mean error near the shadow: robust {with:.3} px, least squares {without:.3} px");
+    assert!(with < 0.4, "robust: {with:.3} px");
+    assert!(with < 0.7 * without, "{with:.3} vs {without:.3} px");
+}

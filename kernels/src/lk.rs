@@ -269,6 +269,86 @@ pub fn residual_scalar(gx: &[f32], gy: &[f32], template: &[f32], warped: &[f32])
     s
 }
 
+/// Weighted normal equations of one robust (iteratively reweighted)
+/// Gauss-Newton step, with Tukey's biweight `w = (1 - u^2)^2` for `|u| < 1`
+/// and 0 beyond, `u = (e - centre) / scale`, over equal-length patches
+/// (`gx`, `gy` the template's gradients, `e` the residual). Returns
+/// `[sum w, sum w gx, sum w gy, sum w e, sum w gx^2, sum w gx gy,
+/// sum w gy^2, sum w gx e, sum w gy e]`. `scale` must be positive.
+pub fn tukey_normal_equations(
+    gx: &[f32],
+    gy: &[f32],
+    e: &[f32],
+    centre: f32,
+    scale: f32,
+) -> [f32; 9] {
+    let len = gx.len();
+    assert!(gy.len() == len && e.len() == len && scale > 0.0);
+    let n = len / LANES * LANES;
+    let mut acc = [f32x8::ZERO; 9];
+    let (c, inv, one) = (
+        f32x8::splat(centre),
+        f32x8::splat(1.0 / scale),
+        f32x8::splat(1.0),
+    );
+    let mut i = 0;
+    while i < n {
+        let (x, y, r) = (load(&gx[i..]), load(&gy[i..]), load(&e[i..]));
+        let u = (r - c) * inv;
+        let t = (one - u * u).max(f32x8::ZERO);
+        let w = t * t;
+        let (wx, wy) = (w * x, w * y);
+        acc[0] += w;
+        acc[1] += wx;
+        acc[2] += wy;
+        acc[3] = w.mul_add(r, acc[3]);
+        acc[4] = wx.mul_add(x, acc[4]);
+        acc[5] = wx.mul_add(y, acc[5]);
+        acc[6] = wy.mul_add(y, acc[6]);
+        acc[7] = wx.mul_add(r, acc[7]);
+        acc[8] = wy.mul_add(r, acc[8]);
+        i += LANES;
+    }
+    let mut s = acc.map(|a| a.reduce_add());
+    tukey_accumulate(&gx[n..], &gy[n..], &e[n..], centre, scale, &mut s);
+    s
+}
+
+/// Scalar reference for [`tukey_normal_equations`].
+pub fn tukey_normal_equations_scalar(
+    gx: &[f32],
+    gy: &[f32],
+    e: &[f32],
+    centre: f32,
+    scale: f32,
+) -> [f32; 9] {
+    let mut s = [0.0f32; 9];
+    tukey_accumulate(gx, gy, e, centre, scale, &mut s);
+    s
+}
+
+fn tukey_accumulate(gx: &[f32], gy: &[f32], e: &[f32], centre: f32, scale: f32, s: &mut [f32; 9]) {
+    for j in 0..gx.len() {
+        let u = (e[j] - centre) / scale;
+        let t = (1.0 - u * u).max(0.0);
+        let w = t * t;
+        let (x, y, r) = (gx[j], gy[j], e[j]);
+        for (acc, v) in s.iter_mut().zip([
+            w,
+            w * x,
+            w * y,
+            w * r,
+            w * x * x,
+            w * x * y,
+            w * y * y,
+            w * x * r,
+            w * y * r,
+        ]) {
+            *acc += v;
+        }
+    }
+}
+
 /// Normalised cross-correlation of two equal-length patches, in [-1, 1];
 /// 0 when either patch is flat (zero variance) or empty.
 pub fn ncc(a: &[f32], b: &[f32]) -> f32 {

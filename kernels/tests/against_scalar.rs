@@ -207,6 +207,11 @@ mod lk {
             let r1 = residual(&a, &b, &c, &d);
             let r2 = residual_scalar(&a, &b, &c, &d);
             assert_close("residual", &r1, &r2, 1e-5);
+            for (centre, scale) in [(0.0, 0.5), (0.3, 0.05), (-1.0, 2.0)] {
+                let t1 = tukey_normal_equations(&a, &b, &c, centre, scale);
+                let t2 = tukey_normal_equations_scalar(&a, &b, &c, centre, scale);
+                assert_close("tukey", &t1, &t2, 1e-5);
+            }
             let n1 = ncc(&a, &c);
             let n2 = ncc_scalar(&a, &c);
             assert!((n1 - n2).abs() < 1e-4, "ncc n={n}: {n1} vs {n2}");
@@ -221,5 +226,10 @@ mod lk {
         assert!((ncc(&a, &neg) + 1.0).abs() < 1e-5);
         assert_eq!(ncc(&a, &[4.0; 50]), 0.0, "a flat patch has no correlation");
         assert_eq!(ncc(&[], &[]), 0.0);
+        // Tukey weights: 1 at the centre, (1 - 0.25)^2 at half the scale,
+        // nothing at or beyond the scale.
+        let (gx, gy) = ([1.0, 1.0, 1.0, 1.0], [0.0, 2.0, 0.0, 0.0]);
+        let t = tukey_normal_equations_scalar(&gx, &gy, &[0.1, 0.6, 1.1, 5.0], 0.1, 1.0);
+        assert_close("tukey weights", &t[..3], &[1.5625, 1.5625, 1.125], 1e-6);
     }
 }

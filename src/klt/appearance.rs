@@ -62,6 +62,104 @@ pub fn ncc_with_noise(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> f32 {
     ((c as f64 * gain) as f32).clamp(-1.0, 1.0)
 }
 
+/// Appearance agreement that ignores the pixels that disagree: `b` is
+/// fitted to `a` by an offset (gain 1), then by a gain and an offset in
+/// three rounds of iteratively reweighted least squares (Tukey's biweight on each pixel's residual,
+/// scale 4.685 robust standard deviations from the median absolute
+/// deviation, at least the residual's noise), and the result is
+/// `(weighted NCC, mean weight)`, the NCC with the attenuation by noise
+/// divided out as in [`ncc_with_noise`] (`noise_a`, `noise_b`: the
+/// patches' noise). A shadow or an occluder over part of the window lowers
+/// the mean weight but not the weighted NCC; a different surface lowers
+/// both. Flat patches give `(0, 0)`.
+pub fn robust_ncc(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> (f32, f32) {
+    let n = a.len();
+    assert_eq!(n, b.len());
+    let mut w = vec![1.0f64; n];
+    let mut residual = vec![0f32; n];
+    let mut sorted = vec![0f32; n];
+    // Round 0 starts from gain 1 (an offset only): a global least-squares
+    // fit would be pulled by the very pixels it should reject.
+    let mut fit = (0.0f64, 1.0f64, 0.0f64); // (mean a, gain, mean b)
+    for round in 0..4 {
+        if round > 0 {
+            let Some(m) = weighted_moments(a, b, &w) else {
+                return (0.0, 0.0);
+            };
+            if !(m.vb > 1e-12 && m.va > 1e-12) {
+                return (0.0, 0.0);
+            }
+            fit = (m.ma, m.cov / m.vb, m.mb);
+        }
+        let (ma, gain, mb) = fit;
+        for i in 0..n {
+            residual[i] = (a[i] as f64 - ma - gain * (b[i] as f64 - mb)) as f32;
+        }
+        sorted.copy_from_slice(&residual);
+        let median = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+        for x in sorted.iter_mut() {
+            *x = (*x - median).abs();
+        }
+        let mad = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+        let g = gain.abs() as f32;
+        let noise = (noise_a * noise_a + g * g * noise_b * noise_b).sqrt();
+        let scale = 4.685 * (1.4826 * mad).max(noise).max(1e-4);
+        for (wi, &r) in w.iter_mut().zip(&residual) {
+            let u = ((r - median) / scale) as f64;
+            let t = (1.0 - u * u).max(0.0);
+            *wi = t * t;
+        }
+    }
+    let Some(m) = weighted_moments(a, b, &w) else {
+        return (0.0, 0.0);
+    };
+    if !(m.va > 0.0 && m.vb > 0.0) {
+        return (0.0, 0.0);
+    }
+    let signal = |v: f64, noise: f32| (v - (noise as f64).powi(2)).max(0.25 * v);
+    let gain = (m.va * m.vb / (signal(m.va, noise_a) * signal(m.vb, noise_b))).sqrt();
+    let c = (m.cov / (m.va * m.vb).sqrt() * gain) as f32;
+    (c.clamp(-1.0, 1.0), (m.sw / n as f64) as f32)
+}
+
+/// Weighted means, variances and covariance of two patches.
+struct Moments {
+    sw: f64,
+    ma: f64,
+    mb: f64,
+    va: f64,
+    vb: f64,
+    cov: f64,
+}
+
+fn weighted_moments(a: &[f32], b: &[f32], w: &[f64]) -> Option<Moments> {
+    let (mut sw, mut sa, mut sb) = (0f64, 0f64, 0f64);
+    for ((&wi, &x), &y) in w.iter().zip(a).zip(b) {
+        sw += wi;
+        sa += wi * x as f64;
+        sb += wi * y as f64;
+    }
+    if sw <= 1e-9 {
+        return None;
+    }
+    let (ma, mb) = (sa / sw, sb / sw);
+    let (mut va, mut vb, mut cov) = (0f64, 0f64, 0f64);
+    for ((&wi, &x), &y) in w.iter().zip(a).zip(b) {
+        let (dx, dy) = (x as f64 - ma, y as f64 - mb);
+        va += wi * dx * dx;
+        vb += wi * dy * dy;
+        cov += wi * dx * dy;
+    }
+    Some(Moments {
+        sw,
+        ma,
+        mb,
+        va: va / sw,
+        vb: vb / sw,
+        cov: cov / sw,
+    })
+}
+
 /// Population variance of a patch (f64 sums).
 fn variance(a: &[f32]) -> f64 {
     let n = a.len().max(1) as f64;
@@ -120,5 +218,29 @@ mod tests {
         let other: Vec<f32> = noise(9, len).iter().map(|x| 0.1 * x).collect();
         assert!(ncc_with_noise(&a, &other, sd_noise, sd_noise).abs() < 0.3);
         assert_eq!(ncc_with_noise(&a, &b, 0.0, 0.0), raw);
+    }
+
+    #[test]
+    fn robust_ncc_sees_through_a_partial_shadow() {
+        let (side, len) = (15, 225);
+        let a: Vec<f32> = noise(4, len).iter().map(|x| 0.5 + 0.2 * x).collect();
+        // A shadow over the left third: that part at 40% of the light.
+        let shadowed: Vec<f32> = a
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| if i % side < 5 { 0.4 * x } else { x })
+            .collect();
+        let (same, all_in) = robust_ncc(&a, &a, 0.0, 0.0);
+        assert!(same > 0.999 && all_in > 0.999, "{same} {all_in}");
+        let plain = ncc(&a, &shadowed);
+        let (robust, inliers) = robust_ncc(&a, &shadowed, 0.0, 0.0);
+        assert!(plain < 0.8, "the shadow lowers the plain NCC: {plain}");
+        assert!(robust > 0.95, "{plain} -> {robust}");
+        assert!((0.4..0.85).contains(&inliers), "inlier share {inliers}");
+        // A different surface: neither agrees.
+        let other: Vec<f32> = noise(5, len).iter().map(|x| 0.5 + 0.2 * x).collect();
+        let (c, _) = robust_ncc(&a, &other, 0.0, 0.0);
+        assert!(c.abs() < 0.35, "{c}");
+        assert_eq!(robust_ncc(&a, &[0.5; 225], 0.0, 0.0), (0.0, 0.0));
     }
 }

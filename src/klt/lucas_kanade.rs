@@ -8,7 +8,7 @@
 //! updates `p <- p - dp` until `|dp|` falls below `epsilon`. With gain
 //! compensation, W is first mapped onto T's mean and standard deviation.
 
-use kernels::lk::{hessian, residual, sample_patch};
+use kernels::lk::{hessian, residual, sample_patch, tukey_normal_equations};
 
 use super::pyramid::{from_level, to_level, Pyramid};
 
@@ -27,6 +27,8 @@ pub struct LkSettings {
     /// Map each warped patch onto the template's mean and contrast
     /// before the residual (gain and bias compensation).
     pub gain_compensation: bool,
+    /// Down-weight outlier pixels (Tukey's biweight, iteratively reweighted).
+    pub robust: bool,
 }
 
 /// Scratch buffers of one solve (reused across calls).
@@ -36,6 +38,8 @@ pub struct LkScratch {
     tgx: Vec<f32>,
     tgy: Vec<f32>,
     warped: Vec<f32>,
+    residual: Vec<f32>,
+    sorted: Vec<f32>,
 }
 
 impl LkScratch {
@@ -45,6 +49,8 @@ impl LkScratch {
             &mut self.tgx,
             &mut self.tgy,
             &mut self.warped,
+            &mut self.residual,
+            &mut self.sorted,
         ] {
             b.resize(n, 0.0);
         }
@@ -109,21 +115,33 @@ pub fn track(
             p = [2.0 * p[0] + 0.5, 2.0 * p[1] + 0.5];
             continue;
         }
+        let mut robust_scale = None;
         for _ in 0..s.iterations.max(1) {
             sample_patch(&b.img, b.h, b.w, p[0], p[1], r, &mut scratch.warped);
             if let Some(stats) = template_stats {
                 match_gain(&mut scratch.warped, stats);
             }
-            let [bx, by, _sse, se] = residual(
-                &scratch.tgx,
-                &scratch.tgy,
-                &scratch.template,
-                &scratch.warped,
-            );
-            let mean = se / n as f32;
-            let (bx, by) = (bx - mean * sgx, by - mean * sgy);
-            let dx = (hyy * bx - hxy * by) / det;
-            let dy = (hxx * by - hxy * bx) / det;
+            let (dx, dy) = if s.robust {
+                for ((e, w), t) in scratch
+                    .residual
+                    .iter_mut()
+                    .zip(&scratch.warped)
+                    .zip(&scratch.template)
+                {
+                    *e = w - t;
+                }
+                robust_step(scratch, &mut robust_scale)?
+            } else {
+                let [bx, by, _sse, se] = residual(
+                    &scratch.tgx,
+                    &scratch.tgy,
+                    &scratch.template,
+                    &scratch.warped,
+                );
+                let mean = se / n as f32;
+                let (bx, by) = (bx - mean * sgx, by - mean * sgy);
+                ((hyy * bx - hxy * by) / det, (hxx * by - hxy * bx) / det)
+            };
             if !(dx.is_finite() && dy.is_finite()) {
                 return None;
             }
@@ -150,6 +168,56 @@ pub fn track(
         return None;
     }
     Some(LkResult { pos })
+}
+
+/// Where a robust solve centres and scales its residuals at one level.
+#[derive(Clone, Copy)]
+struct RobustScale {
+    centre: f32,
+    scale: f32,
+}
+
+/// One iteratively reweighted Gauss-Newton step on the residual in
+/// `sc.residual`: pixels beyond 4.685 robust standard deviations of the
+/// centre get no weight, the others Tukey's biweight; bias compensation
+/// uses the weighted mean. The scale is the median absolute deviation at
+/// the level's first iteration (`*rs == None`), kept for the level's
+/// later ones, whose centre is the previous step's weighted mean. `None`
+/// when the weighted problem is degenerate.
+fn robust_step(sc: &mut LkScratch, rs: &mut Option<RobustScale>) -> Option<(f32, f32)> {
+    let RobustScale { centre, scale } = match *rs {
+        Some(r) => r,
+        None => {
+            let n = sc.residual.len();
+            sc.sorted.copy_from_slice(&sc.residual);
+            let median = *sc.sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+            for x in sc.sorted.iter_mut() {
+                *x = (*x - median).abs();
+            }
+            let mad = *sc.sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+            // The floor keeps a perfect match (MAD 0) from weighting by rounding.
+            RobustScale {
+                centre: median,
+                scale: 4.685 * (1.4826 * mad).max(1e-3),
+            }
+        }
+    };
+    let [sw, swx, swy, swe, hxx, hxy, hyy, bx, by] =
+        tukey_normal_equations(&sc.tgx, &sc.tgy, &sc.residual, centre, scale);
+    if sw <= 0.0 {
+        return None;
+    }
+    // Weighted bias compensation: gradients and residual centred on their
+    // weighted means.
+    let (mx, my, me) = (swx / sw, swy / sw, swe / sw);
+    *rs = Some(RobustScale { centre: me, scale });
+    let (hxx, hxy, hyy) = (hxx - sw * mx * mx, hxy - sw * mx * my, hyy - sw * my * my);
+    let (bx, by) = (bx - sw * mx * me, by - sw * my * me);
+    let det = hxx * hyy - hxy * hxy;
+    if !(det.is_finite() && det > 0.0) {
+        return None;
+    }
+    Some(((hyy * bx - hxy * by) / det, (hxx * by - hxy * bx) / det))
 }
 
 /// Mean and standard deviation of a patch.

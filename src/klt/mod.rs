@@ -76,6 +76,11 @@ pub struct KltParams {
     /// noise ([`appearance::ncc_with_noise`]); the occlusion model's NCC
     /// features do the same.
     pub noise_aware_ncc: bool,
+    /// Robust solve: each Gauss-Newton step down-weights the patch pixels
+    /// whose residual is an outlier (Tukey's biweight on the residual over
+    /// its median absolute deviation), so a shadow edge, a highlight or an
+    /// occluder covering part of the window does not drag the estimate.
+    pub robust: bool,
 }
 
 impl Default for KltParams {
@@ -92,6 +97,7 @@ impl Default for KltParams {
             coast_damping: 0.8,
             gain_compensation: true,
             noise_aware_ncc: true,
+            robust: true,
         }
     }
 }
@@ -144,6 +150,7 @@ impl KltParams {
             epsilon: self.epsilon,
             min_eigen: self.min_eigen,
             gain_compensation: self.gain_compensation,
+            robust: self.robust,
         }
     }
 }

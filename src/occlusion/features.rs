@@ -8,7 +8,7 @@
 use glam::{DVec2, DVec3};
 use kernels::lk::sample_patch;
 
-use crate::klt::appearance::ncc_with_noise;
+use crate::klt::appearance::{ncc_with_noise, robust_ncc};
 
 use crate::error::Result;
 use crate::geometry::refine::Placed;
@@ -17,7 +17,7 @@ use crate::klt::KltEvidence;
 use crate::scene::{Scene, Tracks};
 
 /// Number of features, the bias included (feature 0 is 1).
-pub const FEATURES: usize = 17;
+pub const FEATURES: usize = 19;
 
 /// Names of the features, in order (for the fit's printout and docs/klt.md).
 pub const FEATURE_NAMES: [&str; FEATURES] = [
@@ -38,6 +38,8 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
     "out_of_frame",
     "ncc_other_views",
     "log1p_frames_from_query",
+    "robust_ncc_query",
+    "inlier_fraction_query",
 ];
 
 /// Image radius (pixels per 256 of the larger side) of the z-buffer's
@@ -178,6 +180,10 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 let u = pos(inp.refined, i);
                 patch_at(&grey[v], u.x as f32, u.y as f32, &mut patch);
                 fe[6] = ncc_with_noise(&query_patch[v * n + p], &patch, noise(v, qt), noise(v, f));
+                let (rc, inliers) =
+                    robust_ncc(&query_patch[v * n + p], &patch, noise(v, qt), noise(v, f));
+                fe[17] = rc;
+                fe[18] = inliers;
                 fe[7] = e.age[i].ln_1p();
                 fe[16] = (f.abs_diff(qt) as f32).ln_1p();
                 let inside =
