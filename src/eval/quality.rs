@@ -6,7 +6,8 @@
 //! 256x256, 256 points, static cameras, the generator's defaults otherwise.
 //! The occlusion model ([`crate::occlusion`]) is fitted on [`FIT_SEEDS`]
 //! with the same parameters and [`FIT_HELDOUT_CONFIG_SEEDS`] with
-//! [`heldout_params`] (seeds disjoint from both sets); [`HELDOUT_SEEDS`]
+//! [`heldout_params`], and on as many scenes of each configuration with
+//! cast shadows (seeds disjoint from both sets); [`HELDOUT_SEEDS`]
 //! with [`heldout_params`] is a differently configured held-out set.
 
 use crate::error::{Error, Result};
@@ -37,16 +38,31 @@ pub const FIT_HELDOUT_CONFIG_SEEDS: [u64; 12] = [
     7101, 7102, 7103, 7104, 7105, 7106, 7107, 7108, 7109, 7110, 7111, 7112,
 ];
 
-/// [`SceneSet::Fit`]: [`FIT_SEEDS`] then [`FIT_HELDOUT_CONFIG_SEEDS`].
-const FIT_SET: [u64; FIT_SEEDS.len() + FIT_HELDOUT_CONFIG_SEEDS.len()] = {
-    let mut out = [0; FIT_SEEDS.len() + FIT_HELDOUT_CONFIG_SEEDS.len()];
+/// Seeds of the fitting scenes rendered with cast shadows
+/// ([`SynthParams::shadows`]) in the evaluation configuration.
+pub const FIT_SHADOW_SEEDS: [u64; 12] = [
+    9301, 9302, 9303, 9304, 9305, 9306, 9307, 9308, 9309, 9310, 9311, 9312,
+];
+
+/// Seeds of the fitting scenes rendered with cast shadows in the held-out
+/// configuration.
+pub const FIT_HELDOUT_CONFIG_SHADOW_SEEDS: [u64; 12] = [
+    7301, 7302, 7303, 7304, 7305, 7306, 7307, 7308, 7309, 7310, 7311, 7312,
+];
+
+/// [`SceneSet::Fit`]: [`FIT_SEEDS`], [`FIT_HELDOUT_CONFIG_SEEDS`],
+/// [`FIT_SHADOW_SEEDS`], then [`FIT_HELDOUT_CONFIG_SHADOW_SEEDS`].
+const FIT_SET: [u64; 48] = {
+    let parts = [
+        FIT_SEEDS,
+        FIT_HELDOUT_CONFIG_SEEDS,
+        FIT_SHADOW_SEEDS,
+        FIT_HELDOUT_CONFIG_SHADOW_SEEDS,
+    ];
+    let mut out = [0; 48];
     let mut i = 0;
     while i < out.len() {
-        out[i] = if i < FIT_SEEDS.len() {
-            FIT_SEEDS[i]
-        } else {
-            FIT_HELDOUT_CONFIG_SEEDS[i - FIT_SEEDS.len()]
-        };
+        out[i] = parts[i / 12][i % 12];
         i += 1;
     }
     out
@@ -95,8 +111,9 @@ pub enum SceneSet {
     /// [`HELDOUT_SEEDS`] with [`heldout_params`].
     Heldout,
     /// The occlusion model's fitting scenes: [`FIT_SEEDS`] with
-    /// [`eval_params`] and [`FIT_HELDOUT_CONFIG_SEEDS`] with
-    /// [`heldout_params`].
+    /// [`eval_params`], [`FIT_HELDOUT_CONFIG_SEEDS`] with
+    /// [`heldout_params`], and the same two configurations with cast
+    /// shadows ([`FIT_SHADOW_SEEDS`], [`FIT_HELDOUT_CONFIG_SHADOW_SEEDS`]).
     Fit,
 }
 
@@ -115,6 +132,14 @@ impl SceneSet {
         match self {
             SceneSet::Heldout => heldout_params(seed),
             SceneSet::Fit if FIT_HELDOUT_CONFIG_SEEDS.contains(&seed) => heldout_params(seed),
+            SceneSet::Fit if FIT_SHADOW_SEEDS.contains(&seed) => SynthParams {
+                shadows: true,
+                ..eval_params(seed)
+            },
+            SceneSet::Fit if FIT_HELDOUT_CONFIG_SHADOW_SEEDS.contains(&seed) => SynthParams {
+                shadows: true,
+                ..heldout_params(seed)
+            },
             _ => eval_params(seed),
         }
     }
@@ -124,8 +149,8 @@ impl SceneSet {
         if *self == SceneSet::Fit {
             let (a, b) = (eval_params(0), heldout_params(0));
             return format!(
-                "fitting set: seeds {:?} ({}x{}, evaluation configuration) and {:?} ({}x{}, held-out configuration), {} views, {} frames, {} points",
-                FIT_SEEDS, a.height, a.width, FIT_HELDOUT_CONFIG_SEEDS, b.height, b.width, a.views, a.frames, a.points
+                "fitting set: seeds {:?} ({}x{}, evaluation configuration) and {:?} ({}x{}, held-out configuration), the same with cast shadows: {:?} and {:?}; {} views, {} frames, {} points",
+                FIT_SEEDS, a.height, a.width, FIT_HELDOUT_CONFIG_SEEDS, b.height, b.width, FIT_SHADOW_SEEDS, FIT_HELDOUT_CONFIG_SHADOW_SEEDS, a.views, a.frames, a.points
             );
         }
         let p = self.params(0);

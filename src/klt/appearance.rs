@@ -64,9 +64,10 @@ pub fn ncc_with_noise(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> f32 {
 
 /// Appearance agreement that ignores the pixels that disagree: `b` is
 /// fitted to `a` by an offset (gain 1), then by a gain and an offset in
-/// three rounds of iteratively reweighted least squares (Tukey's biweight on each pixel's residual,
-/// scale 4.685 robust standard deviations from the median absolute
-/// deviation, at least the residual's noise), and the result is
+/// three rounds of iteratively reweighted least squares (Tukey's biweight
+/// on each pixel's residual; scale: 4.685 robust standard deviations from
+/// the offset-only residual's median absolute deviation, at least the
+/// residual's noise), and the result is
 /// `(weighted NCC, mean weight)`, the NCC with the attenuation by noise
 /// divided out as in [`ncc_with_noise`] (`noise_a`, `noise_b`: the
 /// patches' noise). A shadow or an occluder over part of the window lowers
@@ -81,6 +82,7 @@ pub fn robust_ncc(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> (f32, f32
     // Round 0 starts from gain 1 (an offset only): a global least-squares
     // fit would be pulled by the very pixels it should reject.
     let mut fit = (0.0f64, 1.0f64, 0.0f64); // (mean a, gain, mean b)
+    let mut scale = 1f32;
     for round in 0..4 {
         if round > 0 {
             let Some(m) = weighted_moments(a, b, &w) else {
@@ -95,17 +97,23 @@ pub fn robust_ncc(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> (f32, f32
         for i in 0..n {
             residual[i] = (a[i] as f64 - ma - gain * (b[i] as f64 - mb)) as f32;
         }
-        sorted.copy_from_slice(&residual);
-        let median = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
-        for x in sorted.iter_mut() {
-            *x = (*x - median).abs();
-        }
-        let mad = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
-        let g = gain.abs() as f32;
-        let noise = (noise_a * noise_a + g * g * noise_b * noise_b).sqrt();
-        let scale = 4.685 * (1.4826 * mad).max(noise).max(1e-4);
+        // The scale comes from the offset-only residual; later rounds keep
+        // it (the weighted fits centre the residual on 0).
+        let centre = if round == 0 {
+            sorted.copy_from_slice(&residual);
+            let median = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+            for x in sorted.iter_mut() {
+                *x = (*x - median).abs();
+            }
+            let mad = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+            let noise = (noise_a * noise_a + noise_b * noise_b).sqrt();
+            scale = 4.685 * (1.4826 * mad).max(noise).max(1e-4);
+            median
+        } else {
+            0.0
+        };
         for (wi, &r) in w.iter_mut().zip(&residual) {
-            let u = ((r - median) / scale) as f64;
+            let u = ((r - centre) / scale) as f64;
             let t = (1.0 - u * u).max(0.0);
             *wi = t * t;
         }
