@@ -7,6 +7,11 @@
 //! estimate p, solves `H dp = sum grad(T) (W - T - mean(W - T))` and
 //! updates `p <- p - dp` until `|dp|` falls below `epsilon`. With gain
 //! compensation, W is first mapped onto T's mean and standard deviation.
+//! The robust solve (`LkSettings::robust`) weights each pixel's term by
+//! Tukey's biweight of its residual instead (the Hessian is then rebuilt
+//! from the weighted gradients at every iteration), so pixels that move
+//! differently from the window — a shadow edge, part of an occluder —
+//! stop pulling the estimate.
 
 use kernels::lk::{hessian, residual, sample_patch, tukey_normal_equations};
 
