@@ -16,12 +16,17 @@ use mvtap::Tracks;
 
 /// A small scene (seed outside every fixed set).
 fn small(seed: u64) -> SynthScene {
+    sized(seed, 128)
+}
+
+/// A short 3-view scene of `side` x `side` pixels.
+fn sized(seed: u64, side: usize) -> SynthScene {
     generate(&SynthParams {
         seed,
         views: 3,
         frames: 12,
-        height: 128,
-        width: 128,
+        height: side,
+        width: side,
         points: 96,
         supersample: 2,
         ..SynthParams::default()
@@ -114,11 +119,15 @@ fn the_method_layer_uses_it_and_can_skip_it() {
 
 #[test]
 fn the_fit_is_reproducible_and_separates_visible_from_hidden() {
+    // 192-pixel scenes: at 128 the 15-pixel window covers an eighth of
+    // the frame and the per-frame ranking on two fitting scenes is weaker
+    // than on the real fitting set (AUC 0.735 there, 0.763 at 192, with
+    // the robust solve; the shipped model scores 0.771 at 128).
     let (klt, refine) = (KltParams::default(), RefineParams::default());
     let data: Vec<_> = [4244, 4245]
         .iter()
         .map(|&seed| {
-            let s = small(seed);
+            let s = sized(seed, 192);
             fit_data(&s.scene(), &s.gt_visibility, &klt, &refine).unwrap()
         })
         .collect();
@@ -129,7 +138,7 @@ fn the_fit_is_reproducible_and_separates_visible_from_hidden() {
     assert!(FIT_STAYS.contains(&a.stay));
     // The fitted per-frame model ranks visible entries above hidden ones
     // on a scene it was not fitted on (AUC well above 0.5).
-    let s = small(4246);
+    let s = sized(4246, 192);
     let d = fit_data(&s.scene(), &s.gt_visibility, &klt, &refine).unwrap();
     let (mut pos, mut neg) = (Vec::new(), Vec::new());
     for i in 0..d.features.len() {

@@ -327,6 +327,7 @@ pub fn tukey_normal_equations_scalar(
     s
 }
 
+/// Adds the scalar terms of [`tukey_normal_equations`] to `s`.
 fn tukey_accumulate(gx: &[f32], gy: &[f32], e: &[f32], centre: f32, scale: f32, s: &mut [f32; 9]) {
     for j in 0..gx.len() {
         let u = (e[j] - centre) / scale;

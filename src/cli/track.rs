@@ -242,8 +242,15 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
 pub fn read_occlusion_model(path: &std::path::Path) -> Result<OcclusionModel, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
-    let model: OcclusionModel = serde_json::from_str(&text)
-        .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
+    let model: OcclusionModel = serde_json::from_str(&text).map_err(|e| {
+        format!(
+            "--occlusion-model {}: {e} (a model has {} weights, in the order of \
+             mvtap::occlusion::features::FEATURE_NAMES; models fitted by an older mvtap \
+             may have fewer: refit with `mvtap quality --fit --fit-out FILE`)",
+            path.display(),
+            mvtap::occlusion::features::FEATURES
+        )
+    })?;
     model
         .validate()
         .map_err(|e| format!("--occlusion-model {}: {e}", path.display()))?;
