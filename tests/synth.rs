@@ -639,3 +639,17 @@ fn camera_response_differs_per_view_and_repeats() {
     let msg = generate(&bad).unwrap_err().to_string();
     assert!(msg.contains("camera_response"), "{msg}");
 }
+
+/// Pins a small scene with shadows, camera response and noise the same
+/// way (every optional stage of the renderer and sensor).
+#[test]
+fn shadowed_output_is_pinned_across_machines_and_features() {
+    let s = scene(&SynthParams {
+        shadows: true,
+        camera_response: 1.0,
+        noise: 2.0,
+        ..small(1)
+    });
+    let d = digest(&s);
+    assert_eq!(d, 0x8955_f986_43e6_c3f7, "digest {d:#018x}");
+}
