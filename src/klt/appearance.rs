@@ -72,10 +72,13 @@ pub fn ncc_with_noise(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> f32 {
 /// divided out as in [`ncc_with_noise`] (`noise_a`, `noise_b`: the
 /// patches' noise). A shadow or an occluder over part of the window lowers
 /// the mean weight but not the weighted NCC; a different surface lowers
-/// both. Flat patches give `(0, 0)`.
+/// both. Flat or empty patches give `(0, 0)`.
 pub fn robust_ncc(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> (f32, f32) {
     let n = a.len();
     assert_eq!(n, b.len());
+    if n == 0 {
+        return (0.0, 0.0);
+    }
     let mut w = vec![1.0f64; n];
     let mut residual = vec![0f32; n];
     let mut sorted = vec![0f32; n];
@@ -250,5 +253,6 @@ mod tests {
         let (c, _) = robust_ncc(&a, &other, 0.0, 0.0);
         assert!(c.abs() < 0.35, "{c}");
         assert_eq!(robust_ncc(&a, &[0.5; 225], 0.0, 0.0), (0.0, 0.0));
+        assert_eq!(robust_ncc(&[], &[], 0.0, 0.0), (0.0, 0.0));
     }
 }
