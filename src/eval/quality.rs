@@ -50,19 +50,21 @@ pub const FIT_HELDOUT_CONFIG_SHADOW_SEEDS: [u64; 12] = [
     7301, 7302, 7303, 7304, 7305, 7306, 7307, 7308, 7309, 7310, 7311, 7312,
 ];
 
-/// [`SceneSet::Fit`]: [`FIT_SEEDS`], [`FIT_HELDOUT_CONFIG_SEEDS`],
-/// [`FIT_SHADOW_SEEDS`], then [`FIT_HELDOUT_CONFIG_SHADOW_SEEDS`].
-const FIT_SET: [u64; 48] = {
-    let parts = [
-        FIT_SEEDS,
-        FIT_HELDOUT_CONFIG_SEEDS,
-        FIT_SHADOW_SEEDS,
-        FIT_HELDOUT_CONFIG_SHADOW_SEEDS,
-    ];
-    let mut out = [0; 48];
+/// The parts of [`SceneSet::Fit`], in order: seeds, whether they use
+/// [`heldout_params`] (else [`eval_params`]) and whether with cast shadows.
+const FIT_PARTS: [(&[u64; 12], bool, bool); 4] = [
+    (&FIT_SEEDS, false, false),
+    (&FIT_HELDOUT_CONFIG_SEEDS, true, false),
+    (&FIT_SHADOW_SEEDS, false, true),
+    (&FIT_HELDOUT_CONFIG_SHADOW_SEEDS, true, true),
+];
+
+/// [`SceneSet::Fit`]'s seeds: the [`FIT_PARTS`] one after the other.
+const FIT_SET: [u64; FIT_PARTS.len() * FIT_SEEDS.len()] = {
+    let mut out = [0; FIT_PARTS.len() * FIT_SEEDS.len()];
     let mut i = 0;
     while i < out.len() {
-        out[i] = parts[i / 12][i % 12];
+        out[i] = FIT_PARTS[i / FIT_SEEDS.len()].0[i % FIT_SEEDS.len()];
         i += 1;
     }
     out
@@ -131,16 +133,18 @@ impl SceneSet {
     pub fn params(&self, seed: u64) -> SynthParams {
         match self {
             SceneSet::Heldout => heldout_params(seed),
-            SceneSet::Fit if FIT_HELDOUT_CONFIG_SEEDS.contains(&seed) => heldout_params(seed),
-            SceneSet::Fit if FIT_SHADOW_SEEDS.contains(&seed) => SynthParams {
-                shadows: true,
-                ..eval_params(seed)
+            SceneSet::Fit => match FIT_PARTS.iter().find(|part| part.0.contains(&seed)) {
+                Some(&(_, heldout, shadows)) => SynthParams {
+                    shadows,
+                    ..if heldout {
+                        heldout_params(seed)
+                    } else {
+                        eval_params(seed)
+                    }
+                },
+                None => eval_params(seed),
             },
-            SceneSet::Fit if FIT_HELDOUT_CONFIG_SHADOW_SEEDS.contains(&seed) => SynthParams {
-                shadows: true,
-                ..heldout_params(seed)
-            },
-            _ => eval_params(seed),
+            SceneSet::Eval => eval_params(seed),
         }
     }
 
@@ -573,4 +577,28 @@ pub fn lift_accuracy(seeds: &[u64]) -> Result<LiftAccuracy> {
         within2: share(w2),
         within8: share(w8),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fitting_set_has_every_part_with_its_configuration() {
+        let set = SceneSet::Fit;
+        assert_eq!(set.seeds().len(), 48);
+        let expect = |seed: u64, heldout: bool, shadows: bool| {
+            let base = if heldout {
+                heldout_params(seed)
+            } else {
+                eval_params(seed)
+            };
+            assert_eq!(set.params(seed), SynthParams { shadows, ..base }, "seed {seed}");
+        };
+        expect(9001, false, false);
+        expect(7112, true, false);
+        expect(9306, false, true);
+        expect(7301, true, true);
+        assert!(!SceneSet::Eval.params(101).shadows);
+    }
 }

@@ -57,9 +57,29 @@ pub fn ncc_with_noise(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> f32 {
     if !(va > 0.0 && vb > 0.0) {
         return c;
     }
-    let signal = |v: f64, noise: f32| (v - (noise as f64).powi(2)).max(0.25 * v);
-    let gain = (va * vb / (signal(va, noise_a) * signal(vb, noise_b))).sqrt();
+    let gain = noise_gain(va, vb, noise_a, noise_b);
     ((c as f64 * gain) as f32).clamp(-1.0, 1.0)
+}
+
+/// The factor by which noise of standard deviations `noise_a`, `noise_b`
+/// attenuates the NCC of patches with variances `va`, `vb`:
+/// `sqrt(va vb / (sa sb))`, signal variance `s = max(v - noise^2, v / 4)`.
+fn noise_gain(va: f64, vb: f64, noise_a: f32, noise_b: f32) -> f64 {
+    let signal = |v: f64, noise: f32| (v - (noise as f64).powi(2)).max(0.25 * v);
+    (va * vb / (signal(va, noise_a) * signal(vb, noise_b))).sqrt()
+}
+
+/// Median of `values` and their median absolute deviation from it, with
+/// `scratch` (as long as `values`) as the selection's workspace.
+pub(crate) fn median_and_mad(values: &[f32], scratch: &mut [f32]) -> (f32, f32) {
+    let n = values.len();
+    scratch.copy_from_slice(values);
+    let median = *scratch.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+    for x in scratch.iter_mut() {
+        *x = (*x - median).abs();
+    }
+    let mad = *scratch.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+    (median, mad)
 }
 
 /// Appearance agreement that ignores the pixels that disagree: `b` is
@@ -103,12 +123,7 @@ pub fn robust_ncc(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> (f32, f32
         // The scale comes from the offset-only residual; later rounds keep
         // it (the weighted fits centre the residual on 0).
         let centre = if round == 0 {
-            sorted.copy_from_slice(&residual);
-            let median = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
-            for x in sorted.iter_mut() {
-                *x = (*x - median).abs();
-            }
-            let mad = *sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+            let (median, mad) = median_and_mad(&residual, &mut sorted);
             let noise = (noise_a * noise_a + noise_b * noise_b).sqrt();
             scale = 4.685 * (1.4826 * mad).max(noise).max(1e-4);
             median
@@ -127,8 +142,7 @@ pub fn robust_ncc(a: &[f32], b: &[f32], noise_a: f32, noise_b: f32) -> (f32, f32
     if !(m.va > 0.0 && m.vb > 0.0) {
         return (0.0, 0.0);
     }
-    let signal = |v: f64, noise: f32| (v - (noise as f64).powi(2)).max(0.25 * v);
-    let gain = (m.va * m.vb / (signal(m.va, noise_a) * signal(m.vb, noise_b))).sqrt();
+    let gain = noise_gain(m.va, m.vb, noise_a, noise_b);
     let c = (m.cov / (m.va * m.vb).sqrt() * gain) as f32;
     (c.clamp(-1.0, 1.0), (m.sw / n as f64) as f32)
 }

@@ -15,6 +15,7 @@
 
 use kernels::lk::{hessian, residual, sample_patch, tukey_normal_equations};
 
+use super::appearance::median_and_mad;
 use super::pyramid::{from_level, to_level, Pyramid};
 
 /// Settings of one two-frame LK solve.
@@ -193,13 +194,7 @@ fn robust_step(sc: &mut LkScratch, rs: &mut Option<RobustScale>) -> Option<(f32,
     let RobustScale { centre, scale } = match *rs {
         Some(r) => r,
         None => {
-            let n = sc.residual.len();
-            sc.sorted.copy_from_slice(&sc.residual);
-            let median = *sc.sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
-            for x in sc.sorted.iter_mut() {
-                *x = (*x - median).abs();
-            }
-            let mad = *sc.sorted.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+            let (median, mad) = median_and_mad(&sc.residual, &mut sc.sorted);
             // The floor keeps a perfect match (MAD 0) from weighting by rounding.
             RobustScale {
                 centre: median,

@@ -55,7 +55,8 @@ pub struct OcclusionModel {
 
 impl OcclusionModel {
     /// The model fitted on `mvtap::eval::quality::SceneSet::Fit` (both
-    /// generator configurations; see docs/klt.md).
+    /// generator configurations, with and without cast shadows; see
+    /// docs/klt.md).
     pub fn fitted() -> Self {
         Self {
             weights: [
