@@ -593,7 +593,11 @@ mod tests {
             } else {
                 eval_params(seed)
             };
-            assert_eq!(set.params(seed), SynthParams { shadows, ..base }, "seed {seed}");
+            assert_eq!(
+                set.params(seed),
+                SynthParams { shadows, ..base },
+                "seed {seed}"
+            );
         };
         expect(9001, false, false);
         expect(7112, true, false);
