@@ -248,3 +248,78 @@ fn robust_solve_tracks_through_a_static_shadow() {
     assert!(with < 0.4, "robust: {with:.3} px");
     assert!(with < 0.7 * without, "{with:.3} vs {without:.3} px");
 }
+
+/// The strip's texture: smooth at pixel scale (no aliasing when it moves
+/// by fractions of a pixel).
+fn strip_texture(x: f64, y: f64) -> f64 {
+    0.5 + 0.2 * (0.9 * x + 0.3).sin() * (0.7 * y).cos() + 0.15 * (0.45 * y - 0.6 * x + 1.0).sin()
+}
+
+/// A thin textured strip (`width` px) moving right by `speed` px per
+/// frame over a static textured background, 64x64, 8 frames, with queries
+/// on its centre line at frame 0; returns the scene and the true x of the
+/// strip's centre per frame.
+fn strip_scene(width: usize, speed: f32) -> (mvtap::Scene<'static>, Vec<f32>) {
+    let (t_n, s) = (8, 64);
+    let centre: Vec<f32> = (0..t_n).map(|t| 20.0 + speed * t as f32).collect();
+    let mut video = vec![0u8; t_n * s * s * 3];
+    for (t, &c) in centre.iter().enumerate() {
+        for y in 0..s {
+            for x in 0..s {
+                let dx = x as f32 - c;
+                let value = if dx.abs() <= (width / 2) as f32 + 0.5 {
+                    // The strip's own texture, moving with it.
+                    strip_texture(dx as f64, y as f64)
+                } else {
+                    klt_common::texture(x as f64 / 9.0, y as f64 / 9.0)
+                };
+                let b = (value.clamp(0.0, 1.0) * 255.0).round() as u8;
+                video[((t * s + y) * s + x) * 3..][..3].copy_from_slice(&[b, b, b]);
+            }
+        }
+    }
+    let ys: Vec<f32> = (12..52).step_by(4).map(|y| y as f32).collect();
+    let queries = ys.iter().flat_map(|&y| [0.0, centre[0], y]).collect();
+    let scene = mvtap::Scene {
+        video: video.into(),
+        queries,
+        intrinsics: None,
+        extrinsics: None,
+        distortion: None,
+        views: 1,
+        frames: t_n,
+        height: s,
+        width: s,
+        points: ys.len(),
+    };
+    (scene, centre)
+}
+
+#[test]
+fn small_window_retry_tracks_a_thin_object_over_a_static_background() {
+    // A 7-px strip: in the 15-px window the static background is the
+    // majority and holds the solve back; the 7-px retry sees the strip.
+    let (scene, centre) = strip_scene(7, 1.5);
+    let n = scene.points;
+    let last = centre.len() - 1;
+    let run = |retry_radius| {
+        let params = KltParams {
+            retry_radius,
+            ..Default::default()
+        };
+        let tr = track_klt(&scene, &params).unwrap();
+        // Mean distance from the truth at the last frame.
+        let i = |p: usize| last * n + p;
+        (0..n)
+            .map(|p| {
+                let (x, y) = (tr.tracks[2 * i(p)], tr.tracks[2 * i(p) + 1]);
+                ((x - centre[last]).powi(2) + (y - scene.queries[p * 3 + 2]).powi(2)).sqrt()
+            })
+            .sum::<f32>()
+            / n as f32
+    };
+    let (with, without) = (run(3), run(0));
+    eprintln!("mean error at the last frame: retry {with:.2} px, full window only {without:.2} px");
+    assert!(with < 2.0, "with the retry: {with:.2} px");
+    assert!(without > 4.0, "without the retry: {without:.2} px");
+}

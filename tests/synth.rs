@@ -653,3 +653,48 @@ fn shadowed_output_is_pinned_across_machines_and_features() {
     let d = digest(&s);
     assert_eq!(d, 0x8955_f986_43e6_c3f7, "digest {d:#018x}");
 }
+
+#[test]
+fn flat_textures_smooth_the_surfaces_and_keep_the_ground_truth() {
+    let plain = scene(&small(14));
+    let params = SynthParams {
+        flat_textures: 1.0,
+        ..small(14)
+    };
+    let (a, b) = (scene(&params), scene(&params));
+    assert_eq!(a.video, b.video, "the same seed gives the same textures");
+    assert_eq!(a.gt_tracks, plain.gt_tracks);
+    assert_eq!(a.gt_visibility, plain.gt_visibility);
+    assert_eq!(a.queries, plain.queries);
+    // Fine detail: the mean absolute difference of horizontally adjacent
+    // samples. Without grain and at a lower frequency it drops clearly.
+    let w = plain.params.width * 3;
+    let detail = |video: &[u8]| {
+        let pairs = video.chunks(w).flat_map(|row| row.windows(4).step_by(3));
+        let (sum, count) = pairs.fold((0.0, 0usize), |(s, c), p| {
+            (s + (p[0] as f64 - p[3] as f64).abs(), c + 1)
+        });
+        sum / count as f64
+    };
+    let (dp, da) = (detail(&plain.video), detail(&a.video));
+    assert!(da < 0.8 * dp, "detail {da} flat against {dp} plain");
+    let bad = SynthParams {
+        flat_textures: 1.5,
+        ..small(14)
+    };
+    let msg = generate(&bad).unwrap_err().to_string();
+    assert!(msg.contains("flat_textures"), "{msg}");
+}
+
+/// Pins a small scene with photograph-like textures (with shadows), the
+/// same way.
+#[test]
+fn flat_textured_output_is_pinned_across_machines_and_features() {
+    let s = scene(&SynthParams {
+        flat_textures: 0.5,
+        shadows: true,
+        ..small(2)
+    });
+    let d = digest(&s);
+    assert_eq!(d, 0xc9bf_0a97_9814_eb5f, "digest {d:#018x}");
+}

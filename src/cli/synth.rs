@@ -56,9 +56,14 @@ pub struct SynthArgs {
     /// white balance, vignetting, tone curve, exposure jitter); 0: none.
     #[arg(long, default_value_t = 0.0)]
     pub camera_response: f64,
+    /// Share in [0, 1] of the surfaces (ground, objects) with a
+    /// photograph-like texture: smooth regions, no fine grain; 0: none.
+    #[arg(long, default_value_t = 0.0)]
+    pub flat_textures: f64,
     /// Generator configuration: `default` (the flags above) or `heldout`
     /// (the held-out set of `mvtap quality --set heldout`; only --seed,
-    /// --noise, --shadows, --camera-response and the outputs are read).
+    /// --noise, --shadows, --camera-response, --flat-textures and the outputs
+    /// are read).
     #[arg(long, value_enum, default_value_t = PresetArg::Default)]
     pub preset: PresetArg,
 }
@@ -110,6 +115,7 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         noise: args.noise,
         shadows: args.shadows,
         camera_response: args.camera_response,
+        flat_textures: args.flat_textures,
         query_mode: match args.query_mode {
             QueryArg::First => QueryMode::First,
             QueryArg::Random => QueryMode::Random,
@@ -122,6 +128,7 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
             noise: args.noise,
             shadows: args.shadows,
             camera_response: args.camera_response,
+            flat_textures: args.flat_textures,
             ..heldout_params(args.seed)
         },
     };

@@ -13,6 +13,11 @@
 //!   [`KltParams::ncc_threshold`] and with the query's patch at least
 //!   [`KltParams::query_ncc_threshold`].
 //!
+//! A step that fails these checks is solved again with a smaller window
+//! ([`KltParams::retry_radius`]) and checked on patches of that size, for
+//! points whose full window is mostly a background that moves differently
+//! (near an object's silhouette, on a thin object).
+//!
 //! Visible steps move the anchor; occluded ones keep it, so the point is
 //! re-acquired when it reappears near its predicted position. The
 //! prediction coasts with a damped velocity while occluded.
@@ -81,6 +86,13 @@ pub struct KltParams {
     /// its median absolute deviation), so a shadow edge, a highlight or an
     /// occluder covering part of the window does not drag the estimate.
     pub robust: bool,
+    /// Boundary retry (0: off): a step that fails the checks is solved
+    /// again, from the same prediction, with a window of `2 retry_radius +
+    /// 1` pixels, and checked on patches of that size. A point near an
+    /// object's silhouette sees mostly the background in the full window,
+    /// which moves differently; the small window sees the object. No
+    /// retry runs unless it is smaller than the window's radius.
+    pub retry_radius: usize,
 }
 
 impl Default for KltParams {
@@ -98,6 +110,7 @@ impl Default for KltParams {
             gain_compensation: true,
             noise_aware_ncc: true,
             robust: true,
+            retry_radius: 3,
         }
     }
 }
@@ -337,6 +350,36 @@ impl Obs {
     }
 }
 
+/// A solve with its checks ([`Engine::solve`]).
+#[derive(Debug, Clone, Copy)]
+struct Checked {
+    /// Level-0 position in the target frame.
+    pos: [f32; 2],
+    /// Forward-backward error in pixels (infinite when the back solve failed).
+    fb: f32,
+    /// NCC with the anchor's patch.
+    ncc_anchor: f32,
+    /// NCC with the query's patch.
+    ncc_query: f32,
+}
+
+/// Patch buffers of the checks, reused across steps.
+#[derive(Debug, Clone, Default)]
+struct StepPatches {
+    anchor: Vec<f32>,
+    target: Vec<f32>,
+    query: Vec<f32>,
+}
+
+impl StepPatches {
+    /// Sizes every buffer for a `side` x `side` patch.
+    fn resize(&mut self, side: usize) {
+        for b in [&mut self.anchor, &mut self.target, &mut self.query] {
+            b.resize(side * side, 0.0);
+        }
+    }
+}
+
 /// The tracker's state for one (view, point) in one direction.
 #[derive(Debug, Clone)]
 struct State {
@@ -507,8 +550,7 @@ impl<'a> Engine<'a> {
         let n = self.scene.points;
         kernels::par::for_each_chunk(states, 32, |c, chunk| {
             let mut scratch = LkScratch::default();
-            let s = self.params.window;
-            let mut patches = (vec![0.0; s * s], vec![0.0; s * s]);
+            let mut patches = StepPatches::default();
             for (k, st) in chunk.iter_mut().enumerate() {
                 let i = c * 32 + k;
                 let (view, p) = (i / n, i % n);
@@ -536,6 +578,82 @@ impl<'a> Engine<'a> {
         });
     }
 
+    /// Solves `anchor` (level-0 pixels of `src`) into `dst` from `guess`
+    /// with `settings`, and measures the checks on patches of the
+    /// settings' radius; `None` when the forward solve fails.
+    #[allow(clippy::too_many_arguments)]
+    fn solve(
+        &self,
+        src: &Pyramid,
+        dst: &Pyramid,
+        anchor: [f32; 2],
+        guess: [f32; 2],
+        query: usize,
+        settings: &LkSettings,
+        scratch: &mut LkScratch,
+        patches: &mut StepPatches,
+    ) -> Option<Checked> {
+        let res = track(src, dst, anchor, guess, settings, scratch)?;
+        let back = track(dst, src, res.pos, anchor, settings, scratch);
+        let fb = back
+            .map(|b| ((b.pos[0] - anchor[0]).powi(2) + (b.pos[1] - anchor[1]).powi(2)).sqrt())
+            .unwrap_or(f32::INFINITY);
+        let r = settings.radius;
+        patches.resize(2 * r + 1);
+        let (a0, d0) = (&src.levels[0], &dst.levels[0]);
+        sample_patch(
+            &a0.img,
+            a0.h,
+            a0.w,
+            anchor[0],
+            anchor[1],
+            r,
+            &mut patches.anchor,
+        );
+        sample_patch(
+            &d0.img,
+            d0.h,
+            d0.w,
+            res.pos[0],
+            res.pos[1],
+            r,
+            &mut patches.target,
+        );
+        let full = &self.query_patches[query];
+        let query_patch = if r == self.params.window / 2 {
+            full.as_slice()
+        } else {
+            // The centre of the query's full-window patch.
+            let (side, small) = (self.params.window, 2 * r + 1);
+            let off = self.params.window / 2 - r;
+            for (k, out) in patches.query.iter_mut().enumerate() {
+                *out = full[(off + k / small) * side + off + k % small];
+            }
+            patches.query.as_slice()
+        };
+        // The noise is 0 unless `noise_aware_ncc`: then plain NCC.
+        let ncc_anchor = ncc_with_noise(&patches.anchor, &patches.target, src.noise, dst.noise);
+        let ncc_query = ncc_with_noise(
+            query_patch,
+            &patches.target,
+            self.query_noise[query],
+            dst.noise,
+        );
+        Some(Checked {
+            pos: res.pos,
+            fb,
+            ncc_anchor,
+            ncc_query,
+        })
+    }
+
+    /// Whether a solve passes the forward-backward and appearance checks.
+    fn passes(&self, c: &Checked) -> bool {
+        c.fb <= self.params.fb_threshold
+            && c.ncc_anchor >= self.params.ncc_threshold
+            && c.ncc_query >= self.params.query_ncc_threshold
+    }
+
     fn step(
         &self,
         view: usize,
@@ -543,56 +661,41 @@ impl<'a> Engine<'a> {
         st: &mut State,
         f: usize,
         scratch: &mut LkScratch,
-        patches: &mut (Vec<f32>, Vec<f32>),
+        patches: &mut StepPatches,
     ) -> Obs {
         let src = self.pyramid(view, st.anchor_t);
         let dst = self.pyramid(view, f);
         let guess = [st.last[0] + st.vel[0], st.last[1] + st.vel[1]];
-        let r = self.params.window / 2;
+        let qi = view * self.scene.points + p;
         let mut verdict = None;
         let mut measured = (f32::INFINITY, -1.0f32, -1.0f32, false);
-        if let Some(res) = track(src, dst, st.anchor, guess, &self.settings, scratch) {
-            let back = track(dst, src, res.pos, st.anchor, &self.settings, scratch);
-            let fb = back
-                .map(|b| {
-                    ((b.pos[0] - st.anchor[0]).powi(2) + (b.pos[1] - st.anchor[1]).powi(2)).sqrt()
-                })
-                .unwrap_or(f32::INFINITY);
-            let (a0, d0) = (&src.levels[0], &dst.levels[0]);
-            sample_patch(
-                &a0.img,
-                a0.h,
-                a0.w,
-                st.anchor[0],
-                st.anchor[1],
-                r,
-                &mut patches.0,
-            );
-            sample_patch(
-                &d0.img,
-                d0.h,
-                d0.w,
-                res.pos[0],
-                res.pos[1],
-                r,
-                &mut patches.1,
-            );
-            let qi = view * self.scene.points + p;
-            // The noise is 0 unless `noise_aware_ncc`: then plain NCC.
-            let ncc_anchor = ncc_with_noise(&patches.0, &patches.1, src.noise, dst.noise);
-            let ncc_query = ncc_with_noise(
-                &self.query_patches[qi],
-                &patches.1,
-                self.query_noise[qi],
-                dst.noise,
-            );
-            measured = (fb, ncc_anchor, ncc_query, true);
-            if fb <= self.params.fb_threshold
-                && ncc_anchor >= self.params.ncc_threshold
-                && ncc_query >= self.params.query_ncc_threshold
-            {
-                verdict = Some((res.pos, ncc_query));
+        if let Some(c) = self.solve(
+            src,
+            dst,
+            st.anchor,
+            guess,
+            qi,
+            &self.settings,
+            scratch,
+            patches,
+        ) {
+            measured = (c.fb, c.ncc_anchor, c.ncc_query, true);
+            if self.passes(&c) {
+                verdict = Some((c.pos, c.ncc_query));
             }
+        }
+        let retry = self.params.retry_radius;
+        if verdict.is_none() && retry > 0 && retry < self.settings.radius {
+            let small = LkSettings {
+                radius: retry,
+                ..self.settings
+            };
+            // The measurements stay those of the full window (the
+            // occlusion model's features read them).
+            verdict = self
+                .solve(src, dst, st.anchor, guess, qi, &small, scratch, patches)
+                .filter(|c| self.passes(c))
+                .map(|c| (c.pos, c.ncc_query));
         }
         let (fb, ncc_anchor, ncc_query, solved) = measured;
         let age = (f as f32 - st.anchor_t as f32).abs();

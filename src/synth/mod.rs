@@ -144,6 +144,11 @@ pub struct SynthParams {
     /// 1 +- 0.2 s, all drawn per view, and a per-frame exposure jitter of
     /// up to 6 s percent.
     pub camera_response: f64,
+    /// Share in [0, 1] of the surfaces (the ground and each object) given a
+    /// photograph-like texture: no fine grain and 0.3-1 times the base
+    /// frequency, so there are regions of smooth or constant colour where a
+    /// tracking window sees little texture (0: none).
+    pub flat_textures: f64,
 }
 
 impl Default for SynthParams {
@@ -174,6 +179,7 @@ impl Default for SynthParams {
             noise: 0.0,
             shadows: false,
             camera_response: 0.0,
+            flat_textures: 0.0,
         }
     }
 }
@@ -263,6 +269,12 @@ impl SynthParams {
             return err(format!(
                 "camera_response must be in [0, 1], got {}",
                 self.camera_response
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.flat_textures) {
+            return err(format!(
+                "flat_textures must be in [0, 1], got {}",
+                self.flat_textures
             ));
         }
         if !(0.0..=0.9).contains(&self.flicker) {

@@ -359,6 +359,23 @@ impl World {
                 params.texture_scale,
             ));
         }
+        // Photograph-like surfaces, drawn from their own stream so that
+        // `flat_textures` 0 leaves every other draw (and scene) as it was.
+        let mut ground_tex = ground_tex;
+        if params.flat_textures > 0.0 {
+            let mut flat_rng = Rng::new(params.seed, 5);
+            let mut flatten = |t: &mut Texture| {
+                let flat = flat_rng.chance(params.flat_textures);
+                let factor = flat_rng.range(0.3, 1.0);
+                if flat {
+                    *t = t.clone().flattened(factor);
+                }
+            };
+            flatten(&mut ground_tex);
+            for o in &mut objects {
+                flatten(&mut o.texture);
+            }
+        }
         let mut meshes = vec![Mesh::ground(), Mesh::dome()];
         let mut textures = vec![ground_tex, dome_tex];
         for o in &objects {

@@ -5,7 +5,8 @@
 //! Patterns mix multi-scale value noise (fBm, 4-5 octaves), 3D checkers,
 //! warped stripes and marble veins with two or three random colours, giving
 //! texture at every scale from the whole object down to about one pixel at
-//! 256x256.
+//! 256x256 — unless a texture is flattened ([`Texture::detail`] 0), which
+//! leaves regions of smooth colour as in photographs.
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -41,6 +42,16 @@ pub struct Texture {
     pub noise: f64,
     /// Lattice seed of the noise.
     pub seed: u64,
+    /// Strength of the fine detail (the pixel-scale grain and the fine
+    /// noise of the patterns), in [0, 1]: 1 for every texture of the
+    /// default generator; 0 leaves regions of smooth or constant colour, as
+    /// in photographs (sky, skin, painted walls).
+    #[serde(default = "full_detail")]
+    pub detail: f64,
+}
+
+fn full_detail() -> f64 {
+    1.0
 }
 
 /// Exact floor to an integer without a libm call (|x| < 2^62).
@@ -160,7 +171,18 @@ impl Texture {
             direction,
             noise,
             seed,
+            detail: 1.0,
         }
+    }
+
+    /// This texture made photograph-like: `frequency_factor` times its
+    /// base frequency (below 1: larger regions) and no fine detail, so it
+    /// has regions of smooth or constant colour where a tracking window
+    /// sees little texture.
+    pub(crate) fn flattened(mut self, frequency_factor: f64) -> Self {
+        self.frequency *= frequency_factor;
+        self.detail = 0.0;
+        self
     }
 
     /// Albedo (linear RGB in [0, 1]) at local point `p`.
@@ -169,7 +191,15 @@ impl Texture {
         let c1 = DVec3::from_array(self.colours[1]);
         let c2 = DVec3::from_array(self.colours[2]);
         let q = p * self.frequency;
-        let fine = fbm(self.seed ^ 0xA5A5, q * 4.0, 2);
+        // Exactly the full-detail value at detail 1 (existing scenes stay
+        // byte-identical), neutral (0.5) at detail 0.
+        let fine = if self.detail == 1.0 {
+            fbm(self.seed ^ 0xA5A5, q * 4.0, 2)
+        } else if self.detail == 0.0 {
+            0.5
+        } else {
+            0.5 + self.detail * (fbm(self.seed ^ 0xA5A5, q * 4.0, 2) - 0.5)
+        };
         let base = match self.pattern {
             Pattern::Noise => {
                 let n = fbm(self.seed, q, 4);
@@ -198,7 +228,7 @@ impl Texture {
             }
         };
         // Fine multiplicative grain so no region is flat at pixel scale.
-        let grain = 1.0 + self.noise * 0.5 * (fine - 0.5);
+        let grain = 1.0 + self.detail * self.noise * 0.5 * (fine - 0.5);
         (base * grain).clamp(DVec3::ZERO, DVec3::ONE)
     }
 }
