@@ -6,8 +6,9 @@
 //! 256x256, 256 points, static cameras, the generator's defaults otherwise.
 //! The occlusion model ([`crate::occlusion`]) is fitted on [`FIT_SEEDS`]
 //! with the same parameters and [`FIT_HELDOUT_CONFIG_SEEDS`] with
-//! [`heldout_params`], and on as many scenes of each configuration with
-//! cast shadows (seeds disjoint from both sets); [`HELDOUT_SEEDS`]
+//! [`heldout_params`], on as many scenes of each configuration with
+//! cast shadows and on fewer with shadows and photograph-like textures
+//! (seeds disjoint from both sets); [`HELDOUT_SEEDS`]
 //! with [`heldout_params`] is a differently configured held-out set.
 
 use crate::error::{Error, Result};
@@ -50,22 +51,71 @@ pub const FIT_HELDOUT_CONFIG_SHADOW_SEEDS: [u64; 12] = [
     7301, 7302, 7303, 7304, 7305, 7306, 7307, 7308, 7309, 7310, 7311, 7312,
 ];
 
-/// The parts of [`SceneSet::Fit`], in order: seeds, whether they use
-/// [`heldout_params`] (else [`eval_params`]) and whether with cast shadows.
-const FIT_PARTS: [(&[u64; 12], bool, bool); 4] = [
-    (&FIT_SEEDS, false, false),
-    (&FIT_HELDOUT_CONFIG_SEEDS, true, false),
-    (&FIT_SHADOW_SEEDS, false, true),
-    (&FIT_HELDOUT_CONFIG_SHADOW_SEEDS, true, true),
+/// Seeds of the fitting scenes with photograph-like textures on half the
+/// surfaces ([`SynthParams::flat_textures`] 0.5) and cast shadows, in the
+/// evaluation configuration.
+pub const FIT_FLAT_SEEDS: [u64; 8] = [9401, 9402, 9403, 9404, 9405, 9406, 9407, 9408];
+
+/// The same in the held-out configuration.
+pub const FIT_HELDOUT_CONFIG_FLAT_SEEDS: [u64; 8] =
+    [7401, 7402, 7403, 7404, 7405, 7406, 7407, 7408];
+
+/// One part of [`SceneSet::Fit`]: seeds and how they are generated.
+#[derive(Debug, Clone, Copy)]
+struct FitPart {
+    seeds: &'static [u64],
+    /// [`heldout_params`] (else [`eval_params`]).
+    heldout: bool,
+    /// [`SynthParams::shadows`].
+    shadows: bool,
+    /// [`SynthParams::flat_textures`].
+    flat_textures: f64,
+}
+
+impl FitPart {
+    const fn new(seeds: &'static [u64], heldout: bool, shadows: bool, flat_textures: f64) -> Self {
+        Self {
+            seeds,
+            heldout,
+            shadows,
+            flat_textures,
+        }
+    }
+}
+
+/// The parts of [`SceneSet::Fit`], in order.
+const FIT_PARTS: [FitPart; 6] = [
+    FitPart::new(&FIT_SEEDS, false, false, 0.0),
+    FitPart::new(&FIT_HELDOUT_CONFIG_SEEDS, true, false, 0.0),
+    FitPart::new(&FIT_SHADOW_SEEDS, false, true, 0.0),
+    FitPart::new(&FIT_HELDOUT_CONFIG_SHADOW_SEEDS, true, true, 0.0),
+    FitPart::new(&FIT_FLAT_SEEDS, false, true, 0.5),
+    FitPart::new(&FIT_HELDOUT_CONFIG_FLAT_SEEDS, true, true, 0.5),
 ];
 
-/// [`SceneSet::Fit`]'s seeds: the [`FIT_PARTS`] one after the other.
-const FIT_SET: [u64; FIT_PARTS.len() * FIT_SEEDS.len()] = {
-    let mut out = [0; FIT_PARTS.len() * FIT_SEEDS.len()];
-    let mut i = 0;
-    while i < out.len() {
-        out[i] = FIT_PARTS[i / FIT_SEEDS.len()].0[i % FIT_SEEDS.len()];
+/// Number of scenes of [`SceneSet::Fit`].
+const FIT_SET_LEN: usize = {
+    let (mut len, mut i) = (0, 0);
+    while i < FIT_PARTS.len() {
+        len += FIT_PARTS[i].seeds.len();
         i += 1;
+    }
+    len
+};
+
+/// [`SceneSet::Fit`]'s seeds: the [`FIT_PARTS`] one after the other.
+const FIT_SET: [u64; FIT_SET_LEN] = {
+    let mut out = [0; FIT_SET_LEN];
+    let (mut k, mut part) = (0, 0);
+    while part < FIT_PARTS.len() {
+        let seeds = FIT_PARTS[part].seeds;
+        let mut i = 0;
+        while i < seeds.len() {
+            out[k] = seeds[i];
+            k += 1;
+            i += 1;
+        }
+        part += 1;
     }
     out
 };
@@ -114,8 +164,10 @@ pub enum SceneSet {
     Heldout,
     /// The occlusion model's fitting scenes: [`FIT_SEEDS`] with
     /// [`eval_params`], [`FIT_HELDOUT_CONFIG_SEEDS`] with
-    /// [`heldout_params`], and the same two configurations with cast
-    /// shadows ([`FIT_SHADOW_SEEDS`], [`FIT_HELDOUT_CONFIG_SHADOW_SEEDS`]).
+    /// [`heldout_params`], the same two configurations with cast
+    /// shadows ([`FIT_SHADOW_SEEDS`], [`FIT_HELDOUT_CONFIG_SHADOW_SEEDS`])
+    /// and with shadows and photograph-like textures ([`FIT_FLAT_SEEDS`],
+    /// [`FIT_HELDOUT_CONFIG_FLAT_SEEDS`]).
     Fit,
 }
 
@@ -133,10 +185,11 @@ impl SceneSet {
     pub fn params(&self, seed: u64) -> SynthParams {
         match self {
             SceneSet::Heldout => heldout_params(seed),
-            SceneSet::Fit => match FIT_PARTS.iter().find(|part| part.0.contains(&seed)) {
-                Some(&(_, heldout, shadows)) => SynthParams {
-                    shadows,
-                    ..if heldout {
+            SceneSet::Fit => match FIT_PARTS.iter().find(|part| part.seeds.contains(&seed)) {
+                Some(part) => SynthParams {
+                    shadows: part.shadows,
+                    flat_textures: part.flat_textures,
+                    ..if part.heldout {
                         heldout_params(seed)
                     } else {
                         eval_params(seed)
@@ -153,8 +206,8 @@ impl SceneSet {
         if *self == SceneSet::Fit {
             let (a, b) = (eval_params(0), heldout_params(0));
             return format!(
-                "fitting set: seeds {:?} ({}x{}, evaluation configuration) and {:?} ({}x{}, held-out configuration), the same with cast shadows: {:?} and {:?}; {} views, {} frames, {} points",
-                FIT_SEEDS, a.height, a.width, FIT_HELDOUT_CONFIG_SEEDS, b.height, b.width, FIT_SHADOW_SEEDS, FIT_HELDOUT_CONFIG_SHADOW_SEEDS, a.views, a.frames, a.points
+                "fitting set: seeds {:?} ({}x{}, evaluation configuration) and {:?} ({}x{}, held-out configuration); the same with cast shadows: {:?} and {:?}; with shadows and photograph-like textures: {:?} and {:?}; {} views, {} frames, {} points",
+                FIT_SEEDS, a.height, a.width, FIT_HELDOUT_CONFIG_SEEDS, b.height, b.width, FIT_SHADOW_SEEDS, FIT_HELDOUT_CONFIG_SHADOW_SEEDS, FIT_FLAT_SEEDS, FIT_HELDOUT_CONFIG_FLAT_SEEDS, a.views, a.frames, a.points
             );
         }
         let p = self.params(0);
@@ -586,8 +639,9 @@ mod tests {
     #[test]
     fn the_fitting_set_has_every_part_with_its_configuration() {
         let set = SceneSet::Fit;
-        assert_eq!(set.seeds().len(), 48);
-        let expect = |seed: u64, heldout: bool, shadows: bool| {
+        assert_eq!(set.seeds().len(), 64);
+        assert_eq!(set.seeds()[48..50], [9401, 9402]);
+        let expect = |seed: u64, heldout: bool, shadows: bool, flat_textures: f64| {
             let base = if heldout {
                 heldout_params(seed)
             } else {
@@ -595,14 +649,20 @@ mod tests {
             };
             assert_eq!(
                 set.params(seed),
-                SynthParams { shadows, ..base },
+                SynthParams {
+                    shadows,
+                    flat_textures,
+                    ..base
+                },
                 "seed {seed}"
             );
         };
-        expect(9001, false, false);
-        expect(7112, true, false);
-        expect(9306, false, true);
-        expect(7301, true, true);
+        expect(9001, false, false, 0.0);
+        expect(7112, true, false, 0.0);
+        expect(9306, false, true, 0.0);
+        expect(7301, true, true, 0.0);
+        expect(9408, false, true, 0.5);
+        expect(7401, true, true, 0.5);
         assert!(!SceneSet::Eval.params(101).shadows);
     }
 }

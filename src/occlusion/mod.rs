@@ -55,17 +55,17 @@ pub struct OcclusionModel {
 
 impl OcclusionModel {
     /// The model fitted on `mvtap::eval::quality::SceneSet::Fit` (both
-    /// generator configurations, with and without cast shadows; see
-    /// docs/klt.md).
+    /// generator configurations, with and without cast shadows, and with
+    /// shadows and photograph-like textures; see docs/klt.md).
     pub fn fitted() -> Self {
         Self {
             weights: [
-                1.6727, -0.1242, 0.3207, -0.2199, -0.7775, 0.1408, -0.6841, 0.0106, 0.7672,
-                -0.1341, 1.0126, -0.658, 0.0077, -0.7805, -1.9946, 0.1787, -0.6036, 1.5531, 0.7296,
+                2.4603, 0.0479, 0.0394, -0.2187, -0.9528, 0.162, -0.3281, 0.0654, 0.9596, -0.2044,
+                1.1699, -0.7655, -0.0381, -0.5018, -1.9662, 0.076, -0.6039, 1.2116, -0.289,
             ],
-            prior: 0.6568,
+            prior: 0.6537,
             stay: 0.85,
-            calibration: [0.3933, 0.7046],
+            calibration: [0.394, 0.6773],
         }
     }
 
