@@ -90,8 +90,10 @@ pub struct KltParams {
     /// again, from the same prediction, with a window of `2 retry_radius +
     /// 1` pixels, and checked on patches of that size. A point near an
     /// object's silhouette sees mostly the background in the full window,
-    /// which moves differently; the small window sees the object. No
-    /// retry runs unless it is smaller than the window's radius.
+    /// which moves differently; the small window sees the object. The
+    /// retry's answer must lie within the window's radius of the
+    /// prediction. No retry runs unless it is smaller than the window's
+    /// radius.
     pub retry_radius: usize,
 }
 
@@ -690,11 +692,18 @@ impl<'a> Engine<'a> {
                 radius: retry,
                 ..self.settings
             };
-            // The measurements stay those of the full window (the
-            // occlusion model's features read them).
+            // The retry is for a point the full window held back, so its
+            // answer must lie inside the full window around the
+            // prediction: a small patch matches by chance farther away
+            // (a smooth occluder's neighbourhood). The measurements stay
+            // those of the full window (the occlusion model reads them).
+            let reach = self.settings.radius as f32;
             verdict = self
                 .solve(src, dst, st.anchor, guess, qi, &small, scratch, patches)
-                .filter(|c| self.passes(c))
+                .filter(|c| {
+                    let moved = (c.pos[0] - guess[0]).hypot(c.pos[1] - guess[1]);
+                    moved <= reach && self.passes(c)
+                })
                 .map(|c| (c.pos, c.ncc_query));
         }
         let (fb, ncc_anchor, ncc_query, solved) = measured;
