@@ -13,10 +13,11 @@
 //!   [`KltParams::ncc_threshold`] and with the query's patch at least
 //!   [`KltParams::query_ncc_threshold`].
 //!
-//! A step that fails these checks is solved again with a smaller window
-//! ([`KltParams::retry_radius`]) and checked on patches of that size, for
-//! points whose full window is mostly a background that moves differently
-//! (near an object's silhouette, on a thin object).
+//! Optionally ([`KltParams::retry_radius`], off by default), a step that
+//! fails these checks is solved again with a smaller window and checked on
+//! patches of that size, for points whose full window is mostly a
+//! background that moves differently (near an object's silhouette, on a
+//! thin object).
 //!
 //! Visible steps move the anchor; occluded ones keep it, so the point is
 //! re-acquired when it reappears near its predicted position. The
@@ -86,14 +87,17 @@ pub struct KltParams {
     /// its median absolute deviation), so a shadow edge, a highlight or an
     /// occluder covering part of the window does not drag the estimate.
     pub robust: bool,
-    /// Boundary retry (0: off): a step that fails the checks is solved
+    /// Boundary retry (0: off, the default): a step that fails the checks is solved
     /// again, from the same prediction, with a window of `2 retry_radius +
     /// 1` pixels, and checked on patches of that size. A point near an
     /// object's silhouette sees mostly the background in the full window,
     /// which moves differently; the small window sees the object. The
     /// retry's answer must lie within the window's radius of the
     /// prediction. No retry runs unless it is smaller than the window's
-    /// radius.
+    /// radius. Off by default: with 7x7 patches the checks also pass on
+    /// parts of some occluders, which the triangulation then trusts
+    /// (`tests/triangulate.rs`), though it raised the scores on generated
+    /// scenes (docs/klt.md, "Fifth session").
     pub retry_radius: usize,
 }
 
@@ -112,7 +116,7 @@ impl Default for KltParams {
             gain_compensation: true,
             noise_aware_ncc: true,
             robust: true,
-            retry_radius: 3,
+            retry_radius: 0,
         }
     }
 }
