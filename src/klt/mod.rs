@@ -673,9 +673,7 @@ impl<'a> Engine<'a> {
         let dst = self.pyramid(view, f);
         let guess = [st.last[0] + st.vel[0], st.last[1] + st.vel[1]];
         let qi = view * self.scene.points + p;
-        let mut verdict = None;
-        let mut measured = (f32::INFINITY, -1.0f32, -1.0f32, false);
-        if let Some(c) = self.solve(
+        let first = self.solve(
             src,
             dst,
             st.anchor,
@@ -684,12 +682,8 @@ impl<'a> Engine<'a> {
             &self.settings,
             scratch,
             patches,
-        ) {
-            measured = (c.fb, c.ncc_anchor, c.ncc_query, true);
-            if self.passes(&c) {
-                verdict = Some((c.pos, c.ncc_query));
-            }
-        }
+        );
+        let mut verdict = first.filter(|c| self.passes(c));
         let retry = self.params.retry_radius;
         if verdict.is_none() && retry > 0 && retry < self.settings.radius {
             let small = LkSettings {
@@ -707,12 +701,14 @@ impl<'a> Engine<'a> {
                 .filter(|c| {
                     let moved = (c.pos[0] - guess[0]).hypot(c.pos[1] - guess[1]);
                     moved <= reach && self.passes(c)
-                })
-                .map(|c| (c.pos, c.ncc_query));
+                });
         }
-        let (fb, ncc_anchor, ncc_query, solved) = measured;
+        let (fb, ncc_anchor, ncc_query, solved) = first
+            .map_or((f32::INFINITY, -1.0, -1.0, false), |c| {
+                (c.fb, c.ncc_anchor, c.ncc_query, true)
+            });
         let age = (f as f32 - st.anchor_t as f32).abs();
-        match verdict {
+        match verdict.map(|c| (c.pos, c.ncc_query)) {
             Some((pos, q)) => {
                 if st.visible {
                     st.vel = [pos[0] - st.last[0], pos[1] - st.last[1]];
