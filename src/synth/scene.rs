@@ -341,7 +341,7 @@ pub(crate) const FIRST_OBJECT: usize = 2;
 impl World {
     /// A random world for `params`, drawn from `rng`.
     pub fn random(params: &SynthParams, rng: &mut Rng) -> Self {
-        let ground_tex = Texture::with_pattern(
+        let mut ground_tex = Texture::with_pattern(
             rng,
             Pattern::Checker,
             (0.4 * params.texture_scale, 0.7 * params.texture_scale),
@@ -361,14 +361,13 @@ impl World {
         }
         // Photograph-like surfaces, drawn from their own stream so that
         // `flat_textures` 0 leaves every other draw (and scene) as it was.
-        let mut ground_tex = ground_tex;
         if params.flat_textures > 0.0 {
             let mut flat_rng = Rng::new(params.seed, 5);
             let mut flatten = |t: &mut Texture| {
                 let flat = flat_rng.chance(params.flat_textures);
                 let factor = flat_rng.range(0.3, 1.0);
                 if flat {
-                    *t = t.clone().flattened(factor);
+                    t.flatten(factor);
                 }
             };
             flatten(&mut ground_tex);

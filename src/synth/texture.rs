@@ -175,14 +175,13 @@ impl Texture {
         }
     }
 
-    /// This texture made photograph-like: `frequency_factor` times its
+    /// Makes this texture photograph-like: `frequency_factor` times its
     /// base frequency (below 1: larger regions) and no fine detail, so it
     /// has regions of smooth or constant colour where a tracking window
     /// sees little texture.
-    pub(crate) fn flattened(mut self, frequency_factor: f64) -> Self {
+    pub(crate) fn flatten(&mut self, frequency_factor: f64) {
         self.frequency *= frequency_factor;
         self.detail = 0.0;
-        self
     }
 
     /// Albedo (linear RGB in [0, 1]) at local point `p`.
@@ -192,7 +191,8 @@ impl Texture {
         let c2 = DVec3::from_array(self.colours[2]);
         let q = p * self.frequency;
         // Exactly the full-detail value at detail 1 (existing scenes stay
-        // byte-identical), neutral (0.5) at detail 0.
+        // byte-identical), neutral (0.5) at detail 0; it also carries the
+        // grain below, so `detail` scales both once.
         let fine = if self.detail == 1.0 {
             fbm(self.seed ^ 0xA5A5, q * 4.0, 2)
         } else if self.detail == 0.0 {
@@ -228,7 +228,7 @@ impl Texture {
             }
         };
         // Fine multiplicative grain so no region is flat at pixel scale.
-        let grain = 1.0 + self.detail * self.noise * 0.5 * (fine - 0.5);
+        let grain = 1.0 + self.noise * 0.5 * (fine - 0.5);
         (base * grain).clamp(DVec3::ZERO, DVec3::ONE)
     }
 }
