@@ -20,6 +20,14 @@ fn scene(p: &SynthParams) -> SynthScene {
     generate(p).expect("valid parameters")
 }
 
+/// Asserts that two renders of one scene (e.g. with and without an
+/// appearance option) have the same queries and ground truth.
+fn assert_same_ground_truth(a: &SynthScene, b: &SynthScene) {
+    assert_eq!(a.queries, b.queries);
+    assert_eq!(a.gt_tracks, b.gt_tracks);
+    assert_eq!(a.gt_visibility, b.gt_visibility);
+}
+
 struct Cam {
     k: DMat3,
     r: DMat3,
@@ -74,9 +82,7 @@ fn same_arguments_same_bytes_any_thread_count() {
     #[cfg(not(feature = "threads"))]
     let (a, b) = (scene(&p), scene(&p));
     assert_eq!(a.video, b.video);
-    assert_eq!(a.queries, b.queries);
-    assert_eq!(a.gt_tracks, b.gt_tracks);
-    assert_eq!(a.gt_visibility, b.gt_visibility);
+    assert_same_ground_truth(&a, &b);
     assert_eq!(a.gt_points3d, b.gt_points3d);
     assert_eq!(a.intrinsics, b.intrinsics);
     assert_eq!(a.extrinsics, b.extrinsics);
@@ -553,9 +559,7 @@ fn sensor_noise_changes_only_the_pixels_and_repeats() {
     };
     let (a, b) = (scene(&noisy_params), scene(&noisy_params));
     assert_eq!(a.video, b.video, "the same seed gives the same noise");
-    assert_eq!(a.gt_tracks, clean.gt_tracks);
-    assert_eq!(a.gt_visibility, clean.gt_visibility);
-    assert_eq!(a.queries, clean.queries);
+    assert_same_ground_truth(&a, &clean);
     // Gaussian with sd 4 * sqrt((16 + l) / 144): at mid-grey about 4 grey
     // levels; clipping at 0 and 255 only shrinks it.
     let diffs: Vec<f64> = a
@@ -583,9 +587,7 @@ fn shadows_only_darken_and_keep_the_ground_truth() {
         shadows: true,
         ..small(12)
     });
-    assert_eq!(shadowed.gt_tracks, lit.gt_tracks);
-    assert_eq!(shadowed.gt_visibility, lit.gt_visibility);
-    assert_eq!(shadowed.queries, lit.queries);
+    assert_same_ground_truth(&shadowed, &lit);
     // A shadow only removes sunlight: no sample gets brighter, and
     // (up to rounding) a pixel darkens where the sun's term is lost.
     let mut darker = 0usize;
@@ -608,8 +610,7 @@ fn camera_response_differs_per_view_and_repeats() {
     };
     let (a, b) = (scene(&params), scene(&params));
     assert_eq!(a.video, b.video, "the same seed gives the same response");
-    assert_eq!(a.gt_tracks, plain.gt_tracks);
-    assert_eq!(a.gt_visibility, plain.gt_visibility);
+    assert_same_ground_truth(&a, &plain);
     // Per view and channel, the mean level over the clip against the
     // plain render: the ratios differ between views (gain, white balance).
     let per_view = plain.video.len() / 3;
@@ -663,9 +664,7 @@ fn flat_textures_smooth_the_surfaces_and_keep_the_ground_truth() {
     };
     let (a, b) = (scene(&params), scene(&params));
     assert_eq!(a.video, b.video, "the same seed gives the same textures");
-    assert_eq!(a.gt_tracks, plain.gt_tracks);
-    assert_eq!(a.gt_visibility, plain.gt_visibility);
-    assert_eq!(a.queries, plain.queries);
+    assert_same_ground_truth(&a, &plain);
     // Fine detail: the mean absolute difference of horizontally adjacent
     // samples. Without grain and at a lower frequency it drops clearly.
     let w = plain.params.width * 3;
