@@ -425,6 +425,31 @@ impl Tracks {
         }
     }
 
+    /// Puts every queried (view, point) back on its query at the query's
+    /// frame: position (x, y) in pixels, visibility and confidence 1.
+    /// `queries` is [`Scene::queries`] (`[V][N]` of (t, x, y)); views where
+    /// a point is not queried (t >= T) and queries of another shape are
+    /// left alone. The geometric steps (triangulation, trajectory
+    /// placement) treat every entry as an estimate and may move one that
+    /// disagrees with the other views; the query is exact by definition.
+    pub fn pin_queries(&mut self, queries: &[f32]) {
+        let (t_n, n) = (self.frames, self.points);
+        if queries.len() != self.views * n * 3 {
+            return;
+        }
+        for (k, q) in queries.chunks_exact(3).enumerate() {
+            let (view, p) = (k / n, k % n);
+            if !(q[0] >= 0.0 && q[0] < t_n as f32) {
+                continue;
+            }
+            let i = (view * t_n + q[0] as usize) * n + p;
+            self.tracks[2 * i] = q[1];
+            self.tracks[2 * i + 1] = q[2];
+            self.visibility[i] = 1.0;
+            self.confidence[i] = 1.0;
+        }
+    }
+
     /// Reads `tracks` (V,T,N,2), `visibility` (V,T,N) and, if present,
     /// `confidence` (V,T,N; 1 everywhere when absent) from an npz file.
     #[cfg(feature = "npz")]

@@ -120,6 +120,10 @@ fn unqueried_views_are_occluded_and_bad_params_rejected() {
             ncc_threshold: 2.0,
             ..Default::default()
         },
+        KltParams {
+            retry_ncc_threshold: f32::NAN,
+            ..Default::default()
+        },
     ] {
         assert!(track_klt(&ps.scene, &bad).is_err(), "{bad:?}");
     }

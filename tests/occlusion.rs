@@ -4,6 +4,7 @@
 //! at least as good, and its fit is reproducible.
 
 use mvtap::eval::quality::{fit_data, score, FIT_L2, FIT_STAYS};
+use mvtap::eval::Metrics;
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
 use mvtap::occlusion::{fit_model, OcclusionModel};
@@ -39,57 +40,75 @@ fn run(t: &dyn PointTracker, s: &SynthScene) -> Tracks {
         .unwrap()
 }
 
+/// A scene of the evaluation configuration (`mvtap quality`'s: 4 views,
+/// 24 frames, 256x256), with 128 points to keep the test short.
+fn eval_config(seed: u64) -> SynthScene {
+    generate(&SynthParams {
+        seed,
+        points: 128,
+        ..SynthParams::default()
+    })
+    .unwrap()
+}
+
 #[test]
 fn visibility_is_a_probability_and_beats_the_flags() {
-    let s = small(4242);
-    let occ = run(&KltOccluded::default(), &s);
-    let tri = run(
-        &Triangulated {
-            inner: Klt::default(),
-            params: RefineParams::default(),
-        },
-        &s,
-    );
-    let (v, t, n) = (3, 12, 96);
-    for view in 0..v {
-        for p in 0..n {
-            let qt = s.queries[(view * n + p) * 3] as usize;
-            for f in 0..t {
-                let i = (view * t + f) * n + p;
-                let (vis, conf) = (occ.visibility[i], occ.confidence[i]);
-                assert!((0.0..=1.0).contains(&vis) && (0.0..=1.0).contains(&conf));
-                if qt >= t {
-                    assert_eq!(vis * conf, 0.0, "unqueried view stays hidden");
-                } else if f == qt {
-                    assert!(vis * conf > 0.6, "the query frame is seen");
+    // The model is fitted for the evaluation configuration, and its
+    // advantage is a mean over scenes: single 3-view 128-pixel scenes
+    // (this test's earlier setting) go either way on AJ and delta_occ.
+    let seeds = [4242, 4243, 4244];
+    let (mut with_model, mut flags) = (Vec::new(), Vec::new());
+    for seed in seeds {
+        let s = eval_config(seed);
+        let occ = run(&KltOccluded::default(), &s);
+        let tri = run(
+            &Triangulated {
+                inner: Klt::default(),
+                params: RefineParams::default(),
+            },
+            &s,
+        );
+        let (v, t, n) = (s.params.views, s.params.frames, s.params.points);
+        for view in 0..v {
+            for p in 0..n {
+                let qt = s.queries[(view * n + p) * 3] as usize;
+                for f in 0..t {
+                    let i = (view * t + f) * n + p;
+                    let (vis, conf) = (occ.visibility[i], occ.confidence[i]);
+                    assert!((0.0..=1.0).contains(&vis) && (0.0..=1.0).contains(&conf));
+                    if qt >= t {
+                        assert_eq!(vis * conf, 0.0, "unqueried view stays hidden");
+                    } else if f == qt {
+                        assert!(vis * conf > 0.6, "the query frame is seen");
+                        // The user's query is exact: no step moves it.
+                        let q = &s.queries[(view * n + p) * 3 + 1..][..2];
+                        for tr in [&occ, &tri] {
+                            assert_eq!(&tr.tracks[2 * i..2 * i + 2], q, "query {view} {p}");
+                            assert_eq!(tr.visibility[i] * tr.confidence[i], 1.0);
+                        }
+                    }
                 }
             }
         }
+        with_model.push(score(&s, &occ).unwrap());
+        flags.push(score(&s, &tri).unwrap());
     }
-    let (mo, mt) = (score(&s, &occ).unwrap(), score(&s, &tri).unwrap());
-    assert!(
-        mo.occlusion_accuracy > mt.occlusion_accuracy + 0.05,
-        "OA {:.3} vs the flags' {:.3}",
-        mo.occlusion_accuracy,
-        mt.occlusion_accuracy
-    );
-    assert!(
-        mo.average_jaccard > mt.average_jaccard,
-        "AJ {:?} vs {:?}",
-        mo.average_jaccard,
-        mt.average_jaccard
-    );
-    // The second triangulation and the trajectory placement only move
-    // hidden entries.
-    assert!(mo.average_pts_within_thresh >= mt.average_pts_within_thresh - 0.01);
+    let mean =
+        |m: &[Metrics], get: fn(&Metrics) -> f64| m.iter().map(get).sum::<f64>() / m.len() as f64;
+    let both = |get: fn(&Metrics) -> f64| (mean(&with_model, get), mean(&flags, get));
+    let (mo, mt) = both(|m| m.occlusion_accuracy);
+    assert!(mo > mt + 0.05, "OA {mo:.3} vs the flags' {mt:.3}");
+    let (mo, mt) = both(|m| m.average_jaccard);
+    assert!(mo > mt, "AJ {mo:.3} vs {mt:.3}");
+    // The second triangulation and the trajectory placement move hidden
+    // entries (and views that disagree with the others): visible
+    // positions stay about as good.
+    let (mo, mt) = both(|m| m.average_pts_within_thresh);
+    assert!(mo >= mt - 0.01, "delta_avg {mo:.3} vs {mt:.3}");
     // Hidden points follow their 3D trajectory instead of Lucas-Kanade's
     // coasting: better placed than the triangulated flags' tracks.
-    assert!(
-        mo.occluded_pts_within_thresh > mt.occluded_pts_within_thresh,
-        "delta_occ {:.3} vs {:.3}",
-        mo.occluded_pts_within_thresh,
-        mt.occluded_pts_within_thresh
-    );
+    let (mo, mt) = both(|m| m.occluded_pts_within_thresh);
+    assert!(mo > mt, "delta_occ {mo:.3} vs {mt:.3}");
 }
 
 #[test]

@@ -405,7 +405,8 @@ pub fn refine_with_points(
     Ok((stats, placed))
 }
 
-/// Refines a copy of `tracks` on all frames ("final" mode; any tracker).
+/// Refines a copy of `tracks` on all frames ("final" mode; any tracker);
+/// the query frames' entries stay on the scene's queries.
 pub fn refine_tracks(tracks: &Tracks, scene: &Scene<'_>, params: &RefineParams) -> Result<Tracks> {
     let cameras = SceneCameras::from_scene(scene)?;
     if tracks.views != scene.views || tracks.frames != scene.frames || tracks.points != scene.points
@@ -424,6 +425,7 @@ pub fn refine_tracks(tracks: &Tracks, scene: &Scene<'_>, params: &RefineParams) 
         0..scene.frames,
         params,
     )?;
+    out.pin_queries(&scene.queries);
     Ok(out)
 }
 

@@ -13,11 +13,11 @@
 //!   [`KltParams::ncc_threshold`] and with the query's patch at least
 //!   [`KltParams::query_ncc_threshold`].
 //!
-//! Optionally ([`KltParams::retry_radius`], off by default), a step that
-//! fails these checks is solved again with a smaller window and checked on
-//! patches of that size, for points whose full window is mostly a
-//! background that moves differently (near an object's silhouette, on a
-//! thin object).
+//! A step that fails these checks is solved again with a smaller window
+//! ([`KltParams::retry_radius`]) and checked on patches of that size, with
+//! a stricter NCC against the anchor, for points whose full window is
+//! mostly a background that moves differently (near an object's
+//! silhouette, on a thin object).
 //!
 //! Visible steps move the anchor; occluded ones keep it, so the point is
 //! re-acquired when it reappears near its predicted position. The
@@ -87,18 +87,21 @@ pub struct KltParams {
     /// its median absolute deviation), so a shadow edge, a highlight or an
     /// occluder covering part of the window does not drag the estimate.
     pub robust: bool,
-    /// Boundary retry (0: off, the default): a step that fails the checks is solved
+    /// Boundary retry (0: off): a step that fails the checks is solved
     /// again, from the same prediction, with a window of `2 retry_radius +
     /// 1` pixels, and checked on patches of that size. A point near an
     /// object's silhouette sees mostly the background in the full window,
     /// which moves differently; the small window sees the object. The
     /// retry's answer must lie within the window's radius of the
-    /// prediction. No retry runs unless it is smaller than the window's
-    /// radius. Off by default: with 7x7 patches the checks also pass on
-    /// parts of some occluders, which the triangulation then trusts
-    /// (`tests/triangulate.rs`), though it raised the scores on generated
-    /// scenes (docs/klt.md, "Fifth session").
+    /// prediction and pass [`KltParams::retry_ncc_threshold`]. No retry
+    /// runs unless it is smaller than the window's radius.
     pub retry_radius: usize,
+    /// Least NCC of the retry's patch with the anchor's patch (in [-1, 1]),
+    /// stricter than [`KltParams::ncc_threshold`]: 49 pixels of a smooth
+    /// texture correlate by chance more easily than 225. At 0.8 the retry
+    /// passed on the edges of the smooth occluders of
+    /// `tests/triangulate.rs`, which the triangulation then trusted.
+    pub retry_ncc_threshold: f32,
 }
 
 impl Default for KltParams {
@@ -116,7 +119,8 @@ impl Default for KltParams {
             gain_compensation: true,
             noise_aware_ncc: true,
             robust: true,
-            retry_radius: 0,
+            retry_radius: 3,
+            retry_ncc_threshold: 0.9,
         }
     }
 }
@@ -148,6 +152,7 @@ impl KltParams {
         for (name, v) in [
             ("ncc_threshold", self.ncc_threshold),
             ("query_ncc_threshold", self.query_ncc_threshold),
+            ("retry_ncc_threshold", self.retry_ncc_threshold),
         ] {
             if !(-1.0..=1.0).contains(&v) {
                 return bad(format!("{name} must be in [-1, 1], got {v}"));
@@ -693,14 +698,18 @@ impl<'a> Engine<'a> {
             // The retry is for a point the full window held back, so its
             // answer must lie inside the full window around the
             // prediction: a small patch matches by chance farther away
-            // (a smooth occluder's neighbourhood). The measurements stay
-            // those of the full window (the occlusion model reads them).
+            // (a smooth occluder's neighbourhood); nearer, the stricter
+            // NCC (`retry_ncc_threshold`) keeps chance matches out. The
+            // measurements stay those of the full window (the occlusion
+            // model reads them).
             let reach = self.settings.radius as f32;
             verdict = self
                 .solve(src, dst, st.anchor, guess, qi, &small, scratch, patches)
                 .filter(|c| {
                     let moved = (c.pos[0] - guess[0]).hypot(c.pos[1] - guess[1]);
-                    moved <= reach && self.passes(c)
+                    moved <= reach
+                        && self.passes(c)
+                        && c.ncc_anchor >= self.params.retry_ncc_threshold
                 });
         }
         let (fb, ncc_anchor, ncc_query, solved) = first

@@ -60,12 +60,12 @@ impl OcclusionModel {
     pub fn fitted() -> Self {
         Self {
             weights: [
-                2.6882, -0.0628, 0.2422, -0.2049, -0.8341, 0.1043, -0.3972, -0.0017, 0.7558,
-                -0.1412, 0.9731, -0.6574, 0.011, -0.7842, -2.1051, 0.1874, -0.605, 1.2697, -0.2496,
+                2.5005, 0.0676, 0.2428, -0.1903, -0.908, 0.1418, -0.425, 0.0146, 0.7362, -0.136,
+                1.0682, -0.7647, -0.0006, -0.6731, -2.252, 0.1727, -0.5715, 1.263, -0.2469,
             ],
             prior: 0.6537,
             stay: 0.85,
-            calibration: [0.3907, 0.6874],
+            calibration: [0.3934, 0.6859],
         }
     }
 
@@ -262,7 +262,7 @@ pub struct Prepared {
     pub lk: Tracks,
     /// Lucas-Kanade's measurements.
     pub evidence: KltEvidence,
-    /// The triangulated tracks.
+    /// The triangulated tracks, the query frames on the queries.
     pub refined: Tracks,
     /// 3D positions `[T][N]`.
     pub placed: Vec<Placed>,
@@ -282,6 +282,7 @@ impl Prepared {
             0..scene.frames,
             refine,
         )?;
+        refined.pin_queries(&scene.queries);
         Ok(Self {
             cameras,
             lk,
@@ -335,7 +336,8 @@ pub fn retriangulate(
 /// The weight-free tracker with occlusion reasoning: Lucas-Kanade,
 /// triangulation, then `model`'s visibility, a second triangulation from
 /// the views the model finds visible, and hidden entries moved onto the
-/// point's fitted 3D trajectory ([`place_hidden`]). The scene needs cameras.
+/// point's fitted 3D trajectory ([`place_hidden`]); the query frames'
+/// entries stay on the queries. The scene needs cameras.
 pub fn track_with_occlusion(
     scene: &Scene<'_>,
     klt: &KltParams,
@@ -363,5 +365,6 @@ pub fn track_with_occlusion(
             },
         );
     }
+    out.pin_queries(&scene.queries);
     Ok(out)
 }

@@ -128,6 +128,7 @@ impl PointTracker for KltWindowTriangulated {
             0..scene.frames,
             &self.params,
         )?;
+        tracks.pin_queries(&scene.queries);
         Ok(tracks)
     }
 }
