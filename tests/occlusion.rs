@@ -7,6 +7,7 @@ use mvtap::eval::quality::{fit_data, score, FIT_L2, FIT_STAYS};
 use mvtap::eval::Metrics;
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
+use mvtap::occlusion::features::{FEATURE_NAMES, TIME_CAP_FRAMES};
 use mvtap::occlusion::{fit_model, OcclusionModel};
 use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::tracker::{
@@ -185,4 +186,47 @@ fn the_fit_is_reproducible_and_separates_visible_from_hidden() {
     }
     let auc = wins / (pos.len() * neg.len()) as f64;
     assert!(auc > 0.75, "AUC {auc:.3}");
+}
+
+#[test]
+fn time_features_stop_at_the_fitting_scenes_length() {
+    // A 32-frame video, longer than the 24-frame fitting scenes: frames
+    // more than 23 from the query read as 23 (no extrapolation in time).
+    let s = generate(&SynthParams {
+        seed: 4251,
+        views: 2,
+        frames: 32,
+        height: 96,
+        width: 96,
+        points: 24,
+        supersample: 1,
+        ..SynthParams::default()
+    })
+    .unwrap();
+    let d = fit_data(
+        &s.scene(),
+        &s.gt_visibility,
+        &KltParams::default(),
+        &RefineParams::default(),
+    )
+    .unwrap();
+    let cap = TIME_CAP_FRAMES.ln_1p();
+    let index = |name: &str| FEATURE_NAMES.iter().position(|&f| f == name).unwrap();
+    for name in ["log1p_frames_from_query", "log1p_age"] {
+        let k = index(name);
+        let values: Vec<f32> = (0..d.features.len())
+            .filter(|&i| d.mask[i])
+            .map(|i| d.features[i][k])
+            .collect();
+        assert!(
+            values.iter().all(|&x| x <= cap),
+            "{name} stays within the cap"
+        );
+        if name == "log1p_frames_from_query" {
+            assert!(
+                values.contains(&cap),
+                "frames 24 and more from the query read as 23"
+            );
+        }
+    }
 }

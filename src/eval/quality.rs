@@ -664,5 +664,11 @@ mod tests {
         expect(9408, false, true, 0.5);
         expect(7401, true, true, 0.5);
         assert!(!SceneSet::Eval.params(101).shadows);
+        // The occlusion model's time features stop where the fitting
+        // scenes end.
+        for &seed in set.seeds() {
+            let frames = set.params(seed).frames as f32;
+            assert_eq!(frames - 1.0, crate::occlusion::features::TIME_CAP_FRAMES);
+        }
     }
 }

@@ -47,6 +47,13 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
 const ZBUF_RADIUS_256: f64 = 10.0;
 /// Relative depth margin for "nearer" in the z-buffer.
 const ZBUF_MARGIN: f64 = 0.02;
+/// Longest time offset in frames (since the query, since the anchor) the
+/// time features read. The fitting scenes have 24 frames, so the fitted
+/// model never saw a longer offset, and extrapolating its trend in time
+/// called visible points of longer videos hidden (48-frame development
+/// scenes: OA 75.8 uncapped, 79.3 capped, against 74.4 for "always
+/// visible"; docs/klt.md). Videos of up to 24 frames are unaffected.
+pub const TIME_CAP_FRAMES: f32 = 23.0;
 /// Largest forward-backward error and reprojection distance read (pixels).
 const FB_CAP: f32 = 10.0;
 const REPROJ_CAP: f64 = 50.0;
@@ -184,8 +191,8 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                     robust_ncc(&query_patch[v * n + p], &patch, noise(v, qt), noise(v, f));
                 fe[17] = rc;
                 fe[18] = inliers;
-                fe[7] = e.age[i].ln_1p();
-                fe[16] = (f.abs_diff(qt) as f32).ln_1p();
+                fe[7] = e.age[i].min(TIME_CAP_FRAMES).ln_1p();
+                fe[16] = (f.abs_diff(qt) as f32).min(TIME_CAP_FRAMES).ln_1p();
                 let inside =
                     u.x >= -0.5 && u.y >= -0.5 && u.x <= w as f64 - 0.5 && u.y <= h as f64 - 0.5;
                 let point = inp.placed[f * n + p].point();
