@@ -3,7 +3,7 @@
 //! flags on occlusion accuracy and average Jaccard, it leaves positions
 //! at least as good, and its fit is reproducible.
 
-use mvtap::eval::quality::{fit_data, score, FIT_L2, FIT_STAYS};
+use mvtap::eval::quality::{eval_params, fit_data, score, FIT_L2, FIT_STAYS};
 use mvtap::eval::Metrics;
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
@@ -41,13 +41,12 @@ fn run(t: &dyn PointTracker, s: &SynthScene) -> Tracks {
         .unwrap()
 }
 
-/// A scene of the evaluation configuration (`mvtap quality`'s: 4 views,
-/// 24 frames, 256x256), with 128 points to keep the test short.
+/// A scene of the evaluation configuration ([`eval_params`]: 4 views, 24
+/// frames, 256x256), with 128 points to keep the test short.
 fn eval_config(seed: u64) -> SynthScene {
     generate(&SynthParams {
-        seed,
         points: 128,
-        ..SynthParams::default()
+        ..eval_params(seed)
     })
     .unwrap()
 }
