@@ -458,6 +458,13 @@ fn bad_arguments_are_clear_errors() {
             },
             "fov",
         ),
+        (
+            SynthParams {
+                spin_scale: -1.0,
+                ..small(0)
+            },
+            "spin_scale",
+        ),
     ];
     for (p, word) in cases {
         match generate(&p) {
@@ -467,6 +474,31 @@ fn bad_arguments_are_clear_errors() {
                 assert!(m.contains(word), "message `{m}` does not mention {word}");
             }
         }
+    }
+}
+
+#[test]
+fn spin_scale_multiplies_each_objects_spin_and_nothing_else() {
+    let base = scene(&small(23));
+    let fast = scene(&SynthParams {
+        spin_scale: 2.5,
+        ..small(23)
+    });
+    let still = scene(&SynthParams {
+        spin_scale: 0.0,
+        ..small(23)
+    });
+    assert_eq!(base.objects.len(), fast.objects.len());
+    for ((a, b), c) in base.objects.iter().zip(&fast.objects).zip(&still.objects) {
+        assert!(a.spin.abs() >= 0.3, "default spin {}", a.spin);
+        assert!(
+            (b.spin - 2.5 * a.spin).abs() < 1e-12,
+            "{} vs {}",
+            b.spin,
+            a.spin
+        );
+        assert_eq!(c.spin, 0.0);
+        assert_eq!((a.start, a.end), (b.start, b.end));
     }
 }
 
@@ -510,6 +542,29 @@ fn cli_writes_scene_json_and_frames() {
     assert!(!bad.status.success());
     let msg = String::from_utf8_lossy(&bad.stderr);
     assert!(msg.contains("image size 4x4"), "{msg}");
+    // The rig's spacing and elevation ranges reach the generator.
+    let wide = run(&["--view-spacing", "60-120", "--elevation", "5-20.5"]);
+    assert!(
+        wide.status.success(),
+        "{}",
+        String::from_utf8_lossy(&wide.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(
+        json["params"]["view_spacing_deg"],
+        serde_json::json!([60.0, 120.0])
+    );
+    assert_eq!(
+        json["params"]["elevation_deg"],
+        serde_json::json!([5.0, 20.5])
+    );
+    for (flag, value) in [("--view-spacing", "60"), ("--elevation", "5-x")] {
+        let bad = run(&[flag, value]);
+        assert!(!bad.status.success(), "{flag} {value} was accepted");
+        let msg = String::from_utf8_lossy(&bad.stderr);
+        assert!(msg.contains(flag), "{msg}");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -36,6 +36,19 @@ pub struct SynthArgs {
     /// Object count range as MIN-MAX.
     #[arg(long, default_value = "3-10")]
     pub objects: String,
+    /// Angle between consecutive views in degrees, seen from the scene
+    /// centre, as MIN-MAX (e.g. 25-110 for a rig around the scene);
+    /// default 10-45.
+    #[arg(long)]
+    pub view_spacing: Option<String>,
+    /// Camera elevation above the ground plane in degrees, as MIN-MAX;
+    /// default 15-65.
+    #[arg(long)]
+    pub elevation: Option<String>,
+    /// Multiplier of every object's spin over the clip (1: 0.3-3 radians;
+    /// 0: no object turns).
+    #[arg(long, default_value_t = 1.0)]
+    pub spin_scale: f64,
     /// Let cameras orbit slowly about the vertical during the clip.
     #[arg(long)]
     pub moving_cameras: bool,
@@ -97,10 +110,30 @@ fn parse_pair(text: &str, sep: char, what: &str) -> Result<(usize, usize), Strin
     }
 }
 
+/// A range of degrees `MIN-MAX` (decimals allowed).
+fn parse_degrees(text: &str, what: &str) -> Result<[f64; 2], String> {
+    let parse = |s: &str| s.trim().parse::<f64>().ok().filter(|x| x.is_finite());
+    match text.split_once('-').map(|(a, b)| (parse(a), parse(b))) {
+        Some((Some(a), Some(b))) => Ok([a, b]),
+        _ => Err(format!(
+            "{what} `{text}`: expected two numbers of degrees separated by `-`, e.g. 10-45"
+        )),
+    }
+}
+
 /// Runs `mvtap synth`.
 pub fn run(args: SynthArgs) -> Result<(), String> {
     let (height, width) = parse_pair(&args.size.to_lowercase(), 'x', "--size")?;
     let (min_objects, max_objects) = parse_pair(&args.objects, '-', "--objects")?;
+    let defaults = SynthParams::default();
+    let view_spacing_deg = match &args.view_spacing {
+        Some(text) => parse_degrees(text, "--view-spacing")?,
+        None => defaults.view_spacing_deg,
+    };
+    let elevation_deg = match &args.elevation {
+        Some(text) => parse_degrees(text, "--elevation")?,
+        None => defaults.elevation_deg,
+    };
     let params = SynthParams {
         seed: args.seed,
         views: args.views,
@@ -110,17 +143,20 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         points: args.points,
         min_objects,
         max_objects,
+        view_spacing_deg,
+        elevation_deg,
         moving_cameras: args.moving_cameras,
         supersample: args.supersample,
         noise: args.noise,
         shadows: args.shadows,
         camera_response: args.camera_response,
         flat_textures: args.flat_textures,
+        spin_scale: args.spin_scale,
         query_mode: match args.query_mode {
             QueryArg::First => QueryMode::First,
             QueryArg::Random => QueryMode::Random,
         },
-        ..SynthParams::default()
+        ..defaults
     };
     let params = match args.preset {
         PresetArg::Default => params,

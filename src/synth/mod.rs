@@ -126,6 +126,10 @@ pub struct SynthParams {
     /// Frequency multiplier of the object and ground textures (above 1:
     /// finer patterns).
     pub texture_scale: f64,
+    /// Multiplier of every object's spin over the clip (1: the default
+    /// 0.3-3 radians; above 1: faster rotation, so surfaces turn away from
+    /// the cameras sooner); 0 stops every object turning.
+    pub spin_scale: f64,
     /// Illumination flicker: frame t of view v is rendered with every
     /// colour multiplied by `1 + flicker * sin(2.1 t + 1.3 v)` (clipped to
     /// [0, 255]); 0 turns it off.
@@ -175,6 +179,7 @@ impl Default for SynthParams {
             query_mode: QueryMode::First,
             object_scale: 1.0,
             texture_scale: 1.0,
+            spin_scale: 1.0,
             flicker: 0.0,
             noise: 0.0,
             shadows: false,
@@ -258,6 +263,12 @@ impl SynthParams {
             if !(0.1..=10.0).contains(&x) {
                 return err(format!("{name} must be in [0.1, 10], got {x}"));
             }
+        }
+        if !(0.0..=10.0).contains(&self.spin_scale) {
+            return err(format!(
+                "spin_scale must be in [0, 10], got {}",
+                self.spin_scale
+            ));
         }
         if !(0.0..=50.0).contains(&self.noise) {
             return err(format!(

@@ -357,6 +357,7 @@ impl World {
                 rng,
                 params.object_scale,
                 params.texture_scale,
+                params.spin_scale,
             ));
         }
         // Photograph-like surfaces, drawn from their own stream so that
@@ -408,9 +409,10 @@ impl World {
     }
 }
 
-/// A random object; `scale` multiplies its size and `tex_scale` its
-/// texture frequency (both 1 in the default generator).
-fn random_object(rng: &mut Rng, scale: f64, tex_scale: f64) -> Object {
+/// A random object; `scale` multiplies its size, `tex_scale` its
+/// texture frequency and `spin_scale` its spin over the clip (all 1 in the
+/// default generator).
+fn random_object(rng: &mut Rng, scale: f64, tex_scale: f64, spin_scale: f64) -> Object {
     let s = scale;
     let shape = match rng.below(3) {
         0 => Shape::Box {
@@ -475,7 +477,7 @@ fn random_object(rng: &mut Rng, scale: f64, tex_scale: f64) -> Object {
         initial_axis: initial_axis.to_array(),
         initial_angle: rng.range(0.0, std::f64::consts::TAU),
         spin_axis: spin_axis.to_array(),
-        spin: sign * rng.range(0.3, 3.0),
+        spin: sign * rng.range(0.3, 3.0) * spin_scale,
     }
 }
 
