@@ -7,8 +7,10 @@ use mvtap::eval::quality::{eval_params, fit_data, score, FIT_L2, FIT_STAYS};
 use mvtap::eval::Metrics;
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
-use mvtap::occlusion::features::{FEATURE_NAMES, TIME_CAP_FRAMES};
-use mvtap::occlusion::{fit_model, OcclusionModel};
+use mvtap::occlusion::features::{
+    self, neighbour_radius, FEATURE_NAMES, MAX_NEIGHBOURS, TIME_CAP_FRAMES,
+};
+use mvtap::occlusion::{fit_model, OcclusionModel, Prepared};
 use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::tracker::{
     open, KltOccluded, MethodSpec, NoObserver, PointTracker, TrackOptions, Triangulated,
@@ -228,4 +230,107 @@ fn time_features_stop_at_the_fitting_scenes_length() {
             );
         }
     }
+}
+
+#[test]
+fn neighbour_features_match_a_search_over_every_point() {
+    // The grid search against the plain definition. For an entry the
+    // triangulation does not trust: the frame the point was last trusted
+    // at (walking from its query towards the entry; the query frame at
+    // worst), the points trusted at that frame within the radius of its
+    // position there, the nearest MAX_NEIGHBOURS of them, and the share of
+    // those not queried at the entry's frame that are trusted there. Trusted entries read zero. 160
+    // points in a 96x128 frame put more than MAX_NEIGHBOURS within the
+    // radius of many points.
+    let s = generate(&SynthParams {
+        seed: 4252,
+        views: 2,
+        frames: 8,
+        height: 96,
+        width: 128,
+        points: 160,
+        supersample: 1,
+        ..SynthParams::default()
+    })
+    .unwrap();
+    let scene = s.scene();
+    let (klt, refine) = (KltParams::default(), RefineParams::default());
+    let prep = Prepared::run(&scene, &klt, &refine).unwrap();
+    let (feats, mask) = features::compute(&prep.inputs(&scene, &klt, &refine)).unwrap();
+    let (t_n, n) = (scene.frames, scene.points);
+    let index = |name: &str| FEATURE_NAMES.iter().position(|&f| f == name).unwrap();
+    let (share_k, has_k) = (index("neighbours_confident"), index("has_neighbours"));
+    let r = &prep.refined;
+    let trusted = |i: usize| r.visibility[i] * r.confidence[i] > refine.confident;
+    let radius = neighbour_radius(96, 128, 160);
+    assert!((radius - 2.0 * (96.0f64 * 128.0 / 160.0).sqrt()).abs() < 1e-9);
+    let (mut full, mut partial, mut lost) = (0, 0, 0);
+    for v in 0..scene.views {
+        for p in 0..n {
+            let qt = scene.queries[(v * n + p) * 3] as usize;
+            if qt >= t_n {
+                continue;
+            }
+            let at = |f: usize, o: usize| (v * t_n + f) * n + o;
+            for f in (0..t_n).filter(|&f| mask[at(f, p)]) {
+                let x = feats[at(f, p)];
+                if trusted(at(f, p)) {
+                    assert_eq!(
+                        (x[share_k], x[has_k]),
+                        (0.0, 0.0),
+                        "view {v} point {p} frame {f}"
+                    );
+                    continue;
+                }
+                lost += 1;
+                let between: Vec<usize> = if f > qt {
+                    (qt..f).rev().collect()
+                } else {
+                    (f + 1..=qt).collect()
+                };
+                let last = between
+                    .into_iter()
+                    .find(|&g| g == qt || trusted(at(g, p)))
+                    .unwrap();
+                let c = (r.tracks[2 * at(last, p)], r.tracks[2 * at(last, p) + 1]);
+                let mut near: Vec<(f64, usize)> = (0..n)
+                    .filter(|&o| o != p && trusted(at(last, o)))
+                    .map(|o| {
+                        let i = at(last, o);
+                        let d = ((r.tracks[2 * i] - c.0) as f64)
+                            .hypot((r.tracks[2 * i + 1] - c.1) as f64);
+                        (d, o)
+                    })
+                    .filter(|&(d, _)| d <= radius)
+                    .collect();
+                near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                near.truncate(MAX_NEIGHBOURS);
+                full += (near.len() == MAX_NEIGHBOURS) as usize;
+                // A neighbour on its own query frame is seen by definition,
+                // not by evidence: it does not count.
+                near.retain(|&(_, o)| scene.queries[(v * n + o) * 3] as usize != f);
+                let seen = near.iter().filter(|&&(_, o)| trusted(at(f, o))).count();
+                let share = if near.is_empty() {
+                    0.0
+                } else {
+                    seen as f32 / near.len() as f32
+                };
+                assert_eq!(
+                    x[has_k],
+                    (!near.is_empty()) as u8 as f32,
+                    "view {v} point {p} frame {f}"
+                );
+                assert!(
+                    (x[share_k] - share).abs() < 1e-6,
+                    "view {v} point {p} frame {f}: {} vs {share}",
+                    x[share_k]
+                );
+                partial += (share > 0.0 && share < 1.0) as usize;
+            }
+        }
+    }
+    assert!(
+        full > 40 && partial > 40 && lost > 200,
+        "{full} full, {partial} partial of {lost}"
+    );
 }

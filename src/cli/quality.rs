@@ -30,7 +30,8 @@ pub struct QualityArgs {
     /// fitting scenes: seeds 9001-9012 in the evaluation configuration,
     /// 7101-7112 in the held-out one, both again with cast shadows
     /// (9301-9312, 7301-7312) and with shadows and photograph-like
-    /// textures (9401-9408, 7401-7408)).
+    /// textures (9401-9408, 7401-7408), and queried at random frames in
+    /// the evaluation configuration (9501-9508)).
     #[arg(long, value_enum, default_value_t = SetArg::Eval)]
     pub set: SetArg,
     /// Score every scene npz of this folder (with ground truth, in the

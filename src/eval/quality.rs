@@ -16,7 +16,7 @@ use crate::geometry::refine::RefineParams;
 use crate::klt::KltParams;
 use crate::occlusion::{fit_model, fit_scene, FitScene, OcclusionModel, Prepared};
 use crate::scene::{Scene, Tracks};
-use crate::synth::{generate, SynthParams, SynthScene};
+use crate::synth::{generate, QueryMode, SynthParams, SynthScene};
 use crate::tracker::{
     Klt, KltOccluded, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated,
 };
@@ -60,6 +60,11 @@ pub const FIT_FLAT_SEEDS: [u64; 8] = [9401, 9402, 9403, 9404, 9405, 9406, 9407, 
 pub const FIT_HELDOUT_CONFIG_FLAT_SEEDS: [u64; 8] =
     [7401, 7402, 7403, 7404, 7405, 7406, 7407, 7408];
 
+/// Seeds of the fitting scenes whose query frames are random visible
+/// frames ([`QueryMode::Random`]) instead of the first visible one, in the
+/// evaluation configuration: users query any frame.
+pub const FIT_RANDOM_QUERY_SEEDS: [u64; 8] = [9501, 9502, 9503, 9504, 9505, 9506, 9507, 9508];
+
 /// One part of [`SceneSet::Fit`]: seeds and how they are generated.
 #[derive(Debug, Clone, Copy)]
 struct FitPart {
@@ -70,6 +75,8 @@ struct FitPart {
     shadows: bool,
     /// [`SynthParams::flat_textures`].
     flat_textures: f64,
+    /// [`SynthParams::query_mode`].
+    query_mode: QueryMode,
 }
 
 impl FitPart {
@@ -79,18 +86,27 @@ impl FitPart {
             heldout,
             shadows,
             flat_textures,
+            query_mode: QueryMode::First,
+        }
+    }
+
+    const fn random_queries(self) -> Self {
+        Self {
+            query_mode: QueryMode::Random,
+            ..self
         }
     }
 }
 
 /// The parts of [`SceneSet::Fit`], in order.
-const FIT_PARTS: [FitPart; 6] = [
+const FIT_PARTS: [FitPart; 7] = [
     FitPart::new(&FIT_SEEDS, false, false, 0.0),
     FitPart::new(&FIT_HELDOUT_CONFIG_SEEDS, true, false, 0.0),
     FitPart::new(&FIT_SHADOW_SEEDS, false, true, 0.0),
     FitPart::new(&FIT_HELDOUT_CONFIG_SHADOW_SEEDS, true, true, 0.0),
     FitPart::new(&FIT_FLAT_SEEDS, false, true, 0.5),
     FitPart::new(&FIT_HELDOUT_CONFIG_FLAT_SEEDS, true, true, 0.5),
+    FitPart::new(&FIT_RANDOM_QUERY_SEEDS, false, false, 0.0).random_queries(),
 ];
 
 /// Number of scenes of [`SceneSet::Fit`].
@@ -167,7 +183,8 @@ pub enum SceneSet {
     /// [`heldout_params`], the same two configurations with cast
     /// shadows ([`FIT_SHADOW_SEEDS`], [`FIT_HELDOUT_CONFIG_SHADOW_SEEDS`])
     /// and with shadows and photograph-like textures ([`FIT_FLAT_SEEDS`],
-    /// [`FIT_HELDOUT_CONFIG_FLAT_SEEDS`]).
+    /// [`FIT_HELDOUT_CONFIG_FLAT_SEEDS`]), and evaluation-configuration
+    /// scenes queried at random frames ([`FIT_RANDOM_QUERY_SEEDS`]).
     Fit,
 }
 
@@ -189,6 +206,7 @@ impl SceneSet {
                 Some(part) => SynthParams {
                     shadows: part.shadows,
                     flat_textures: part.flat_textures,
+                    query_mode: part.query_mode,
                     ..if part.heldout {
                         heldout_params(seed)
                     } else {
@@ -206,8 +224,8 @@ impl SceneSet {
         if *self == SceneSet::Fit {
             let (a, b) = (eval_params(0), heldout_params(0));
             return format!(
-                "fitting set: seeds {:?} ({}x{}, evaluation configuration) and {:?} ({}x{}, held-out configuration); the same with cast shadows: {:?} and {:?}; with shadows and photograph-like textures: {:?} and {:?}; {} views, {} frames, {} points",
-                FIT_SEEDS, a.height, a.width, FIT_HELDOUT_CONFIG_SEEDS, b.height, b.width, FIT_SHADOW_SEEDS, FIT_HELDOUT_CONFIG_SHADOW_SEEDS, FIT_FLAT_SEEDS, FIT_HELDOUT_CONFIG_FLAT_SEEDS, a.views, a.frames, a.points
+                "fitting set: seeds {:?} ({}x{}, evaluation configuration) and {:?} ({}x{}, held-out configuration); the same with cast shadows: {:?} and {:?}; with shadows and photograph-like textures: {:?} and {:?}; queried at random frames: {:?}; {} views, {} frames, {} points",
+                FIT_SEEDS, a.height, a.width, FIT_HELDOUT_CONFIG_SEEDS, b.height, b.width, FIT_SHADOW_SEEDS, FIT_HELDOUT_CONFIG_SHADOW_SEEDS, FIT_FLAT_SEEDS, FIT_HELDOUT_CONFIG_FLAT_SEEDS, FIT_RANDOM_QUERY_SEEDS, a.views, a.frames, a.points
             );
         }
         let p = self.params(0);
@@ -639,23 +657,29 @@ mod tests {
     #[test]
     fn the_fitting_set_has_every_part_with_its_configuration() {
         let set = SceneSet::Fit;
-        assert_eq!(set.seeds().len(), 64);
+        assert_eq!(set.seeds().len(), 72);
         assert_eq!(set.seeds()[48..50], [9401, 9402]);
-        let expect = |seed: u64, heldout: bool, shadows: bool, flat_textures: f64| {
-            let base = if heldout {
-                heldout_params(seed)
-            } else {
-                eval_params(seed)
+        assert_eq!(set.seeds()[64..66], [9501, 9502]);
+        let expect_queried =
+            |seed: u64, heldout: bool, shadows: bool, flat_textures: f64, query_mode: QueryMode| {
+                let base = if heldout {
+                    heldout_params(seed)
+                } else {
+                    eval_params(seed)
+                };
+                assert_eq!(
+                    set.params(seed),
+                    SynthParams {
+                        shadows,
+                        flat_textures,
+                        query_mode,
+                        ..base
+                    },
+                    "seed {seed}"
+                );
             };
-            assert_eq!(
-                set.params(seed),
-                SynthParams {
-                    shadows,
-                    flat_textures,
-                    ..base
-                },
-                "seed {seed}"
-            );
+        let expect = |seed: u64, heldout: bool, shadows: bool, flat_textures: f64| {
+            expect_queried(seed, heldout, shadows, flat_textures, QueryMode::First)
         };
         expect(9001, false, false, 0.0);
         expect(7112, true, false, 0.0);
@@ -663,6 +687,7 @@ mod tests {
         expect(7301, true, true, 0.0);
         expect(9408, false, true, 0.5);
         expect(7401, true, true, 0.5);
+        expect_queried(9508, false, false, 0.0, QueryMode::Random);
         assert!(!SceneSet::Eval.params(101).shadows);
         // The occlusion model's time features stop where the fitting
         // scenes end.

@@ -2,8 +2,12 @@
 //! (view, frame, point) entry: photometric (Lucas-Kanade's own checks and
 //! appearance at the final position, against the query and against the
 //! other views), geometric (agreement with the triangulated point, depth
-//! order against the other tracked points: a sparse z-buffer) and the
-//! tracker's history (frames since the point was last seen).
+//! order against the other tracked points: a sparse z-buffer), the
+//! point's neighbours (whether the points around where it was last seen
+//! are still seen: an occluder hides a region, a lost track is one point)
+//! and the tracker's history (frames since the point was last seen).
+
+use std::collections::HashMap;
 
 use glam::{DVec2, DVec3};
 use kernels::lk::sample_patch;
@@ -17,7 +21,7 @@ use crate::klt::KltEvidence;
 use crate::scene::{Scene, Tracks};
 
 /// Number of features, the bias included (feature 0 is 1).
-pub const FEATURES: usize = 19;
+pub const FEATURES: usize = 21;
 
 /// Names of the features, in order (for the fit's printout and docs/klt.md).
 pub const FEATURE_NAMES: [&str; FEATURES] = [
@@ -40,11 +44,18 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
     "log1p_frames_from_query",
     "robust_ncc_query",
     "inlier_fraction_query",
+    "neighbours_confident",
+    "has_neighbours",
 ];
 
 /// Image radius (pixels per 256 of the larger side) of the z-buffer's
 /// neighbourhood.
 const ZBUF_RADIUS_256: f64 = 10.0;
+/// Radius of a point's neighbourhood, in mean point spacings (see
+/// [`neighbour_radius`]).
+pub const NEIGHBOUR_SPACINGS: f64 = 2.0;
+/// Most neighbours per point (the nearest ones).
+pub const MAX_NEIGHBOURS: usize = 8;
 /// Relative depth margin for "nearer" in the z-buffer.
 const ZBUF_MARGIN: f64 = 0.02;
 /// Longest time offset in frames (since the query, since the anchor) the
@@ -103,8 +114,7 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
         out.resize(side * side, 0.0);
         sample_patch(frame, h, w, x, y, r, out);
     };
-    let pos =
-        |tr: &Tracks, i: usize| DVec2::new(tr.tracks[2 * i] as f64, tr.tracks[2 * i + 1] as f64);
+    let pos = track_pos;
     let confident =
         |i: usize| inp.refined.visibility[i] * inp.refined.confidence[i] > inp.confident;
     // The noise Lucas-Kanade estimated for frame f of view v (0 when off,
@@ -134,6 +144,27 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                     let mut patch = Vec::new();
                     patch_at(&grey[v], q[1], q[2], &mut patch);
                     query_patch[v * n + p] = patch;
+                }
+            }
+        }
+    }
+    let grids = NeighbourGrids::new(inp, &confident);
+    // The frame each entry was last confidently seen at, walking from the
+    // query towards it (the query frame itself at worst), `[V][T][N]`.
+    let mut last_seen = vec![0usize; v_n * t_n * n];
+    for v in 0..v_n {
+        for p in 0..n {
+            let qt = query_t[v * n + p];
+            if qt >= t_n {
+                continue;
+            }
+            for way in [(qt..t_n).collect::<Vec<_>>(), (0..=qt).rev().collect()] {
+                let mut seen = qt;
+                for f in way {
+                    last_seen[idx(v, f, p)] = seen;
+                    if confident(idx(v, f, p)) {
+                        seen = f;
+                    }
                 }
             }
         }
@@ -209,6 +240,27 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
                 }
                 fe[10] = others as f32 / (v_n.max(2) - 1) as f32;
                 fe[15] = best;
+                // The points around where this one was last seen, for an
+                // entry the triangulation does not trust: an occluder that
+                // covers it covers them too, while a track Lucas-Kanade
+                // lost alone leaves them seen. (Trusted entries keep their
+                // own evidence: a lost neighbourhood does not hide them.)
+                let a = last_seen[i];
+                let near = if confident(i) {
+                    Vec::new()
+                } else {
+                    let mut near = grids.nearest(inp, v, a, pos(inp.refined, idx(v, a, p)), p);
+                    // A neighbour at its own query frame is seen by
+                    // definition, not by evidence (queries at random
+                    // frames would otherwise raise the share).
+                    near.retain(|&q| query_t[v * n + q] != f);
+                    near
+                };
+                if !near.is_empty() {
+                    let seen = near.iter().filter(|&&q| confident(idx(v, f, q))).count();
+                    fe[19] = seen as f32 / near.len() as f32;
+                    fe[20] = 1.0;
+                }
                 let Some((uv, depth)) = proj else {
                     continue;
                 };
@@ -240,4 +292,77 @@ pub fn compute(inp: &Inputs<'_>) -> Result<(Vec<[f32; FEATURES]>, Vec<bool>)> {
         }
     }
     Ok((feats, mask))
+}
+
+/// The confidently seen points of every (view, frame), bucketed on a grid
+/// of the neighbour radius, so a neighbour search costs the points near
+/// it, not every point.
+struct NeighbourGrids {
+    radius: f64,
+    /// `[V][T]` grids: cell -> points.
+    cells: Vec<HashMap<(i64, i64), Vec<usize>>>,
+}
+
+impl NeighbourGrids {
+    fn new(inp: &Inputs<'_>, confident: &dyn Fn(usize) -> bool) -> Self {
+        let s = inp.scene;
+        let (v_n, t_n, n) = (s.views, s.frames, s.points);
+        let radius = neighbour_radius(s.height, s.width, s.points);
+        let mut cells = vec![HashMap::new(); v_n * t_n];
+        for (vf, grid) in cells.iter_mut().enumerate() {
+            for q in 0..n {
+                let i = vf * n + q;
+                let u = track_pos(inp.refined, i);
+                if confident(i) && u.is_finite() {
+                    let cell = ((u.x / radius).floor() as i64, (u.y / radius).floor() as i64);
+                    grid.entry(cell).or_insert_with(Vec::new).push(q);
+                }
+            }
+        }
+        Self { radius, cells }
+    }
+
+    /// Up to [`MAX_NEIGHBOURS`] points other than `p` confidently seen in
+    /// `view` at `frame` within the radius of `centre`, nearest first.
+    fn nearest(
+        &self,
+        inp: &Inputs<'_>,
+        view: usize,
+        frame: usize,
+        centre: DVec2,
+        p: usize,
+    ) -> Vec<usize> {
+        let (t_n, n) = (inp.scene.frames, inp.scene.points);
+        let vf = view * t_n + frame;
+        let (cx, cy) = (
+            (centre.x / self.radius).floor() as i64,
+            (centre.y / self.radius).floor() as i64,
+        );
+        let mut near: Vec<(f64, usize)> = Vec::new();
+        for gy in cy - 1..=cy + 1 {
+            for gx in cx - 1..=cx + 1 {
+                for &q in self.cells[vf].get(&(gx, gy)).into_iter().flatten() {
+                    let d = (track_pos(inp.refined, vf * n + q) - centre).length();
+                    if q != p && d <= self.radius {
+                        near.push((d, q));
+                    }
+                }
+            }
+        }
+        near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        near.iter().take(MAX_NEIGHBOURS).map(|&(_, q)| q).collect()
+    }
+}
+
+/// The neighbour radius in pixels: [`NEIGHBOUR_SPACINGS`] times the mean
+/// spacing of `points` spread over an `height` x `width` frame, so sparse
+/// and dense queries find as many neighbours (32 pixels for 256 points in
+/// 256 x 256, the fitting scenes' density).
+pub fn neighbour_radius(height: usize, width: usize, points: usize) -> f64 {
+    NEIGHBOUR_SPACINGS * ((height * width) as f64 / points.max(1) as f64).sqrt()
+}
+
+/// Entry `i`'s (x, y) in `tracks` (pixels).
+fn track_pos(tracks: &Tracks, i: usize) -> DVec2 {
+    DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64)
 }

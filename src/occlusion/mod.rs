@@ -55,17 +55,19 @@ pub struct OcclusionModel {
 
 impl OcclusionModel {
     /// The model fitted on `mvtap::eval::quality::SceneSet::Fit` (both
-    /// generator configurations, with and without cast shadows, and with
-    /// shadows and photograph-like textures; see docs/klt.md).
+    /// generator configurations, with and without cast shadows, with
+    /// shadows and photograph-like textures, and queried at random frames;
+    /// see docs/klt.md).
     pub fn fitted() -> Self {
         Self {
             weights: [
-                2.5005, 0.0676, 0.2428, -0.1903, -0.908, 0.1418, -0.425, 0.0146, 0.7362, -0.136,
-                1.0682, -0.7647, -0.0006, -0.6731, -2.252, 0.1727, -0.5715, 1.263, -0.2469,
+                1.9885, 0.0886, 0.6489, -0.1305, -0.9052, 0.0875, -0.4315, 0.1917, 0.7385, -0.1374,
+                1.1196, -0.8216, -0.0856, -0.6639, -2.3152, 0.1519, -0.5497, 1.1984, -0.2716,
+                1.0637, -0.2874,
             ],
-            prior: 0.6537,
-            stay: 0.85,
-            calibration: [0.3934, 0.6859],
+            prior: 0.6523,
+            stay: 0.8,
+            calibration: [0.4561, 0.667],
         }
     }
 
