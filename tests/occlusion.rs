@@ -53,6 +53,11 @@ fn eval_config(seed: u64) -> SynthScene {
     .unwrap()
 }
 
+/// The position of feature `name` in the model's feature vectors.
+fn feature_index(name: &str) -> usize {
+    FEATURE_NAMES.iter().position(|&f| f == name).unwrap()
+}
+
 #[test]
 fn visibility_is_a_probability_and_beats_the_flags() {
     // The model is fitted for the evaluation configuration, and its
@@ -212,9 +217,8 @@ fn time_features_stop_at_the_fitting_scenes_length() {
     )
     .unwrap();
     let cap = TIME_CAP_FRAMES.ln_1p();
-    let index = |name: &str| FEATURE_NAMES.iter().position(|&f| f == name).unwrap();
     for name in ["log1p_frames_from_query", "log1p_age"] {
-        let k = index(name);
+        let k = feature_index(name);
         let values: Vec<f32> = (0..d.features.len())
             .filter(|&i| d.mask[i])
             .map(|i| d.features[i][k])
@@ -239,9 +243,9 @@ fn neighbour_features_match_a_search_over_every_point() {
     // at (walking from its query towards the entry; the query frame at
     // worst), the points trusted at that frame within the radius of its
     // position there, the nearest MAX_NEIGHBOURS of them, and the share of
-    // those not queried at the entry's frame that are trusted there. Trusted entries read zero. 160
-    // points in a 96x128 frame put more than MAX_NEIGHBOURS within the
-    // radius of many points.
+    // those not queried at the entry's frame that are trusted there.
+    // Trusted entries read zero. 160 points in a 96x128 frame put more than
+    // MAX_NEIGHBOURS within the radius of many points.
     let s = generate(&SynthParams {
         seed: 4252,
         views: 2,
@@ -258,8 +262,10 @@ fn neighbour_features_match_a_search_over_every_point() {
     let prep = Prepared::run(&scene, &klt, &refine).unwrap();
     let (feats, mask) = features::compute(&prep.inputs(&scene, &klt, &refine)).unwrap();
     let (t_n, n) = (scene.frames, scene.points);
-    let index = |name: &str| FEATURE_NAMES.iter().position(|&f| f == name).unwrap();
-    let (share_k, has_k) = (index("neighbours_confident"), index("has_neighbours"));
+    let (share_k, has_k) = (
+        feature_index("neighbours_confident"),
+        feature_index("has_neighbours"),
+    );
     let r = &prep.refined;
     let trusted = |i: usize| r.visibility[i] * r.confidence[i] > refine.confident;
     let radius = neighbour_radius(96, 128, 160);
