@@ -528,9 +528,12 @@ fn cli_writes_scene_json_and_frames() {
         String::from_utf8_lossy(&ok.stderr)
     );
     let first = std::fs::read(&out).unwrap();
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("scene.json")).unwrap()).unwrap();
-    assert_eq!(json["params"]["width"], 48);
+    // The parameters written beside the npz.
+    let written_params = || -> serde_json::Value {
+        let text = std::fs::read_to_string(dir.join("scene.json")).unwrap();
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()["params"].clone()
+    };
+    assert_eq!(written_params()["width"], 48);
     assert!(frames.join("view_01").join("frame_00002.png").is_file());
     assert!(run(&[]).status.success());
     assert_eq!(std::fs::read(&out).unwrap(), first, "second run differs");
@@ -549,16 +552,12 @@ fn cli_writes_scene_json_and_frames() {
         "{}",
         String::from_utf8_lossy(&wide.stderr)
     );
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("scene.json")).unwrap()).unwrap();
+    let written = written_params();
     assert_eq!(
-        json["params"]["view_spacing_deg"],
+        written["view_spacing_deg"],
         serde_json::json!([60.0, 120.0])
     );
-    assert_eq!(
-        json["params"]["elevation_deg"],
-        serde_json::json!([5.0, 20.5])
-    );
+    assert_eq!(written["elevation_deg"], serde_json::json!([5.0, 20.5]));
     for (flag, value) in [("--view-spacing", "60"), ("--elevation", "5-x")] {
         let bad = run(&[flag, value]);
         assert!(!bad.status.success(), "{flag} {value} was accepted");
