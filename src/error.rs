@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 /// Everything that can go wrong loading weights or tracking a scene.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A file could not be read or written.
     #[error("{path}: {source}")]
@@ -47,6 +48,24 @@ pub enum Error {
     /// The scene handed to the tracker is invalid (shapes, values, cameras).
     #[error("input: {0}")]
     Input(String),
+    /// An option has a value the library does not accept.
+    #[error("{option} {reason}")]
+    InvalidOption {
+        /// The option as the caller names it (`options.iters`, `--grid`).
+        option: String,
+        /// What is wrong with its value.
+        reason: String,
+    },
+    /// Sizes whose product (an array's length) leaves the address space.
+    #[error("{what}: {formula} = {product} overflows the address space")]
+    SizeOverflow {
+        /// The array.
+        what: String,
+        /// How its length is formed (`V*T*H*W*3`).
+        formula: String,
+        /// The factors as given, `2*4294967295*...`.
+        product: String,
+    },
     /// The observer asked the tracker to stop.
     #[error("cancelled")]
     Cancelled,
@@ -60,6 +79,47 @@ pub enum Error {
     #[cfg(feature = "npz")]
     #[error(transparent)]
     Npz(#[from] crate::io::npz::NpzError),
+}
+
+/// What kind of failure an [`Error`] is, for bindings that map errors to
+/// status codes or exception classes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// A file could not be read or written.
+    Io,
+    /// Weights, a checkpoint or another file is malformed or unknown.
+    Format,
+    /// The scene (shapes, values, cameras, queries) is invalid.
+    Input,
+    /// An option has a value the library does not accept.
+    Argument,
+    /// The caller asked the run to stop.
+    Cancelled,
+}
+
+impl Error {
+    /// The kind of failure.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Error::Io { .. } => ErrorKind::Io,
+            Error::Checkpoint(crate::io::torch::CheckpointError::Io { .. }) => ErrorKind::Io,
+            Error::Input(_) => ErrorKind::Input,
+            Error::InvalidOption { .. } | Error::SizeOverflow { .. } => ErrorKind::Argument,
+            Error::Cancelled => ErrorKind::Cancelled,
+            Error::WeightFormat(_)
+            | Error::MissingTensor { .. }
+            | Error::TensorShape { .. }
+            | Error::TensorDtype { .. }
+            | Error::Config(_)
+            | Error::Checkpoint(_) => ErrorKind::Format,
+            Error::Frames(crate::io::frames::FrameError::Decode { .. }) => ErrorKind::Format,
+            Error::Frames(crate::io::frames::FrameError::Layout(_)) => ErrorKind::Input,
+            Error::Frames(_) => ErrorKind::Io,
+            #[cfg(feature = "npz")]
+            Error::Npz(_) => ErrorKind::Format,
+        }
+    }
 }
 
 /// Shorthand for results of this crate.

@@ -6,6 +6,7 @@
 
 #![warn(missing_docs)]
 
+pub mod binding;
 pub mod checkpoint;
 pub mod config;
 mod error;
@@ -23,7 +24,7 @@ pub mod track_files;
 pub mod tracker;
 pub mod weights;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorKind, Result};
 pub use io::frames::{FrameSource, Video};
 pub use scene::{OwnedScene, Scene, Tracks};
 pub use tracker::{

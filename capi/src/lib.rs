@@ -1,23 +1,25 @@
 //! The C ABI of mvtap: `libmvtap.a` / `libmvtap.so`, declared by
 //! `capi/include/mvtap.h`.
 //!
-//! This file handles C types and pointers; every call into the library goes
-//! through [`engine`]. Each exported function checks its pointers, catches
-//! panics, and records this thread's error message.
+//! This file handles C types and pointers only: every call into the library
+//! goes through its binding core ([`mvtap::binding`]), which the wasm
+//! module and the Python package share. Each exported function checks its
+//! pointers, catches panics, and records this thread's error message.
 
 use std::cell::RefCell;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 
-mod engine;
+use mvtap::binding::{self, Engine, RunOptions, SceneArrays};
+use mvtap::ErrorKind;
 
 #[cfg(test)]
 mod abi_check;
 
 /// A loaded tracker (opaque to C).
 pub struct MvtapTracker {
-    engine: engine::Engine,
+    engine: Engine,
 }
 
 // A tracker is shared between threads by C callers.
@@ -47,15 +49,15 @@ pub enum MvtapStatus {
 }
 
 /// `MvtapOptions::resolution`: the weights' training resolution.
-pub const MVTAP_RESOLUTION_MODEL: u32 = 0;
+pub const MVTAP_RESOLUTION_MODEL: u32 = binding::RESOLUTION_MODEL;
 /// `MvtapOptions::resolution`: the frames as given.
-pub const MVTAP_RESOLUTION_NATIVE: u32 = 1;
+pub const MVTAP_RESOLUTION_NATIVE: u32 = binding::RESOLUTION_NATIVE;
 /// `MvtapOptions::resolution`: `height` x `width` of the options.
-pub const MVTAP_RESOLUTION_FIXED: u32 = 2;
+pub const MVTAP_RESOLUTION_FIXED: u32 = binding::RESOLUTION_FIXED;
 /// `MvtapOptions::precision`: fp32, bit-identical for any thread count.
-pub const MVTAP_PRECISION_EXACT: u32 = 0;
+pub const MVTAP_PRECISION_EXACT: u32 = binding::PRECISION_EXACT;
 /// `MvtapOptions::precision`: faster arithmetic where available.
-pub const MVTAP_PRECISION_FAST: u32 = 1;
+pub const MVTAP_PRECISION_FAST: u32 = binding::PRECISION_FAST;
 
 /// A multi-view video with cameras and queries, borrowed from the caller.
 #[repr(C)]
@@ -136,11 +138,12 @@ impl Failure {
 
 impl From<mvtap::Error> for Failure {
     fn from(e: mvtap::Error) -> Self {
-        let status = match engine::category(&e) {
-            engine::Category::Io => MvtapStatus::ErrIo,
-            engine::Category::Format => MvtapStatus::ErrFormat,
-            engine::Category::Input => MvtapStatus::ErrInput,
-            engine::Category::Cancelled => MvtapStatus::ErrCancelled,
+        let status = match e.kind() {
+            ErrorKind::Io => MvtapStatus::ErrIo,
+            ErrorKind::Input => MvtapStatus::ErrInput,
+            ErrorKind::Argument => MvtapStatus::ErrArgument,
+            ErrorKind::Cancelled => MvtapStatus::ErrCancelled,
+            _ => MvtapStatus::ErrFormat,
         };
         let message = match status {
             MvtapStatus::ErrCancelled => "cancelled by the progress callback".to_string(),
@@ -241,7 +244,7 @@ unsafe fn clear_out(out: *mut *mut MvtapTracker) -> Result<(), Failure> {
 ///
 /// # Safety
 /// `out` was checked by [`clear_out`].
-unsafe fn give(out: *mut *mut MvtapTracker, engine: engine::Engine) {
+unsafe fn give(out: *mut *mut MvtapTracker, engine: Engine) {
     let tracker = Box::into_raw(Box::new(MvtapTracker { engine }));
     // SAFETY: `out` is non-NULL and writable (checked by clear_out).
     unsafe { out.write(tracker) };
@@ -268,7 +271,7 @@ pub unsafe extern "C" fn mvtap_tracker_open(
             return Err(Failure::argument("path is empty"));
         }
         let path = path_from_bytes(bytes)?;
-        let engine = engine::open(&path)?;
+        let engine = Engine::from_file(&path)?;
         // SAFETY: `out` checked by clear_out above.
         unsafe { give(out, engine) };
         Ok(())
@@ -314,7 +317,7 @@ pub unsafe extern "C" fn mvtap_tracker_from_bytes(
         // by the caller's promise; the slice does not outlive this call
         // (the engine copies what it keeps).
         let bytes = unsafe { std::slice::from_raw_parts(data, len) };
-        let engine = engine::from_bytes(bytes)?;
+        let engine = Engine::from_bytes(bytes)?;
         // SAFETY: `out` checked by clear_out above.
         unsafe { give(out, engine) };
         Ok(())
@@ -331,7 +334,7 @@ pub unsafe extern "C" fn mvtap_tracker_klt(out: *mut *mut MvtapTracker) -> Mvtap
         // SAFETY: forwarded caller promise on `out`.
         unsafe { clear_out(out)? };
         // SAFETY: `out` checked by clear_out above.
-        unsafe { give(out, engine::klt()) };
+        unsafe { give(out, Engine::weight_free()) };
         Ok(())
     })
 }
@@ -353,13 +356,10 @@ pub unsafe extern "C" fn mvtap_tracker_free(tracker: *mut MvtapTracker) {
     }));
 }
 
-/// `a * b * ...` as usize, or an argument error naming `what`.
+/// The length of the array `what`, or an argument error when it overflows.
 fn product(what: &str, factors: &[u32]) -> Result<usize, Failure> {
-    factors
-        .iter()
-        .try_fold(1usize, |acc, &f| acc.checked_mul(f as usize))
-        .filter(|&n| n <= isize::MAX as usize / 4)
-        .ok_or_else(|| Failure::argument(format!("{what}: the array size overflows")))
+    let factors: Vec<usize> = factors.iter().map(|&f| f as usize).collect();
+    Ok(binding::array_len(what, "its size", &factors)?)
 }
 
 /// A caller's array as a slice (NULL checked).
@@ -376,41 +376,14 @@ unsafe fn input<'a, T>(what: &str, ptr: *const T, len: usize) -> Result<&'a [T],
 }
 
 /// Options from C values.
-fn options(o: &MvtapOptions) -> Result<(usize, engine::Size, engine::Precision), Failure> {
-    if o.iters == 0 {
-        return Err(Failure::argument("options.iters is 0"));
-    }
-    let size = match o.resolution {
-        MVTAP_RESOLUTION_MODEL => engine::Size::Model,
-        MVTAP_RESOLUTION_NATIVE => engine::Size::Native,
-        MVTAP_RESOLUTION_FIXED => {
-            if o.height == 0 || o.width == 0 {
-                return Err(Failure::argument(format!(
-                    "options: MVTAP_RESOLUTION_FIXED with a zero size {}x{}",
-                    o.height, o.width
-                )));
-            }
-            engine::Size::Fixed {
-                height: o.height as usize,
-                width: o.width as usize,
-            }
-        }
-        r => {
-            return Err(Failure::argument(format!(
-                "options.resolution is {r}, not a MVTAP_RESOLUTION_* value"
-            )))
-        }
-    };
-    let precision = match o.precision {
-        MVTAP_PRECISION_EXACT => engine::Precision::Exact,
-        MVTAP_PRECISION_FAST => engine::Precision::Fast,
-        p => {
-            return Err(Failure::argument(format!(
-                "options.precision is {p}, not a MVTAP_PRECISION_* value"
-            )))
-        }
-    };
-    Ok((o.iters as usize, size, precision))
+fn options(o: &MvtapOptions) -> Result<RunOptions, Failure> {
+    Ok(RunOptions::from_codes(
+        o.iters,
+        o.resolution,
+        o.height,
+        o.width,
+        o.precision,
+    )?)
 }
 
 /// Tracks a scene into the caller's output arrays.
@@ -452,7 +425,7 @@ pub unsafe extern "C" fn mvtap_track(
             // SAFETY: non-NULL and readable by the caller's promise; copied.
             unsafe { options.read() }
         };
-        let (iters, size, precision) = self::options(&o)?;
+        let run = self::options(&o)?;
         let (v, t, h, w, n) = (s.views, s.frames, s.height, s.width, s.points);
         if v == 0 || t == 0 || h == 0 || w == 0 || n == 0 {
             return Err(Failure::argument(format!(
@@ -482,30 +455,26 @@ pub unsafe extern "C" fn mvtap_track(
                 // SAFETY: non-NULL, readable for e_len floats (caller).
                 Some(unsafe { input("scene.extrinsics", s.extrinsics, e_len)? })
             };
-            let scene = engine::SceneRef {
-                views: v as usize,
-                frames: t as usize,
-                height: h as usize,
-                width: w as usize,
-                points: n as usize,
-                video,
-                queries,
+            let arrays = SceneArrays {
                 intrinsics,
                 extrinsics,
+                ..SceneArrays::new(
+                    v as usize,
+                    t as usize,
+                    h as usize,
+                    w as usize,
+                    video,
+                    Some(queries),
+                )
             };
-            let mut report = |done: u32, total: u32| match o.progress {
+            let scene = arrays.scene()?;
+            let mut report = |p: binding::Progress| match o.progress {
                 // SAFETY: a C function pointer given by the caller for this
                 // purpose, called with the caller's own `user`.
-                Some(f) => unsafe { f(o.user, done, total) != 0 },
+                Some(f) => unsafe { f(o.user, saturate(p.done), saturate(p.total)) != 0 },
                 None => false,
             };
-            let mut run = engine::Options {
-                iters,
-                size,
-                precision,
-                progress: &mut report,
-            };
-            tracker.engine.track(&scene, &mut run)?
+            tracker.engine.track(&scene, &run, &mut report)?
         };
         let out_len = point_len / 2;
         if result.tracks.len() != point_len
@@ -526,6 +495,11 @@ pub unsafe extern "C" fn mvtap_track(
         }
         Ok(())
     })
+}
+
+/// A count as the C header's `uint32_t`, saturated.
+fn saturate(n: u64) -> u32 {
+    u32::try_from(n).unwrap_or(u32::MAX)
 }
 
 /// This thread's last error message ("" after success).

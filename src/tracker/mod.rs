@@ -60,6 +60,20 @@ impl<T: PointTracker + ?Sized> PointTracker for Box<T> {
     }
 }
 
+impl<T: PointTracker + ?Sized> PointTracker for &T {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn track(
+        &self,
+        scene: &Scene<'_>,
+        options: &TrackOptions,
+        observer: &mut dyn Observer,
+    ) -> Result<Tracks> {
+        (**self).track(scene, options, observer)
+    }
+}
+
 /// An error when the observer asks to stop.
 pub(crate) fn check_cancel(observer: &dyn Observer) -> Result<()> {
     if observer.cancelled() {

@@ -4,25 +4,12 @@
 //! library that refuses). The wasm exports in `exports.rs` only move
 //! numbers and handles; the native tests call these functions directly.
 
+use mvtap::binding::{array_len, Engine, Progress, RunOptions, SceneArrays};
 use mvtap::lift::{lift_queries, LiftParams};
 use mvtap::synth::{generate, SynthParams, SynthScene};
-use mvtap::tracker::{Progress, WeightFree};
-use mvtap::{Error, Observer, PointTracker, Resolution, Scene, TrackOptions, Tracker, Tracks};
+use mvtap::{Error, Scene, Tracks};
 
-/// What a JS `Tracker` runs.
-pub enum Engine {
-    /// A network (MV-TAP or CoTracker3 offline) built from weights.
-    Model(Box<Tracker>),
-    /// Lucas-Kanade per view, triangulated when the scene has cameras.
-    Klt(WeightFree),
-}
-
-/// `options.resolution` as the JS layer encodes it.
-pub const RESOLUTION_MODEL: u32 = 0;
-/// `'native'`.
-pub const RESOLUTION_NATIVE: u32 = 1;
-/// `[h, w]`.
-pub const RESOLUTION_FIXED: u32 = 2;
+pub use mvtap::binding::{RESOLUTION_FIXED, RESOLUTION_MODEL, RESOLUTION_NATIVE};
 
 /// A scene as the page hands it over: sizes and borrowed arrays.
 #[derive(Debug, Clone, Copy)]
@@ -53,136 +40,47 @@ pub fn message(e: &Error) -> String {
     }
 }
 
-/// `a * b * ...`, or a message naming `what` when it overflows (the
-/// library multiplies some sizes unchecked; on wasm32 usize is 32 bits).
-fn product(what: &str, factors: &[u32]) -> Result<usize, String> {
-    factors
-        .iter()
-        .try_fold(1usize, |acc, &f| acc.checked_mul(f as usize))
-        .filter(|&n| n <= isize::MAX as usize / 4)
-        .ok_or_else(|| format!("scene: {what} overflows the address space"))
-}
-
 /// The library's scene over the page's arrays (the video is borrowed).
 /// The number of points is `queries.len() / (3 * views)`; the library
 /// checks every length and value and its message is returned unchanged.
 pub fn scene<'a>(a: &SceneArgs<'a>) -> Result<Scene<'a>, String> {
-    product(
-        "views*frames*height*width*3",
-        &[a.views, a.frames, a.height, a.width, 3],
-    )?;
-    product("views*frames*16", &[a.views, a.frames, 16])?;
-    let points = if a.views == 0 {
-        0
-    } else {
-        a.queries.len() / (3 * a.views as usize)
-    };
-    let scene = Scene {
-        video: a.video.into(),
-        queries: a.queries.to_vec(),
-        intrinsics: a.intrinsics.map(<[f32]>::to_vec),
-        extrinsics: a.extrinsics.map(<[f32]>::to_vec),
-        distortion: None,
-        views: a.views as usize,
-        frames: a.frames as usize,
-        height: a.height as usize,
-        width: a.width as usize,
-        points,
-    };
-    scene.validate().map_err(|e| message(&e))?;
-    Ok(scene)
+    SceneArrays {
+        intrinsics: a.intrinsics,
+        extrinsics: a.extrinsics,
+        ..SceneArrays::new(
+            a.views as usize,
+            a.frames as usize,
+            a.height as usize,
+            a.width as usize,
+            a.video,
+            Some(a.queries),
+        )
+    }
+    .scene()
+    .map_err(|e| message(&e))
 }
 
 /// Options of `tracker.track` from the JS layer's numbers.
-pub fn options(
-    iters: u32,
-    resolution: u32,
-    height: u32,
-    width: u32,
-) -> Result<TrackOptions, String> {
-    if iters == 0 {
-        return Err("options.iters must be at least 1, got 0".into());
-    }
-    let resolution = match resolution {
-        RESOLUTION_MODEL => Resolution::Model,
-        RESOLUTION_NATIVE => Resolution::Native,
-        RESOLUTION_FIXED => {
-            if height == 0 || width == 0 {
-                return Err(format!(
-                    "options.resolution [{height}, {width}] has a zero side"
-                ));
-            }
-            Resolution::Fixed {
-                height: height as usize,
-                width: width as usize,
-            }
-        }
-        r => return Err(format!("options.resolution code {r} is unknown")),
-    };
-    Ok(TrackOptions {
-        iters: iters as usize,
+pub fn options(iters: u32, resolution: u32, height: u32, width: u32) -> Result<RunOptions, String> {
+    RunOptions::from_codes(
+        iters,
         resolution,
-        ..TrackOptions::default()
-    })
+        height,
+        width,
+        mvtap::binding::PRECISION_EXACT,
+    )
+    .map_err(|e| message(&e))
 }
 
 /// Builds a tracker from the bytes of a `.safetensors`, `.pth` or `.ckpt`
 /// file.
 pub fn from_bytes(bytes: &[u8]) -> Result<Engine, String> {
-    if bytes.is_empty() {
-        return Err("weights: the file is empty".into());
-    }
-    Tracker::from_bytes(bytes)
-        .map(|t| Engine::Model(Box::new(t)))
-        .map_err(|e| message(&e))
+    Engine::from_bytes(bytes).map_err(|e| message(&e))
 }
 
 /// The weight-free tracker.
 pub fn klt() -> Engine {
-    Engine::Klt(WeightFree::default())
-}
-
-/// Turns the library's progress events into (done, total) for the page:
-/// one unit per encoded frame (V*T) plus one per window. The windows'
-/// count is known after the first window; until then it counts as 1.
-struct Reporter<'a> {
-    progress: &'a mut dyn FnMut(u32, u32) -> bool,
-    frames: u32,
-    encoded: u32,
-    windows_done: u32,
-    windows: u32,
-    cancel: bool,
-}
-
-impl Reporter<'_> {
-    fn report(&mut self) {
-        if self.cancel {
-            return;
-        }
-        let total = self.frames.saturating_add(self.windows.max(1));
-        let done = self
-            .encoded
-            .min(self.frames)
-            .saturating_add(self.windows_done)
-            .min(total);
-        self.cancel = (self.progress)(done, total);
-    }
-}
-
-impl Observer for Reporter<'_> {
-    fn progress(&mut self, event: Progress) {
-        match event {
-            Progress::FrameEncoded => self.encoded = self.encoded.saturating_add(1),
-            Progress::WindowDone { total } => {
-                self.windows_done = self.windows_done.saturating_add(1);
-                self.windows = u32::try_from(total).unwrap_or(u32::MAX);
-            }
-        }
-        self.report();
-    }
-    fn cancelled(&self) -> bool {
-        self.cancel
-    }
+    Engine::weight_free()
 }
 
 /// Tracks `scene` (already checked by [`scene`]); `progress(done, total)`
@@ -190,43 +88,15 @@ impl Observer for Reporter<'_> {
 pub fn track(
     engine: &Engine,
     scene: &Scene<'_>,
-    options: &TrackOptions,
+    options: &RunOptions,
     progress: &mut dyn FnMut(u32, u32) -> bool,
 ) -> Result<Tracks, String> {
-    match engine {
-        Engine::Model(tracker) => {
-            let frames = u32::try_from(scene.views * scene.frames).unwrap_or(u32::MAX);
-            let mut reporter = Reporter {
-                progress,
-                frames,
-                encoded: 0,
-                windows_done: 0,
-                windows: 0,
-                cancel: false,
-            };
-            reporter.report();
-            if reporter.cancel {
-                return Err(message(&Error::Cancelled));
-            }
-            PointTracker::track(&**tracker, scene, options, &mut reporter).map_err(|e| message(&e))
-        }
-        Engine::Klt(klt) => {
-            // KLT reports no progress of its own; iters and resolution do
-            // not apply (they were checked all the same).
-            if progress(0, 1) {
-                return Err(message(&Error::Cancelled));
-            }
-            struct Quiet;
-            impl Observer for Quiet {}
-            let tracks = klt
-                .track(scene, options, &mut Quiet)
-                .map_err(|e| message(&e))?;
-            if progress(1, 1) {
-                return Err(message(&Error::Cancelled));
-            }
-            Ok(tracks)
-        }
-    }
+    let saturate = |n: u64| u32::try_from(n).unwrap_or(u32::MAX);
+    engine
+        .track(scene, options, &mut |p: Progress| {
+            progress(saturate(p.done), saturate(p.total))
+        })
+        .map_err(|e| message(&e))
 }
 
 /// A synthetic scene from the library's generator (its other parameters
@@ -244,10 +114,12 @@ pub fn synth(
     supersample: u32,
 ) -> Result<SynthScene, String> {
     // The video must fit a 32-bit address space with room to spare.
-    let bytes = product(
+    let bytes = array_len(
+        "video",
         "views*frames*height*width*3",
-        &[views, frames, height, width, 3],
-    )?;
+        &[views, frames, height, width, 3].map(|n| n as usize),
+    )
+    .map_err(|e| message(&e))?;
     if bytes > 1 << 30 {
         return Err(format!(
             "synth: the video would take {} MB; keep it under 1024 MB in the browser",
@@ -280,6 +152,7 @@ pub fn lift(scene: &Scene<'_>, view: u32) -> Result<(Vec<f32>, usize), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mvtap::Resolution;
 
     fn tiny() -> SynthScene {
         synth(3, 2, 6, 48, 64, 8, false, 2).unwrap()

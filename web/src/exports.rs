@@ -16,7 +16,9 @@ use std::rc::Rc;
 use mvtap::synth::SynthScene;
 use mvtap::Tracks;
 
-use crate::api::{self, Engine, SceneArgs};
+use mvtap::binding::Engine;
+
+use crate::api::{self, SceneArgs};
 
 /// One object of the handle table.
 enum Object {
