@@ -411,6 +411,15 @@ impl<'a> Scene<'a> {
 }
 
 impl Tracks {
+    /// The index of entry (`view`, `frame`, `point`) in `visibility` and
+    /// `confidence` (`tracks` holds its (x, y) at twice this index); the
+    /// arrays are row-major `[V][T][N]`.
+    #[inline]
+    pub fn index(&self, view: usize, frame: usize, point: usize) -> usize {
+        debug_assert!(view < self.views && frame < self.frames && point < self.points);
+        (view * self.frames + frame) * self.points + point
+    }
+
     /// Zero tracks, visibility and confidence for `views` x `frames` x
     /// `points` entries, to be filled in.
     pub fn zeros(views: usize, frames: usize, points: usize) -> Self {

@@ -12,22 +12,11 @@ use clap::{Args, ValueEnum};
 use mvtap::geometry::refine::RefineParams;
 use mvtap::klt::KltParams;
 use mvtap::occlusion::OcclusionModel;
-use mvtap::tracker::{self, MethodSpec, Triangulation};
+use mvtap::tracker::{self, Method, MethodSpec, Triangulation};
 use mvtap::{Precision, Resolution, Scene, TrackOptions};
 
 use super::input_cameras::{CameraQueryArgs, SceneNames};
 use super::progress::Bar;
-
-/// The tracking method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Method {
-    /// Pyramidal Lucas-Kanade per view (no weights).
-    Klt,
-    /// MV-TAP (needs --weights).
-    Mvtap,
-    /// CoTracker3 offline (needs --weights).
-    Cotracker3,
-}
 
 /// The multi-view refinement after (or, for klt, during) tracking.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -68,7 +57,7 @@ pub struct TrackArgs {
     pub out: super::output::OutputArgs,
     /// klt, mvtap or cotracker3 [default: klt without --weights, the
     /// weights' model with them].
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = parse_method)]
     pub method: Option<Method>,
     /// none or triangulate [default: triangulate for klt when the scene has
     /// cameras, none otherwise].
@@ -124,13 +113,8 @@ pub struct TrackArgs {
 /// The method layer's description of what the flags ask for; the flags'
 /// combinations are checked here so that errors name them.
 pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
-    let method = args.method.map(|m| match m {
-        Method::Klt => tracker::Method::Klt,
-        Method::Mvtap => tracker::Method::Mvtap,
-        Method::Cotracker3 => tracker::Method::Cotracker3,
-    });
     let mut spec = MethodSpec {
-        method,
+        method: args.method,
         weights: args.weights.clone(),
         triangulation: None,
         klt: KltParams {
@@ -151,43 +135,23 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
             .transpose()?,
         no_occlusion: args.no_occlusion,
     };
-    let resolved = spec.resolved_method();
-    if resolved != tracker::Method::Klt && args.weights.is_none() {
-        return Err(format!(
-            "--method {} needs --weights (a .safetensors file); without weights use --method klt",
-            if resolved == tracker::Method::Mvtap {
-                "mvtap"
-            } else {
-                "cotracker3"
-            }
-        ));
-    }
-    if resolved == tracker::Method::Klt && args.weights.is_some() && args.method.is_some() {
-        return Err("--method klt uses no weights: drop --weights".into());
-    }
     spec.triangulation = match args.refine {
         None => None,
         Some(Refine::None) => Some(Triangulation::None),
         Some(Refine::Triangulate) => Some(Triangulation::Final),
     };
-    if spec.resolved_triangulation(has_cameras) != Triangulation::None {
-        if !has_cameras {
-            return Err("--refine triangulate needs the scene's intrinsics and extrinsics".into());
-        }
-        if args.refine_mode == RefineWhen::Window {
-            if resolved != tracker::Method::Klt {
-                return Err(
-                    "--refine-mode window runs inside klt tracking; use final with a model".into(),
-                );
-            }
-            if args.refine_window == 0 {
-                return Err("--refine-window must be at least 1".into());
-            }
-            spec.triangulation = Some(Triangulation::Window(args.refine_window));
-        }
+    if spec.resolved_triangulation(has_cameras) != Triangulation::None
+        && args.refine_mode == RefineWhen::Window
+    {
+        spec.triangulation = Some(Triangulation::Window(args.refine_window));
     }
-    spec.refine.validate().map_err(|e| e.to_string())?;
+    spec.check(has_cameras).map_err(|e| e.to_string())?;
     Ok(spec)
+}
+
+/// `--method`: the method layer's names.
+fn parse_method(s: &str) -> Result<Method, String> {
+    s.parse().map_err(|e: mvtap::Error| e.to_string())
 }
 
 pub fn run(args: TrackArgs) -> Result<(), String> {

@@ -17,9 +17,7 @@ use crate::klt::KltParams;
 use crate::occlusion::{fit_model, fit_scene, FitScene, OcclusionModel, Prepared};
 use crate::scene::{Scene, Tracks};
 use crate::synth::{generate, QueryMode, SynthParams, SynthScene};
-use crate::tracker::{
-    Klt, KltOccluded, KltWindowTriangulated, NoObserver, PointTracker, TrackOptions, Triangulated,
-};
+use crate::tracker::{open, MethodSpec, NoObserver, TrackOptions, Triangulation};
 
 use super::{evaluate, EvalInput, MetricOptions, Metrics};
 
@@ -284,33 +282,27 @@ impl Method {
         }
     }
 
-    /// The method as a tracker (`occlusion`: the model of
-    /// [`Method::Occlusion`]).
-    pub fn tracker(
+    /// The method as the method layer's description (`occlusion`: the
+    /// model of [`Method::Occlusion`]), built by [`crate::tracker::open`].
+    pub fn spec(
         &self,
         klt: &KltParams,
         refine: &RefineParams,
         occlusion: &OcclusionModel,
-    ) -> Box<dyn PointTracker> {
-        let per_view = Klt {
-            params: klt.clone(),
+    ) -> MethodSpec {
+        let triangulation = match *self {
+            Method::PerView => Triangulation::None,
+            Method::TriangulateFinal | Method::Occlusion => Triangulation::Final,
+            Method::TriangulateWindow(window) => Triangulation::Window(window),
         };
-        match *self {
-            Method::PerView => Box::new(per_view),
-            Method::TriangulateFinal => Box::new(Triangulated {
-                inner: per_view,
-                params: *refine,
-            }),
-            Method::TriangulateWindow(window) => Box::new(KltWindowTriangulated {
-                klt: klt.clone(),
-                params: *refine,
-                window,
-            }),
-            Method::Occlusion => Box::new(KltOccluded {
-                klt: klt.clone(),
-                params: *refine,
-                model: occlusion.clone(),
-            }),
+        MethodSpec {
+            method: Some(crate::tracker::Method::Klt),
+            triangulation: Some(triangulation),
+            klt: klt.clone(),
+            refine: *refine,
+            occlusion: Some(occlusion.clone()),
+            no_occlusion: *self == Method::TriangulateFinal,
+            ..MethodSpec::default()
         }
     }
 }
@@ -442,7 +434,8 @@ impl<'m, 'e> QualityTally<'m, 'e> {
         self.always.push(s.always_visible_oa()?);
         for (k, m) in self.methods.iter().enumerate() {
             let start = std::time::Instant::now();
-            let tracks = m.tracker(self.klt, self.refine, self.occlusion).track(
+            let spec = m.spec(self.klt, self.refine, self.occlusion);
+            let tracks = open(&spec, s.scene.has_cameras())?.track(
                 &s.scene,
                 &TrackOptions::default(),
                 &mut NoObserver,

@@ -177,8 +177,259 @@ impl Placed {
     }
 }
 
+/// Confidence of an inlier view after triangulation: at least
+/// `INLIER_CONFIDENCE + INLIER_SUPPORT_GAIN * share of confident views that
+/// are inliers`.
+const INLIER_CONFIDENCE: f32 = 0.8;
+/// See [`INLIER_CONFIDENCE`].
+const INLIER_SUPPORT_GAIN: f32 = 0.2;
+/// Confidence of an entry moved to (or filled from) a triangulated point.
+const TRIANGULATED_CONFIDENCE: f32 = 0.5;
+/// Confidence of an entry moved to (or filled from) a point propagated from
+/// neighbours or completed in time: less sure than a triangulation.
+const PROPAGATED_CONFIDENCE: f32 = 0.4;
+
+/// What the triangulation pass found for one point, per frame of the range.
+struct PointFrames {
+    /// The triangulated position.
+    known: Vec<Option<DVec3>>,
+    /// The same, for triangulations with enough views to propagate.
+    strong: Vec<Option<DVec3>>,
+    /// The views confidently visible there.
+    confident: Vec<Vec<usize>>,
+}
+
+/// The shared state of one refinement: tracks being corrected, cameras,
+/// settings, and what has been placed in 3D.
+struct Refinement<'a> {
+    tracks: &'a mut Tracks,
+    cameras: &'a SceneCameras,
+    params: &'a RefineParams,
+    width: usize,
+    height: usize,
+    frames: Range<usize>,
+    stats: RefineStats,
+    /// `[T][N]` positions placed in 3D.
+    placed: Vec<Placed>,
+}
+
+impl Refinement<'_> {
+    fn in_frame(&self, p: DVec2) -> bool {
+        p.x >= -0.5
+            && p.y >= -0.5
+            && p.x <= self.width as f64 - 0.5
+            && p.y <= self.height as f64 - 0.5
+    }
+
+    fn uv(&self, i: usize) -> DVec2 {
+        DVec2::new(
+            self.tracks.tracks[2 * i] as f64,
+            self.tracks.tracks[2 * i + 1] as f64,
+        )
+    }
+
+    /// Entry `i` is a visible view disagreeing with the 3D point: it takes
+    /// the reprojection `uv` (and is marked occluded where so configured).
+    fn make_outlier(&mut self, i: usize, uv: DVec2, confidence: f32) {
+        self.stats.outliers += 1;
+        self.tracks.tracks[2 * i] = uv.x as f32;
+        self.tracks.tracks[2 * i + 1] = uv.y as f32;
+        if self.params.occlude_outliers {
+            self.tracks.visibility[i] = 0.0;
+        }
+        self.tracks.confidence[i] = confidence;
+    }
+
+    /// Entry `i` is not confidently visible: it takes the reprojection `uv`
+    /// (see [`fill`]).
+    fn fill(&mut self, i: usize, uv: DVec2, confidence: f32) {
+        self.stats.filled += 1;
+        let inside = self.in_frame(uv);
+        fill(
+            self.tracks,
+            i,
+            uv,
+            inside,
+            confidence,
+            self.params.keep_within,
+        );
+    }
+
+    /// Pass 1: triangulates point `p` at every frame of the range from its
+    /// confident views, and corrects every view there.
+    fn triangulate_point(&mut self, p: usize, ransac: &RansacParams) -> PointFrames {
+        let (v, n) = (self.tracks.views, self.tracks.points);
+        let len = self.frames.len();
+        let mut out = PointFrames {
+            known: vec![None; len],
+            strong: vec![None; len],
+            confident: vec![Vec::new(); len],
+        };
+        for (k, f) in self.frames.clone().enumerate() {
+            let mut cams: Vec<&PinholeCamera> = Vec::new();
+            let mut px = Vec::new();
+            for view in 0..v {
+                let i = self.tracks.index(view, f, p);
+                let uv = self.uv(i);
+                let seen = self.tracks.visibility[i] * self.tracks.confidence[i];
+                if seen > self.params.confident && uv.is_finite() {
+                    cams.push(self.cameras.at(view, f));
+                    px.push(uv);
+                    out.confident[k].push(view);
+                }
+            }
+            let which = &out.confident[k];
+            if which.len() < self.params.min_views {
+                continue;
+            }
+            let Some(tri) = triangulate_ransac(&cams, &px, ransac) else {
+                continue;
+            };
+            self.stats.triangulated += 1;
+            out.known[k] = Some(tri.point);
+            self.placed[f * n + p] = Placed::Triangulated(tri.point, tri.inlier_count());
+            if tri.inlier_count() >= self.params.propagate_min_views {
+                out.strong[k] = Some(tri.point);
+            }
+            let support = tri.inlier_count() as f32 / which.len() as f32;
+            for view in 0..v {
+                let i = self.tracks.index(view, f, p);
+                let Some((uv, _)) = self.cameras.at(view, f).project(tri.point) else {
+                    continue;
+                };
+                match out.confident[k].iter().position(|&w| w == view) {
+                    Some(j) if tri.inliers[j] => {
+                        let c = &mut self.tracks.confidence[i];
+                        *c = c.max(INLIER_CONFIDENCE + INLIER_SUPPORT_GAIN * support);
+                    }
+                    Some(_) => self.make_outlier(i, uv, TRIANGULATED_CONFIDENCE),
+                    None => self.fill(i, uv, TRIANGULATED_CONFIDENCE),
+                }
+            }
+        }
+        out
+    }
+
+    /// Pass 2 at frame offset `k`: places point `p` from its rigidly moving
+    /// neighbours; `false` when they give no position.
+    fn propagate_point(&mut self, all: &[PointFrames], p: usize, k: usize) -> bool {
+        let Some(point) = propagate(all, p, k, self.params) else {
+            return false;
+        };
+        let (v, n) = (self.tracks.views, self.tracks.points);
+        let f = self.frames.start + k;
+        let confident = &all[p].confident[k];
+        // Onto the ray of the one confident view, if there is one. A
+        // confident view far from the propagated point (likely tracking an
+        // occluder) becomes an outlier instead.
+        let mut outlier = None;
+        let point = if let &[view] = confident.as_slice() {
+            let uv = self.uv(self.tracks.index(view, f, p));
+            let cam = self.cameras.at(view, f);
+            let z = cam.to_camera(point).z;
+            let far = cam.project(point).is_some_and(|(r, _)| {
+                (r - uv).length() > OUTLIER_FACTOR * self.params.threshold_px
+            });
+            if far {
+                outlier = Some(view);
+                point
+            } else if z > 1e-6 {
+                cam.unproject(uv, z)
+            } else {
+                point
+            }
+        } else {
+            point
+        };
+        if !point.is_finite() {
+            return false;
+        }
+        self.stats.propagated += 1;
+        self.placed[f * n + p] = Placed::Propagated(point);
+        for view in 0..v {
+            let Some((uv, _)) = self.cameras.at(view, f).project(point) else {
+                continue;
+            };
+            let i = self.tracks.index(view, f, p);
+            if outlier == Some(view) {
+                self.make_outlier(i, uv, PROPAGATED_CONFIDENCE);
+            } else if !confident.contains(&view) {
+                self.fill(i, uv, PROPAGATED_CONFIDENCE);
+            }
+        }
+        true
+    }
+
+    /// Pass 3 at frame offset `k`: places point `p` from its triangulated
+    /// frames within `max_gap` (along its one confident view's ray at the
+    /// depth interpolated in time, else by interpolating the 3D positions).
+    fn complete_point(&mut self, frames: &PointFrames, p: usize, k: usize) {
+        let (known, confident) = (&frames.known, &frames.confident[k]);
+        let (v, n) = (self.tracks.views, self.tracks.points);
+        let len = known.len();
+        let f = self.frames.start + k;
+        let max_gap = self.params.max_gap;
+        let before = (0..k)
+            .rev()
+            .find(|&j| known[j].is_some())
+            .filter(|&j| k - j <= max_gap);
+        let after = (k + 1..len)
+            .find(|&j| known[j].is_some())
+            .filter(|&j| j - k <= max_gap);
+        if before.is_none() && after.is_none() {
+            return;
+        }
+        // Interpolation weight of `after` (0 when only `before`).
+        let mix = |a: f64, b: f64| match (before, after) {
+            (Some(i), Some(j)) => a + (b - a) * (k - i) as f64 / (j - i) as f64,
+            (Some(_), None) => a,
+            _ => b,
+        };
+        let pick = |j: Option<usize>| j.and_then(|j| known[j].map(|x| (j, x)));
+        let (xa, xb) = (pick(before), pick(after));
+        let point = if let &[view] = confident.as_slice() {
+            // Along the confident view's ray, at the interpolated depth.
+            let depth_at = |jx: Option<(usize, DVec3)>| {
+                jx.map(|(j, x)| self.cameras.at(view, self.frames.start + j).to_camera(x).z)
+            };
+            let (da, db) = (depth_at(xa), depth_at(xb));
+            let z = mix(da.or(db).unwrap_or(0.0), db.or(da).unwrap_or(0.0));
+            if z.is_nan() || z <= 1e-6 {
+                return;
+            }
+            let uv = self.uv(self.tracks.index(view, f, p));
+            self.cameras.at(view, f).unproject(uv, z)
+        } else {
+            // At least one side is known (checked above).
+            let (Some((_, a)), Some((_, b))) = (xa.or(xb), xb.or(xa)) else {
+                return;
+            };
+            DVec3::new(mix(a.x, b.x), mix(a.y, b.y), mix(a.z, b.z))
+        };
+        if !point.is_finite() {
+            return;
+        }
+        self.stats.completed += 1;
+        self.placed[f * n + p] = Placed::Propagated(point);
+        for view in 0..v {
+            if confident.contains(&view) {
+                continue;
+            }
+            if let Some((uv, _)) = self.cameras.at(view, f).project(point) {
+                let i = self.tracks.index(view, f, p);
+                self.fill(i, uv, PROPAGATED_CONFIDENCE);
+            }
+        }
+    }
+}
+
 /// Like [`refine_in_place`], also returning each point's 3D position per
 /// frame, `[T][N]` row-major ([`Placed::None`] outside `frames`).
+///
+/// Three passes: triangulate every point at every frame of the range;
+/// then, where a point has no triangulation, propagate it from rigidly
+/// moving neighbours ([`RefineParams::neighbours`]) or, failing that,
+/// complete it in time ([`RefineParams::max_gap`]).
 pub fn refine_with_points(
     tracks: &mut Tracks,
     cameras: &SceneCameras,
@@ -208,201 +459,34 @@ pub fn refine_with_points(
         min_inliers: params.min_views,
         max_hypotheses: 256,
     };
-    let in_frame = |p: DVec2| {
-        p.x >= -0.5 && p.y >= -0.5 && p.x <= width as f64 - 0.5 && p.y <= height as f64 - 0.5
+    let mut r = Refinement {
+        tracks,
+        cameras,
+        params,
+        width,
+        height,
+        frames: frames.start.min(t)..frames.end.min(t),
+        stats: RefineStats::default(),
+        placed: vec![Placed::None; t * n],
     };
-    let mut stats = RefineStats::default();
-    let idx = |view: usize, f: usize, p: usize| (view * t + f) * n + p;
-    let frames = frames.start.min(t)..frames.end.min(t);
-    let len = frames.len();
-    let mut placed = vec![Placed::None; t * n];
-    // Triangulated position per point and frame of the range, and which
-    // views were confident there.
-    let mut known_all: Vec<Vec<Option<DVec3>>> = Vec::with_capacity(n);
-    // The same, limited to triangulations with enough views to propagate.
-    let mut strong_all: Vec<Vec<Option<DVec3>>> = Vec::with_capacity(n);
-    let mut confident_all: Vec<Vec<Vec<usize>>> = Vec::with_capacity(n);
-    for p in 0..n {
-        let mut known: Vec<Option<DVec3>> = vec![None; len];
-        let mut strong: Vec<Option<DVec3>> = vec![None; len];
-        let mut confident: Vec<Vec<usize>> = vec![Vec::new(); len];
-        for (k, f) in frames.clone().enumerate() {
-            let mut cams: Vec<&PinholeCamera> = Vec::new();
-            let mut px = Vec::new();
-            for view in 0..v {
-                let i = idx(view, f, p);
-                let uv = DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
-                if tracks.visibility[i] * tracks.confidence[i] > params.confident && uv.is_finite()
-                {
-                    cams.push(cameras.at(view, f));
-                    px.push(uv);
-                    confident[k].push(view);
-                }
-            }
-            let which = &confident[k];
-            if which.len() < params.min_views {
-                continue;
-            }
-            let Some(tri) = triangulate_ransac(&cams, &px, &ransac) else {
-                continue;
-            };
-            stats.triangulated += 1;
-            known[k] = Some(tri.point);
-            placed[f * n + p] = Placed::Triangulated(tri.point, tri.inlier_count());
-            if tri.inlier_count() >= params.propagate_min_views {
-                strong[k] = Some(tri.point);
-            }
-            let support = tri.inlier_count() as f32 / which.len() as f32;
-            for view in 0..v {
-                let i = idx(view, f, p);
-                let Some((uv, _)) = cameras.at(view, f).project(tri.point) else {
-                    continue;
-                };
-                match which.iter().position(|&w| w == view) {
-                    Some(j) if tri.inliers[j] => {
-                        tracks.confidence[i] = tracks.confidence[i].max(0.8 + 0.2 * support);
-                    }
-                    Some(_) => {
-                        stats.outliers += 1;
-                        tracks.tracks[2 * i] = uv.x as f32;
-                        tracks.tracks[2 * i + 1] = uv.y as f32;
-                        if params.occlude_outliers {
-                            tracks.visibility[i] = 0.0;
-                        }
-                        tracks.confidence[i] = 0.5;
-                    }
-                    None => {
-                        stats.filled += 1;
-                        fill(tracks, i, uv, in_frame(uv), 0.5, params.keep_within);
-                    }
-                }
-            }
-        }
-        known_all.push(known);
-        strong_all.push(strong);
-        confident_all.push(confident);
-    }
+    let all: Vec<PointFrames> = (0..n).map(|p| r.triangulate_point(p, &ransac)).collect();
     if params.max_gap == 0 && params.neighbours == 0 {
-        return Ok((stats, placed));
+        return Ok((r.stats, r.placed));
     }
-    for p in 0..n {
-        let (known, confident) = (&known_all[p], &confident_all[p]);
-        if known.iter().all(|x| x.is_none()) {
+    for (p, point) in all.iter().enumerate() {
+        if point.known.iter().all(|x| x.is_none()) {
             continue;
         }
-        for k in 0..len {
-            if known[k].is_some() {
+        for k in 0..point.known.len() {
+            if point.known[k].is_some() || r.propagate_point(&all, p, k) {
                 continue;
             }
-            let f = frames.start + k;
-            if let Some(point) = propagate(&strong_all, p, k, params) {
-                // Onto the ray of the one confident view, if there is one.
-                // A confident view far from the propagated point (likely
-                // tracking an occluder) becomes an outlier instead.
-                let mut outlier = None;
-                let point = if let &[view] = confident[k].as_slice() {
-                    let i = idx(view, f, p);
-                    let uv =
-                        DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
-                    let cam = cameras.at(view, f);
-                    let z = cam.to_camera(point).z;
-                    let far = cam.project(point).is_some_and(|(r, _)| {
-                        (r - uv).length() > OUTLIER_FACTOR * params.threshold_px
-                    });
-                    if far {
-                        outlier = Some(view);
-                        point
-                    } else if z > 1e-6 {
-                        cam.unproject(uv, z)
-                    } else {
-                        point
-                    }
-                } else {
-                    point
-                };
-                if point.is_finite() {
-                    stats.propagated += 1;
-                    placed[f * n + p] = Placed::Propagated(point);
-                    for view in 0..v {
-                        let Some((uv, _)) = cameras.at(view, f).project(point) else {
-                            continue;
-                        };
-                        let i = idx(view, f, p);
-                        if outlier == Some(view) {
-                            stats.outliers += 1;
-                            tracks.tracks[2 * i] = uv.x as f32;
-                            tracks.tracks[2 * i + 1] = uv.y as f32;
-                            if params.occlude_outliers {
-                                tracks.visibility[i] = 0.0;
-                            }
-                            tracks.confidence[i] = 0.4;
-                        } else if !confident[k].contains(&view) {
-                            stats.filled += 1;
-                            fill(tracks, i, uv, in_frame(uv), 0.4, params.keep_within);
-                        }
-                    }
-                    continue;
-                }
-            }
-            if params.max_gap == 0 {
-                continue;
-            }
-            // Temporal completion of the frames without a triangulation.
-            let before = (0..k)
-                .rev()
-                .find(|&j| known[j].is_some())
-                .filter(|&j| k - j <= params.max_gap);
-            let after = (k + 1..len)
-                .find(|&j| known[j].is_some())
-                .filter(|&j| j - k <= params.max_gap);
-            if before.is_none() && after.is_none() {
-                continue;
-            }
-            // Interpolation weight of `after` (0 when only `before`).
-            let mix = |a: f64, b: f64| match (before, after) {
-                (Some(i), Some(j)) => a + (b - a) * (k - i) as f64 / (j - i) as f64,
-                (Some(_), None) => a,
-                _ => b,
-            };
-            let pick = |j: Option<usize>| j.and_then(|j| known[j].map(|x| (j, x)));
-            let (xa, xb) = (pick(before), pick(after));
-            let point = if confident[k].len() == 1 {
-                // Along the confident view's ray, at the interpolated depth.
-                let view = confident[k][0];
-                let depth_at = |jx: Option<(usize, DVec3)>| {
-                    jx.map(|(j, x)| cameras.at(view, frames.start + j).to_camera(x).z)
-                };
-                let (da, db) = (depth_at(xa), depth_at(xb));
-                let z = mix(da.or(db).unwrap_or(0.0), db.or(da).unwrap_or(0.0));
-                if z.is_nan() || z <= 1e-6 {
-                    continue;
-                }
-                let i = idx(view, f, p);
-                let uv = DVec2::new(tracks.tracks[2 * i] as f64, tracks.tracks[2 * i + 1] as f64);
-                cameras.at(view, f).unproject(uv, z)
-            } else {
-                let a = xa.or(xb).map(|(_, x)| x).expect("one side known");
-                let b = xb.or(xa).map(|(_, x)| x).expect("one side known");
-                DVec3::new(mix(a.x, b.x), mix(a.y, b.y), mix(a.z, b.z))
-            };
-            if !point.is_finite() {
-                continue;
-            }
-            stats.completed += 1;
-            placed[f * n + p] = Placed::Propagated(point);
-            for view in 0..v {
-                if confident[k].contains(&view) {
-                    continue;
-                }
-                if let Some((uv, _)) = cameras.at(view, f).project(point) {
-                    let i = idx(view, f, p);
-                    stats.filled += 1;
-                    fill(tracks, i, uv, in_frame(uv), 0.4, params.keep_within);
-                }
+            if params.max_gap > 0 {
+                r.complete_point(point, p, k);
             }
         }
     }
-    Ok((stats, placed))
+    Ok((r.stats, r.placed))
 }
 
 /// Refines a copy of `tracks` on all frames ("final" mode; any tracker);
@@ -446,26 +530,22 @@ fn fill(tracks: &mut Tracks, i: usize, uv: DVec2, in_frame: bool, conf: f32, kee
 /// The neighbour propagation of point `p` to frame index `k` (see
 /// [`RefineParams::neighbours`]): tries the point's triangulated frames
 /// nearest to `k` first and returns the first estimate found.
-fn propagate(
-    known: &[Vec<Option<DVec3>>],
-    p: usize,
-    k: usize,
-    params: &RefineParams,
-) -> Option<DVec3> {
+fn propagate(points: &[PointFrames], p: usize, k: usize, params: &RefineParams) -> Option<DVec3> {
     if params.neighbours == 0 {
         return None;
     }
-    let own = &known[p];
+    let own = &points[p].strong;
     let mut sources: Vec<usize> = (0..own.len()).filter(|&j| own[j].is_some()).collect();
     sources.sort_by_key(|&j| j.abs_diff(k));
     let r2 = params.neighbour_radius * params.neighbour_radius;
     for j in sources {
         let x0 = own[j]?;
-        let mut near: Vec<(f64, DVec3, DVec3)> = known
+        let mut near: Vec<(f64, DVec3, DVec3)> = points
             .iter()
             .enumerate()
             .filter(|&(q, _)| q != p)
-            .filter_map(|(_, kq)| match (kq[j], kq[k]) {
+            .map(|(_, other)| &other.strong)
+            .filter_map(|kq| match (kq[j], kq[k]) {
                 (Some(a), Some(b)) => {
                     let d2 = (a - x0).length_squared();
                     (d2 <= r2 && rigid_with(own, kq, j, params.rigidity_tol)).then_some((d2, a, b))

@@ -204,7 +204,7 @@ pub fn reproject_hidden(
         for p in 0..n {
             let Some(x) = points[f * n + p] else { continue };
             for view in 0..v {
-                let i = (view * t + f) * n + p;
+                let i = tracks.index(view, f, p);
                 if tracks.visibility[i] * tracks.confidence[i] > confident {
                     continue;
                 }

@@ -268,7 +268,7 @@ fn track_klt_inner(
         for p in 0..n {
             let q = &scene.queries[(view * n + p) * 3..][..3];
             for f in 0..t {
-                let i = (view * t + f) * n + p;
+                let i = out.index(view, f, p);
                 out.tracks[2 * i] = q[1];
                 out.tracks[2 * i + 1] = q[2];
             }
@@ -293,7 +293,7 @@ fn track_klt_inner(
             for (i, st) in states.iter().enumerate() {
                 if let Some(o) = st.out {
                     let (view, p) = (i / n, i % n);
-                    let j = (view * t + f) * n + p;
+                    let j = out.index(view, f, p);
                     out.tracks[2 * j] = o.pos[0];
                     out.tracks[2 * j + 1] = o.pos[1];
                     out.visibility[j] = o.vis;
@@ -318,7 +318,7 @@ fn track_klt_inner(
                 for (i, st) in states.iter_mut().enumerate() {
                     if st.out.is_some() && !st.visible {
                         let (view, p) = (i / n, i % n);
-                        let j = (view * t + f) * n + p;
+                        let j = out.index(view, f, p);
                         let c = [out.tracks[2 * j], out.tracks[2 * j + 1]];
                         if c[0].is_finite() && c[1].is_finite() {
                             st.last = c;

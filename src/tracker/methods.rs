@@ -177,18 +177,35 @@ impl PointTracker for KltOccluded {
 
 /// The tracker that needs no weights: Lucas-Kanade, triangulated on the
 /// final tracks with the occlusion model ([`KltOccluded`]) when the scene
-/// has cameras, per view otherwise.
+/// has cameras, per view ([`Klt`]) otherwise.
 #[derive(Debug, Clone, Default)]
 pub struct WeightFree {
-    /// Lucas-Kanade settings.
-    pub klt: KltParams,
-    /// Triangulation settings (used when the scene has cameras).
-    pub params: RefineParams,
+    /// The tracker for scenes without cameras.
+    pub per_view: Klt,
+    /// The tracker for scenes with cameras.
+    pub occluded: KltOccluded,
+}
+
+impl WeightFree {
+    /// The weight-free tracker with these Lucas-Kanade and triangulation
+    /// settings and the fitted occlusion model.
+    pub fn new(klt: KltParams, params: RefineParams) -> Self {
+        Self {
+            per_view: Klt {
+                params: klt.clone(),
+            },
+            occluded: KltOccluded {
+                klt,
+                params,
+                model: OcclusionModel::fitted(),
+            },
+        }
+    }
 }
 
 impl PointTracker for WeightFree {
     fn name(&self) -> &str {
-        "klt"
+        "weight-free"
     }
 
     fn track(
@@ -197,18 +214,10 @@ impl PointTracker for WeightFree {
         options: &TrackOptions,
         observer: &mut dyn Observer,
     ) -> Result<Tracks> {
-        let klt = Klt {
-            params: self.klt.clone(),
-        };
         if scene.has_cameras() {
-            KltOccluded {
-                klt: self.klt.clone(),
-                params: self.params,
-                model: OcclusionModel::fitted(),
-            }
-            .track(scene, options, observer)
+            self.occluded.track(scene, options, observer)
         } else {
-            klt.track(scene, options, observer)
+            self.per_view.track(scene, options, observer)
         }
     }
 }
@@ -222,6 +231,38 @@ pub enum Method {
     Mvtap,
     /// CoTracker3 offline (weights).
     Cotracker3,
+}
+
+impl Method {
+    /// Every method, in the order the command line lists them.
+    pub const ALL: [Method; 3] = [Method::Klt, Method::Mvtap, Method::Cotracker3];
+
+    /// The method's name on the command line and in messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Klt => "klt",
+            Method::Mvtap => "mvtap",
+            Method::Cotracker3 => "cotracker3",
+        }
+    }
+
+    /// Whether the method runs a network (needs weights).
+    pub fn is_learned(self) -> bool {
+        self != Method::Klt
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| Error::InvalidOption {
+                option: "method".into(),
+                reason: format!("`{s}` is not one of klt, mvtap, cotracker3"),
+            })
+    }
 }
 
 /// When triangulation across views runs, if at all.
@@ -278,97 +319,120 @@ impl MethodSpec {
     }
 }
 
-/// Builds the tracker `spec` describes for a scene with or without cameras,
-/// checking the combination (weights for the learned methods and none for
-/// KLT; cameras for triangulation; the window mode for KLT only; the
-/// weights' family matching an explicit method).
-pub fn open(spec: &MethodSpec, has_cameras: bool) -> Result<Box<dyn PointTracker>> {
-    let method = spec.resolved_method();
-    let triangulation = spec.resolved_triangulation(has_cameras);
-    spec.refine.validate()?;
-    if triangulation != Triangulation::None && !has_cameras {
-        return Err(Error::Input(
-            "triangulation needs the scene's intrinsics and extrinsics".into(),
-        ));
-    }
-    match method {
-        Method::Klt => {
-            if spec.weights.is_some() && spec.method.is_some() {
-                return Err(Error::Input("the klt method uses no weights".into()));
-            }
-            let klt = Klt {
-                params: spec.klt.clone(),
-            };
-            Ok(match triangulation {
-                Triangulation::None => Box::new(klt),
-                Triangulation::Final if spec.no_occlusion => Box::new(Triangulated {
-                    inner: klt,
-                    params: spec.refine,
-                }),
-                Triangulation::Final => {
-                    let model = spec
-                        .occlusion
-                        .clone()
-                        .unwrap_or_else(OcclusionModel::fitted);
-                    model.validate()?;
-                    Box::new(KltOccluded {
-                        klt: spec.klt.clone(),
-                        params: spec.refine,
-                        model,
-                    })
-                }
-                Triangulation::Window(window) => {
-                    if window == 0 {
-                        return Err(Error::Input(
-                            "the triangulation window must be at least 1 frame".into(),
-                        ));
-                    }
-                    Box::new(KltWindowTriangulated {
-                        klt: spec.klt.clone(),
-                        params: spec.refine,
-                        window,
-                    })
-                }
-            })
+impl MethodSpec {
+    /// Checks the combination for a scene with or without cameras, before
+    /// anything is loaded: weights for the learned methods and none for an
+    /// explicit KLT; cameras for triangulation; the window mode for KLT
+    /// only, with a window of at least one frame; the triangulation and
+    /// occlusion settings.
+    pub fn check(&self, has_cameras: bool) -> Result<()> {
+        let method = self.resolved_method();
+        let triangulation = self.resolved_triangulation(has_cameras);
+        self.refine.validate()?;
+        if method.is_learned() && self.weights.is_none() {
+            return Err(invalid(
+                "weights",
+                format!(
+                    "the {} method needs weights (a .safetensors file or a checkpoint); without weights use the klt method",
+                    method.name()
+                ),
+            ));
         }
-        Method::Mvtap | Method::Cotracker3 => {
-            let name = if method == Method::Mvtap {
-                "mvtap"
-            } else {
-                "cotracker3"
-            };
-            let Some(path) = &spec.weights else {
-                return Err(Error::Input(format!(
-                    "the {name} method needs weights (a .safetensors file or a checkpoint)"
-                )));
-            };
-            if let Triangulation::Window(_) = triangulation {
-                return Err(Error::Input(
+        if !method.is_learned() && self.weights.is_some() && self.method.is_some() {
+            return Err(invalid("weights", "the klt method uses no weights".into()));
+        }
+        if triangulation != Triangulation::None && !has_cameras {
+            return Err(Error::Input(
+                "triangulation needs the scene's intrinsics and extrinsics".into(),
+            ));
+        }
+        if let Triangulation::Window(window) = triangulation {
+            if method.is_learned() {
+                return Err(invalid(
+                    "triangulation",
                     "window triangulation runs inside klt tracking; use final with a model".into(),
                 ));
             }
-            let tracker = load_tracker(path)?;
-            let want = if method == Method::Mvtap {
-                Family::Mvtap
-            } else {
-                Family::Cotracker3Offline
-            };
-            if spec.method.is_some() && tracker.family() != want {
-                return Err(Error::Input(format!(
-                    "{} holds {:?} weights, not {want:?}",
-                    path.display(),
-                    tracker.family()
-                )));
+            if window == 0 {
+                return Err(invalid(
+                    "triangulation window",
+                    "must be at least 1 frame".into(),
+                ));
             }
-            Ok(match triangulation {
-                Triangulation::None => Box::new(tracker),
-                _ => Box::new(Triangulated {
-                    inner: tracker,
-                    params: spec.refine,
-                }),
-            })
         }
+        if let Some(model) = &self.occlusion {
+            model.validate()?;
+        }
+        Ok(())
     }
+}
+
+fn invalid(option: &str, reason: String) -> Error {
+    Error::InvalidOption {
+        option: option.into(),
+        reason,
+    }
+}
+
+/// Builds the tracker `spec` describes for a scene with or without cameras
+/// (the one place trackers are assembled), after [`MethodSpec::check`];
+/// the learned methods load their weights and check that the weights'
+/// family matches an explicit method.
+pub fn open(spec: &MethodSpec, has_cameras: bool) -> Result<Box<dyn PointTracker + Send + Sync>> {
+    spec.check(has_cameras)?;
+    let method = spec.resolved_method();
+    let triangulation = spec.resolved_triangulation(has_cameras);
+    let klt = Klt {
+        params: spec.klt.clone(),
+    };
+    if !method.is_learned() {
+        return Ok(match triangulation {
+            Triangulation::None => Box::new(klt),
+            Triangulation::Final if spec.no_occlusion => Box::new(Triangulated {
+                inner: klt,
+                params: spec.refine,
+            }),
+            Triangulation::Final => Box::new(KltOccluded {
+                klt: spec.klt.clone(),
+                params: spec.refine,
+                model: spec
+                    .occlusion
+                    .clone()
+                    .unwrap_or_else(OcclusionModel::fitted),
+            }),
+            Triangulation::Window(window) => Box::new(KltWindowTriangulated {
+                klt: spec.klt.clone(),
+                params: spec.refine,
+                window,
+            }),
+        });
+    }
+    let Some(path) = spec.weights.as_deref() else {
+        return Err(invalid("weights", "a learned method needs weights".into()));
+    };
+    let tracker = load_tracker(path)?;
+    let want = if method == Method::Mvtap {
+        Family::Mvtap
+    } else {
+        Family::Cotracker3Offline
+    };
+    if spec.method.is_some() && tracker.family() != want {
+        return Err(invalid(
+            "method",
+            format!(
+                "{} holds {:?} weights, not {want:?}",
+                path.display(),
+                tracker.family()
+            ),
+        ));
+    }
+    Ok(match triangulation {
+        Triangulation::None => Box::new(tracker),
+        _ => Box::new(Triangulated {
+            inner: tracker,
+            params: spec.refine,
+        }),
+    })
 }
 
 #[cfg(feature = "mmap")]

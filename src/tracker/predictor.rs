@@ -139,7 +139,7 @@ impl<T: PointTracker> PointTracker for Backward<T> {
         for view in 0..v {
             for p in 0..n {
                 for f in 0..start[view * n + p] {
-                    let (dst, src) = ((view * t + f) * n + p, (view * t + (t - 1 - f)) * n + p);
+                    let (dst, src) = (tracks.index(view, f, p), back.index(view, t - 1 - f, p));
                     tracks.tracks[dst * 2] = back.tracks[src * 2];
                     tracks.tracks[dst * 2 + 1] = back.tracks[src * 2 + 1];
                     tracks.visibility[dst] = back.visibility[src];
