@@ -114,7 +114,7 @@ pub fn run(
     let mb = |b: Option<u64>| b.map_or("unknown".into(), |b| format!("{:.0} MB", b as f64 / 1e6));
     println!(
         "mvtap bench --stream-frames {frames}: {}, V={v} T={frames} {}x{} N={} iters={}, frames streamed from PNG folders",
-        if tracker.name() == "klt" {
+        if tracker.name() == "weight-free" {
             "klt (no weights)"
         } else {
             "MV-TAP released config, formula weights"
