@@ -45,7 +45,21 @@ pub enum Error {
     /// The model configuration is inconsistent.
     #[error("config: {0}")]
     Config(String),
-    /// The scene handed to the tracker is invalid (shapes, values, cameras).
+    /// The scene's arrays do not have the sizes its dimensions imply (or a
+    /// dimension is zero); the message names the array and both sizes.
+    #[error("input: {0}")]
+    Shape(String),
+    /// A value of the scene is not finite or out of range (a query outside
+    /// the frame or the video); the message names the entry.
+    #[error("input: {0}")]
+    Value(String),
+    /// The scene's cameras are missing where needed, given by halves, or
+    /// invalid (singular intrinsics, non-rigid extrinsics, bad distortion).
+    #[error("input: {0}")]
+    Camera(String),
+    /// Any other invalid input handed to a tracker or a stage (a resolution
+    /// the model cannot run at, settings out of range, tracks that do not
+    /// match their scene).
     #[error("input: {0}")]
     Input(String),
     /// An option has a value the library does not accept.
@@ -104,7 +118,9 @@ impl Error {
         match self {
             Error::Io { .. } => ErrorKind::Io,
             Error::Checkpoint(crate::io::torch::CheckpointError::Io { .. }) => ErrorKind::Io,
-            Error::Input(_) => ErrorKind::Input,
+            Error::Shape(_) | Error::Value(_) | Error::Camera(_) | Error::Input(_) => {
+                ErrorKind::Input
+            }
             Error::InvalidOption { .. } | Error::SizeOverflow { .. } => ErrorKind::Argument,
             Error::Cancelled => ErrorKind::Cancelled,
             Error::WeightFormat(_)

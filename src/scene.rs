@@ -79,9 +79,9 @@ pub struct Tracks {
 }
 
 impl<'a> Scene<'a> {
-    /// Checks shapes, values and cameras; every problem is an `Error::Input`.
+    /// Checks shapes ([`Error::Shape`]), values ([`Error::Value`]) and
+    /// cameras ([`Error::Camera`]).
     pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Input(m));
         let (v, t, h, w, n) = (
             self.views,
             self.frames,
@@ -90,47 +90,51 @@ impl<'a> Scene<'a> {
             self.points,
         );
         if v == 0 || t == 0 || h == 0 || w == 0 || n == 0 {
-            return bad(format!("empty scene: V={v} T={t} H={h} W={w} N={n}"));
+            return Err(Error::Shape(format!(
+                "empty scene: V={v} T={t} H={h} W={w} N={n}"
+            )));
         }
-        self.video.check(&self.layout()).map_err(Error::Input)?;
+        self.video.check(&self.layout()).map_err(Error::Shape)?;
         if self.queries.len() != v * n * 3 {
-            return bad(format!(
+            return Err(Error::Shape(format!(
                 "queries have {} values, expected V*N*3 = {v}*{n}*3",
                 self.queries.len()
-            ));
+            )));
         }
         for (i, q) in self.queries.chunks_exact(3).enumerate() {
             let (view, point) = (i / n, i % n);
             if !q.iter().all(|x| x.is_finite()) {
-                return bad(format!(
+                return Err(Error::Value(format!(
                     "query {point} of view {view} has a non-finite value {q:?}"
-                ));
+                )));
             }
             if q[0] < 0.0 || q[0].trunc() as usize > t {
-                return bad(format!(
+                return Err(Error::Value(format!(
                     "query {point} of view {view} is at frame {}, outside [0, {t}] ({t} marks not queried)",
                     q[0]
-                ));
+                )));
             }
             let inside =
                 q[1] >= -0.5 && q[1] <= w as f32 - 0.5 && q[2] >= -0.5 && q[2] <= h as f32 - 0.5;
             if (q[0].trunc() as usize) < t && !inside {
-                return bad(format!(
+                return Err(Error::Value(format!(
                     "query {point} of view {view} at ({}, {}) lies outside the {w}x{h} frame",
                     q[1], q[2]
-                ));
+                )));
             }
         }
         match (&self.intrinsics, &self.extrinsics) {
-            (None, None) if self.distortion.is_some() => {
-                bad("distortion needs intrinsics and extrinsics".into())
-            }
+            (None, None) if self.distortion.is_some() => Err(Error::Camera(
+                "distortion needs intrinsics and extrinsics".into(),
+            )),
             (None, None) => Ok(()),
             (Some(k), Some(e)) => {
                 self.validate_cameras(k, e)?;
                 self.validate_distortion()
             }
-            _ => bad("intrinsics and extrinsics must be given together".into()),
+            _ => Err(Error::Camera(
+                "intrinsics and extrinsics must be given together".into(),
+            )),
         }
     }
 
@@ -140,14 +144,14 @@ impl<'a> Scene<'a> {
         };
         let (v, t) = (self.views, self.frames);
         if d.len() != v * t * 5 {
-            return Err(Error::Input(format!(
+            return Err(Error::Camera(format!(
                 "distortion has {} values, expected V*T*5 = {v}*{t}*5",
                 d.len()
             )));
         }
         for (i, c) in d.chunks_exact(5).enumerate() {
             if !c.iter().all(|x| x.is_finite()) {
-                return Err(Error::Input(format!(
+                return Err(Error::Camera(format!(
                     "distortion of view {} frame {} is not finite: {c:?}",
                     i / t,
                     i % t
@@ -284,7 +288,7 @@ impl<'a> Scene<'a> {
     }
 
     fn validate_cameras(&self, k: &[f32], e: &[f32]) -> Result<()> {
-        let bad = |m: String| Err(Error::Input(m));
+        let bad = |m: String| Err(Error::Camera(m));
         let (v, t) = (self.views, self.frames);
         if k.len() != v * t * 9 {
             return bad(format!(
@@ -345,7 +349,7 @@ impl<'a> Scene<'a> {
         let mut z = crate::io::npz::NpzReader::open(path)?;
         let video = z.read_u8("video")?;
         let queries = z.read_f32("queries")?;
-        let shape_err = |m: String| Error::Input(format!("{}: {m}", path.display()));
+        let shape_err = |m: String| Error::Shape(format!("{}: {m}", path.display()));
         let [v, t, h, w, c]: [usize; 5] = video.shape.as_slice().try_into().map_err(|_| {
             shape_err(format!(
                 "video has shape {:?}, expected (V,T,H,W,3)",
@@ -465,7 +469,7 @@ impl Tracks {
     pub fn from_npz(path: &std::path::Path) -> Result<Self> {
         let mut z = crate::io::npz::NpzReader::open(path)?;
         let tracks = z.read_f32("tracks")?;
-        let shape_err = |m: String| Error::Input(format!("{}: {m}", path.display()));
+        let shape_err = |m: String| Error::Shape(format!("{}: {m}", path.display()));
         let [v, t, n, two]: [usize; 4] = tracks.shape.as_slice().try_into().map_err(|_| {
             shape_err(format!(
                 "tracks have shape {:?}, expected (V,T,N,2)",

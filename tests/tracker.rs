@@ -23,9 +23,31 @@ fn native() -> TrackOptions {
 
 fn input_error(scene: &Scene<'_>) -> String {
     match tiny_tracker().track(scene, &native()) {
-        Err(Error::Input(m)) => m,
+        Err(e) if e.kind() == mvtap::ErrorKind::Input => e.to_string(),
         other => panic!("expected an input error, got {:?}", other.map(|_| ())),
     }
+}
+
+#[test]
+fn input_errors_say_what_is_wrong_in_their_variant() {
+    let s = tiny_scene();
+    let run = |s: &Scene<'_>| tiny_tracker().track(s, &native()).map(|_| ());
+    let mut short = s.clone();
+    short.queries.pop();
+    assert!(matches!(run(&short), Err(Error::Shape(_))));
+    let mut nan = s.clone();
+    nan.queries[1] = f32::NAN;
+    assert!(matches!(run(&nan), Err(Error::Value(_))));
+    let mut half = s.clone();
+    half.extrinsics = None;
+    assert!(matches!(run(&half), Err(Error::Camera(_))));
+    let zero = TrackOptions {
+        iters: 0,
+        ..native()
+    };
+    let e = tiny_tracker().track(&s, &zero).unwrap_err();
+    assert!(matches!(e, Error::InvalidOption { .. }), "{e:?}");
+    assert_eq!(e.kind(), mvtap::ErrorKind::Argument);
 }
 
 #[test]

@@ -57,18 +57,18 @@ impl<'a> SceneArrays<'a> {
     }
 
     /// The library's scene over these arrays (the video borrowed, the
-    /// small arrays copied), every size and value checked; errors are
-    /// [`Error::Input`] naming the array and the sizes.
+    /// small arrays copied), every size and value checked; errors name the array
+    /// and the sizes ([`Error::Shape`], [`Error::Camera`], ...).
     pub fn scene(&self) -> Result<Scene<'a>> {
         let (v, t, h, w) = (self.views, self.frames, self.height, self.width);
         if v == 0 || t == 0 || h == 0 || w == 0 {
-            return Err(Error::Input(format!(
+            return Err(Error::Shape(format!(
                 "empty scene: V={v} T={t} H={h} W={w}"
             )));
         }
         let video_len = array_len("video", "V*T*H*W*3", &[v, t, h, w, 3])?;
         if self.video.len() != video_len {
-            return Err(Error::Input(format!(
+            return Err(Error::Shape(format!(
                 "video has {} bytes, expected V*T*H*W*3 = {v}*{t}*{h}*{w}*3",
                 self.video.len()
             )));
@@ -76,7 +76,7 @@ impl<'a> SceneArrays<'a> {
         let queries = match self.queries {
             Some(q) => {
                 if q.len() % (3 * v) != 0 || q.is_empty() {
-                    return Err(Error::Input(format!(
+                    return Err(Error::Shape(format!(
                         "queries have {} values, expected V*N*3 = {v}*N*3 with N >= 1",
                         q.len()
                     )));
@@ -135,7 +135,7 @@ impl<'a> SceneArrays<'a> {
             }
             return Ok(Some(out));
         }
-        Err(Error::Input(format!(
+        Err(Error::Camera(format!(
             "{what} have {} values, expected V*T*{size} = {v}*{t}*{size} ({v}x{t}x{side}x{side}) or V*{size} = {v}*{size} ({v}x{side}x{side})",
             values.len()
         )))

@@ -146,7 +146,7 @@ pub struct SceneCameras {
 
 impl SceneCameras {
     /// The scene's cameras (with its distortion, if any); an
-    /// [`Error::Input`] when it has none.
+    /// [`Error::Camera`] when it has none.
     pub fn from_scene(scene: &Scene<'_>) -> Result<Self> {
         match (&scene.intrinsics, &scene.extrinsics) {
             (Some(k), Some(e)) => {
@@ -156,7 +156,7 @@ impl SceneCameras {
                 }
                 Ok(cams)
             }
-            _ => Err(Error::Input(
+            _ => Err(Error::Camera(
                 "multi-view geometry needs the scene's intrinsics and extrinsics".into(),
             )),
         }
@@ -165,7 +165,7 @@ impl SceneCameras {
     /// From `[V][T][3][3]` intrinsics and `[V][T][4][4]` extrinsics.
     pub fn from_arrays(k: &[f32], e: &[f32], views: usize, frames: usize) -> Result<Self> {
         if k.len() != views * frames * 9 || e.len() != views * frames * 16 {
-            return Err(Error::Input(format!(
+            return Err(Error::Camera(format!(
                 "cameras: {} intrinsic and {} extrinsic values for V={views} T={frames}",
                 k.len(),
                 e.len()
@@ -185,7 +185,7 @@ impl SceneCameras {
     /// Sets every camera's distortion from `[V][T][5]` coefficients.
     pub fn set_distortion(&mut self, d: &[f32]) -> Result<()> {
         if d.len() != self.cameras.len() * 5 {
-            return Err(Error::Input(format!(
+            return Err(Error::Camera(format!(
                 "cameras: {} distortion values for V={} T={}, expected V*T*5",
                 d.len(),
                 self.views,

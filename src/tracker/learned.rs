@@ -81,7 +81,10 @@ impl Tracker {
         scene.validate()?;
         super::check_cancel(observer)?;
         if options.iters == 0 {
-            return Err(Error::Input("iters must be at least 1".into()));
+            return Err(Error::InvalidOption {
+                option: "iters".into(),
+                reason: "must be at least 1, got 0".into(),
+            });
         }
         let (h, w) = match options.resolution {
             Resolution::Native => (scene.height, scene.width),
@@ -120,7 +123,7 @@ impl Tracker {
         let cameras = match (&scene.intrinsics, &scene.extrinsics) {
             (Some(k), Some(e)) => Some(scene_cameras(k, e, scene.distortion.as_deref(), sx, sy)),
             _ if cfg.uses_camera() => {
-                return Err(Error::Input(
+                return Err(Error::Camera(
                     "this MV-TAP model uses the camera embedding: the scene needs intrinsics and extrinsics".into(),
                 ))
             }
