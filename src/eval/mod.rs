@@ -12,6 +12,10 @@
 
 pub mod agreement;
 pub mod metrics;
+// Development tooling behind `mvtap quality` (seed tables, the occlusion
+// model's fitting, markdown tables): public for the command line, tests
+// and examples, not part of the documented, stable API.
+#[doc(hidden)]
 pub mod quality;
 pub mod view_sampling;
 
