@@ -60,7 +60,7 @@ fn flops_per_iter(level: Level) -> f64 {
 const ROUNDS: usize = 5;
 
 /// Measured fp32 GFLOP/s of one thread at the active level: the best of
-/// [`ROUNDS`] rounds of about 20 ms.
+/// `ROUNDS` rounds of about 20 ms.
 pub fn single_thread_gflops() -> f64 {
     let level = super::active();
     let mut iters = 1u64 << 16;
