@@ -5,6 +5,9 @@
 //! at integers, points as (x, y), world-to-camera extrinsics.
 
 #![warn(missing_docs)]
+// `unsafe` lives in the kernels crate, the C API and the one module that
+// maps files (`io::mmap`, which allows it); nowhere else in this crate.
+#![deny(unsafe_code)]
 
 pub mod checkpoint;
 pub mod config;

@@ -5,6 +5,10 @@
 //! through [`engine`]. Each exported function checks its pointers, catches
 //! panics, and records this thread's error message.
 
+// Every `unsafe` operation sits in its own block with a `// SAFETY:` line,
+// also inside the exported `unsafe extern "C" fn`s.
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
+
 use std::cell::RefCell;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};

@@ -13,6 +13,9 @@
 //! CPU has. Threading goes through [`par`], which is sequential when the
 //! `threads` feature is off (wasm32).
 
+// Every `unsafe` operation sits in its own block with a `// SAFETY:` line,
+// also inside `unsafe fn`s.
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 // Kernels take explicit dimensions and index by position on purpose.
 #![allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 
@@ -29,3 +32,38 @@ pub mod sample;
 pub mod simd;
 pub mod vec;
 pub mod winograd;
+
+/// The kernels' tile and block sizes, for tests that derive their shapes
+/// from them (0, 1, X - 1, X, X + 1, 2X + 1 for each X), so a changed
+/// constant moves its tests' edges along with it. Not a stable interface.
+#[doc(hidden)]
+pub mod consts {
+    /// Rows per GEMM register tile.
+    pub const MR: usize = crate::gemm::MR;
+    /// Rows per GEMM task (the unit of threading).
+    pub const MC: usize = crate::gemm::MC;
+    /// Depth of one GEMM K block.
+    pub const KC: usize = crate::gemm::KC;
+    /// Columns per packed B panel.
+    pub const PANEL: usize = crate::gemm::PANEL;
+    /// Columns per bf16 panel.
+    pub const BF16_PANEL: usize = crate::gemm::bf16::BF16_PANEL;
+    /// Depth per bf16 block.
+    pub const BF16_DEPTH: usize = crate::gemm::bf16::BF16_DEPTH;
+    /// Rows per bf16 register block (the x86_64 bf16 units).
+    #[cfg(target_arch = "x86_64")]
+    pub const BF16_BLOCK_ROWS: usize = crate::gemm::BF16_BLOCK_ROWS;
+    /// Tiles per Winograd group (transformed and multiplied together).
+    pub const WINOGRAD_GROUP: usize = crate::winograd::TILES;
+    /// The most lanes of any SIMD level (AVX-512: 16 f32).
+    pub const MAX_LANES: usize = crate::simd::MAX_LANES;
+
+    /// The sizes around a tile or block size `x`: 0, 1, x - 1, x, x + 1 and
+    /// 2x + 1 (sorted, without repeats).
+    pub fn edges(x: usize) -> Vec<usize> {
+        let mut v = vec![0, 1, x.saturating_sub(1), x, x + 1, 2 * x + 1];
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+}

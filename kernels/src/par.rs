@@ -1,5 +1,8 @@
 //! The threading switch: rayon with the `threads` feature, sequential without.
 
+#[cfg(feature = "threads")]
+use crate::simd::LevelScope;
+
 /// Calls `f(index, chunk)` for each `chunk`-sized piece of `data` (the last
 /// may be shorter), in parallel when threads are enabled.
 pub fn for_each_chunk<T: Send>(
@@ -23,9 +26,12 @@ pub fn for_each_chunk_with<T: Send, S>(
     #[cfg(feature = "threads")]
     {
         use rayon::prelude::*;
+        // Each chunk runs at the SIMD level of the thread that started the
+        // loop (see `simd::with_level`).
+        let level = LevelScope::current();
         data.par_chunks_mut(chunk)
             .enumerate()
-            .for_each_init(init, |s, (i, c)| f(s, i, c));
+            .for_each_init(init, |s, (i, c)| level.enter(|| f(s, i, c)));
     }
     #[cfg(not(feature = "threads"))]
     {
@@ -41,7 +47,8 @@ pub fn for_each_index(n: usize, f: impl Fn(usize) + Sync + Send) {
     #[cfg(feature = "threads")]
     {
         use rayon::prelude::*;
-        (0..n).into_par_iter().for_each(f);
+        let level = LevelScope::current();
+        (0..n).into_par_iter().for_each(|i| level.enter(|| f(i)));
     }
     #[cfg(not(feature = "threads"))]
     {

@@ -25,7 +25,7 @@ use crate::simd::{dispatch, Isa, SimdOp};
 /// Tiles transformed and multiplied together: a multiple of the GEMM's
 /// 6-row register tile, small enough that the transformed tiles of the
 /// widest layer (416 channels: 16 x 36 x 416 f32, 0.96 MB) stay near L2.
-const TILES: usize = 36;
+pub(crate) const TILES: usize = 36;
 
 /// `G` of F(2, 3): the filter transform (4 x 3).
 const G: [[f64; 3]; 4] = [

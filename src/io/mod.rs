@@ -23,6 +23,7 @@ pub mod safetensors;
 pub mod torch;
 
 #[cfg(feature = "mmap")]
+#[allow(unsafe_code)] // mapping a file is unsafe (see the module); the crate denies it elsewhere
 pub(crate) mod mmap;
 
 /// A read-only file mapping and the function that maps a file (feature

@@ -13,5 +13,10 @@
 //! come back as messages. Should a panic happen all the same, the hook
 //! hands its message to `mvtap.js`, which throws it as an `Error`.
 
+// `unsafe` only at the wasm boundary (`#[no_mangle]` exports, the host
+// imports), never in the safe layer over the library.
+#![deny(unsafe_code)]
+
 pub mod api;
+#[allow(unsafe_code)]
 mod exports;

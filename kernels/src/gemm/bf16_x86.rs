@@ -26,7 +26,7 @@ use super::micro::{ASource, Epilogue, MC};
 use crate::activation::{activate, Activation};
 
 /// Rows of A (and C) per register block.
-const BLOCK_ROWS: usize = 32;
+pub(crate) const BLOCK_ROWS: usize = 32;
 
 /// A bf16 unit the fast mode can run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -446,7 +446,7 @@ unsafe fn block_amx(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) 
 #[inline]
 unsafe fn block_dpbf16(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) {
     const ROWS: usize = 8;
-    // SAFETY (whole body): offsets stay within `blocks` steps of 1024 u16
+    // SAFETY: (whole body) offsets stay within `blocks` steps of 1024 u16
     // (A: row r, pair p of step kb at kb*1024 + r*32 + 2p; B: half h, pair
     // p at kb*1024 + h*512 + p*32, 32 u16) and 1024 f32 of `acc`.
     unsafe {

@@ -12,7 +12,7 @@ pub const MR: usize = 6;
 /// every output element is the same for any thread count.
 pub const MC: usize = 96;
 /// Depth of one K block: a panel's block (KC x PANEL f32 = 32 KiB) stays in L1.
-const KC: usize = 128;
+pub(crate) const KC: usize = 128;
 
 /// The left operand of [`gemm`]: anything that can pack `MR` rows of a
 /// K range.
@@ -441,7 +441,7 @@ unsafe fn micro<S: Isa, const NV: usize>(
     ldc: usize,
     start: Start,
 ) {
-    // SAFETY (whole body): every offset stays within the bounds the caller
+    // SAFETY: (whole body) every offset stays within the bounds the caller
     // guarantees.
     unsafe {
         let mut acc = [[s.zero(); NV]; MR];

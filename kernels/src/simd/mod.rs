@@ -22,8 +22,8 @@ mod portable;
 #[cfg(target_arch = "x86_64")]
 mod x86;
 
-use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::{Mutex, OnceLock};
+use std::cell::Cell;
+use std::sync::OnceLock;
 
 pub use portable::Portable;
 #[cfg(target_arch = "x86_64")]
@@ -102,52 +102,111 @@ pub fn available() -> Vec<Level> {
         .collect()
 }
 
-const UNSET: u8 = u8::MAX;
-static ACTIVE: AtomicU8 = AtomicU8::new(UNSET);
-static OVERRIDE_LOCK: Mutex<()> = Mutex::new(());
-
-/// The level [`dispatch`] uses: the detected one, lowered by the environment
-/// variable `MVTAP_SIMD=portable|avx2|avx512` if set, or by [`with_level`].
-pub fn active() -> Level {
-    let v = ACTIVE.load(Ordering::Relaxed);
-    if v != UNSET {
-        return Level::from_u8(v);
-    }
-    let mut level = detected();
-    if let Some(want) = std::env::var("MVTAP_SIMD")
-        .ok()
-        .and_then(|s| Level::parse(s.trim()))
-    {
-        level = level.min(want);
-    }
-    ACTIVE.store(level as u8, Ordering::Relaxed);
-    level
+/// The process's level: [`detected`], lowered by `MVTAP_SIMD` if set. Read
+/// once: it is configuration of the process (the CPU and its environment),
+/// fixed for its life, so it is global. Only the override of
+/// [`with_level`] is scoped, to one thread and the kernels' parallel loops
+/// it starts.
+fn process_level() -> Level {
+    static PROCESS: OnceLock<Level> = OnceLock::new();
+    *PROCESS.get_or_init(|| {
+        let level = detected();
+        match std::env::var("MVTAP_SIMD")
+            .ok()
+            .and_then(|s| Level::parse(s.trim()))
+        {
+            Some(want) => level.min(want),
+            None => level,
+        }
+    })
 }
 
-/// Runs `f` with [`dispatch`] lowered to `level` (at most [`detected`]) for
-/// every thread; callers are serialised. For tests and benchmarks that
+const UNSET: u8 = u8::MAX;
+
+thread_local! {
+    /// This thread's override of [`process_level`] (`UNSET`: none), set by
+    /// [`with_level`] and, for the chunks of a parallel loop, by
+    /// [`LevelScope::enter`].
+    static SCOPED: Cell<u8> = const { Cell::new(UNSET) };
+}
+
+/// The level [`dispatch`] uses on this thread: the detected one, lowered by
+/// the environment variable `MVTAP_SIMD=portable|avx2|avx512` if set, or
+/// the one a surrounding [`with_level`] chose.
+pub fn active() -> Level {
+    match SCOPED.with(Cell::get) {
+        UNSET => process_level(),
+        v => Level::from_u8(v),
+    }
+}
+
+/// Runs `f` with [`dispatch`] at `level` (at most [`detected`]): on the
+/// calling thread and in the parallel loops of [`crate::par`] that `f`
+/// starts (each chunk carries the level of the thread that started the
+/// loop), so tests running in parallel at different levels do not see
+/// each other's. Threads `f` spawns itself, or rayon loops outside
+/// [`crate::par`], run at the process level. For tests and benchmarks that
 /// compare levels.
 pub fn with_level<R>(level: Level, f: impl FnOnce() -> R) -> R {
-    let _guard = OVERRIDE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    let before = active();
-    ACTIVE.store(level.min(detected()) as u8, Ordering::Relaxed);
-    struct Restore(Level);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            ACTIVE.store(self.0 as u8, Ordering::Relaxed);
-        }
-    }
-    let _restore = Restore(before);
-    f()
+    LevelScope(level.min(detected()) as u8).enter(f)
 }
+
+/// The calling thread's level override, to carry into the chunks of a
+/// parallel loop (another thread may run them).
+#[derive(Clone, Copy)]
+pub(crate) struct LevelScope(u8);
+
+impl LevelScope {
+    /// The calling thread's override (or none).
+    #[cfg_attr(not(feature = "threads"), allow(dead_code))]
+    pub(crate) fn current() -> Self {
+        Self(SCOPED.with(Cell::get))
+    }
+
+    /// Runs `f` with this override on the calling thread, restoring the
+    /// thread's own afterwards (also when `f` panics): a rayon worker that
+    /// runs a chunk of this loop next to chunks of another keeps them
+    /// apart.
+    pub(crate) fn enter<R>(self, f: impl FnOnce() -> R) -> R {
+        struct Restore(u8);
+        impl Drop for Restore {
+            fn drop(&mut self) {
+                SCOPED.with(|c| c.set(self.0));
+            }
+        }
+        let _restore = Restore(SCOPED.with(|c| c.replace(self.0)));
+        f()
+    }
+}
+
+/// The most lanes an [`Isa`] may have (the scratch buffers of
+/// [`Isa::load_partial`] and [`Isa::store_partial`] hold this many).
+pub const MAX_LANES: usize = 16;
 
 /// A vector instruction set: a token type whose values exist only where the
 /// CPU supports it. All methods are `#[inline(always)]` so they compile with
 /// the features of the trampoline they are inlined into.
-pub trait Isa: Copy + Send + Sync + 'static {
+///
+/// # Safety
+///
+/// The kernels trust an implementation for raw-pointer bounds, so an
+/// implementation must guarantee:
+/// - a value of the type can only be constructed where the CPU supports the
+///   instruction set its methods use (the methods call intrinsics of that
+///   set without further checks);
+/// - [`Isa::LANES`] is the exact number of f32 in [`Isa::F`], at least 1 and
+///   at most [`MAX_LANES`]: [`Isa::loadu`] reads exactly `LANES`
+///   consecutive f32 from its pointer and [`Isa::storeu`] writes exactly
+///   `LANES`, never more (kernels size their bounds checks by `LANES`);
+/// - [`Isa::LEVEL`] names the instruction set the methods use.
+///
+/// The tokens of this module ([`Portable`], [`Avx2`], [`Avx512`]) are the
+/// implementations; another crate has no reason to add one.
+pub unsafe trait Isa: Copy + Send + Sync + 'static {
     /// A vector of `LANES` f32.
     type F: Copy;
-    /// f32 lanes per vector.
+    /// f32 lanes per vector (the trait's safety contract: exact, in
+    /// `1..=MAX_LANES`).
     const LANES: usize;
     /// Which level this is.
     const LEVEL: Level;
@@ -191,20 +250,22 @@ pub trait Isa: Copy + Send + Sync + 'static {
     #[inline(always)]
     fn load(self, s: &[f32]) -> Self::F {
         assert!(s.len() >= Self::LANES, "simd load past the end");
-        // SAFETY: the assert guarantees LANES readable values.
+        // SAFETY: the assert guarantees LANES readable values, and `loadu`
+        // reads exactly LANES (the trait's contract).
         unsafe { self.loadu(s.as_ptr()) }
     }
     /// Stores into `s[..LANES]`.
     #[inline(always)]
     fn store(self, s: &mut [f32], v: Self::F) {
         assert!(s.len() >= Self::LANES, "simd store past the end");
-        // SAFETY: the assert guarantees LANES writable values.
+        // SAFETY: the assert guarantees LANES writable values, and `storeu`
+        // writes exactly LANES (the trait's contract).
         unsafe { self.storeu(s.as_mut_ptr(), v) }
     }
     /// Loads `s` (fewer than `LANES` values), zero-filling the rest.
     #[inline(always)]
     fn load_partial(self, s: &[f32]) -> Self::F {
-        let mut buf = [0f32; 16];
+        let mut buf = [0f32; MAX_LANES];
         let n = s.len().min(Self::LANES);
         buf[..n].copy_from_slice(&s[..n]);
         self.load(&buf)
@@ -212,7 +273,7 @@ pub trait Isa: Copy + Send + Sync + 'static {
     /// Stores the first `s.len()` (< `LANES`) lanes of `v`.
     #[inline(always)]
     fn store_partial(self, s: &mut [f32], v: Self::F) {
-        let mut buf = [0f32; 16];
+        let mut buf = [0f32; MAX_LANES];
         self.store(&mut buf, v);
         let n = s.len().min(Self::LANES);
         s[..n].copy_from_slice(&buf[..n]);

@@ -17,7 +17,10 @@ impl Portable {
     }
 }
 
-impl Isa for Portable {
+// SAFETY: `Portable` uses only `wide` (baseline features of the build), so
+// every CPU the build runs on supports it; `f32x8` is exactly 8 f32 and
+// `loadu`/`storeu` move exactly 8.
+unsafe impl Isa for Portable {
     type F = f32x8;
     const LANES: usize = 8;
     const LEVEL: Level = Level::Portable;

@@ -43,7 +43,10 @@ pub(super) unsafe fn run_avx2<O: SimdOp>(op: O) -> O::Output {
     op.run(Avx2(()))
 }
 
-impl Isa for Avx512 {
+// SAFETY: an `Avx512` is only made by `Avx512::new` after detecting
+// AVX-512F/VL, AVX2 and FMA (the field is private); `__m512` is exactly 16
+// f32 and `loadu`/`storeu` move exactly 16.
+unsafe impl Isa for Avx512 {
     type F = __m512;
     const LANES: usize = 16;
     const LEVEL: Level = Level::Avx512;
@@ -152,7 +155,10 @@ impl Isa for Avx512 {
     }
 }
 
-impl Isa for Avx2 {
+// SAFETY: an `Avx2` is only made by `Avx2::new` after detecting AVX2 and
+// FMA (the field is private); `__m256` is exactly 8 f32 and
+// `loadu`/`storeu` move exactly 8.
+unsafe impl Isa for Avx2 {
     type F = __m256;
     const LANES: usize = 8;
     const LEVEL: Level = Level::Avx2;
