@@ -1,6 +1,7 @@
 //! The dispatched kernels at every SIMD level this CPU has, against their
 //! scalar references, on shapes that straddle the vector width and the GEMM
-//! tiles (MR = 6 rows, 64-column panels, K blocks of 128).
+//! tiles (sizes from `mvtap_kernels::consts`: MR-row register tiles,
+//! PANEL-column panels, K blocks of KC; `tile_edges.rs` walks every edge).
 
 mod common;
 
@@ -8,12 +9,13 @@ use common::{assert_close, values};
 
 use mvtap_kernels::activation::{activate, activate_scalar, Activation};
 use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
+use mvtap_kernels::consts::{KC, MC, MR, PANEL, WINOGRAD_GROUP};
 use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d};
 use mvtap_kernels::gemm::{gemm, linear_scalar, Epilogue, PackedB, Precision, RowMajor};
 use mvtap_kernels::norm::{
     instance_norm_hwc, instance_norm_hwc_scalar, layer_norm, layer_norm_scalar,
 };
-use mvtap_kernels::simd::{available, with_level, Level};
+use mvtap_kernels::simd::{active, available, with_level, Level};
 use mvtap_kernels::winograd::Winograd3x3;
 
 /// Runs `f` at every level, saying which ran.
@@ -31,9 +33,9 @@ fn each_level(what: &str, f: impl Fn(Level)) {
 #[test]
 fn gemm_matches_reference_with_every_epilogue() {
     each_level("gemm", |level| {
-        for &m in &[1usize, 5, 6, 7, 97, 200] {
-            for &k in &[1usize, 3, 128, 129, 300] {
-                for &n in &[1usize, 2, 17, 64, 65, 130] {
+        for m in [1, MR - 1, MR, MR + 1, MC + 1, 2 * MC + 8] {
+            for k in [1, 3, KC, KC + 1, 2 * KC + 44] {
+                for n in [1, 2, 17, PANEL, PANEL + 1, 2 * PANEL + 2] {
                     let x = values(m * k, 7);
                     let w = values(n * k, 8);
                     let b = values(n, 9);
@@ -97,8 +99,8 @@ fn gemm_matches_reference_with_every_epilogue() {
 #[test]
 fn winograd_matches_the_direct_reference() {
     // Channels straddling the vector width; images with odd sides (a half
-    // tile at the border), a single pixel, a tile row longer than the
-    // 48-tile group (w = 98: 49 tiles) and several bands.
+    // tile at the border), a single pixel, a tile row longer than a tile
+    // group (WINOGRAD_GROUP + 1 tiles) and several bands.
     each_level("winograd", |level| {
         for &(ci, co) in &[(1usize, 1usize), (3, 5), (17, 9), (70, 66)] {
             for &(h, w) in &[
@@ -109,7 +111,7 @@ fn winograd_matches_the_direct_reference() {
                 (1, 9),
                 (13, 29),
                 (50, 7),
-                (21, 98),
+                (21, 2 * WINOGRAD_GROUP + 2),
             ] {
                 let cfg = Conv2d {
                     in_channels: ci,
@@ -281,10 +283,38 @@ fn fast_mode_is_exact_below_avx512() {
         gemm(&RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi, p);
         out
     };
-    // (Here, where every test holds the level lock, so no other test sees
-    // the lowered level.)
+    // (The lowered level is this thread's: tests running beside this one
+    // keep theirs.)
     with_level(Level::Avx2, || {
         assert_eq!(mvtap_kernels::gemm::fast_unit(), None);
         assert_eq!(run(Precision::Fast), run(Precision::Exact));
     });
+}
+
+#[test]
+fn with_level_is_scoped_to_the_thread_and_its_parallel_loops() {
+    let process = active();
+    with_level(Level::Portable, || {
+        assert_eq!(active(), Level::Portable);
+        // Another thread keeps the process level ...
+        let other = std::thread::spawn(active).join().unwrap();
+        assert_eq!(other, process);
+        // ... but the chunks of a parallel loop started here run at this
+        // thread's level, whichever worker takes them.
+        let mut seen = vec![None; 256];
+        mvtap_kernels::par::for_each_chunk(&mut seen, 1, |_, c| c[0] = Some(active()));
+        assert!(seen.iter().all(|&l| l == Some(Level::Portable)), "{seen:?}");
+        let mut seen = vec![None; 256];
+        let cells: Vec<_> = seen.iter_mut().map(std::sync::Mutex::new).collect();
+        mvtap_kernels::par::for_each_index(cells.len(), |i| {
+            **cells[i].lock().unwrap() = Some(active());
+        });
+        drop(cells);
+        assert!(seen.iter().all(|&l| l == Some(Level::Portable)), "{seen:?}");
+    });
+    assert_eq!(active(), process);
+    // Workers that ran those chunks are back at the process level.
+    let mut after = vec![None; 256];
+    mvtap_kernels::par::for_each_chunk(&mut after, 1, |_, c| c[0] = Some(active()));
+    assert!(after.iter().all(|&l| l == Some(process)), "{after:?}");
 }
