@@ -133,3 +133,76 @@ impl CameraEmbedding {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn camera(world_to_camera: DMat4) -> PinholeCamera {
+        PinholeCamera {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 32.0,
+            cy: 24.0,
+            world_to_camera,
+            distortion: None,
+        }
+    }
+
+    /// Two frames of three views around the origin.
+    fn rig() -> Vec<PinholeCamera> {
+        (0..6)
+            .map(|i| {
+                let turn = DMat4::from_rotation_y(0.3 * (i % 3) as f64 + 0.05 * (i / 3) as f64);
+                let shift = DMat4::from_translation(DVec3::new(0.2 * i as f64, -0.1, 3.0));
+                camera(shift * turn)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn normalisation_ignores_the_world_scale_and_puts_camera_0_at_distance_2() {
+        let cams = rig();
+        let a = normalized_camera_to_world(&cams, 3);
+        assert!((a[0].w_axis.truncate().length() - 2.0).abs() < 1e-9);
+        // Every frame's view 0 is the reference of its frame: all the same.
+        assert!(a[0].abs_diff_eq(a[3], 1e-9), "{:?} vs {:?}", a[0], a[3]);
+        // The same rig in other units (every translation times 7): the
+        // scale is normalised away.
+        let scaled: Vec<PinholeCamera> = cams
+            .iter()
+            .map(|c| {
+                let mut m = c.world_to_camera;
+                let t = m.w_axis.truncate() * 7.0;
+                m.w_axis = DVec4::new(t.x, t.y, t.z, 1.0);
+                camera(m)
+            })
+            .collect();
+        let b = normalized_camera_to_world(&scaled, 3);
+        for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+            assert!(p.abs_diff_eq(*q, 1e-9), "camera {i}: {p:?} vs {q:?}");
+        }
+    }
+
+    #[test]
+    fn median_and_quantile_follow_torch() {
+        // torch.median takes the lower middle value of an even count.
+        assert_eq!(lower_median([4.0, 1.0, 3.0, 2.0].into_iter()), 2.0);
+        assert_eq!(lower_median([5.0, 1.0, 3.0].into_iter()), 3.0);
+        // torch.quantile interpolates linearly between order statistics.
+        assert_eq!(quantile_linear(&[0.0, 10.0, 20.0], 0.75), 15.0);
+        assert_eq!(quantile_linear(&[3.0], 0.97), 3.0);
+    }
+
+    #[test]
+    fn plucker_ray_of_the_principal_point_is_the_optical_axis() {
+        let c2w = DMat4::from_translation(DVec3::new(1.0, 2.0, 3.0));
+        let cam = camera(c2w.inverse());
+        let r = plucker(&cam, &c2w, 32.0, 24.0);
+        // Direction +z; moment o x d = (2, -1, 0).
+        let want = [0.0, 0.0, 1.0, 2.0, -1.0, 0.0];
+        for (g, w) in r.iter().zip(want) {
+            assert!((g - w).abs() < 1e-12, "{r:?}");
+        }
+    }
+}

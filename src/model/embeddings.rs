@@ -44,3 +44,39 @@ pub fn resample_time_embedding(table: &[f32], rows: usize, dim: usize, frames: u
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn motion_encoding_layout_is_value_then_sines_then_cosines() {
+        let x = [0.0, 0.25, -0.5, 1.0];
+        let mut out = vec![f32::NAN; MOTION_DIM];
+        motion_encoding(x, &mut out);
+        assert_eq!(&out[..4], &[0.0, 0.25, -0.5, 1.0]);
+        for k in 0..OCTAVES {
+            for c in 0..4 {
+                let a = x[c] * (1u32 << k) as f64;
+                let (s, co) = (out[4 + k * 4 + c], out[4 + OCTAVES * 4 + k * 4 + c]);
+                assert_eq!(s, a.sin() as f32, "sin k={k} c={c}");
+                assert!((co as f64 - a.cos()).abs() < 1e-6, "cos k={k} c={c}");
+            }
+        }
+        // A zero displacement: every sine 0, every cosine 1.
+        assert_eq!(out[4], 0.0);
+        assert_eq!(out[4 + OCTAVES * 4], 1.0);
+    }
+
+    #[test]
+    fn time_embedding_resamples_with_half_pixel_centres() {
+        // Two rows to four frames (align_corners=False): the ends copy the
+        // end rows, the middle frames blend 3:1 and 1:3.
+        let table = [0.0, 10.0, 4.0, 30.0];
+        let out = resample_time_embedding(&table, 2, 2, 4);
+        assert_eq!(out, vec![0.0, 10.0, 1.0, 15.0, 3.0, 25.0, 4.0, 30.0]);
+        // Equal lengths: the table itself; one frame: the middle.
+        assert_eq!(resample_time_embedding(&table, 2, 2, 2), table.to_vec());
+        assert_eq!(resample_time_embedding(&table, 2, 2, 1), vec![2.0, 20.0]);
+    }
+}
