@@ -9,6 +9,7 @@
 // maps files (`io::mmap`, which allows it); nowhere else in this crate.
 #![deny(unsafe_code)]
 
+pub mod binding;
 pub mod checkpoint;
 pub mod config;
 mod error;
@@ -26,7 +27,7 @@ pub mod track_files;
 pub mod tracker;
 pub mod weights;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorKind, Result};
 pub use io::frames::{FrameSource, Video};
 pub use scene::{OwnedScene, Scene, Tracks};
 pub use tracker::{
