@@ -2,7 +2,9 @@
 //! strided attention and bilinear sampling, each at every SIMD level this
 //! CPU has, against the scalar references. The fixed-shape tests
 //! (`tile_edges.rs`, `every_level.rs`) pin the edges; these look between
-//! and around them.
+//! and around them. (Not under Miri: far too slow there, and proptest is
+//! not built for it; `small_shapes.rs` is the Miri run.)
+#![cfg(not(miri))]
 
 mod common;
 
