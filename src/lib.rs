@@ -76,6 +76,9 @@
 //! core builds for `wasm32-unknown-unknown`.
 
 #![warn(missing_docs)]
+// `unsafe` lives in the kernels crate, the C API and the one module that
+// maps files (`io::mmap`, which allows it); nowhere else in this crate.
+#![deny(unsafe_code)]
 
 pub mod binding;
 pub mod checkpoint;
