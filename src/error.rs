@@ -56,10 +56,81 @@ pub enum Error {
     /// Frames could not be read (a frame folder, a video file, a stream).
     #[error(transparent)]
     Frames(#[from] crate::io::frames::FrameError),
+    /// An online session was fed frames, cameras or queries it cannot take,
+    /// or used after it finished.
+    #[error("online: {0}")]
+    Online(#[from] OnlineError),
     /// An npz archive could not be read or written.
     #[cfg(feature = "npz")]
     #[error(transparent)]
     Npz(#[from] crate::io::npz::NpzError),
+}
+
+/// What an online session ([`crate::tracker::OnlineSession`]) refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OnlineError {
+    /// A pushed frame has the wrong number of bytes.
+    #[error("frame {frame}: view {view} has {found} bytes, expected {expected} ({height}x{width}x3 RGB)")]
+    FrameSize {
+        /// The frame's index in the stream.
+        frame: usize,
+        /// The view.
+        view: usize,
+        /// Bytes pushed.
+        found: usize,
+        /// Bytes of one frame of the session's size.
+        expected: usize,
+        /// The session's frame height.
+        height: usize,
+        /// The session's frame width.
+        width: usize,
+    },
+    /// A push did not bring one frame for every view.
+    #[error("frame {frame}: {found} views pushed, the session has {expected}")]
+    ViewCount {
+        /// The frame's index in the stream.
+        frame: usize,
+        /// Views pushed.
+        found: usize,
+        /// The session's views.
+        expected: usize,
+    },
+    /// The session's cameras come with the frames, and a push brought none
+    /// (or the other way round).
+    #[error("frame {frame}: {}", camera_problem(*pushed))]
+    Cameras {
+        /// The frame's index in the stream.
+        frame: usize,
+        /// Whether cameras were pushed.
+        pushed: bool,
+    },
+    /// Queries were added after the first window ran: the refiner attends
+    /// over all queries, so a new one would change results already final.
+    #[error("queries must be added before the first window runs (frame {first_window_frame} was pushed): every window's refiner attends over all queries, so a new one would change tracks already returned")]
+    LateQuery {
+        /// The frame whose push ran the first window.
+        first_window_frame: usize,
+    },
+    /// `push`, `add_queries` or `finish` after `finish`.
+    #[error("the session has finished")]
+    Finished,
+    /// `finish` before any frame was pushed.
+    #[error("finish: no frames were pushed")]
+    NoFrames,
+    /// The tracker has no online mode.
+    #[error("{tracker} has no online mode")]
+    Unsupported {
+        /// The tracker's name.
+        tracker: String,
+    },
+}
+
+fn camera_problem(pushed: bool) -> &'static str {
+    if pushed {
+        "cameras pushed to a session whose cameras are fixed at setup"
+    } else {
+        "the session takes cameras with every frame and none were pushed"
+    }
 }
 
 /// Shorthand for results of this crate.

@@ -23,7 +23,7 @@ pub mod track_files;
 pub mod tracker;
 pub mod weights;
 
-pub use error::{Error, Result};
+pub use error::{Error, OnlineError, Result};
 pub use io::frames::{FrameSource, Video};
 pub use scene::{OwnedScene, Scene, Tracks};
 pub use tracker::{

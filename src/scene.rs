@@ -283,7 +283,7 @@ impl<'a> Scene<'a> {
         Ok(())
     }
 
-    fn validate_cameras(&self, k: &[f32], e: &[f32]) -> Result<()> {
+    pub(crate) fn validate_cameras(&self, k: &[f32], e: &[f32]) -> Result<()> {
         let bad = |m: String| Err(Error::Input(m));
         let (v, t) = (self.views, self.frames);
         if k.len() != v * t * 9 {

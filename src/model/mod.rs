@@ -18,6 +18,7 @@ mod iteration;
 pub(crate) mod layers;
 mod offline;
 pub(crate) mod refiner;
+pub(crate) mod stream;
 pub mod windowing;
 
 use kernels::gemm::Precision;
@@ -212,11 +213,28 @@ impl Model {
         let (h, w) = (input.height, input.width);
         let mut hwc = vec![0f32; h * w * 3];
         input.frames.frame(view, t, &mut hwc)?;
+        Ok(self.encode_frame(hwc, h, w, input.precision, view, t, scratch, obs))
+    }
+
+    /// Encodes one frame given as `[H][W][3]` values in 0..=255 (`view` and
+    /// `t` only label what the observer sees).
+    #[allow(clippy::too_many_arguments)]
+    fn encode_frame(
+        &self,
+        mut hwc: Vec<f32>,
+        h: usize,
+        w: usize,
+        precision: Precision,
+        view: usize,
+        t: usize,
+        scratch: &mut EncoderScratch,
+        obs: &mut dyn Observer,
+    ) -> FramePyramid {
         for v in hwc.iter_mut() {
             *v = 2.0 * (*v / 255.0) - 1.0;
         }
         let out = timed(obs, "encoder", || {
-            self.encoder.forward(&hwc, h, w, input.precision, scratch)
+            self.encoder.forward(&hwc, h, w, precision, scratch)
         });
         obs.work("encoder", self.encoder.flops(h, w));
         let (c, h4, w4) = (
@@ -234,14 +252,7 @@ impl Model {
             obs.encoder_output(view, t, [c, h4, w4], &chw);
         }
         obs.progress(Progress::FrameEncoded);
-        Ok(FramePyramid::from_hwc(
-            out,
-            c,
-            h4,
-            w4,
-            self.config.corr_levels,
-            self.l2_guard(),
-        ))
+        FramePyramid::from_hwc(out, c, h4, w4, self.config.corr_levels, self.l2_guard())
     }
 
     /// Tracks every query through the video.

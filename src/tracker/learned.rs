@@ -8,6 +8,7 @@ use crate::model::{FrameSource, Model, ModelInput, NoObserver, Observer};
 use crate::scene::{Scene, Tracks};
 use crate::weights::WeightStore;
 
+use super::online::{OnlineSession, OnlineSetup};
 use super::{PointTracker, Resolution, TrackOptions};
 
 /// A tracker: the network and its configuration.
@@ -80,43 +81,12 @@ impl Tracker {
         let cfg = &self.model.config;
         scene.validate()?;
         super::check_cancel(observer)?;
-        if options.iters == 0 {
-            return Err(Error::Input("iters must be at least 1".into()));
-        }
-        let (h, w) = match options.resolution {
-            Resolution::Native => (scene.height, scene.width),
-            Resolution::Model => (cfg.model_resolution[0], cfg.model_resolution[1]),
-            Resolution::Fixed { height, width } => (height, width),
-        };
-        if h == 0 || w == 0 || h % cfg.stride != 0 || w % cfg.stride != 0 {
-            return Err(Error::Input(format!(
-                "the model runs at {h}x{w}, which must be positive and divisible by the stride {}{}",
-                cfg.stride,
-                if options.resolution == Resolution::Native {
-                    " (run at the model's resolution or a fixed size to resize)"
-                } else {
-                    ""
-                }
-            )));
-        }
-        let min = self.model.min_frame_side();
-        if h < min || w < min {
-            return Err(Error::Input(format!(
-                "the model runs at {h}x{w}, too small for {} pyramid levels: each side needs at least {min} pixels",
-                cfg.corr_levels
-            )));
-        }
-        // Scale factors of the align_corners=True resize: u' = u * s.
-        let sx = if scene.width > 1 {
-            (w as f64 - 1.0) / (scene.width as f64 - 1.0)
-        } else {
-            1.0
-        };
-        let sy = if scene.height > 1 {
-            (h as f64 - 1.0) / (scene.height as f64 - 1.0)
-        } else {
-            1.0
-        };
+        let ModelFrame {
+            height: h,
+            width: w,
+            sx,
+            sy,
+        } = self.model_frame(scene.height, scene.width, options)?;
         let cameras = match (&scene.intrinsics, &scene.extrinsics) {
             (Some(k), Some(e)) => Some(scene_cameras(k, e, scene.distortion.as_deref(), sx, sy)),
             _ if cfg.uses_camera() => {
@@ -155,19 +125,74 @@ impl Tracker {
         let out = self.model.forward(&input, observer)?;
         super::check_cancel(observer)?;
         let mut tracks = out.tracks;
-        for p in tracks.chunks_exact_mut(2) {
-            p[0] = (p[0] as f64 / sx) as f32;
-            p[1] = (p[1] as f64 / sy) as f32;
-        }
-        let sig = |x: &f32| kernels::activation::sigmoid(*x);
+        tracks_to_scene(&mut tracks, sx, sy);
         Ok(Tracks {
             tracks,
-            visibility: out.vis_logits.iter().map(sig).collect(),
-            confidence: out.conf_logits.iter().map(sig).collect(),
+            visibility: probabilities(&out.vis_logits),
+            confidence: probabilities(&out.conf_logits),
             views: scene.views,
             frames: scene.frames,
             points: scene.points,
         })
+    }
+
+    /// The size the model runs at for `height` x `width` frames under
+    /// `options`, and the scale factors to it.
+    pub(super) fn model_frame(
+        &self,
+        height: usize,
+        width: usize,
+        options: &TrackOptions,
+    ) -> Result<ModelFrame> {
+        let cfg = &self.model.config;
+        if options.iters == 0 {
+            return Err(Error::Input("iters must be at least 1".into()));
+        }
+        let (h, w) = match options.resolution {
+            Resolution::Native => (height, width),
+            Resolution::Model => (cfg.model_resolution[0], cfg.model_resolution[1]),
+            Resolution::Fixed { height, width } => (height, width),
+        };
+        if h == 0 || w == 0 || h % cfg.stride != 0 || w % cfg.stride != 0 {
+            return Err(Error::Input(format!(
+                "the model runs at {h}x{w}, which must be positive and divisible by the stride {}{}",
+                cfg.stride,
+                if options.resolution == Resolution::Native {
+                    " (run at the model's resolution or a fixed size to resize)"
+                } else {
+                    ""
+                }
+            )));
+        }
+        let min = self.model.min_frame_side();
+        if h < min || w < min {
+            return Err(Error::Input(format!(
+                "the model runs at {h}x{w}, too small for {} pyramid levels: each side needs at least {min} pixels",
+                cfg.corr_levels
+            )));
+        }
+        // Scale factors of the align_corners=True resize: u' = u * s.
+        let sx = if width > 1 {
+            (w as f64 - 1.0) / (width as f64 - 1.0)
+        } else {
+            1.0
+        };
+        let sy = if height > 1 {
+            (h as f64 - 1.0) / (height as f64 - 1.0)
+        } else {
+            1.0
+        };
+        Ok(ModelFrame {
+            height: h,
+            width: w,
+            sx,
+            sy,
+        })
+    }
+
+    /// The network (for the online session).
+    pub(super) fn model(&self) -> &Model {
+        &self.model
     }
 
     /// Encoder FLOPs for one `h` x `w` frame (benchmarks).
@@ -187,9 +212,53 @@ impl Tracker {
     }
 }
 
+/// The size the model runs at and the scale factors from the scene's
+/// pixels to it.
+pub(super) struct ModelFrame {
+    pub height: usize,
+    pub width: usize,
+    pub sx: f64,
+    pub sy: f64,
+}
+
+/// Model pixels back to the scene's, in place.
+pub(super) fn tracks_to_scene(tracks: &mut [f32], sx: f64, sy: f64) {
+    for p in tracks.chunks_exact_mut(2) {
+        p[0] = (p[0] as f64 / sx) as f32;
+        p[1] = (p[1] as f64 / sy) as f32;
+    }
+}
+
+/// Sigmoids of logits.
+pub(super) fn probabilities(logits: &[f32]) -> Vec<f32> {
+    logits
+        .iter()
+        .map(|&x| kernels::activation::sigmoid(x))
+        .collect()
+}
+
+/// A frame's `[H][W][3]` bytes as model input values (0..=255) at
+/// `height` x `width`, resized bilinearly when the sizes differ.
+pub(super) fn model_frame_values(
+    src: &[u8],
+    src_height: usize,
+    src_width: usize,
+    height: usize,
+    width: usize,
+    out: &mut [f32],
+) {
+    if (height, width) == (src_height, src_width) {
+        for (o, &b) in out.iter_mut().zip(src) {
+            *o = b as f32;
+        }
+    } else {
+        kernels::resize::resize_bilinear_u8_hwc(src, src_height, src_width, 3, height, width, out);
+    }
+}
+
 /// Cameras `[V][T]` with intrinsics scaled to the model resolution
 /// (distortion acts on normalised coordinates: the scale leaves it alone).
-fn scene_cameras(
+pub(super) fn scene_cameras(
     k: &[f32],
     e: &[f32],
     distortion: Option<&[f32]>,
@@ -221,22 +290,7 @@ impl FrameSource for ResizedFrames<'_> {
         let s = self.scene;
         // Borrowed for an in-memory video; read (and dropped after) for a stream.
         let src = s.frame(view, t)?;
-        let src: &[u8] = &src;
-        if (self.height, self.width) == (s.height, s.width) {
-            for (o, &b) in out.iter_mut().zip(src) {
-                *o = b as f32;
-            }
-        } else {
-            kernels::resize::resize_bilinear_u8_hwc(
-                src,
-                s.height,
-                s.width,
-                3,
-                self.height,
-                self.width,
-                out,
-            );
-        }
+        model_frame_values(&src, s.height, s.width, self.height, self.width, out);
         Ok(())
     }
 }
@@ -256,5 +310,9 @@ impl PointTracker for Tracker {
         observer: &mut dyn Observer,
     ) -> Result<Tracks> {
         self.track_with_observer(scene, options, observer)
+    }
+
+    fn online(&self, setup: OnlineSetup, options: &TrackOptions) -> Result<OnlineSession<'_>> {
+        super::online_learned::open(self, setup, options)
     }
 }

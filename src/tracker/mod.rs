@@ -14,6 +14,8 @@
 
 mod learned;
 mod methods;
+pub mod online;
+mod online_learned;
 mod predictor;
 
 pub use crate::model::{NoObserver, Observer, Progress};
@@ -24,6 +26,7 @@ pub use methods::{
     open, Klt, KltOccluded, KltWindowTriangulated, Method, MethodSpec, Triangulated, Triangulation,
     WeightFree,
 };
+pub use online::{FinalFrame, FrameCameras, OnlineCameras, OnlineSession, OnlineSetup};
 pub use predictor::{time_reversed, Backward, SupportGrid, COTRACKER_SUPPORT_GRID};
 
 use crate::error::Result;
@@ -44,6 +47,17 @@ pub trait PointTracker {
         options: &TrackOptions,
         observer: &mut dyn Observer,
     ) -> Result<Tracks>;
+
+    /// An online session: frames pushed as they arrive, each frame's
+    /// tracks returned once final (see [`OnlineSession`]). Trackers without
+    /// an online mode return [`crate::OnlineError::Unsupported`].
+    fn online(&self, setup: OnlineSetup, options: &TrackOptions) -> Result<OnlineSession<'_>> {
+        let _ = (setup, options);
+        Err(crate::OnlineError::Unsupported {
+            tracker: self.name().to_string(),
+        }
+        .into())
+    }
 }
 
 impl<T: PointTracker + ?Sized> PointTracker for Box<T> {
@@ -57,6 +71,9 @@ impl<T: PointTracker + ?Sized> PointTracker for Box<T> {
         observer: &mut dyn Observer,
     ) -> Result<Tracks> {
         (**self).track(scene, options, observer)
+    }
+    fn online(&self, setup: OnlineSetup, options: &TrackOptions) -> Result<OnlineSession<'_>> {
+        (**self).online(setup, options)
     }
 }
 
