@@ -62,6 +62,20 @@ pub struct BenchArgs {
     /// model) instead of MV-TAP.
     #[arg(long, requires = "stream_frames")]
     pub stream_klt: bool,
+    /// Instead of timing stages, push frames one at a time into an online
+    /// session and print the latency to final, the compute per frame and
+    /// the peak RSS at each count of --online-frames.
+    #[arg(long, conflicts_with = "stream_frames")]
+    pub online: bool,
+    /// With --online: the frame counts at which the peak RSS is printed
+    /// (the last is the stream's length).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "100,2000",
+        requires = "online"
+    )]
+    pub online_frames: Vec<usize>,
 }
 
 #[derive(Default)]
@@ -136,6 +150,16 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let tracker = Tracker::new(&formula_store(&cfg).map_err(|e| e.to_string())?)
         .map_err(|e| e.to_string())?;
     super::note_precision(args.precision);
+    if args.online {
+        return super::bench_online::run(
+            &tracker,
+            synth,
+            &args.online_frames,
+            &opts,
+            peak_rss,
+            cpu_seconds,
+        );
+    }
     if let Some(stream_frames) = args.stream_frames {
         let dir = args.stream_dir.clone();
         return super::bench_stream::run(&tracker, synth, stream_frames, dir, &opts, peak_rss);

@@ -2,6 +2,7 @@
 //! context a user needs; `main` prints it as one line and exits non-zero.
 
 pub mod bench;
+mod bench_online;
 mod bench_stream;
 pub mod checkpoint;
 pub mod demo;
@@ -9,6 +10,7 @@ pub mod eval;
 pub mod input_cameras;
 pub mod input_video;
 pub mod lift;
+mod online;
 pub mod output;
 pub mod overlay;
 mod progress;

@@ -119,6 +119,9 @@ pub struct TrackArgs {
     /// Lucas-Kanade's checks and the triangulation alone).
     #[arg(long, conflicts_with = "occlusion_model")]
     pub no_occlusion: bool,
+    /// Online mode: follow frame folders still being written.
+    #[command(flatten)]
+    pub online: super::online::OnlineArgs,
 }
 
 /// The method layer's description of what the flags ask for; the flags'
@@ -191,6 +194,9 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
 }
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
+    if args.online.online {
+        return super::online::run(&args);
+    }
     args.out.check(&args.output)?;
     let (mut scene, names, source) = match &args.input {
         Some(input) => {

@@ -1,0 +1,354 @@
+//! `mvtap track --online`: follows frame folders that are still being
+//! written and prints each frame's CSV rows as soon as the frame is final.
+//!
+//! A frame counts once every view's folder has it; only names with an image
+//! extension count (writers write `x.png.part` and rename it), taken in
+//! natural name order. The stream ends when no new frame has arrived for
+//! `--idle-timeout` seconds; the last windows then run and their frames
+//! are written. The tracking itself is the library's
+//! [`mvtap::tracker::OnlineSession`].
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use mvtap::io::cameras::{read_cameras, CameraRequest};
+use mvtap::io::frames::folder;
+use mvtap::io::grid::grid_queries;
+use mvtap::io::queries::{read_queries, QueryRequest};
+use mvtap::track_files::CSV_HEADER;
+use mvtap::tracker::{self, FinalFrame, FrameCameras, OnlineCameras, OnlineSetup};
+use mvtap::TrackOptions;
+
+use super::track::TrackArgs;
+
+/// The flags of the online mode (flattened into `mvtap track`'s).
+#[derive(Args, Debug, Clone)]
+pub struct OnlineArgs {
+    /// Track frames as they arrive in the --video folders (still being
+    /// written) and write each frame's CSV rows as soon as it is final
+    /// (--output FILE.csv, or - for stdout). Learned models only.
+    #[arg(long, requires = "video")]
+    pub online: bool,
+    /// With --online: end the stream after this many seconds without a new
+    /// frame.
+    #[arg(long, default_value_t = 10.0, requires = "online")]
+    pub idle_timeout: f64,
+}
+
+/// Stands in for "not queried" before the stream's length is known (the
+/// session treats a query frame past the end as the offline marker T).
+const UNBOUNDED_FRAMES: usize = 1 << 24;
+
+/// How often the folders are listed while waiting.
+const POLL: Duration = Duration::from_millis(50);
+
+pub fn run(args: &TrackArgs) -> Result<(), String> {
+    let timeout = args.online.idle_timeout;
+    if !(timeout.is_finite() && timeout > 0.0) {
+        return Err(format!(
+            "--idle-timeout must be a positive number of seconds, got {timeout}"
+        ));
+    }
+    if args.weights.is_none() {
+        return Err(
+            "--online needs --weights (mvtap or cotracker3): the weight-free tracker has no online mode yet"
+                .into(),
+        );
+    }
+    if args.inputs.backward || args.inputs.support_grid > 0 || args.inputs.lift {
+        return Err("--online does not take --backward, --support-grid or --lift".into());
+    }
+    if args.out.overlay.is_some() {
+        return Err("--online does not draw --overlay videos".into());
+    }
+    let to_stdout = args.output == Path::new("-");
+    if !to_stdout && args.output.extension().and_then(|e| e.to_str()) != Some("csv") {
+        return Err(format!(
+            "--online writes CSV rows: --output must be a .csv file or - (stdout), got {}",
+            args.output.display()
+        ));
+    }
+    let threshold = args.out.threshold;
+    if !threshold.is_finite() {
+        return Err(format!(
+            "--threshold must be a finite number, got {threshold}"
+        ));
+    }
+    let mut folders = Folders::new(&args.frames.video, args.frames.views.as_deref())?;
+    let idle = Duration::from_secs_f64(timeout);
+    // The first frame of every view fixes the size.
+    if !folders.wait_for(0, idle)? {
+        return Err(format!(
+            "--online: no frame arrived in every view within {timeout} s"
+        ));
+    }
+    let first = folders.read(0)?;
+    let (height, width) = (first.height, first.width);
+    let views = folders.names.len();
+    let (queries, points) = queries(args, &folders.names, height, width)?;
+    let cameras = match &args.inputs.cameras {
+        None => OnlineCameras::None,
+        Some(path) => {
+            let request = CameraRequest {
+                views: &folders.names,
+                frame_files: &[],
+                frames: 1,
+                image_size: Some((width, height)),
+            };
+            let c = read_cameras(path, &request).map_err(|e| e.to_string())?;
+            OnlineCameras::Fixed(FrameCameras {
+                intrinsics: c.intrinsics,
+                extrinsics: c.extrinsics,
+                distortion: c.distortion,
+            })
+        }
+    };
+    let has_cameras = !matches!(cameras, OnlineCameras::None);
+    let spec = super::track::spec(args, has_cameras)?;
+    let tracker = tracker::open(&spec, has_cameras).map_err(|e| match &args.weights {
+        Some(w) => format!("loading weights {}: {e}", w.display()),
+        None => e.to_string(),
+    })?;
+    let options = TrackOptions {
+        iters: args.iters,
+        resolution: args.resolution,
+        precision: args.precision,
+    };
+    super::note_precision(args.precision);
+    let setup = OnlineSetup {
+        views,
+        height,
+        width,
+        points,
+        queries,
+        cameras,
+    };
+    let mut session = tracker
+        .online(setup, &options)
+        .map_err(|e| format!("--online: {e}"))?;
+    let mut out: Box<dyn Write> = if to_stdout {
+        Box::new(std::io::stdout().lock())
+    } else {
+        let f = std::fs::File::create(&args.output)
+            .map_err(|e| format!("--output {}: {e}", args.output.display()))?;
+        Box::new(std::io::BufWriter::new(f))
+    };
+    let write_err = |e: std::io::Error| format!("writing {}: {e}", args.output.display());
+    writeln!(out, "{CSV_HEADER}").map_err(write_err)?;
+    let mut frame = Some(first);
+    let mut t = 0;
+    loop {
+        let f = match frame.take() {
+            Some(f) => f,
+            None => {
+                if !folders.wait_for(t, idle)? {
+                    break;
+                }
+                folders.read(t)?
+            }
+        };
+        if (f.height, f.width) != (height, width) {
+            return Err(format!(
+                "--online: frame {t} is {}x{}, the stream's first frame {width}x{height} ({})",
+                f.width,
+                f.height,
+                f.path.display()
+            ));
+        }
+        let refs: Vec<&[u8]> = f.views.iter().map(Vec::as_slice).collect();
+        let finals = session
+            .push(&refs, None)
+            .map_err(|e| format!("--online: {}: {e}", f.path.display()))?;
+        write_rows(&mut out, &finals, threshold).map_err(write_err)?;
+        t += 1;
+    }
+    let finals = session.finish().map_err(|e| format!("--online: {e}"))?;
+    write_rows(&mut out, &finals, threshold).map_err(write_err)?;
+    out.flush().map_err(write_err)?;
+    eprintln!("online: {t} frames of {views} views tracked");
+    Ok(())
+}
+
+/// The queries of --queries or --grid, `[V][N][3]`, and N.
+fn queries(
+    args: &TrackArgs,
+    names: &[String],
+    height: usize,
+    width: usize,
+) -> Result<(Vec<f32>, usize), String> {
+    if let Some(path) = &args.inputs.queries {
+        let request = QueryRequest {
+            views: names,
+            frames: UNBOUNDED_FRAMES,
+            width,
+            height,
+        };
+        let q = read_queries(path, &request).map_err(|e| e.to_string())?;
+        return Ok((q.queries, q.points));
+    }
+    match args.inputs.grid {
+        Some(0) => Err("--grid must be at least 1".into()),
+        Some(n) => {
+            let q = grid_queries(n, names.len(), UNBOUNDED_FRAMES, 0, height, width);
+            let points = q.len() / (3 * names.len());
+            Ok((q, points))
+        }
+        None => Err("--online needs --queries FILE or --grid N".into()),
+    }
+}
+
+/// Appends each final frame's rows (the columns of the track CSV) and
+/// flushes, so a reader sees a frame as soon as it is final.
+fn write_rows(out: &mut dyn Write, finals: &[FinalFrame], threshold: f32) -> std::io::Result<()> {
+    for f in finals {
+        for v in 0..f.views {
+            for p in 0..f.points {
+                let i = v * f.points + p;
+                let visible = f.visibility[i] * f.confidence[i] > threshold;
+                writeln!(
+                    out,
+                    "{v},{},{p},{},{},{},{},{}",
+                    f.frame,
+                    f.tracks[2 * i],
+                    f.tracks[2 * i + 1],
+                    u8::from(visible),
+                    f.visibility[i],
+                    f.confidence[i]
+                )?;
+            }
+        }
+    }
+    out.flush()
+}
+
+/// One frame of every view, decoded.
+struct Frame {
+    views: Vec<Vec<u8>>,
+    height: usize,
+    width: usize,
+    /// The first view's file (for messages).
+    path: PathBuf,
+}
+
+/// The views' folders and the image files seen in each so far.
+struct Folders {
+    names: Vec<String>,
+    dirs: Vec<PathBuf>,
+    files: Vec<Vec<PathBuf>>,
+}
+
+impl Folders {
+    /// One folder per --video path, or the subfolders of a single one.
+    fn new(paths: &[PathBuf], select: Option<&[String]>) -> Result<Self, String> {
+        let mut dirs: Vec<PathBuf> = match paths {
+            [one] if subfolders(one)?.is_empty() => vec![one.clone()],
+            [one] => subfolders(one)?,
+            many => many.to_vec(),
+        };
+        for d in &dirs {
+            if !d.is_dir() {
+                return Err(format!(
+                    "--online follows frame folders: {} is not a folder (ffmpeg sources are not followed yet)",
+                    d.display()
+                ));
+            }
+        }
+        let name = |d: &PathBuf| {
+            d.file_name().map_or_else(
+                || d.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            )
+        };
+        if let Some(select) = select {
+            let mut chosen = Vec::new();
+            for s in select {
+                let d = dirs.iter().find(|d| name(d) == *s).ok_or_else(|| {
+                    format!(
+                        "--views: no view folder named {s} (there are: {})",
+                        dirs.iter().map(name).collect::<Vec<_>>().join(", ")
+                    )
+                })?;
+                chosen.push(d.clone());
+            }
+            dirs = chosen;
+        }
+        Ok(Self {
+            names: dirs.iter().map(name).collect(),
+            files: vec![Vec::new(); dirs.len()],
+            dirs,
+        })
+    }
+
+    /// Lists the folders again (image names only, natural order).
+    fn refresh(&mut self) -> Result<(), String> {
+        for (dir, files) in self.dirs.iter().zip(&mut self.files) {
+            *files = folder::sorted_entries(dir)
+                .map_err(|e| e.to_string())?
+                .into_iter()
+                .filter(|p| folder::is_image(p) && p.is_file())
+                .collect();
+        }
+        Ok(())
+    }
+
+    /// Waits until every view has frame `t`; false after `idle` without it.
+    fn wait_for(&mut self, t: usize, idle: Duration) -> Result<bool, String> {
+        let start = Instant::now();
+        loop {
+            if self.files.iter().all(|f| f.len() > t) {
+                return Ok(true);
+            }
+            self.refresh()?;
+            if self.files.iter().all(|f| f.len() > t) {
+                return Ok(true);
+            }
+            if start.elapsed() >= idle {
+                return Ok(false);
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// Decodes frame `t` of every view.
+    fn read(&self, t: usize) -> Result<Frame, String> {
+        let mut views = Vec::with_capacity(self.dirs.len());
+        let mut size = None;
+        for files in &self.files {
+            let path = &files[t];
+            let img = image::open(path)
+                .map_err(|e| format!("--online: reading {}: {e}", path.display()))?
+                .to_rgb8();
+            let s = (img.height() as usize, img.width() as usize);
+            if *size.get_or_insert(s) != s {
+                return Err(format!(
+                    "--online: frame {t} has different sizes across views ({} is {}x{})",
+                    path.display(),
+                    s.1,
+                    s.0
+                ));
+            }
+            views.push(img.into_raw());
+        }
+        let (height, width) = size.unwrap_or((0, 0));
+        Ok(Frame {
+            views,
+            height,
+            width,
+            path: self.files[0][t].clone(),
+        })
+    }
+}
+
+/// The subfolders of `dir`, natural order.
+fn subfolders(dir: &Path) -> Result<Vec<PathBuf>, String> {
+    if !dir.is_dir() {
+        return Ok(Vec::new());
+    }
+    Ok(folder::sorted_entries(dir)
+        .map_err(|e| format!("--video: {e}"))?
+        .into_iter()
+        .filter(|p| p.is_dir())
+        .collect())
+}
