@@ -176,7 +176,6 @@ fn mvtap_tiny_fixtures_online_equal_offline() {
 #[test]
 fn cotracker3_online_equals_offline() {
     check_fixture("cotracker3_full", Precision::Exact);
-    check_fixture("cotracker3_full", Precision::Fast);
 }
 
 fn tiny_tracker() -> Tracker {

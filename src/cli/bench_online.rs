@@ -27,6 +27,15 @@ fn ping_pong(k: usize, n: usize) -> usize {
     }
 }
 
+/// Resident memory of this process now (VmRSS), in bytes: unlike the
+/// peak it also shows memory given back.
+fn rss_now() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 /// Percentile `q` (0..=1) of sorted values (nearest rank).
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
@@ -93,7 +102,11 @@ pub fn run(
         rayon::current_num_threads()
     );
     let mb = |b: Option<u64>| b.map_or("unknown".into(), |b| format!("{:.1} MB", b as f64 / 1e6));
-    println!("  before the first push: peak RSS {}", mb(peak_rss()));
+    println!(
+        "  before the first push: peak RSS {}, RSS {}",
+        mb(peak_rss()),
+        mb(rss_now())
+    );
     // Push time of every frame, and its latency once final.
     let mut pushed_at = Vec::with_capacity(total);
     let mut latency = Vec::with_capacity(total);
@@ -114,9 +127,10 @@ pub fn run(
         }
         if t + 1 == checkpoints[next_checkpoint] {
             println!(
-                "  after {:>5} frames: peak RSS {}, {:.1} s",
+                "  after {:>5} frames: peak RSS {}, RSS {}, {:.1} s",
                 t + 1,
                 mb(peak_rss()),
+                mb(rss_now()),
                 start.elapsed().as_secs_f64()
             );
             rss_at.push(peak_rss());

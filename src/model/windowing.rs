@@ -322,6 +322,11 @@ impl<'m> WindowStream<'m> {
             }
         }
         self.next += 1;
+        // The next window starts `step` later: frames before it are done.
+        while self.held_from < self.next * step && !self.held.is_empty() {
+            self.held.pop_front();
+            self.held_from += 1;
+        }
         obs.progress(Progress::WindowDone {
             total: self.planned.unwrap_or(self.next),
         });

@@ -215,7 +215,7 @@ impl<'a> OnlineSession<'a> {
             return Err(OnlineError::Finished.into());
         }
         let v = self.views;
-        if queries.is_empty() || queries.len() % (3 * v) != 0 {
+        if queries.is_empty() || !queries.len().is_multiple_of(3 * v) {
             return Err(Error::Input(format!(
                 "added queries have {} values, expected V*M*3 with V = {v} and M >= 1",
                 queries.len()
