@@ -98,7 +98,7 @@ pub mod track_files;
 pub mod tracker;
 pub mod weights;
 
-pub use error::{Error, ErrorKind, Result};
+pub use error::{Error, ErrorKind, OnlineError, Result};
 pub use io::frames::{FrameSource, Video};
 pub use scene::{OwnedScene, Scene, Tracks};
 pub use tracker::{
