@@ -37,7 +37,7 @@ use refiner::Refiner;
 
 /// Supplies the frames the model runs on, at the model's resolution
 /// (reading them may fail: a streamed file can be unreadable).
-pub(crate) trait FrameSource: Sync {
+pub(crate) trait ModelFrames: Sync {
     /// Writes frame `t` of `view` as `[H][W][3]` RGB values in 0..=255.
     fn frame(&self, view: usize, t: usize, out: &mut [f32]) -> Result<()>;
 }
@@ -104,7 +104,7 @@ impl Observer for NoObserver {}
 
 /// A scene at the resolution the model runs at.
 pub(crate) struct ModelInput<'a> {
-    pub frames: &'a dyn FrameSource,
+    pub frames: &'a dyn ModelFrames,
     pub views: usize,
     pub num_frames: usize,
     /// Frame height and width in pixels (divisible by the stride).

@@ -202,7 +202,7 @@ impl<'m> WholeStream<'m> {
 /// The frame source of a stream's `finish`: its frames were encoded at push.
 struct NoFrames;
 
-impl super::FrameSource for NoFrames {
+impl super::ModelFrames for NoFrames {
     fn frame(&self, _view: usize, t: usize, _out: &mut [f32]) -> Result<()> {
         Err(crate::Error::Input(format!(
             "internal: frame {t} was asked for after it was encoded"

@@ -4,7 +4,7 @@
 use crate::config::{Family, ModelConfig};
 use crate::error::{Error, Result};
 use crate::geometry::PinholeCamera;
-use crate::model::{FrameSource, Model, ModelInput, NoObserver, Observer};
+use crate::model::{Model, ModelFrames, ModelInput, NoObserver, Observer};
 use crate::scene::{Scene, Tracks};
 use crate::weights::WeightStore;
 
@@ -288,7 +288,7 @@ struct ResizedFrames<'a> {
     width: usize,
 }
 
-impl FrameSource for ResizedFrames<'_> {
+impl ModelFrames for ResizedFrames<'_> {
     fn frame(&self, view: usize, t: usize, out: &mut [f32]) -> Result<()> {
         let s = self.scene;
         // Borrowed for an in-memory video; read (and dropped after) for a stream.
