@@ -41,6 +41,17 @@ pub enum Error {
         /// Its element type as the file names it.
         dtype: String,
     },
+    /// A prepacked weight file was refused (other kernel layout version,
+    /// damaged data, another configuration, a packed tensor that does not
+    /// fit).
+    #[error("{}: {source}", path.display())]
+    Packed {
+        /// The file (empty for one held in memory).
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: crate::io::safetensors::PackedFileError,
+    },
     /// The model configuration is inconsistent.
     #[error("config: {0}")]
     Config(String),

@@ -7,7 +7,7 @@
 
 use crate::activation::Activation;
 use crate::gemm::bf16::{copy_short, to_bf16_slice, BF16_DEPTH};
-use crate::gemm::{fast_unit_kind, gemm, ASource, Epilogue, PackedB, Precision};
+use crate::gemm::{fast_unit_kind, gemm, ASource, Epilogue, LayoutError, PackedB, Precision};
 use crate::winograd::Winograd3x3;
 
 /// Shape of a convolution: input channels, kernel, stride and zero padding.
@@ -51,12 +51,33 @@ impl PackedConv {
         Self::new_with(shape, weight, true)
     }
 
+    /// Packs `weight` in every form a CPU may run: the Winograd filters
+    /// where the shape has them and the direct packing always (what a
+    /// prepacked weight file holds, so that it serves every CPU).
+    pub fn new_all_forms(shape: Conv2d, weight: &[f32]) -> Self {
+        Self::new_with_forms(shape, weight, true, true)
+    }
+
     fn new_with(shape: Conv2d, weight: &[f32], allow_winograd: bool) -> Self {
+        Self::new_with_forms(shape, weight, allow_winograd, fast_unit_kind().is_some())
+    }
+
+    /// Whether `shape` runs as [`Winograd3x3`] in the exact mode.
+    pub fn has_winograd(shape: &Conv2d) -> bool {
+        shape.kernel == 3 && shape.stride == 1 && shape.padding == 1
+    }
+
+    fn new_with_forms(
+        shape: Conv2d,
+        weight: &[f32],
+        allow_winograd: bool,
+        keep_direct: bool,
+    ) -> Self {
         let (ci, co, k) = (shape.in_channels, shape.out_channels, shape.kernel);
         assert_eq!(weight.len(), co * ci * k * k, "conv: weight shape");
-        let winograd = (allow_winograd && k == 3 && shape.stride == 1 && shape.padding == 1)
+        let winograd = (allow_winograd && Self::has_winograd(&shape))
             .then(|| Winograd3x3::new(ci, co, weight));
-        let direct = (winograd.is_none() || fast_unit_kind().is_some()).then(|| {
+        let direct = (winograd.is_none() || keep_direct).then(|| {
             PackedB::from_fn(k * k * ci, co, |d, o| {
                 let (tap, c) = (d / ci, d % ci);
                 let (ky, kx) = (tap / k, tap % k);
@@ -74,6 +95,61 @@ impl PackedConv {
     /// (benchmarks and tests compare it with the Winograd path).
     pub fn new_direct(shape: Conv2d, weight: &[f32]) -> Self {
         Self::new_with(shape, weight, false)
+    }
+
+    /// From packings made earlier (a prepacked weight file): `direct` is the
+    /// implicit GEMM's `[(ky, kx, ci)][out]` operand, `winograd` the
+    /// transformed filters, which a [`Self::has_winograd`] shape needs (the
+    /// exact mode runs them) and others must not have.
+    pub fn from_packings(
+        shape: Conv2d,
+        direct: Option<PackedB>,
+        winograd: Option<Winograd3x3>,
+    ) -> Result<Self, LayoutError> {
+        let (ci, co, k) = (shape.in_channels, shape.out_channels, shape.kernel);
+        if let Some(d) = &direct {
+            if d.k() != k * k * ci || d.n() != co {
+                return Err(LayoutError(format!(
+                    "conv: direct packing is {}x{}, expected {}x{co}",
+                    d.k(),
+                    d.n(),
+                    k * k * ci
+                )));
+            }
+        }
+        if let Some(wg) = &winograd {
+            if wg.channels() != (ci, co) {
+                return Err(LayoutError(format!(
+                    "conv: Winograd filters for {:?} channels, expected ({ci}, {co})",
+                    wg.channels()
+                )));
+            }
+        }
+        match (&winograd, Self::has_winograd(&shape), &direct) {
+            (None, true, _) => Err(LayoutError(
+                "conv: a 3x3 stride-1 convolution needs its Winograd filters".into(),
+            )),
+            (Some(_), false, _) => Err(LayoutError(format!(
+                "conv: Winograd filters for a {k}x{k} stride-{} convolution",
+                shape.stride
+            ))),
+            (None, false, None) => Err(LayoutError("conv: no direct packing".into())),
+            _ => Ok(Self {
+                shape,
+                direct,
+                winograd,
+            }),
+        }
+    }
+
+    /// The direct implicit-GEMM packing, where kept.
+    pub fn direct(&self) -> Option<&PackedB> {
+        self.direct.as_ref()
+    }
+
+    /// The Winograd filters, where the shape has them.
+    pub fn winograd(&self) -> Option<&Winograd3x3> {
+        self.winograd.as_ref()
     }
 
     /// Bytes of the packed filters (both forms where there are two).

@@ -19,7 +19,7 @@
 //! not depend on the thread count.
 
 use crate::activation::Activation;
-use crate::gemm::{gemm_seq, Epilogue, PackedB, RowMajor};
+use crate::gemm::{gemm_seq, Epilogue, LayoutError, PackedB, RowMajor};
 use crate::simd::{dispatch, Isa, SimdOp};
 
 /// Tiles transformed and multiplied together: a multiple of the GEMM's
@@ -79,6 +79,47 @@ impl Winograd3x3 {
             out_channels,
             u,
         }
+    }
+
+    /// From transformed filters packed earlier (a prepacked weight file):
+    /// the 16 operands of [`Self::transformed`], each `in` x `out`.
+    pub fn from_transformed(
+        in_channels: usize,
+        out_channels: usize,
+        u: Vec<PackedB>,
+    ) -> Result<Self, LayoutError> {
+        if u.len() != 16 {
+            return Err(LayoutError(format!(
+                "winograd: {} transformed filters, expected 16",
+                u.len()
+            )));
+        }
+        if let Some(b) = u
+            .iter()
+            .find(|b| b.k() != in_channels || b.n() != out_channels)
+        {
+            return Err(LayoutError(format!(
+                "winograd: a transformed filter is {}x{}, expected {in_channels}x{out_channels}",
+                b.k(),
+                b.n()
+            )));
+        }
+        Ok(Self {
+            in_channels,
+            out_channels,
+            u,
+        })
+    }
+
+    /// (input, output) channels.
+    pub fn channels(&self) -> (usize, usize) {
+        (self.in_channels, self.out_channels)
+    }
+
+    /// The transformed filters: operand `xi = 4 i + j` of the 4x4 transform
+    /// is `U[i][j]` as an `[in][out]` GEMM operand.
+    pub fn transformed(&self) -> &[PackedB] {
+        &self.u
     }
 
     /// Bytes of the packed transformed filters.

@@ -10,6 +10,11 @@
 
 #[cfg(feature = "torch")]
 mod convert;
+#[cfg(feature = "mmap")]
+mod pack;
+
+#[cfg(feature = "mmap")]
+pub use pack::{pack_file, write_packed_store};
 
 #[cfg(feature = "torch")]
 pub use convert::{write_safetensors, OutDType};
@@ -194,6 +199,9 @@ pub fn load_any_with(path: &std::path::Path, overrides: &ConfigOverrides) -> Res
         )));
     }
     let mut store = load_safetensors_file(path)?;
+    let packed_config = store
+        .packed_info()
+        .and_then(|_| store.stored_config().cloned());
     if overrides.config.is_some()
         || overrides.family.is_some()
         || overrides.model_resolution.is_some()
@@ -219,6 +227,15 @@ pub fn load_any_with(path: &std::path::Path, overrides: &ConfigOverrides) -> Res
             cfg.model_resolution = r;
         }
         cfg.validate()?;
+        // A packed file's matrices are laid out for its own configuration.
+        if let Some(packed) = &packed_config {
+            if let Some(field) = crate::weights::packed::config_difference(packed, &cfg) {
+                return Err(Error::Packed {
+                    path: path.to_path_buf(),
+                    source: crate::weights::PackedFileError::Config { field },
+                });
+            }
+        }
         store.set_config(cfg);
     }
     Ok(store)

@@ -62,6 +62,91 @@ pub struct BenchArgs {
     /// model) instead of MV-TAP.
     #[arg(long, requires = "stream_frames")]
     pub stream_klt: bool,
+    /// Load the model from this weight file (a packed file from `mvtap
+    /// convert --pack`, safetensors or a checkpoint) instead of generating
+    /// the formula weights; the start-up line then times the real load.
+    #[arg(long)]
+    pub weights: Option<std::path::PathBuf>,
+    /// Write the formula weights of the released configuration to this
+    /// file as a prepacked file (what `mvtap convert --pack` writes) and
+    /// stop; for timing `--weights` loads.
+    #[arg(long, conflicts_with = "weights")]
+    pub write_packed: Option<std::path::PathBuf>,
+    /// Write the formula weights of the released configuration to this
+    /// file as plain f32 safetensors and stop.
+    #[arg(long, conflicts_with = "weights")]
+    pub write_plain: Option<std::path::PathBuf>,
+}
+
+/// `--write-packed` / `--write-plain`: the released configuration's formula
+/// weights as a file.
+fn write_formula_file(
+    cfg: &ModelConfig,
+    path: &std::path::Path,
+    packed: bool,
+) -> Result<(), String> {
+    let store = formula_store(cfg).map_err(|e| e.to_string())?;
+    if packed {
+        let s = mvtap::checkpoint::write_packed_store(&store, cfg, "formula weights", 0, path)
+            .map_err(|e| e.to_string())?;
+        println!(
+            "wrote {}: {} packed matrices, {} plain tensors, {:.1} MB",
+            path.display(),
+            s.packed,
+            s.plain,
+            s.bytes as f64 / 1e6
+        );
+        return Ok(());
+    }
+    let owned: Vec<(String, Vec<usize>, Vec<u8>)> = store
+        .names()
+        .filter_map(|n| {
+            let t = store.get(n)?;
+            let bytes = t.data().iter().flat_map(|v| v.to_le_bytes()).collect();
+            Some((n.to_string(), t.shape().to_vec(), bytes))
+        })
+        .collect();
+    let tensors: Vec<mvtap::io::safetensors::Outgoing<'_>> = owned
+        .iter()
+        .map(|(n, shape, b)| {
+            (
+                n.as_str(),
+                mvtap::io::safetensors::DType::F32,
+                shape.clone(),
+                &b[..],
+            )
+        })
+        .collect();
+    let json = serde_json::to_string(cfg).map_err(|e| e.to_string())?;
+    let meta = std::collections::HashMap::from([("config".to_string(), json)]);
+    mvtap::io::safetensors::write_file(path, &tensors, meta).map_err(|e| e.to_string())?;
+    println!("wrote {}: {} tensors", path.display(), tensors.len());
+    Ok(())
+}
+
+/// Notes when the first window of a run is done.
+struct FirstWindow {
+    start: Instant,
+    at: Option<f64>,
+}
+
+impl Observer for FirstWindow {
+    fn progress(&mut self, event: mvtap::tracker::Progress) {
+        if let (mvtap::tracker::Progress::WindowDone { .. }, None) = (event, self.at) {
+            self.at = Some(self.start.elapsed().as_secs_f64());
+        }
+    }
+}
+
+/// A `kB` field of /proc/self/status (`VmRSS`, `RssAnon`, `RssFile`), in
+/// bytes.
+fn status_bytes(field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status
+        .lines()
+        .find(|l| l.strip_prefix(field).is_some_and(|r| r.starts_with(':')))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }
 
 #[derive(Default)]
@@ -130,18 +215,50 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         return super::bench_stream::run(&klt, synth, stream_frames, dir, &opts, peak_rss);
     }
     let cfg = ModelConfig::mvtap_released();
+    if let Some(path) = &args.write_packed {
+        return write_formula_file(&cfg, path, true);
+    }
+    if let Some(path) = &args.write_plain {
+        return write_formula_file(&cfg, path, false);
+    }
+    let load_start = Instant::now();
     // The store goes once the model is built: the model keeps packed copies
     // of the matrices and views of the small tensors, as it does when
     // `Tracker::from_file` loads a checkpoint.
-    let tracker = Tracker::new(&formula_store(&cfg).map_err(|e| e.to_string())?)
-        .map_err(|e| e.to_string())?;
+    let (tracker, source) = match &args.weights {
+        Some(path) => {
+            let store = mvtap::checkpoint::load_any(path).map_err(|e| e.to_string())?;
+            let kind = if store.packed_info().is_some() {
+                "packed file"
+            } else {
+                "plain weights, packed at load"
+            };
+            let t = Tracker::new(&store).map_err(|e| e.to_string())?;
+            (t, format!("{} ({kind})", path.display()))
+        }
+        None => (
+            Tracker::new(&formula_store(&cfg).map_err(|e| e.to_string())?)
+                .map_err(|e| e.to_string())?,
+            "formula weights (generated, then packed)".to_string(),
+        ),
+    };
+    let load_s = load_start.elapsed().as_secs_f64();
     super::note_precision(args.precision);
     if let Some(stream_frames) = args.stream_frames {
         let dir = args.stream_dir.clone();
         return super::bench_stream::run(&tracker, synth, stream_frames, dir, &opts, peak_rss);
     }
     let scene = synth.scene();
-    tracker.track(&scene, &opts).map_err(|e| e.to_string())?;
+    // The cold run: first use of every buffer (and of the weights' pages).
+    let mut first = FirstWindow {
+        start: load_start,
+        at: None,
+    };
+    let cold_start = Instant::now();
+    tracker
+        .track_with_observer(&scene, &opts, &mut first)
+        .map_err(|e| e.to_string())?;
+    let cold_s = cold_start.elapsed().as_secs_f64();
     let mut best: Option<(f64, Option<f64>, Timings)> = None;
     let mut digest = None;
     for _ in 0..args.repeat.max(1) {
@@ -215,10 +332,21 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     if let Some(d) = digest {
         println!("  output digest {d:016x} (FNV-1a of the tracks, visibility and confidence bits: equal digests, identical results)");
     }
+    let mb = |b: Option<u64>| b.map_or("unknown".into(), |b| format!("{:.0} MB", b as f64 / 1e6));
     println!(
-        "  peak RSS {} (packed weight copies {:.1} MB)",
-        peak_rss().map_or("unknown".into(), |b| format!("{:.0} MB", b as f64 / 1e6)),
+        "  peak RSS {} (now {}: {} anonymous, {} file-backed, shared with other processes mapping the file); packed weight copies on the heap {:.1} MB",
+        mb(peak_rss()),
+        mb(status_bytes("VmRSS")),
+        mb(status_bytes("RssAnon")),
+        mb(status_bytes("RssFile")),
         tracker.packed_bytes() as f64 / 1e6
+    );
+    println!(
+        "  start-up: weights {source} loaded in {:.1} ms; load to first window {}; cold run {cold_s:.3} s (best warm run {total:.3} s)",
+        1e3 * load_s,
+        first
+            .at
+            .map_or("-".into(), |t| format!("{:.3} s", t)),
     );
     if args.accuracy_scenes > 0 {
         let sizes = (views, frames, h, w, points);

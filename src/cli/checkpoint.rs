@@ -41,13 +41,18 @@ impl ConfigArgs {
 /// Arguments of `mvtap convert`.
 #[derive(Args, Debug)]
 pub struct ConvertArgs {
-    /// Input checkpoint (.pth, .pt, .ckpt).
+    /// Input checkpoint (.pth, .pt, .ckpt; with --pack also .safetensors).
     pub input: PathBuf,
     /// Output .safetensors file.
     pub output: PathBuf,
     /// Element type written.
     #[arg(long, default_value = "f32", value_parser = parse_dtype)]
     pub dtype: OutDType,
+    /// Write a prepacked file instead: every matrix in the layout the
+    /// kernels read (GEMM panels, Winograd filters, bf16 tiles), which
+    /// `mvtap track --weights` maps and uses in place (docs/benchmarks.md).
+    #[arg(long, conflicts_with = "dtype")]
+    pub pack: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -114,8 +119,21 @@ fn safetensors_dtypes(path: &Path) -> Result<std::collections::HashMap<String, S
 
 /// Runs `mvtap convert`.
 pub fn convert(args: ConvertArgs) -> Result<(), String> {
-    let ckpt = open_checkpoint(&args.input)?;
     let overrides = args.config.overrides()?;
+    if args.pack {
+        let s = mvtap::checkpoint::pack_file(&args.input, &args.output, &overrides)
+            .map_err(|e| e.to_string())?;
+        eprintln!(
+            "mvtap: wrote {} packed matrices and {} plain tensors ({:.1} MB, data hash {:016x}) to {}",
+            s.packed,
+            s.plain,
+            s.bytes as f64 / 1e6,
+            s.packed_hash,
+            args.output.display()
+        );
+        return Ok(());
+    }
+    let ckpt = open_checkpoint(&args.input)?;
     let cfg = ckpt.config(&overrides).map_err(|e| {
         format!(
             "{}: cannot resolve the configuration: {e} (use --family / --config)",
@@ -203,7 +221,19 @@ pub fn inspect(args: InspectArgs) -> Result<(), String> {
     // The file lists dtypes; the store (validated above) the rest.
     let dtypes = safetensors_dtypes(&args.file)?;
     println!("file: {}", args.file.display());
-    println!("format: safetensors");
+    match store.packed_info() {
+        Some(p) => {
+            println!(
+                "format: safetensors, mvtap packed (kernel layout version {}; from `{}`, hash {}; data hash {})",
+                kernels::gemm::LAYOUT_VERSION,
+                p.source,
+                p.source_hash,
+                p.packed_hash
+            );
+            println!("packed tensors: {}", store.packed_names().count());
+        }
+        None => println!("format: safetensors"),
+    }
     println!("tensors: {}", store.len());
     let mut params = 0usize;
     for name in store.names() {

@@ -155,3 +155,58 @@ pub fn write_file(
     safetensors::serialize_to_file(views, Some(metadata), path)
         .map_err(|e| SafetensorsError::Format(format!("{}: {e}", path.display())))
 }
+
+/// Why a prepacked weight file (a safetensors container written by
+/// `mvtap::weights::packed`) was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum PackedFileError {
+    /// Written by a build whose kernels read another layout.
+    #[error("kernel layout version {found}, this build reads version {expected} (re-run `mvtap convert --pack` on the checkpoint)")]
+    LayoutVersion {
+        /// The file's `layout_version` (as written).
+        found: String,
+        /// `kernels::gemm::LAYOUT_VERSION`.
+        expected: u32,
+    },
+    /// The data does not hash to the recorded `packed_hash`: the file was
+    /// damaged or altered after it was written.
+    #[error("data hash {found:016x} differs from the recorded {recorded} (the file is damaged; re-run `mvtap convert --pack`)")]
+    Hash {
+        /// The `packed_hash` metadata.
+        recorded: String,
+        /// The hash of the data as read.
+        found: u64,
+    },
+    /// A metadata field is absent or unreadable.
+    #[error("metadata `{key}`: {reason}")]
+    Metadata {
+        /// The key.
+        key: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The configuration asked for differs from the one the file was packed
+    /// for.
+    #[error(
+        "packed for another configuration ({field} differs); pack the checkpoint for this one"
+    )]
+    Config {
+        /// The first field (JSON key) that differs.
+        field: String,
+    },
+    /// A packed tensor is missing.
+    #[error("packed tensor `{name}` is missing")]
+    Missing {
+        /// Its name.
+        name: String,
+    },
+    /// A packed tensor's dtype, shape, length or alignment does not fit
+    /// the matrix the model expects there.
+    #[error("packed tensor `{name}`: {reason}")]
+    Layout {
+        /// Its name.
+        name: String,
+        /// What does not fit.
+        reason: String,
+    },
+}

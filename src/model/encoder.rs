@@ -37,9 +37,8 @@ impl Conv {
             stride,
             padding,
         };
-        let weight = path.get("weight", &[cout, cin, kernel, kernel])?;
         Ok(Self {
-            packed: PackedConv::new(shape, weight.data()),
+            packed: path.packed_conv("weight", shape)?,
             bias: path.get("bias", &[cout])?,
         })
     }

@@ -12,7 +12,8 @@ use crate::weights::{Tensor, WeightPath};
 
 /// `nn.Linear`: y = x W^T + b. W (`[out][in]` in the checkpoint) is packed
 /// once into GEMM panels, an owned copy the model counts in
-/// [`Linear::packed_bytes`]; the bias stays a view into the store.
+/// [`Linear::packed_bytes`] (none when a prepacked file's panels are read in
+/// place); the bias stays a view into the store.
 pub struct Linear {
     packed: PackedB,
     bias: Option<Tensor>,
@@ -23,9 +24,8 @@ pub struct Linear {
 impl Linear {
     /// Loads `{path}.weight` (`[out][in]`) and `{path}.bias` (`[out]`).
     pub fn load(path: &WeightPath, in_features: usize, out_features: usize) -> Result<Self> {
-        let weight = path.get("weight", &[out_features, in_features])?;
         Ok(Self {
-            packed: PackedB::from_weight(weight.data(), out_features, in_features),
+            packed: path.packed_linear("weight", out_features, in_features)?,
             bias: Some(path.get("bias", &[out_features])?),
             in_features,
             out_features,

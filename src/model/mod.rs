@@ -27,7 +27,7 @@ use kernels::sample::Padding;
 use crate::config::{Family, ModelConfig, PaddingMode};
 use crate::error::Result;
 use crate::geometry::PinholeCamera;
-use crate::weights::{Tensor, WeightStore};
+use crate::weights::{PackLog, Tensor, WeightStore};
 use camera::CameraEmbedding;
 use correlation::{sample_support, CorrMlp};
 use encoder::{Encoder, EncoderScratch};
@@ -158,6 +158,15 @@ impl Model {
             },
             refiner: Refiner::load(&root.pp("updateformer"), config)?,
         })
+    }
+
+    /// Builds the network from `weights` recording every packing it makes
+    /// (in every form a CPU may run), for writing a prepacked file: the
+    /// packed matrices and the names of the weights they were made from.
+    pub fn packings(weights: &WeightStore, config: &ModelConfig) -> Result<PackLog> {
+        let recording = weights.recording();
+        drop(Self::load(&recording, config)?);
+        Ok(recording.take_log())
     }
 
     /// Floating-point operations of the encoder on one `h` x `w` frame

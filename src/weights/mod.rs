@@ -6,13 +6,15 @@
 //! so a reader can grep one from the other.
 
 pub mod formula;
+pub mod packed;
 mod safetensors_file;
 mod store;
 
+pub use packed::{PackedFileError, PackedInfo};
 pub use safetensors_file::load_safetensors_bytes;
 #[cfg(feature = "mmap")]
 pub use safetensors_file::load_safetensors_file;
 #[cfg(feature = "torch")]
 pub(crate) use store::Storage;
-pub(crate) use store::WeightPath;
+pub(crate) use store::{PackLog, WeightPath};
 pub use store::{Tensor, WeightStore};

@@ -1,6 +1,11 @@
 use std::collections::BTreeMap;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
+use kernels::conv::{Conv2d, PackedConv};
+use kernels::gemm::{PackedB, SharedBytes, PANEL};
+use kernels::winograd::Winograd3x3;
+
+use super::packed::{PackedEntry, PackedFileError, PackedInfo, BF16, PANELS};
 use crate::config::ModelConfig;
 use crate::error::{Error, Result};
 
@@ -98,11 +103,35 @@ impl Tensor {
     }
 }
 
+/// A packed tensor of a prepacked file: its dtype name, shape and bytes
+/// (borrowed from the file).
+#[derive(Clone, Debug)]
+pub(crate) struct PackedTensor {
+    pub dtype: &'static str,
+    pub shape: Vec<usize>,
+    pub bytes: SharedBytes,
+}
+
+/// The packings a model made from a store's weights, recorded for writing a
+/// packed file ([`WeightStore::recording`]).
+#[derive(Default)]
+pub(crate) struct PackLog {
+    /// Packed matrices, by name base (`W@form`).
+    pub packed: Vec<PackedEntry>,
+    /// The weights they were made from.
+    pub consumed: Vec<String>,
+}
+
 /// All tensors of a checkpoint plus its configuration, if it carried one.
+/// A prepacked file's store also holds the packed matrices, which the model
+/// uses in place of packing.
 #[derive(Default, Clone)]
 pub struct WeightStore {
     tensors: BTreeMap<String, Tensor>,
     config: Option<ModelConfig>,
+    packed_tensors: BTreeMap<String, PackedTensor>,
+    packed_info: Option<PackedInfo>,
+    recorder: Option<Arc<Mutex<PackLog>>>,
 }
 
 impl WeightStore {
@@ -127,6 +156,51 @@ impl WeightStore {
                 done.push(Arc::as_ptr(m));
                 m.release_resident_pages();
             }
+        }
+    }
+
+    /// Adds a packed tensor (a prepacked file's).
+    pub(crate) fn insert_packed(&mut self, name: String, tensor: PackedTensor) {
+        self.packed_tensors.insert(name, tensor);
+    }
+
+    /// Marks the store as a prepacked file's.
+    pub(crate) fn set_packed_info(&mut self, info: PackedInfo) {
+        self.packed_info = Some(info);
+    }
+
+    /// What the prepacked file this store was read from says about itself;
+    /// `None` for plain weights.
+    pub fn packed_info(&self) -> Option<&PackedInfo> {
+        self.packed_info.as_ref()
+    }
+
+    /// Names of the packed tensors (`W@form.panels`, `W@form.bf16`), sorted.
+    pub fn packed_names(&self) -> impl Iterator<Item = &str> {
+        self.packed_tensors.keys().map(String::as_str)
+    }
+
+    /// A copy of this store that records every packing a model makes from
+    /// it (read back with [`Self::take_log`]).
+    pub(crate) fn recording(&self) -> Self {
+        let mut s = self.clone();
+        s.recorder = Some(Arc::default());
+        s
+    }
+
+    /// The packings recorded so far (see [`Self::recording`]).
+    pub(crate) fn take_log(&self) -> PackLog {
+        self.recorder
+            .as_ref()
+            .map(|r| std::mem::take(&mut *r.lock().unwrap_or_else(|e| e.into_inner())))
+            .unwrap_or_default()
+    }
+
+    fn record(&self, consumed: &str, packed: impl IntoIterator<Item = PackedEntry>) {
+        if let Some(r) = &self.recorder {
+            let mut log = r.lock().unwrap_or_else(|e| e.into_inner());
+            log.consumed.push(consumed.to_string());
+            log.packed.extend(packed);
         }
     }
 
@@ -227,5 +301,107 @@ impl<'a> WeightPath<'a> {
             });
         }
         Ok(t.clone())
+    }
+
+    /// A prepacked file's error about a packed tensor of this path.
+    fn packed_error(&self, e: PackedFileError) -> Error {
+        Error::Packed {
+            path: self
+                .store
+                .packed_info
+                .as_ref()
+                .map(|i| i.path.clone())
+                .unwrap_or_default(),
+            source: e,
+        }
+    }
+
+    /// The packing `{base}` (`k` x `n`) of a prepacked store, its f32
+    /// panels and bf16 tiles read in place.
+    fn shared_packing(&self, base: &str, k: usize, n: usize) -> Result<PackedB> {
+        let store = self.store;
+        let find = |suffix: &str, dtype: &str, shape: &[usize]| {
+            let name = format!("{base}{suffix}");
+            let t = store
+                .packed_tensors
+                .get(&name)
+                .ok_or_else(|| PackedFileError::Missing { name: name.clone() })?;
+            if t.dtype != dtype || t.shape != shape {
+                return Err(PackedFileError::Layout {
+                    name,
+                    reason: format!("{} {:?}, expected {dtype} {shape:?}", t.dtype, t.shape),
+                });
+            }
+            Ok(t.bytes.clone())
+        };
+        let tiles = kernels::gemm::bf16::PackedBf16::tile_len(k, n);
+        let panels = find(PANELS, "F32", &[n.div_ceil(PANEL), k, PANEL])
+            .map_err(|e| self.packed_error(e))?;
+        let bf16 = find(BF16, "BF16", &[tiles]).map_err(|e| self.packed_error(e))?;
+        PackedB::from_shared(k, n, panels, Some(bf16)).map_err(|e| {
+            self.packed_error(PackedFileError::Layout {
+                name: base.to_string(),
+                reason: e.to_string(),
+            })
+        })
+    }
+
+    /// A linear layer's weight `{self}.{name}` (`[n][k]`, PyTorch's
+    /// `[out][in]`) as the GEMM's B = W^T: read in place from a prepacked
+    /// file, packed here otherwise.
+    pub fn packed_linear(&self, name: &str, n: usize, k: usize) -> Result<PackedB> {
+        let full = self.full(name);
+        if self.store.packed_info.is_some() {
+            return self.shared_packing(&format!("{full}@gemm"), k, n);
+        }
+        let w = self.get(name, &[n, k])?;
+        let packed = PackedB::from_weight(w.data(), n, k);
+        if self.store.recorder.is_some() {
+            self.store
+                .record(&full, [(format!("{full}@gemm"), packed.clone())]);
+        }
+        Ok(packed)
+    }
+
+    /// A convolution's filters `{self}.{name}` (`[out][in][k][k]`) packed
+    /// for [`PackedConv`]: read in place from a prepacked file, packed here
+    /// otherwise (in every form when recording for one).
+    pub fn packed_conv(&self, name: &str, shape: Conv2d) -> Result<PackedConv> {
+        let full = self.full(name);
+        let (ci, co, k) = (shape.in_channels, shape.out_channels, shape.kernel);
+        let layout = |e: kernels::gemm::LayoutError| {
+            self.packed_error(PackedFileError::Layout {
+                name: full.clone(),
+                reason: e.to_string(),
+            })
+        };
+        if self.store.packed_info.is_some() {
+            let direct = self.shared_packing(&format!("{full}@direct"), k * k * ci, co)?;
+            let winograd = if PackedConv::has_winograd(&shape) {
+                let u = (0..16)
+                    .map(|xi| self.shared_packing(&format!("{full}@winograd.{xi}"), ci, co))
+                    .collect::<Result<Vec<_>>>()?;
+                Some(Winograd3x3::from_transformed(ci, co, u).map_err(layout)?)
+            } else {
+                None
+            };
+            return PackedConv::from_packings(shape, Some(direct), winograd).map_err(layout);
+        }
+        let w = self.get(name, &[co, ci, k, k])?;
+        if self.store.recorder.is_none() {
+            return Ok(PackedConv::new(shape, w.data()));
+        }
+        let conv = PackedConv::new_all_forms(shape, w.data());
+        let mut entries = Vec::new();
+        if let Some(d) = conv.direct() {
+            entries.push((format!("{full}@direct"), d.clone()));
+        }
+        if let Some(wg) = conv.winograd() {
+            for (xi, u) in wg.transformed().iter().enumerate() {
+                entries.push((format!("{full}@winograd.{xi}"), u.clone()));
+            }
+        }
+        self.store.record(&full, entries);
+        Ok(conv)
     }
 }

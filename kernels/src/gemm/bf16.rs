@@ -7,6 +7,7 @@
 //! the two input roundings and the f32 accumulation.
 
 use super::packed::PackedB;
+use super::shared::{LayoutError, SharedBytes};
 use crate::activation::Activation;
 
 /// Columns per bf16 panel: two 16-column tiles.
@@ -117,11 +118,38 @@ impl PartialEq for AlignedBf16 {
 /// [`BF16_DEPTH`]-deep blocks; each block holds two 16-column halves laid out
 /// `[k / 2][16 columns][2]` (the two values of a depth pair side by side, as
 /// the dot-product instructions want them). Zero-padded in `k` and `n`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct PackedBf16 {
-    data: AlignedBf16,
+    data: Tiles,
     k: usize,
     n: usize,
+}
+
+/// Where the bf16 tiles live.
+#[derive(Clone, Debug)]
+enum Tiles {
+    /// Made here, on the heap.
+    Owned(AlignedBf16),
+    /// Borrowed (a mapped prepacked file); checked to be 2-byte aligned and
+    /// [`PackedBf16::tile_len`] values long. The file aligns them to 64 bytes
+    /// as the tile loads prefer; another alignment is only slower.
+    Shared(SharedBytes),
+}
+
+impl Tiles {
+    #[inline]
+    fn as_slice(&self) -> &[u16] {
+        match self {
+            Tiles::Owned(a) => a.as_slice(),
+            Tiles::Shared(s) => s.cast(),
+        }
+    }
+}
+
+impl PartialEq for PackedBf16 {
+    fn eq(&self, other: &Self) -> bool {
+        self.k == other.k && self.n == other.n && self.data.as_slice() == other.data.as_slice()
+    }
 }
 
 impl PackedBf16 {
@@ -138,7 +166,45 @@ impl PackedBf16 {
                 data[at_block + pair * 32 + c * 2 + e] = to_bf16(at(kk, j));
             }
         }
-        Self { data: packed, k, n }
+        Self {
+            data: Tiles::Owned(packed),
+            k,
+            n,
+        }
+    }
+
+    /// bf16 values the tiles of a `k` x `n` B take (the length of
+    /// [`Self::values`]).
+    pub fn tile_len(k: usize, n: usize) -> usize {
+        n.div_ceil(BF16_PANEL) * k.div_ceil(BF16_DEPTH) * 2 * HALF
+    }
+
+    /// B (`k` x `n`) from tiles made earlier: `tiles` holds
+    /// [`Self::values`]' little-endian bytes, read in place (length and
+    /// alignment checked here).
+    pub fn from_shared(k: usize, n: usize, tiles: SharedBytes) -> Result<Self, LayoutError> {
+        let want = Self::tile_len(k, n);
+        match tiles.try_cast::<u16>() {
+            Some(v) if v.len() == want => Ok(Self {
+                data: Tiles::Shared(tiles),
+                k,
+                n,
+            }),
+            Some(v) => Err(LayoutError(format!(
+                "bf16 tiles of a {k}x{n} matrix are {want} values, found {}",
+                v.len()
+            ))),
+            None => Err(LayoutError(format!(
+                "bf16 tiles of a {k}x{n} matrix: {} bytes that are not whole aligned bf16 values",
+                tiles.bytes().len()
+            ))),
+        }
+    }
+
+    /// Every panel's tiles in order, as bf16 bit patterns (what
+    /// [`Self::from_shared`] reads back).
+    pub fn values(&self) -> &[u16] {
+        self.data.as_slice()
     }
 
     /// The bf16 copy of an f32 packing.
@@ -172,9 +238,12 @@ impl PackedBf16 {
         &self.data.as_slice()[p * len..(p + 1) * len]
     }
 
-    /// Bytes held.
+    /// Heap bytes held (none for borrowed tiles).
     pub fn bytes(&self) -> usize {
-        self.data.buf.len() * std::mem::size_of::<u16>()
+        match &self.data {
+            Tiles::Owned(a) => a.buf.len() * std::mem::size_of::<u16>(),
+            Tiles::Shared(_) => 0,
+        }
     }
 }
 

@@ -18,9 +18,17 @@ pub mod bf16;
 mod bf16_x86;
 mod micro;
 mod packed;
+mod shared;
 
 pub use micro::{gemm, gemm_seq, ASource, Epilogue, RowMajor, MC, MR};
 pub use packed::{PackedB, PANEL};
+pub use shared::{ByteOwner, LayoutError, SharedBytes};
+
+/// Version of the packed layouts ([`PackedB`]'s [`PANEL`]-column f32 panels,
+/// [`bf16::PackedBf16`]'s tiles, the Winograd filters' order): a prepacked
+/// weight file records it, and one with another version is refused. Bump it
+/// whenever any of those layouts changes.
+pub const LAYOUT_VERSION: u32 = 1;
 
 #[cfg(target_arch = "x86_64")]
 pub use bf16_x86::FastUnit;
