@@ -139,6 +139,7 @@ impl Error {
             | Error::TensorShape { .. }
             | Error::TensorDtype { .. }
             | Error::Config(_)
+            | Error::Packed { .. }
             | Error::Checkpoint(_) => ErrorKind::Format,
             Error::Frames(crate::io::frames::FrameError::Decode { .. }) => ErrorKind::Format,
             Error::Frames(crate::io::frames::FrameError::Layout(_)) => ErrorKind::Input,
