@@ -10,11 +10,11 @@
 
 #[cfg(feature = "torch")]
 mod convert;
-#[cfg(feature = "mmap")]
 mod pack;
 
 #[cfg(feature = "mmap")]
-pub use pack::{pack_file, write_packed_store};
+pub use pack::pack_file;
+pub use pack::write_packed_store;
 
 #[cfg(feature = "torch")]
 pub use convert::{write_safetensors, OutDType};

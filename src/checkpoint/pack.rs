@@ -4,11 +4,14 @@
 
 use std::path::Path;
 
+#[cfg(feature = "mmap")]
 use super::{load_any_with, ConfigOverrides};
 use crate::config::ModelConfig;
 use crate::error::{Error, Result};
 use crate::model::Model;
-use crate::weights::packed::{hash_file, write_packed, PackSummary};
+#[cfg(feature = "mmap")]
+use crate::weights::packed::hash_file;
+use crate::weights::packed::{write_packed, PackSummary};
 use crate::weights::WeightStore;
 
 /// Packs `weights` for `config` and writes the packed file to `output`,
@@ -43,6 +46,7 @@ pub fn write_packed_store(
 
 /// Reads the checkpoint or safetensors file `input` (configuration as
 /// `overrides` say) and writes it to `output` as a prepacked file.
+#[cfg(feature = "mmap")]
 pub fn pack_file(input: &Path, output: &Path, overrides: &ConfigOverrides) -> Result<PackSummary> {
     let store = load_any_with(input, overrides)?;
     let config = store.config()?;

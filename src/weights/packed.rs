@@ -438,6 +438,7 @@ pub(crate) fn check(
 }
 
 /// The first field (JSON key path) where `a` and `b` differ, if any.
+#[cfg_attr(not(feature = "mmap"), allow(dead_code))]
 pub(crate) fn config_difference(a: &ModelConfig, b: &ModelConfig) -> Option<String> {
     let (a, b) = (serde_json::to_value(a).ok()?, serde_json::to_value(b).ok()?);
     match (a.as_object(), b.as_object()) {
