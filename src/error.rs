@@ -42,6 +42,17 @@ pub enum Error {
         /// Its element type as the file names it.
         dtype: String,
     },
+    /// A prepacked weight file was refused (other kernel layout version,
+    /// damaged data, another configuration, a packed tensor that does not
+    /// fit).
+    #[error("{}: {source}", path.display())]
+    Packed {
+        /// The file (empty for one held in memory).
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: crate::io::safetensors::PackedFileError,
+    },
     /// The model configuration is inconsistent.
     #[error("config: {0}")]
     Config(String),
@@ -199,6 +210,7 @@ impl Error {
             | Error::TensorShape { .. }
             | Error::TensorDtype { .. }
             | Error::Config(_)
+            | Error::Packed { .. }
             | Error::Checkpoint(_) => ErrorKind::Format,
             Error::Frames(crate::io::frames::FrameError::Decode { .. }) => ErrorKind::Format,
             Error::Frames(crate::io::frames::FrameError::Layout(_)) => ErrorKind::Input,
