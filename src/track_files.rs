@@ -16,11 +16,14 @@
 //! "confidence": [V][T][N], "visible": [V][T][N] booleans}`, non-finite
 //! values written as `null`.
 
-use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::Path;
 
+use serde::ser::{Serialize, SerializeSeq, Serializer};
+
 use crate::error::{Error, Result};
+use crate::io::input_file::{read_bytes_limited, text_of, MAX_TEXT_BYTES};
+use crate::io::output::write_atomic;
 use crate::scene::Tracks;
 
 /// The CSV header line.
@@ -64,13 +67,45 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     }
 }
 
-/// A float for JSON: shortest round-trip form, `null` when not finite.
-fn json_num(out: &mut String, x: f32) {
-    if x.is_finite() {
-        let _ = write!(out, "{x}");
-    } else {
-        out.push_str("null");
+/// The text of a track file (size-limited, BOM dropped).
+fn read_track_text(path: &Path) -> Result<String> {
+    read_bytes_limited(path, MAX_TEXT_BYTES)
+        .and_then(|b| text_of(path, b))
+        .map_err(|e| Error::Input(e.to_string()))
+}
+
+/// A `[V][T][N]` nested JSON array of `item(i)`, serialised straight from
+/// the flat arrays.
+struct Nested<'a, T> {
+    dims: [usize; 3],
+    level: usize,
+    base: usize,
+    item: &'a dyn Fn(usize) -> T,
+}
+
+impl<T: Serialize> Serialize for Nested<'_, T> {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        let len = self.dims[self.level];
+        let mut seq = s.serialize_seq(Some(len))?;
+        for i in 0..len {
+            let base = self.base * len + i;
+            if self.level == 2 {
+                seq.serialize_element(&(self.item)(base))?;
+            } else {
+                seq.serialize_element(&Nested {
+                    level: self.level + 1,
+                    base,
+                    ..*self
+                })?;
+            }
+        }
+        seq.end()
     }
+}
+
+/// A float for JSON: `null` when not finite.
+fn finite(x: f32) -> Option<f32> {
+    x.is_finite().then_some(x)
 }
 
 impl Tracks {
@@ -96,78 +131,131 @@ impl Tracks {
         self.visibility[i] * self.confidence[i] > threshold
     }
 
-    /// Writes the CSV of the module docs.
+    /// Writes the CSV of the module docs (atomically: see
+    /// [`crate::io::output`]).
     pub fn write_csv(&self, path: &Path, threshold: f32) -> Result<()> {
-        let f = std::fs::File::create(path).map_err(io_err(path))?;
-        let mut w = std::io::BufWriter::new(f);
         let (t, n) = (self.frames, self.points);
-        let mut line = String::new();
-        writeln!(w, "{CSV_HEADER}").map_err(io_err(path))?;
-        for v in 0..self.views {
-            for f in 0..t {
-                for p in 0..n {
-                    let i = (v * t + f) * n + p;
-                    line.clear();
-                    let _ = writeln!(
-                        line,
-                        "{v},{f},{p},{},{},{},{},{}",
-                        self.tracks[2 * i],
-                        self.tracks[2 * i + 1],
-                        u8::from(self.visible_at(i, threshold)),
-                        self.visibility[i],
-                        self.confidence[i]
-                    );
-                    w.write_all(line.as_bytes()).map_err(io_err(path))?;
+        write_atomic(path, |out| {
+            let mut w = csv::Writer::from_writer(out);
+            w.write_record(CSV_HEADER.split(','))?;
+            for v in 0..self.views {
+                for f in 0..t {
+                    for p in 0..n {
+                        let i = (v * t + f) * n + p;
+                        w.write_record([
+                            v.to_string(),
+                            f.to_string(),
+                            p.to_string(),
+                            self.tracks[2 * i].to_string(),
+                            self.tracks[2 * i + 1].to_string(),
+                            u8::from(self.visible_at(i, threshold)).to_string(),
+                            self.visibility[i].to_string(),
+                            self.confidence[i].to_string(),
+                        ])?;
+                    }
                 }
             }
-        }
-        w.flush().map_err(io_err(path))
+            w.flush()
+        })
+        .map_err(io_err(path))
     }
 
     /// Reads a CSV written by [`Tracks::write_csv`] (rows in any order;
     /// every (view, frame, point) exactly once). Errors name the file and
     /// line.
     pub fn from_csv(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(io_err(path))?;
-        let bad = |line: usize, m: String| Error::Input(format!("{}:{line}: {m}", path.display()));
-        let mut lines = text.lines().enumerate();
-        match lines.next() {
-            Some((_, h)) if h.trim() == CSV_HEADER => {}
-            _ => return Err(bad(1, format!("expected the header `{CSV_HEADER}`"))),
+        Self::parse_csv(path, &read_track_text(path)?)
+    }
+
+    /// [`Tracks::from_csv`] on text already read (`path` names it in
+    /// messages).
+    pub fn parse_csv(path: &Path, text: &str) -> Result<Self> {
+        let bad = |line: u64, m: String| Error::Input(format!("{}:{line}: {m}", path.display()));
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let mut records = reader.records();
+        let header_ok = match records.next() {
+            Some(Ok(h)) => h.iter().eq(CSV_HEADER.split(',')),
+            _ => false,
+        };
+        if !header_ok {
+            return Err(bad(1, format!("expected the header `{CSV_HEADER}`")));
         }
-        let mut rows: Vec<([usize; 3], [f32; 4])> = Vec::new();
-        for (k, line) in lines {
-            if line.trim().is_empty() {
+        let mut rows: Vec<([usize; 3], [f32; 4], u64)> = Vec::new();
+        for record in records {
+            let record = record.map_err(|e| {
+                let line = e.position().map_or(0, |p| p.line());
+                bad(line, format!("not CSV: {e}"))
+            })?;
+            let line = record.position().map_or(0, |p| p.line());
+            if record.iter().all(str::is_empty) {
                 continue;
             }
-            let f: Vec<&str> = line.split(',').map(str::trim).collect();
-            if f.len() != 8 {
-                return Err(bad(k + 1, format!("expected 8 fields, found {}", f.len())));
+            if record.len() != 8 {
+                return Err(bad(
+                    line,
+                    format!("expected 8 fields, found {}", record.len()),
+                ));
             }
             let idx = |j: usize| {
-                f[j].parse::<usize>().map_err(|_| {
+                record[j].parse::<usize>().map_err(|_| {
                     bad(
-                        k + 1,
-                        format!("field {} is not an index: {:?}", j + 1, f[j]),
+                        line,
+                        format!("field {} is not an index: {:?}", j + 1, &record[j]),
                     )
                 })
             };
             let num = |j: usize| {
-                f[j].parse::<f32>().map_err(|_| {
+                let x = record[j].parse::<f32>().map_err(|_| {
                     bad(
-                        k + 1,
-                        format!("field {} is not a number: {:?}", j + 1, f[j]),
+                        line,
+                        format!("field {} is not a number: {:?}", j + 1, &record[j]),
                     )
-                })
+                })?;
+                // A finite decimal that f32 cannot hold reads as inf or 0.
+                let wide = record[j].parse::<f64>().unwrap_or(f64::NAN);
+                if wide.is_finite() && (x.is_infinite() || (x == 0.0 && wide != 0.0)) {
+                    return Err(bad(
+                        line,
+                        format!("field {} = {} is outside f32's range", j + 1, &record[j]),
+                    ));
+                }
+                Ok(x)
             };
             rows.push((
                 [idx(0)?, idx(1)?, idx(2)?],
                 [num(3)?, num(4)?, num(6)?, num(7)?],
+                line,
             ));
+        }
+        if rows.is_empty() {
+            return Err(Error::Input(format!(
+                "{}: no rows after the header",
+                path.display()
+            )));
+        }
+        // Every index is below the row count, or the rows cannot fill the
+        // views x frames x points they imply.
+        for (r, _, line) in &rows {
+            for (j, what) in ["view", "frame", "point"].iter().enumerate() {
+                if r[j] >= rows.len() {
+                    return Err(bad(
+                        *line,
+                        format!(
+                            "{what} index {} cannot be filled by the file's {} rows",
+                            r[j],
+                            rows.len()
+                        ),
+                    ));
+                }
+            }
         }
         let dim = |j: usize| rows.iter().map(|r| r.0[j] + 1).max().unwrap_or(0);
         let (v, t, n) = (dim(0), dim(1), dim(2));
-        if v * t * n != rows.len() || rows.is_empty() {
+        if v.checked_mul(t).and_then(|x| x.checked_mul(n)) != Some(rows.len()) {
             return Err(Error::Input(format!(
                 "{}: {} rows, expected one per view, frame and point ({v}*{t}*{n})",
                 path.display(),
@@ -176,13 +264,13 @@ impl Tracks {
         }
         let mut out = Tracks::zeros(v, t, n);
         let mut seen = vec![false; v * t * n];
-        for ([vi, fi, pi], [x, y, vis, conf]) in rows {
+        for ([vi, fi, pi], [x, y, vis, conf], line) in rows {
             let i = (vi * t + fi) * n + pi;
             if std::mem::replace(&mut seen[i], true) {
-                return Err(Error::Input(format!(
-                    "{}: view {vi} frame {fi} point {pi} appears twice",
-                    path.display()
-                )));
+                return Err(bad(
+                    line,
+                    format!("view {vi} frame {fi} point {pi} appears twice"),
+                ));
             }
             out.tracks[2 * i] = x;
             out.tracks[2 * i + 1] = y;
@@ -192,70 +280,73 @@ impl Tracks {
         Ok(out)
     }
 
-    /// Writes the JSON of the module docs.
+    /// Writes the JSON of the module docs (atomically: see
+    /// [`crate::io::output`]).
     pub fn write_json(&self, path: &Path, threshold: f32, view_names: &[String]) -> Result<()> {
+        #[derive(serde::Serialize)]
+        struct Doc<'a> {
+            format: &'static str,
+            version: u32,
+            views: usize,
+            frames: usize,
+            points: usize,
+            view_names: Vec<String>,
+            threshold: Option<f32>,
+            tracks: Nested<'a, [Option<f32>; 2]>,
+            visibility: Nested<'a, Option<f32>>,
+            confidence: Nested<'a, Option<f32>>,
+            visible: Nested<'a, bool>,
+        }
         let (v, t, n) = (self.views, self.frames, self.points);
-        let mut s = String::new();
-        let names: Vec<String> = (0..v)
-            .map(|i| {
-                view_names
-                    .get(i)
-                    .cloned()
-                    .unwrap_or_else(|| format!("view_{i}"))
-            })
-            .collect();
-        let _ = write!(
-            s,
-            "{{\"format\":\"mvtap-tracks\",\"version\":1,\"views\":{v},\"frames\":{t},\"points\":{n},\"view_names\":{},\"threshold\":",
-            serde_json::to_string(&names).unwrap_or_else(|_| "[]".into())
-        );
-        json_num(&mut s, threshold);
-        // One nested [V][T][N] array of `item(i)`.
-        let nested = |s: &mut String, key: &str, item: &dyn Fn(&mut String, usize)| {
-            let _ = write!(s, ",\"{key}\":[");
-            for vi in 0..v {
-                s.push_str(if vi > 0 { ",[" } else { "[" });
-                for fi in 0..t {
-                    s.push_str(if fi > 0 { ",[" } else { "[" });
-                    for pi in 0..n {
-                        if pi > 0 {
-                            s.push(',');
-                        }
-                        item(s, (vi * t + fi) * n + pi);
-                    }
-                    s.push(']');
-                }
-                s.push(']');
+        fn nested<T>(dims: [usize; 3], item: &dyn Fn(usize) -> T) -> Nested<'_, T> {
+            Nested {
+                dims,
+                level: 0,
+                base: 0,
+                item,
             }
-            s.push(']');
+        }
+        let dims = [v, t, n];
+        let track = |i: usize| [finite(self.tracks[2 * i]), finite(self.tracks[2 * i + 1])];
+        let visibility = |i: usize| finite(self.visibility[i]);
+        let confidence = |i: usize| finite(self.confidence[i]);
+        let visible = |i: usize| self.visible_at(i, threshold);
+        let doc = Doc {
+            format: "mvtap-tracks",
+            version: 1,
+            views: v,
+            frames: t,
+            points: n,
+            view_names: (0..v)
+                .map(|i| {
+                    view_names
+                        .get(i)
+                        .cloned()
+                        .unwrap_or_else(|| format!("view_{i}"))
+                })
+                .collect(),
+            threshold: finite(threshold),
+            tracks: nested(dims, &track),
+            visibility: nested(dims, &visibility),
+            confidence: nested(dims, &confidence),
+            visible: nested(dims, &visible),
         };
-        nested(&mut s, "tracks", &|s, i| {
-            s.push('[');
-            json_num(s, self.tracks[2 * i]);
-            s.push(',');
-            json_num(s, self.tracks[2 * i + 1]);
-            s.push(']');
-        });
-        nested(&mut s, "visibility", &|s, i| {
-            json_num(s, self.visibility[i])
-        });
-        nested(&mut s, "confidence", &|s, i| {
-            json_num(s, self.confidence[i])
-        });
-        nested(&mut s, "visible", &|s, i| {
-            s.push_str(if self.visible_at(i, threshold) {
-                "true"
-            } else {
-                "false"
-            })
-        });
-        s.push_str("}\n");
-        std::fs::write(path, s).map_err(io_err(path))
+        write_atomic(path, |w| {
+            serde_json::to_writer(&mut *w, &doc)?;
+            w.write_all(b"\n")
+        })
+        .map_err(io_err(path))
     }
 
     /// Reads a JSON written by [`Tracks::write_json`] (`null` reads as
     /// NaN). Errors name the file.
     pub fn from_json(path: &Path) -> Result<Self> {
+        Self::parse_json(path, &read_track_text(path)?)
+    }
+
+    /// [`Tracks::from_json`] on text already read (`path` names it in
+    /// messages).
+    pub fn parse_json(path: &Path, text: &str) -> Result<Self> {
         #[derive(serde::Deserialize)]
         struct Doc {
             format: String,
@@ -266,9 +357,8 @@ impl Tracks {
             visibility: Vec<Vec<Vec<Option<f32>>>>,
             confidence: Vec<Vec<Vec<Option<f32>>>>,
         }
-        let text = std::fs::read_to_string(path).map_err(io_err(path))?;
         let bad = |m: String| Error::Input(format!("{}: {m}", path.display()));
-        let doc: Doc = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let doc: Doc = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
         if doc.format != "mvtap-tracks" {
             return Err(bad(format!(
                 "format is {:?}, expected \"mvtap-tracks\"",
@@ -294,6 +384,21 @@ impl Tracks {
         let flat = |a: Vec<Vec<Vec<Option<f32>>>>| -> Vec<f32> {
             a.into_iter().flatten().flatten().map(nan).collect()
         };
+        // Non-finite values are written as null: an infinity read is a
+        // number too large for f32.
+        let too_large = doc
+            .tracks
+            .iter()
+            .flatten()
+            .flatten()
+            .flatten()
+            .chain(doc.visibility.iter().flatten().flatten())
+            .chain(doc.confidence.iter().flatten().flatten())
+            .flatten()
+            .any(|x| x.is_infinite());
+        if too_large {
+            return Err(bad("a value is outside f32's range".into()));
+        }
         Ok(Tracks {
             tracks: doc
                 .tracks

@@ -89,11 +89,9 @@ impl CameraQueryArgs {
             scene.points = q.points;
         }
         if let Some(n) = self.grid {
-            if n == 0 {
-                return Err("--grid must be at least 1".into());
-            }
             scene.queries =
-                grid_queries(n, scene.views, scene.frames, 0, scene.height, scene.width);
+                grid_queries(n, scene.views, scene.frames, 0, scene.height, scene.width)
+                    .map_err(|m| format!("--grid {n}: {m}"))?;
             scene.points = scene.views * n * n;
         }
         scene

@@ -20,8 +20,9 @@ pub struct VideoArgs {
     #[arg(long)]
     pub video: Vec<PathBuf>,
     /// Which views, in this order, by folder name or video file stem
-    /// (e.g. cam0,cam2) [default: all, in natural name order].
-    #[arg(long, value_delimiter = ',', requires = "video")]
+    /// (e.g. cam0,cam2; repeat --views for a name that holds a comma)
+    /// [default: all, in natural name order].
+    #[arg(long, requires = "video")]
     pub views: Option<Vec<String>>,
 }
 

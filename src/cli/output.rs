@@ -37,15 +37,56 @@ impl OutputArgs {
         })
     }
 
-    /// Writes the tracks to `output` and the overlay, if asked for.
+    /// Refuses an `--output` that is one of `inputs` (flag, path), and an
+    /// `--overlay` folder that is an input folder, lies inside one or holds
+    /// an input (its per-view files and folders could replace it).
+    pub fn check_inputs(&self, output: &Path, inputs: &[(&str, &Path)]) -> Result<(), String> {
+        use mvtap::io::output::{is_within, same_path};
+        for (name, input) in inputs {
+            if same_path(output, input) {
+                return Err(format!(
+                    "--output {} is the input {name} {}: writing it would destroy the input; choose another path",
+                    output.display(),
+                    input.display()
+                ));
+            }
+            if let Some(dir) = &self.overlay {
+                if is_within(dir, input) || is_within(input, dir) {
+                    return Err(format!(
+                        "--overlay {} overlaps the input {name} {}: its per-view files could replace input files; choose a folder of its own",
+                        dir.display(),
+                        input.display()
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the tracks to `output` and the overlay, if asked for: the
+    /// overlay is drawn first (beside its target), then the track file is
+    /// written, then the overlay moved into place, so that a failure
+    /// leaves neither a new track file nor a half overlay.
     pub fn write(&self, scene: &Scene, tracks: &Tracks, output: &Path) -> Result<(), String> {
         let names: Vec<String> = (0..scene.views).map(|v| scene.view_name(v)).collect();
+        let staged = match &self.overlay {
+            Some(dir) => Some(super::overlay::stage_overlay(
+                scene,
+                tracks,
+                self.threshold,
+                dir,
+            )?),
+            None => None,
+        };
         tracks
             .write_file(output, self.threshold, &names)
-            .map_err(|e| format!("writing {}: {e}", output.display()))?;
-        if let Some(dir) = &self.overlay {
-            let written = super::overlay::write_overlay(scene, tracks, self.threshold, dir)?;
-            for w in written {
+            .map_err(|e| match e {
+                // The library's messages already name the file.
+                mvtap::Error::Io { .. } | mvtap::Error::Npz(_) => e.to_string(),
+                e => format!("writing {}: {e}", output.display()),
+            })?;
+        if let Some(staged) = staged {
+            for w in staged.commit()? {
                 eprintln!("overlay: {}", w.display());
             }
         }

@@ -153,40 +153,86 @@ pub fn ffmpeg_available() -> bool {
         .is_ok_and(|s| s.success())
 }
 
+/// An overlay drawn in full beside its target, put into place by
+/// [`StagedOverlay::commit`]; dropped uncommitted, it leaves nothing
+/// behind and the target folder as it was.
+pub struct StagedOverlay {
+    /// (finished temporary path, final path) per view.
+    moves: Vec<(PathBuf, PathBuf)>,
+    /// Holds the temporary files (removed on drop).
+    stage: tempfile::TempDir,
+}
+
+impl StagedOverlay {
+    /// Moves every view's overlay into place (an older one of the same name
+    /// is replaced); returns what was written.
+    pub fn commit(self) -> Result<Vec<PathBuf>, String> {
+        let mut written = Vec::new();
+        for (from, to) in &self.moves {
+            if to.is_dir() {
+                // An older PNG folder: set aside inside the stage (removed
+                // with it), so that the new one can take its name.
+                let old = self.stage.path().join(format!("old-{}", written.len()));
+                std::fs::rename(to, &old)
+                    .map_err(|e| format!("replacing {}: {e}", to.display()))?;
+            }
+            std::fs::rename(from, to).map_err(|e| format!("writing {}: {e}", to.display()))?;
+            written.push(to.clone());
+        }
+        Ok(written)
+    }
+}
+
 /// The overlay of `mvtap track --overlay DIR`: `DIR/<view name>.mp4`
 /// (H.264, [`FPS`] frames per second) when ffmpeg is on PATH, else
-/// `DIR/<view name>/frame_00000.png`, ... Returns what was written.
-pub fn write_overlay(
+/// `DIR/<view name>/frame_00000.png`, ... Everything is drawn into a
+/// hidden folder in DIR first ([`StagedOverlay`]); view names become file
+/// names by [`mvtap::io::output::join_view_name`] only.
+pub fn stage_overlay(
     scene: &Scene,
     tr: &Tracks,
     threshold: f32,
     dir: &Path,
-) -> Result<Vec<PathBuf>, String> {
+) -> Result<StagedOverlay, String> {
+    use mvtap::io::output::join_view_name;
     std::fs::create_dir_all(dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+    let stage = tempfile::Builder::new()
+        .prefix(".mvtap-overlay.")
+        .tempdir_in(dir)
+        .map_err(|e| format!("creating a temporary folder in {}: {e}", dir.display()))?;
     let names: Vec<String> = (0..tr.views).map(|v| scene.view_name(v)).collect();
-    if !ffmpeg_available() {
+    let video = ffmpeg_available();
+    let mut moves = Vec::new();
+    for (v, name) in names.iter().enumerate() {
+        let ext = if video { "mp4" } else { "" };
+        let target = join_view_name(dir, name, ext).map_err(|e| format!("--overlay: {e}"))?;
+        let staged = stage
+            .path()
+            .join(format!("view-{v}{}", if video { ".mp4" } else { "" }));
+        moves.push((staged, target));
+    }
+    if video {
+        for (view, (staged, target)) in moves.iter().enumerate() {
+            encode_view(scene, tr, view, threshold, staged, target)?;
+        }
+    } else {
         write_pngs(scene, tr, threshold, |v, f| {
-            dir.join(&names[v]).join(format!("frame_{f:05}.png"))
+            moves[v].0.join(format!("frame_{f:05}.png"))
         })?;
-        return Ok(names.iter().map(|n| dir.join(n)).collect());
     }
-    let mut written = Vec::new();
-    for (view, name) in names.iter().enumerate() {
-        let path = dir.join(format!("{name}.mp4"));
-        encode_view(scene, tr, view, threshold, &path)?;
-        written.push(path);
-    }
-    Ok(written)
+    Ok(StagedOverlay { moves, stage })
 }
 
 /// Pipes one view's drawn frames into `ffmpeg` (rawvideo rgb24 in, H.264
 /// yuv420p out, padded to even sides as yuv420p needs).
+/// (`path` is written; `shown` is what messages name.)
 fn encode_view(
     scene: &Scene,
     tr: &Tracks,
     view: usize,
     threshold: f32,
     path: &Path,
+    shown: &Path,
 ) -> Result<(), String> {
     let mut child = Command::new("ffmpeg")
         .args([
@@ -207,13 +253,13 @@ fn encode_view(
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
-        .map_err(|e| format!("starting ffmpeg for {}: {e}", path.display()))?;
+        .map_err(|e| format!("starting ffmpeg for {}: {e}", shown.display()))?;
     let mut stdin = child.stdin.take().ok_or("ffmpeg gave no input pipe")?;
     let mut result = Ok(());
     for f in 0..tr.frames {
         let img = drawn(scene, tr, view, f, threshold)?;
         if let Err(e) = stdin.write_all(&img) {
-            result = Err(format!("ffmpeg writing {}: {e}", path.display()));
+            result = Err(format!("ffmpeg writing {}: {e}", shown.display()));
             break;
         }
     }
@@ -224,11 +270,11 @@ fn encode_view(
     }
     let status = child
         .wait()
-        .map_err(|e| format!("ffmpeg writing {}: {e}", path.display()))?;
+        .map_err(|e| format!("ffmpeg writing {}: {e}", shown.display()))?;
     if !status.success() {
         return Err(format!(
             "ffmpeg writing {} failed: {}",
-            path.display(),
+            shown.display(),
             err.trim()
         ));
     }

@@ -192,6 +192,7 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
     args.out.check(&args.output)?;
+    args.out.check_inputs(&args.output, &input_paths(&args))?;
     let (mut scene, names, source) = match &args.input {
         Some(input) => {
             let scene =
@@ -211,6 +212,10 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
     };
     args.inputs.apply(&mut scene, &names)?;
     let spec = spec(&args, scene.has_cameras())?;
+    spec.refine.check_views(scene.views).map_err(|e| match e {
+        mvtap::Error::Input(m) => format!("--min-views: {m}"),
+        e => e.to_string(),
+    })?;
     let tracker = tracker::open(&spec, scene.has_cameras()).map_err(|e| match &args.weights {
         Some(w) => format!("loading weights {}: {e}", w.display()),
         None => e.to_string(),
@@ -235,6 +240,23 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
         .map_err(|e| format!("tracking {source}: {e}"))?;
     bar.finish();
     args.out.write(&scene, &tracks, &args.output)
+}
+
+/// Every file or folder the run reads, by flag (what outputs must not
+/// replace).
+fn input_paths(args: &TrackArgs) -> Vec<(&'static str, &std::path::Path)> {
+    let one = [
+        ("--input", &args.input),
+        ("--weights", &args.weights),
+        ("--queries", &args.inputs.queries),
+        ("--cameras", &args.inputs.cameras),
+        ("--occlusion-model", &args.occlusion_model),
+    ];
+    let videos = args.frames.video.iter().map(|p| ("--video", p.as_path()));
+    one.into_iter()
+        .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+        .chain(videos)
+        .collect()
 }
 
 /// Reads `--occlusion-model`'s JSON (as `mvtap quality --fit --fit-out`

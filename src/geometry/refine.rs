@@ -99,6 +99,18 @@ impl Default for RefineParams {
 }
 
 impl RefineParams {
+    /// Checks `min_views` against the scene's views: more agreeing views
+    /// than the scene has would leave every point untriangulated.
+    pub fn check_views(&self, views: usize) -> Result<()> {
+        if self.min_views > views {
+            return Err(Error::Input(format!(
+                "refine: min_views = {} is more than the scene's {views} views",
+                self.min_views
+            )));
+        }
+        Ok(())
+    }
+
     /// Checks the ranges; errors are [`Error::Input`].
     pub fn validate(&self) -> Result<()> {
         if !(self.threshold_px.is_finite() && self.threshold_px > 0.0) {
@@ -189,6 +201,7 @@ pub fn refine_with_points(
 ) -> Result<(RefineStats, Vec<Placed>)> {
     params.validate()?;
     let (v, t, n) = (tracks.views, tracks.frames, tracks.points);
+    params.check_views(v)?;
     if cameras.views != v || cameras.frames != t {
         return Err(Error::Input(format!(
             "refine: tracks have V={v} T={t}, cameras V={} T={}",

@@ -35,6 +35,10 @@ pub fn grid_points(size: usize, height: usize, width: usize) -> Vec<[f32; 2]> {
 /// frame `frame` of each view, each view's points queried in that view
 /// only (the other views get the "not queried" frame `frames`): the same
 /// pixel in two views is not the same scene point.
+///
+/// `size` must be at least 1 and at most the frame's shorter side (more
+/// points than pixels along a side track nothing new); the array is
+/// allocated fallibly, so an impossible size is an error, not an abort.
 pub fn grid_queries(
     size: usize,
     views: usize,
@@ -42,10 +46,27 @@ pub fn grid_queries(
     frame: usize,
     height: usize,
     width: usize,
-) -> Vec<f32> {
+) -> Result<Vec<f32>, String> {
+    let side = height.min(width);
+    if size == 0 || size > side {
+        return Err(format!(
+            "a {size}x{size} grid does not fit the {width}x{height} frames: the grid side must be in 1..={side}"
+        ));
+    }
+    let len = size
+        .checked_mul(size)
+        .and_then(|g| g.checked_mul(views))
+        .and_then(|n| n.checked_mul(views))
+        .and_then(|n| n.checked_mul(3))
+        .ok_or_else(|| format!("a {size}x{size} grid on {views} views overflows"))?;
+    let mut q = Vec::new();
+    q.try_reserve_exact(len).map_err(|_| {
+        format!(
+            "a {size}x{size} grid on {views} views needs {} MiB of queries, more than can be allocated",
+            len * 4 >> 20
+        )
+    })?;
     let grid = grid_points(size, height, width);
-    let n = views * grid.len();
-    let mut q = Vec::with_capacity(views * n * 3);
     for v in 0..views {
         for owner in 0..views {
             for p in &grid {
@@ -57,7 +78,7 @@ pub fn grid_queries(
             }
         }
     }
-    q
+    Ok(q)
 }
 
 #[cfg(test)]
@@ -78,12 +99,21 @@ mod tests {
 
     #[test]
     fn grid_queries_own_one_view_each() {
-        let q = grid_queries(2, 2, 10, 0, 64, 64);
+        let q = grid_queries(2, 2, 10, 0, 64, 64).unwrap();
         // V=2, N=8: view 0 queries points 0..4, view 1 points 4..8.
         assert_eq!(q.len(), 2 * 8 * 3);
         assert_eq!(q[0], 0.0);
         assert_eq!(q[4 * 3], 10.0);
         assert_eq!(q[(8 + 4) * 3], 0.0);
         assert_eq!(q[8 * 3], 10.0);
+    }
+
+    #[test]
+    fn impossible_grids_are_errors_before_allocating() {
+        assert!(grid_queries(0, 2, 10, 0, 64, 64).is_err());
+        assert!(grid_queries(65, 2, 10, 0, 64, 64).is_err());
+        assert!(grid_queries(64, 2, 10, 0, 64, 64).is_ok());
+        let e = grid_queries(100_000, 4, 10, 0, usize::MAX, usize::MAX).unwrap_err();
+        assert!(e.contains("MiB") || e.contains("overflows"), "{e}");
     }
 }

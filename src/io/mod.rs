@@ -13,6 +13,8 @@ pub mod frames;
 pub mod grid;
 #[cfg(feature = "files")]
 pub mod input_file;
+#[cfg(feature = "files")]
+pub mod json_strict;
 pub(crate) mod npy;
 #[cfg(feature = "npz")]
 pub mod npz;
@@ -24,6 +26,8 @@ pub mod torch;
 
 #[cfg(feature = "mmap")]
 pub(crate) mod mmap;
+#[cfg(any(feature = "files", feature = "npz"))]
+pub mod output;
 
 /// A read-only file mapping and the function that maps a file (feature
 /// `mmap`).

@@ -6,6 +6,8 @@
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use npyz::{DType, TypeStr, WriterBuilder};
 
@@ -65,6 +67,14 @@ pub enum NpzError {
         /// The arrays the archive holds, comma-separated.
         found: String,
     },
+    /// An archive could not be written (the target is left as it was).
+    #[error("{path}: writing the npz archive failed: {reason}")]
+    Write {
+        /// The archive.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
     /// An array's header, element type or data is malformed or not the
     /// type asked for.
     #[error("{path}: array `{array}`: {reason}")]
@@ -82,7 +92,12 @@ pub enum NpzError {
 pub struct NpzReader<R: Read + Seek = BufReader<File>> {
     path: PathBuf,
     zip: zip::ZipArchive<R>,
+    max_array_bytes: u64,
 }
+
+/// The most bytes one array may hold unless the reader is told otherwise
+/// ([`NpzReader::with_limit`]).
+pub const MAX_ARRAY_BYTES: u64 = 16 << 30;
 
 impl NpzReader<BufReader<File>> {
     /// Opens the archive at `path`.
@@ -103,7 +118,17 @@ impl<R: Read + Seek> NpzReader<R> {
             path: path.clone(),
             reason: e.to_string(),
         })?;
-        Ok(Self { path, zip })
+        Ok(Self {
+            path,
+            zip,
+            max_array_bytes: MAX_ARRAY_BYTES,
+        })
+    }
+
+    /// The same reader with arrays limited to `max_array_bytes` each.
+    pub fn with_limit(mut self, max_array_bytes: u64) -> Self {
+        self.max_array_bytes = max_array_bytes;
+        self
     }
 
     /// Names of the arrays in the archive (without the `.npy` suffix).
@@ -145,44 +170,66 @@ impl<R: Read + Seek> NpzReader<R> {
         }
     }
 
-    /// Reads the raw `.npy` bytes of `name`.
-    fn raw(&mut self, name: &str) -> Result<Vec<u8>, NpzError> {
-        let path = self.path.clone();
-        let mut file = self.entry(name)?;
-        let mut bytes = Vec::new();
-        file.read_to_end(&mut bytes).map_err(|e| NpzError::Zip {
-            path,
-            reason: format!("{name}.npy: {e}"),
-        })?;
-        Ok(bytes)
-    }
-
     fn read_with<T>(
         &mut self,
         name: &str,
         convert: impl Fn(&[u8], &str, usize) -> Option<Vec<T>>,
     ) -> Result<Array<T>, NpzError> {
-        let bytes = self.raw(name)?;
-        let header =
-            super::npy::parse_header(&bytes).map_err(|e| self.format_err(name, e.to_string()))?;
+        let (path, limit) = (self.path.clone(), self.max_array_bytes);
+        let fail = |reason: String| NpzError::Format {
+            path: path.clone(),
+            array: name.to_string(),
+            reason,
+        };
+        let mut file = self.entry(name)?;
+        let (declared, compressed) = (file.size(), file.compressed_size());
+        let deflated = file.compression() == zip::CompressionMethod::Deflated;
+        let header = super::npy::read_header(&mut file).map_err(|e| fail(e.to_string()))?;
         if header.fortran_order {
-            return Err(self.format_err(name, "Fortran-ordered arrays are not supported"));
+            return Err(fail("Fortran-ordered arrays are not supported".into()));
         }
         let count = header
             .elements()
-            .ok_or_else(|| self.format_err(name, "shape overflows"))?;
-        let data = &bytes[header.data_offset.min(bytes.len())..];
+            .ok_or_else(|| fail("shape overflows".into()))?;
         let dtype = header.descr.as_str();
-        let size = match dtype.get(2..) {
+        let item = match dtype.get(2..) {
             Some(n) if dtype.len() == 3 => n.parse::<usize>().ok(),
             _ => None,
-        };
-        if size.is_some_and(|s| count.checked_mul(s).is_none_or(|n| n > data.len())) {
-            return Err(self.format_err(name, "data is shorter than its shape"));
         }
-        let values = convert(data, dtype, count).ok_or_else(|| {
-            self.format_err(name, format!("unsupported dtype {dtype} for this array"))
-        })?;
+        .ok_or_else(|| fail(format!("unsupported dtype {dtype} for this array")))?;
+        // What the header claims is checked before anything is inflated or
+        // allocated: against the limit, against the entry's own declared
+        // size, and against what deflate can expand its data to.
+        let bytes = count
+            .checked_mul(item)
+            .filter(|&b| b as u64 <= limit)
+            .ok_or_else(|| {
+                fail(format!(
+                    "shape {:?} of {dtype} is more than the {} MiB an array may have",
+                    header.shape,
+                    limit >> 20
+                ))
+            })?;
+        let end = (header.data_offset as u64).saturating_add(bytes as u64);
+        if end > declared || (deflated && declared > compressed.saturating_mul(1032) + 1024) {
+            return Err(fail("data is shorter than its shape".into()));
+        }
+        let mut data = Vec::new();
+        data.try_reserve_exact(bytes)
+            .map_err(|_| fail(format!("{} MiB could not be allocated", bytes >> 20)))?;
+        (&mut file)
+            .take(bytes as u64)
+            .read_to_end(&mut data)
+            .map_err(|e| NpzError::Zip {
+                path: path.clone(),
+                reason: format!("{name}.npy: {e}"),
+            })?;
+        drop(file);
+        if data.len() != bytes {
+            return Err(fail("data is shorter than its shape".into()));
+        }
+        let values = convert(&data, dtype, count)
+            .ok_or_else(|| fail(format!("unsupported dtype {dtype} for this array")))?;
         Ok(Array {
             shape: header.shape,
             data: values,
@@ -229,30 +276,92 @@ impl<R: Read + Seek> NpzReader<R> {
     }
 }
 
-/// Writes an `.npz` archive array by array (stored uncompressed, as `np.savez`).
-pub struct NpzWriter<W: Write + Seek = BufWriter<File>> {
+/// Writes an `.npz` archive array by array (stored uncompressed, as
+/// `np.savez`), into a temporary file beside the target that
+/// [`finish`](NpzWriter::finish) renames into place (see
+/// [`crate::io::output`]): an archive that fails half-way, or is dropped
+/// unfinished, leaves the target as it was.
+pub struct NpzWriter {
     path: PathBuf,
-    zip: zip::ZipWriter<W>,
+    zip: Option<zip::ZipWriter<Quiet<BufWriter<File>>>>,
+    commit: Option<super::output::AtomicPath>,
+    quiet: Arc<AtomicBool>,
 }
 
-impl NpzWriter<BufWriter<File>> {
-    /// Creates (or truncates) the archive at `path`.
+/// A writer that goes quiet after its first error or once its owner gave
+/// up: the zip writer finalises itself when dropped and would print its
+/// own raw error ("ZipWriter drop failed: ...") about a file that is
+/// discarded anyway.
+struct Quiet<W> {
+    inner: W,
+    quiet: Arc<AtomicBool>,
+}
+
+impl<W: Write> Write for Quiet<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.quiet.load(Ordering::Relaxed) {
+            return Ok(buf.len());
+        }
+        self.inner
+            .write(buf)
+            .inspect_err(|_| self.quiet.store(true, Ordering::Relaxed))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.quiet.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        self.inner
+            .flush()
+            .inspect_err(|_| self.quiet.store(true, Ordering::Relaxed))
+    }
+}
+
+impl<W: Seek> Seek for Quiet<W> {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        if self.quiet.load(Ordering::Relaxed) {
+            return Ok(0);
+        }
+        self.inner
+            .seek(pos)
+            .inspect_err(|_| self.quiet.store(true, Ordering::Relaxed))
+    }
+}
+
+impl NpzWriter {
+    /// Starts the archive for `path` (which is replaced at `finish`).
     pub fn create(path: impl AsRef<Path>) -> Result<Self, NpzError> {
         let path = path.as_ref().to_path_buf();
-        let file = File::create(&path).map_err(|source| NpzError::Io {
+        let io = |source| NpzError::Io {
             path: path.clone(),
             source,
-        })?;
+        };
+        let (file, commit) = super::output::AtomicFile::create(&path)
+            .map_err(io)?
+            .into_parts();
+        let quiet = Arc::new(AtomicBool::new(false));
         Ok(Self {
+            zip: Some(zip::ZipWriter::new(Quiet {
+                inner: BufWriter::new(file),
+                quiet: Arc::clone(&quiet),
+            })),
             path,
-            zip: zip::ZipWriter::new(BufWriter::new(file)),
+            commit: Some(commit),
+            quiet,
         })
     }
 }
 
-impl<W: Write + Seek> NpzWriter<W> {
+impl Drop for NpzWriter {
+    fn drop(&mut self) {
+        // Unfinished (an error, or the caller gave up): the temporary file
+        // is removed; the zip writer's own finalisation goes nowhere.
+        self.quiet.store(true, Ordering::Relaxed);
+    }
+}
+
+impl NpzWriter {
     fn io(&self, e: impl std::fmt::Display) -> NpzError {
-        NpzError::Zip {
+        NpzError::Write {
             path: self.path.clone(),
             reason: e.to_string(),
         }
@@ -275,20 +384,20 @@ impl<W: Write + Seek> NpzWriter<W> {
         let options = zip::write::SimpleFileOptions::default()
             .compression_method(zip::CompressionMethod::Stored)
             .large_file(std::mem::size_of_val(data) > u32::MAX as usize / 2);
-        self.zip
-            .start_file(format!("{name}.npy"), options)
+        let zip = self.zip.as_mut().expect("open until finish");
+        zip.start_file(format!("{name}.npy"), options)
             .map_err(|e| self.io(e))?;
         let dtype = DType::Plain(descr.parse::<TypeStr>().map_err(|e| self.io(e))?);
         let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
         let path = self.path.clone();
-        let io = move |e: std::io::Error| NpzError::Zip {
+        let io = move |source: std::io::Error| NpzError::Io {
             path: path.clone(),
-            reason: e.to_string(),
+            source,
         };
         let mut w = npyz::WriteOptions::<T>::new()
             .dtype(dtype)
             .shape(&shape)
-            .writer(&mut self.zip)
+            .writer(self.zip.as_mut().expect("open until finish"))
             .begin_nd()
             .map_err(&io)?;
         w.extend(data.iter().copied()).map_err(&io)?;
@@ -315,15 +424,31 @@ impl<W: Write + Seek> NpzWriter<W> {
         self.write(name, shape, data, "|b1")
     }
 
-    /// Writes the zip directory; the archive is incomplete until this is called.
-    pub fn finish(self) -> Result<(), NpzError> {
+    /// Writes the zip directory, flushes the file to disk and renames it
+    /// over the target; the target is untouched until this succeeds.
+    pub fn finish(mut self) -> Result<(), NpzError> {
         let path = self.path.clone();
-        let mut inner = self.zip.finish().map_err(|e| NpzError::Zip {
+        let io = |source| NpzError::Io {
             path: path.clone(),
-            reason: e.to_string(),
+            source,
+        };
+        let zip = self.zip.take().ok_or_else(|| NpzError::Write {
+            path: path.clone(),
+            reason: "the archive was already finished".into(),
         })?;
-        inner
-            .flush()
-            .map_err(|source| NpzError::Io { path, source })
+        let quiet = zip.finish().map_err(|e| match e {
+            zip::result::ZipError::Io(source) => io(source),
+            e => NpzError::Write {
+                path: path.clone(),
+                reason: e.to_string(),
+            },
+        })?;
+        let file = quiet.inner.into_inner().map_err(|e| io(e.into_error()))?;
+        file.sync_all().map_err(io)?;
+        drop(file);
+        match self.commit.take() {
+            Some(c) => c.commit().map_err(io),
+            None => Ok(()),
+        }
     }
 }

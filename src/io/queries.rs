@@ -20,7 +20,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use super::input_file::{read_text, InputFileError};
+use super::input_file::{finite_f32, read_text, InputFileError};
 
 /// What the queries are checked against.
 #[derive(Debug, Clone, Copy)]
@@ -70,8 +70,9 @@ fn fail(path: &Path, at: Where, m: String) -> InputFileError {
 
 /// Writes `[V][N][3]` (t, x, y) queries as the CSV [`read_queries`] reads:
 /// header `point,view,t,x,y`, one row per view in which a point is queried
-/// (t < `frames`), views by `view_names`, values written so that they read
-/// back bit for bit.
+/// (t < `frames`), views by `view_names` (quoted where a name holds a comma
+/// or a quote), values written so that they read back bit for bit; the
+/// file is written atomically ([`crate::io::output`]).
 pub fn write_queries_csv(
     path: &Path,
     queries: &[f32],
@@ -89,28 +90,65 @@ pub fn write_queries_csv(
         ));
     }
     let n = queries.len() / (views * 3);
-    let mut text = String::from("point,view,t,x,y\n");
-    for p in 0..n {
-        for (v, name) in view_names.iter().enumerate() {
-            let q = &queries[(v * n + p) * 3..][..3];
-            if (q[0].trunc() as usize) < frames {
-                text.push_str(&format!("{p},{name},{},{},{}\n", q[0].trunc(), q[1], q[2]));
+    super::output::write_atomic(path, |out| {
+        let mut w = csv::Writer::from_writer(out);
+        w.write_record(["point", "view", "t", "x", "y"])?;
+        for p in 0..n {
+            for (v, name) in view_names.iter().enumerate() {
+                let q = &queries[(v * n + p) * 3..][..3];
+                if (q[0].trunc() as usize) < frames {
+                    w.write_record([
+                        &p.to_string(),
+                        name,
+                        &q[0].trunc().to_string(),
+                        &q[1].to_string(),
+                        &q[2].to_string(),
+                    ])?;
+                }
             }
         }
-    }
-    std::fs::write(path, text).map_err(|e| InputFileError::new(path, e.to_string()))
+        w.flush()
+    })
+    .map_err(|e| InputFileError::new(path, e.to_string()))
 }
 
 /// Reads CSV or JSON queries (by content: JSON starts with `[` or `{`).
 pub fn read_queries(path: &Path, request: &QueryRequest<'_>) -> Result<Queries, InputFileError> {
-    let text = read_text(path)?;
+    parse_queries(path, &read_text(path)?, request)
+}
+
+/// [`read_queries`] on text already read (`path` names it in messages).
+pub fn parse_queries(
+    path: &Path,
+    text: &str,
+    request: &QueryRequest<'_>,
+) -> Result<Queries, InputFileError> {
     let head = text.trim_start();
     let rows = if head.starts_with('[') || head.starts_with('{') {
-        parse_json(path, &text, request)?
+        parse_json(path, text, request)?
     } else {
-        parse_csv(path, &text, request)?
+        parse_csv(path, text, request)?
     };
     group(path, rows, request)
+}
+
+/// A point id as the user means it: a number is the same id however it is
+/// written (`1`, `1.0`, `01`, `"1"`), anything else is the text itself;
+/// an empty id is an error.
+fn point_id(raw: &str) -> Result<String, String> {
+    let s = raw.trim();
+    if s.is_empty() {
+        return Err(
+            "the point id is empty (give every query an id, or leave the column out)".into(),
+        );
+    }
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x.fract() == 0.0 && x.abs() < 9.0e15 => {
+            Ok(format!("{}", x as i64))
+        }
+        Ok(x) if x.is_finite() => Ok(format!("{x}")),
+        _ => Ok(s.to_string()),
+    }
 }
 
 fn view_index(request: &QueryRequest<'_>, s: &str) -> Result<usize, String> {
@@ -133,6 +171,11 @@ fn check(request: &QueryRequest<'_>, t: f64, x: f64, y: f64) -> Result<(), Strin
     if !(t.is_finite() && x.is_finite() && y.is_finite()) {
         return Err(format!("t, x, y must be finite, got ({t}, {x}, {y})"));
     }
+    for (what, v) in [("x", x), ("y", y)] {
+        if v != 0.0 {
+            finite_f32(v).map_err(|m| format!("{what}: {m}"))?;
+        }
+    }
     if t < 0.0 || t.fract() != 0.0 || t >= tn as f64 {
         return Err(format!("frame t = {t} is not an integer in [0, {tn})"));
     }
@@ -153,18 +196,29 @@ fn parse_csv(
     text: &str,
     request: &QueryRequest<'_>,
 ) -> Result<Vec<Row>, InputFileError> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim()))
-        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-    let Some((hline, header)) = lines.next() else {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .comment(Some(b'#'))
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let line_of = |r: &csv::StringRecord| r.position().map_or(0, |p| p.line() as usize);
+    let mut records = reader.records().filter(|r| match r {
+        Ok(r) => !r.iter().all(str::is_empty),
+        Err(_) => true,
+    });
+    let not_csv = |e: csv::Error| {
+        let line = e.position().map_or(0, |p| p.line() as usize);
+        InputFileError::at(path, line, format!("not CSV: {e}"))
+    };
+    let Some(header) = records.next().transpose().map_err(not_csv)? else {
         return Err(InputFileError::new(
             path,
             "no header: expected `view,t,x,y`",
         ));
     };
-    let cols: Vec<String> = header.split(',').map(|c| c.trim().to_lowercase()).collect();
+    let hline = line_of(&header);
+    let cols: Vec<String> = header.iter().map(str::to_lowercase).collect();
     let col = |name: &str| cols.iter().position(|c| c == name);
     let (Some(cv), Some(ct), Some(cx), Some(cy)) = (col("view"), col("t"), col("x"), col("y"))
     else {
@@ -172,15 +226,16 @@ fn parse_csv(
             path,
             hline,
             format!(
-                "the header `{header}` must name the columns view, t, x, y (and optionally point)"
+                "the header `{}` must name the columns view, t, x, y (and optionally point)",
+                header.iter().collect::<Vec<_>>().join(",")
             ),
         ));
     };
     let cp = col("point");
     let mut rows = Vec::new();
-    for (line, l) in lines {
-        let at = Where::Line(line);
-        let f: Vec<&str> = l.split(',').map(str::trim).collect();
+    for record in records {
+        let f = record.map_err(not_csv)?;
+        let at = Where::Line(line_of(&f));
         if f.len() != cols.len() {
             return Err(fail(
                 path,
@@ -190,15 +245,18 @@ fn parse_csv(
         }
         let num = |i: usize, what: &str| {
             f[i].parse::<f64>()
-                .map_err(|_| fail(path, at, format!("{what} `{}` is not a number", f[i])))
+                .map_err(|_| fail(path, at, format!("{what} `{}` is not a number", &f[i])))
         };
-        let view = view_index(request, f[cv]).map_err(|m| fail(path, at, m))?;
+        let view = view_index(request, &f[cv]).map_err(|m| fail(path, at, m))?;
         let (t, x, y) = (num(ct, "t")?, num(cx, "x")?, num(cy, "y")?);
         check(request, t, x, y).map_err(|m| fail(path, at, m))?;
         rows.push(Row {
             at,
             view,
-            point: cp.map(|i| f[i].to_string()),
+            point: cp
+                .map(|i| point_id(&f[i]))
+                .transpose()
+                .map_err(|m| fail(path, at, m))?,
             t: t as f32,
             x: x as f32,
             y: y as f32,
@@ -212,7 +270,7 @@ fn parse_json(
     text: &str,
     request: &QueryRequest<'_>,
 ) -> Result<Vec<Row>, InputFileError> {
-    let root: Value = serde_json::from_str(text)
+    let root: Value = super::json_strict::parse(text)
         .map_err(|e| InputFileError::at(path, e.line(), format!("invalid JSON: {e}")))?;
     let list = match &root {
         Value::Array(a) => a,
@@ -245,8 +303,17 @@ fn parse_json(
         check(request, t, x, y).map_err(|m| fail(path, at, m))?;
         let point = match o.get("point") {
             None => None,
-            Some(Value::String(s)) => Some(s.clone()),
-            Some(p) => Some(p.to_string()),
+            Some(Value::String(s)) => Some(point_id(s).map_err(|m| fail(path, at, m))?),
+            Some(Value::Number(n)) => {
+                Some(point_id(&n.to_string()).map_err(|m| fail(path, at, m))?)
+            }
+            Some(_) => {
+                return Err(fail(
+                    path,
+                    at,
+                    "`point` must be a number or a string".into(),
+                ))
+            }
         };
         rows.push(Row {
             at,

@@ -126,6 +126,20 @@ impl Default for KltParams {
 }
 
 impl KltParams {
+    /// Checks the window against the frames: a window larger than the
+    /// frame's shorter side has nothing to track (and its cost grows with
+    /// its area).
+    pub fn check_frame(&self, height: usize, width: usize) -> Result<()> {
+        let side = height.min(width);
+        if self.window > side {
+            return Err(Error::Input(format!(
+                "klt: the window ({} px) is larger than the {width}x{height} frames: it must be at most {side} (odd)",
+                self.window
+            )));
+        }
+        Ok(())
+    }
+
     /// Checks the ranges; errors are [`Error::Input`].
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Input(format!("klt: {m}")));
@@ -259,6 +273,7 @@ fn track_klt_inner(
 ) -> Result<(Tracks, KltEvidence)> {
     scene.validate()?;
     params.validate()?;
+    params.check_frame(scene.height, scene.width)?;
     let mut engine = Engine::new(scene, params)?;
     let (v, t, n) = (scene.views, scene.frames, scene.points);
     let mut out = Tracks::zeros(v, t, n);

@@ -62,6 +62,7 @@ impl<T: PointTracker> PointTracker for Triangulated<T> {
         observer: &mut dyn Observer,
     ) -> Result<Tracks> {
         self.params.validate()?;
+        self.params.check_views(scene.views)?;
         SceneCameras::from_scene(scene)?;
         let tracks = self.inner.track(scene, options, observer)?;
         check_cancel(observer)?;
@@ -94,6 +95,7 @@ impl PointTracker for KltWindowTriangulated {
         observer: &mut dyn Observer,
     ) -> Result<Tracks> {
         self.params.validate()?;
+        self.params.check_views(scene.views)?;
         let cameras = SceneCameras::from_scene(scene)?;
         if self.window == 0 {
             return Err(Error::Input(
@@ -170,6 +172,7 @@ impl PointTracker for KltOccluded {
         observer: &mut dyn Observer,
     ) -> Result<Tracks> {
         self.params.validate()?;
+        self.params.check_views(scene.views)?;
         check_cancel(observer)?;
         track_with_occlusion(scene, &self.klt, &self.params, &self.model)
     }

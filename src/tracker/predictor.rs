@@ -31,7 +31,7 @@
 use std::borrow::Cow;
 use std::sync::Arc;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::io::frames::{TimeReversed, Video};
 use crate::io::grid::grid_queries;
 use crate::model::Observer;
@@ -69,7 +69,8 @@ impl<T: PointTracker> PointTracker for SupportGrid<T> {
         }
         scene.validate()?;
         let (v, t, n) = (scene.views, scene.frames, scene.points);
-        let helpers = grid_queries(self.size, v, t, 0, scene.height, scene.width);
+        let helpers = grid_queries(self.size, v, t, 0, scene.height, scene.width)
+            .map_err(|m| Error::Input(format!("support grid: {m}")))?;
         let m = helpers.len() / (3 * v);
         let mut queries = Vec::with_capacity(v * (n + m) * 3);
         for view in 0..v {

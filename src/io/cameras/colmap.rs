@@ -39,8 +39,26 @@ pub fn read(
 ) -> Result<Vec<ViewCameras>, InputFileError> {
     let cam_path = folder.join("cameras.txt");
     let img_path = folder.join("images.txt");
-    let intrinsics = parse_cameras(&cam_path, &read_text(&cam_path)?)?;
-    let images = parse_images(&img_path, &read_text(&img_path)?)?;
+    parse(
+        folder,
+        &read_text(&cam_path)?,
+        &read_text(&img_path)?,
+        request,
+    )
+}
+
+/// [`read`] on the texts of `cameras.txt` and `images.txt` (`folder` names
+/// them in messages).
+pub fn parse(
+    folder: &Path,
+    cameras_txt: &str,
+    images_txt: &str,
+    request: &CameraRequest<'_>,
+) -> Result<Vec<ViewCameras>, InputFileError> {
+    let cam_path = folder.join("cameras.txt");
+    let img_path = folder.join("images.txt");
+    let intrinsics = parse_cameras(&cam_path, cameras_txt)?;
+    let images = parse_images(&img_path, images_txt)?;
     let t = request.frames;
     // Per view: the frame slots and the images that name the view but no
     // known frame.
@@ -114,6 +132,23 @@ pub fn read(
                 format!(
                     "no image for view {name} (images are matched by NAME = {name}/<frame file>; names here: {})",
                     list_some(&images.iter().map(|i| i.name.clone()).collect::<Vec<_>>())
+                ),
+            ));
+        }
+        // With frame file names known, an image must name one of them: one
+        // that names none is a mistake, not the view's static camera.
+        let named = request.frame_files.get(v).is_some_and(|fs| !fs.is_empty());
+        if let (true, Some((_, line))) = (named, loose[v].first()) {
+            let frames = request.frame_files[v]
+                .iter()
+                .map(|f| format!("{name}/{f}"))
+                .collect::<Vec<_>>();
+            return Err(InputFileError::at(
+                &img_path,
+                *line,
+                format!(
+                    "this image names view {name} but none of its frames ({})",
+                    list_some(&frames)
                 ),
             ));
         }

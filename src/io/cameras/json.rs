@@ -36,8 +36,16 @@ enum Convention {
 
 /// Reads the JSON camera file at `path` for `request`'s views.
 pub fn read(path: &Path, request: &CameraRequest<'_>) -> Result<Vec<ViewCameras>, InputFileError> {
-    let text = read_text(path)?;
-    let root: Value = serde_json::from_str(&text)
+    parse(path, &read_text(path)?, request)
+}
+
+/// [`read`] on text already read (`path` names it in messages).
+pub fn parse(
+    path: &Path,
+    text: &str,
+    request: &CameraRequest<'_>,
+) -> Result<Vec<ViewCameras>, InputFileError> {
+    let root: Value = crate::io::json_strict::parse(text)
         .map_err(|e| InputFileError::at(path, e.line(), format!("invalid JSON: {e}")))?;
     let err = |m: String| InputFileError::new(path, m);
     let root = root

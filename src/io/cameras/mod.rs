@@ -24,6 +24,7 @@ mod rotation;
 
 use std::path::Path;
 
+use super::input_file::finite_f32;
 pub use super::input_file::InputFileError;
 
 /// Tolerance on R^T R = I (the scene's own check uses the same).
@@ -84,6 +85,31 @@ impl Camera {
             return Err(format!(
                 "focal lengths must be positive, got fx = {}, fy = {}",
                 k[0], k[4]
+            ));
+        }
+        // mvtap's cameras are pinholes [fx 0 cx; 0 fy cy; 0 0 1]: a skew
+        // or another third row would be dropped without a word.
+        if k[1] != 0.0 || k[3] != 0.0 {
+            return Err(format!(
+                "K has skew or a shear ({} at row 1 column 2, {} at row 2 column 1): mvtap's cameras are [fx 0 cx; 0 fy cy; 0 0 1]",
+                k[1], k[3]
+            ));
+        }
+        if k[6..9] != [0.0, 0.0, 1.0] {
+            return Err(format!(
+                "K's third row is {:?}, expected [0, 0, 1]",
+                &k[6..9]
+            ));
+        }
+        let all = k
+            .iter()
+            .chain(&self.world_to_camera)
+            .chain(&self.distortion);
+        if let Some(x) = all.copied().find(|&x| x != 0.0 && finite_f32(x).is_err()) {
+            return Err(format!(
+                "the value {x} is outside f32's range (magnitude {:e} to {:e})",
+                f32::MIN_POSITIVE,
+                f32::MAX
             ));
         }
         if !self.distortion.iter().all(|x| x.is_finite()) {

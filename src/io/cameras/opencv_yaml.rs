@@ -257,11 +257,15 @@ fn parse_matrix(
             }
             "data" => {
                 // Gather the lines up to the closing bracket.
+                // Each line is looked at once (rescanning what was gathered
+                // made long matrices quadratic).
                 let mut all = rest.to_string();
                 let mut last = l;
-                while !all.contains(']') && k < fields.len() {
+                let mut closed = rest.contains(']');
+                while !closed && k < fields.len() {
                     all.push(' ');
                     all.push_str(&fields[k].1);
+                    closed = fields[k].1.contains(']');
                     last = fields[k].0;
                     k += 1;
                 }
@@ -297,7 +301,7 @@ fn parse_matrix(
             format!("{key}: an !!opencv-matrix needs rows, cols and data"),
         ));
     };
-    if data.len() != rows * cols {
+    if rows.checked_mul(cols) != Some(data.len()) {
         return Err(at(
             line,
             format!("{key}: {rows}x{cols} matrix with {} values", data.len()),

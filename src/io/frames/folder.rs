@@ -8,6 +8,39 @@ use super::{natural_cmp, FrameError, ViewFrames};
 /// Extensions read as frames (compared without case).
 pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
+/// The longest side a frame may have, checked in its header before any
+/// pixel is decoded (a 68-byte PNG may claim 100000x100000).
+pub const MAX_FRAME_SIDE: usize = 16384;
+
+/// The most bytes one decoded frame may take (RGB8 at 8192x8192 is 192
+/// MiB; the decoder's own buffers are held to the same figure).
+pub const MAX_FRAME_BYTES: u64 = 256 << 20;
+
+/// The decoder's limits for one frame.
+fn limits() -> image::Limits {
+    let mut l = image::Limits::default();
+    l.max_image_width = Some(MAX_FRAME_SIDE as u32);
+    l.max_image_height = Some(MAX_FRAME_SIDE as u32);
+    l.max_alloc = Some(MAX_FRAME_BYTES);
+    l
+}
+
+/// Checks a frame size read from a header against [`MAX_FRAME_SIDE`] and
+/// [`MAX_FRAME_BYTES`].
+pub fn check_frame_size(path: &Path, width: usize, height: usize) -> Result<(), FrameError> {
+    let bytes = (width as u64) * (height as u64) * 3;
+    if width == 0 || height == 0 || width.max(height) > MAX_FRAME_SIDE || bytes > MAX_FRAME_BYTES {
+        return Err(FrameError::Decode {
+            path: path.to_path_buf(),
+            message: format!(
+                "the header says {width}x{height}: frames must be non-empty, at most {MAX_FRAME_SIDE} pixels a side and {} MiB as RGB (refused before decoding)",
+                MAX_FRAME_BYTES >> 20
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Whether `path` has an image extension of [`IMAGE_EXTENSIONS`].
 pub fn is_image(path: &Path) -> bool {
     path.extension()
@@ -53,6 +86,17 @@ impl ImageSequence {
             .into_iter()
             .filter(|p| p.is_file() && is_image(p))
             .collect();
+        // The same frame twice (a PNG and a JPEG copy) would double T.
+        for (i, f) in files.iter().enumerate() {
+            if let Some(g) = files[..i].iter().find(|g| g.file_stem() == f.file_stem()) {
+                return Err(FrameError::Layout(format!(
+                    "{}: {} and {} are the same frame in two formats: keep one",
+                    dir.display(),
+                    name(g),
+                    name(f)
+                )));
+            }
+        }
         let Some(first) = files.first() else {
             return Err(FrameError::Layout(format!(
                 "{}: no PNG or JPEG frames in this folder",
@@ -84,8 +128,16 @@ impl ImageSequence {
     }
 }
 
-/// (width, height) from an image file's header.
-fn dimensions(path: &Path) -> Result<(usize, usize), FrameError> {
+fn name(p: &Path) -> String {
+    p.file_name()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// (width, height) from an image file's header, checked against the
+/// frame limits.
+pub fn dimensions(path: &Path) -> Result<(usize, usize), FrameError> {
     let decode = |e: image::ImageError| FrameError::Decode {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -101,7 +153,43 @@ fn dimensions(path: &Path) -> Result<(usize, usize), FrameError> {
             source,
         })?;
     let (w, h) = reader.into_dimensions().map_err(decode)?;
+    check_frame_size(path, w as usize, h as usize)?;
     Ok((w as usize, h as usize))
+}
+
+/// Decodes one PNG/JPEG frame from its bytes into RGB8: the header is
+/// read and checked ([`check_frame_size`], and against `expected`
+/// (width, height) when given) before the decoder allocates anything.
+pub fn decode_frame(
+    path: &Path,
+    bytes: &[u8],
+    expected: Option<(usize, usize)>,
+) -> Result<image::RgbImage, FrameError> {
+    let decode = |message: String| FrameError::Decode {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| decode(e.to_string()))?;
+    reader.limits(limits());
+    let format = reader
+        .format()
+        .filter(|f| matches!(f, image::ImageFormat::Png | image::ImageFormat::Jpeg))
+        .ok_or_else(|| decode("not a PNG or JPEG file".into()))?;
+    let (w, h) = image::ImageReader::with_format(std::io::Cursor::new(bytes), format)
+        .into_dimensions()
+        .map_err(|e| decode(e.to_string()))?;
+    check_frame_size(path, w as usize, h as usize)?;
+    if let Some((ew, eh)) = expected.filter(|&e| e != (w as usize, h as usize)) {
+        return Err(decode(format!(
+            "the header says {w}x{h}, the sequence's frames are {ew}x{eh}"
+        )));
+    }
+    Ok(reader
+        .decode()
+        .map_err(|e| decode(e.to_string()))?
+        .into_rgb8())
 }
 
 impl ViewFrames for ImageSequence {
@@ -137,19 +225,11 @@ impl ViewFrames for ImageSequence {
             path: path.clone(),
             message,
         };
-        let img = image::ImageReader::open(path)
-            .map_err(|source| FrameError::Io {
-                path: path.clone(),
-                source,
-            })?
-            .with_guessed_format()
-            .map_err(|source| FrameError::Io {
-                path: path.clone(),
-                source,
-            })?
-            .decode()
-            .map_err(|e| decode(e.to_string()))?
-            .into_rgb8();
+        let bytes = std::fs::read(path).map_err(|source| FrameError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let img = decode_frame(path, &bytes, Some((self.width, self.height)))?;
         if (img.height() as usize, img.width() as usize) != (self.height, self.width) {
             return Err(decode(format!(
                 "decoded {}x{}, its header said {}x{}",

@@ -21,16 +21,26 @@ pub fn open(paths: &[PathBuf], select: Option<&[String]>) -> Result<MultiView, F
     let chosen: Vec<(String, PathBuf)> = match select {
         None => candidates,
         Some(names) => {
+            let find = |name: &str| candidates.iter().find(|(n, _)| n == name);
             let mut out = Vec::with_capacity(names.len());
-            for name in names {
-                let Some(c) = candidates.iter().find(|(n, _)| n == name) else {
-                    let have: Vec<&str> = candidates.iter().map(|(n, _)| n.as_str()).collect();
-                    return Err(FrameError::Layout(format!(
-                        "--views: no view named {name} (there are: {})",
-                        have.join(", ")
-                    )));
+            for given in names {
+                // A name that is a view's whole name (commas and all) is that
+                // view; otherwise the text is a comma-separated list.
+                let parts: Vec<&str> = if find(given).is_some() {
+                    vec![given.as_str()]
+                } else {
+                    given.split(',').map(str::trim).collect()
                 };
-                out.push(c.clone());
+                for name in parts {
+                    let Some(c) = find(name) else {
+                        let have: Vec<&str> = candidates.iter().map(|(n, _)| n.as_str()).collect();
+                        return Err(FrameError::Layout(format!(
+                            "--views: no view named {name} (there are: {})",
+                            have.join(", ")
+                        )));
+                    };
+                    out.push(c.clone());
+                }
             }
             out
         }
@@ -53,12 +63,32 @@ fn candidates(paths: &[PathBuf]) -> Result<Vec<(String, PathBuf)>, FrameError> {
                 .filter(|p| p.is_file() && is_video(p))
                 .cloned()
                 .collect();
-            let images = entries.iter().any(|p| p.is_file() && is_image(p));
+            let images: Vec<&PathBuf> = entries
+                .iter()
+                .filter(|p| p.is_file() && is_image(p))
+                .collect();
+            // View folders (or videos) beside loose frames: which is meant
+            // cannot be told, and guessing gives a silently wrong rig.
+            let views_beside = subdirs
+                .iter()
+                .filter(|d| sorted_entries(d).is_ok_and(|e| e.iter().any(|p| is_image(p))))
+                .map(|p| p.as_path())
+                .chain(videos.iter().map(|p| p.as_path()))
+                .next();
+            if let (Some(view), Some(frame)) = (views_beside, images.first()) {
+                return Err(FrameError::Layout(format!(
+                    "{}: holds both views ({}) and loose frames ({}): move the frames into a view folder, or give the view folders with --video",
+                    dir.display(),
+                    view.file_name().unwrap_or_default().to_string_lossy(),
+                    frame.file_name().unwrap_or_default().to_string_lossy()
+                )));
+            }
+            let images = !images.is_empty();
             if !subdirs.is_empty() && !images {
-                return Ok(subdirs.into_iter().map(|p| (name_of(&p), p)).collect());
+                return subdirs.into_iter().map(|p| Ok((name_of(&p)?, p))).collect();
             }
             if !videos.is_empty() && !images {
-                return Ok(videos.into_iter().map(|p| (stem_of(&p), p)).collect());
+                return videos.into_iter().map(|p| Ok((stem_of(&p)?, p))).collect();
             }
             if !images {
                 return Err(FrameError::Layout(format!(
@@ -71,27 +101,51 @@ fn candidates(paths: &[PathBuf]) -> Result<Vec<(String, PathBuf)>, FrameError> {
     if paths.is_empty() {
         return Err(FrameError::Layout("no video paths given".into()));
     }
-    Ok(paths
+    paths
         .iter()
         .map(|p| {
-            let name = if p.is_dir() { name_of(p) } else { stem_of(p) };
-            (name, p.clone())
+            let name = if p.is_dir() { name_of(p)? } else { stem_of(p)? };
+            Ok((name, p.clone()))
         })
-        .collect())
+        .collect()
 }
 
-fn name_of(p: &Path) -> String {
-    p.file_name()
-        .unwrap_or(p.as_os_str())
-        .to_string_lossy()
-        .into_owned()
+/// The name a view takes from its folder: the folder's own name, after
+/// resolving `.`, `..` and links (`cams/cam0/..` is `cams`), never the
+/// whole path; it must be UTF-8 (two names that differ only in bytes that
+/// are not would otherwise read the same).
+fn name_of(p: &Path) -> Result<String, FrameError> {
+    component(p, p.file_name())
 }
 
-fn stem_of(p: &Path) -> String {
-    p.file_stem()
-        .unwrap_or(p.as_os_str())
-        .to_string_lossy()
-        .into_owned()
+/// The name a view takes from its video file: the file's stem.
+fn stem_of(p: &Path) -> Result<String, FrameError> {
+    component(p, p.file_stem())
+}
+
+fn component(p: &Path, part: Option<&std::ffi::OsStr>) -> Result<String, FrameError> {
+    let resolved;
+    let part = match part {
+        Some(part) if part != ".." && part != "." => part,
+        _ => {
+            resolved = p.canonicalize().map_err(|source| FrameError::Io {
+                path: p.to_path_buf(),
+                source,
+            })?;
+            resolved.file_name().ok_or_else(|| {
+                FrameError::Layout(format!(
+                    "{}: a view needs a named folder or file",
+                    p.display()
+                ))
+            })?
+        }
+    };
+    part.to_str().map(str::to_owned).ok_or_else(|| {
+        FrameError::Layout(format!(
+            "{}: the view's name is not UTF-8; rename the folder or file",
+            p.display()
+        ))
+    })
 }
 
 #[cfg(feature = "ffmpeg")]
