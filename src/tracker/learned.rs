@@ -99,6 +99,18 @@ impl Tracker {
                 }
             )));
         }
+        // Before anything is allocated: will the run fit in memory?
+        let shape = super::memory::RunShape {
+            views: scene.views,
+            frames: scene.frames,
+            points: scene.points,
+            frame: (scene.height, scene.width),
+            video_in_memory: scene.video.bytes().is_some(),
+            run: (h, w),
+            threads: worker_threads(),
+        };
+        let estimate = super::memory::estimate_learned(cfg, self.model.packed_bytes(), &shape);
+        super::memory::check(&estimate, super::memory::available_memory(), &shape)?;
         let min = self.model.min_frame_side();
         if h < min || w < min {
             return Err(Error::Input(format!(
@@ -256,5 +268,17 @@ impl PointTracker for Tracker {
         observer: &mut dyn Observer,
     ) -> Result<Tracks> {
         self.track_with_observer(scene, options, observer)
+    }
+}
+
+/// Threads the kernels may run on (each holds its own scratch).
+fn worker_threads() -> usize {
+    #[cfg(feature = "threads")]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(not(feature = "threads"))]
+    {
+        1
     }
 }

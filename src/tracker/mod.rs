@@ -13,6 +13,7 @@
 //!   line and a C ABI call).
 
 mod learned;
+pub mod memory;
 mod methods;
 mod predictor;
 
