@@ -93,7 +93,7 @@ impl<'a> SceneArrays<'a> {
                 // The grid is made here, so its size is bounded like an
                 // array's: every view's grid is a set of points of its own.
                 array_len("queries", "V*V*grid_size^2*3", &[v, v, points, 3])?;
-                grid_queries(self.grid_size, v, t, 0, h, w)
+                grid_queries(self.grid_size, v, t, 0, h, w).map_err(Error::Input)?
             }
         };
         let points = queries.len() / (3 * v);
