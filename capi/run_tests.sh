@@ -29,6 +29,7 @@ HELPERS=(capi/examples/fixture.c capi/examples/npz.c)
 "$CC" "${CFLAGS[@]}" capi/examples/track.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/track"
 "$CC" "${CFLAGS[@]}" capi/tests/errors.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/errors"
 "$CC" "${CFLAGS[@]}" capi/tests/threads.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/threads"
+"$CC" "${CFLAGS[@]}" capi/tests/soak.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/soak"
 
 echo "== the example on $FIXTURE"
 "$OUT/track" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
@@ -37,6 +38,36 @@ echo "== error paths"
 tail -n 1 "$OUT/errors.log"
 echo "== one tracker, two threads"
 "$OUT/threads" "$FIXTURE"
+
+# The same C programs under AddressSanitizer and UndefinedBehaviorSanitizer
+# (clang, Debian's libclang-rt): out-of-bounds or use-after-free on the C
+# side of the boundary and undefined behaviour in the C code fail the run.
+# (The Rust library is not instrumented; valgrind below covers its
+# accesses. Leaks are left to valgrind, which knows the thread pool's
+# statics.)
+if [ -z "${MVTAP_NO_SANITIZERS:-}" ]; then
+  if ! command -v clang >/dev/null 2>&1; then
+    echo "== installing clang (sanitizers)"
+    SUDO=""
+    [ "$(id -u)" -ne 0 ] && SUDO=sudo
+    $SUDO apt-get update -qq && $SUDO apt-get install -y -qq clang >/dev/null
+  fi
+  SAN=(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  for prog in examples/track tests/errors tests/threads tests/soak; do
+    name=$(basename "$prog")
+    clang "${CFLAGS[@]}" "${SAN[@]}" "capi/$prog.c" "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/$name-san"
+  done
+  export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+  echo "== under ASan + UBSan: the example, the error paths, two threads, a 20-clip soak"
+  "$OUT/track-san" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
+  "$OUT/errors-san" "$FIXTURE" > "$OUT/errors-san.log" || { cat "$OUT/errors-san.log"; exit 1; }
+  "$OUT/threads-san" "$FIXTURE"
+  "$OUT/soak-san" "$FIXTURE" 20
+  unset ASAN_OPTIONS UBSAN_OPTIONS
+fi
+
+echo "== 200 clips through one tracker (peak RSS after clip 10 and 200)"
+"$OUT/soak" "$FIXTURE" 200
 
 if [ -n "${MVTAP_NO_VALGRIND:-}" ]; then
   echo "== valgrind skipped (MVTAP_NO_VALGRIND)"

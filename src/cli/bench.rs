@@ -62,6 +62,11 @@ pub struct BenchArgs {
     /// model) instead of MV-TAP.
     #[arg(long, requires = "stream_frames")]
     pub stream_klt: bool,
+    /// Track N clips (synthetic, seeds 1..=N, the workload's sizes)
+    /// through one loaded tracker and print the peak RSS after clip 10 and
+    /// after clip N.
+    #[arg(long)]
+    pub soak: Option<usize>,
 }
 
 #[derive(Default)]
@@ -136,6 +141,10 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let tracker = Tracker::new(&formula_store(&cfg).map_err(|e| e.to_string())?)
         .map_err(|e| e.to_string())?;
     super::note_precision(args.precision);
+    if let Some(clips) = args.soak {
+        let clip = |seed| synthetic_scene(seed, (views, frames, h, w, points));
+        return super::bench_soak::run(&tracker, clips, &opts, clip, peak_rss);
+    }
     if let Some(stream_frames) = args.stream_frames {
         let dir = args.stream_dir.clone();
         return super::bench_stream::run(&tracker, synth, stream_frames, dir, &opts, peak_rss);

@@ -2,6 +2,7 @@
 //! context a user needs; `main` prints it as one line and exits non-zero.
 
 pub mod bench;
+mod bench_soak;
 mod bench_stream;
 pub mod checkpoint;
 pub mod demo;

@@ -111,6 +111,52 @@ async function apiTests(context) {
       cancelled: thrown(() => tracker.track(scene, { resolution: 'native', onProgress: (d) => d >= 3 })),
       callbackThrows: thrown(() => tracker.track(scene, { resolution: 'native', onProgress: () => { throw new Error('from the callback'); } })),
     };
+    // A randomised scene-validation pass: wrong lengths, NaN and infinite
+    // values, huge, negative and fractional dimensions, wrong types. Every
+    // call returns tracks or throws an Error; never a wasm trap
+    // (WebAssembly.RuntimeError: a panic or an abort) or a non-Error.
+    let seed = 30;
+    const rand = () => ((seed = (seed * 1103515245 + 12345) % 2147483648) / 2147483648);
+    const pick = (xs) => xs[Math.floor(rand() * xs.length)];
+    const dims = ['views', 'frames', 'height', 'width'];
+    const arrays = ['video', 'queries', 'intrinsics', 'extrinsics'];
+    const odd = [0, -1, 1.5, NaN, Infinity, 2 ** 31, 2 ** 32 + 1, 100000, 65536, Number.MAX_SAFE_INTEGER, '3', null];
+    const badValues = [NaN, Infinity, -Infinity, 1e39, -1e39, 1e-45, 0];
+    const mutate = () => {
+      const s = { ...scene };
+      for (let k = 1 + Math.floor(rand() * 3); k > 0; k--) {
+        const r = rand();
+        if (r < 0.35) s[pick(dims)] = pick(odd);
+        else if (r < 0.55) {
+          const a = pick(arrays);
+          if (s[a]) s[a] = s[a].subarray(0, Math.floor(rand() * s[a].length));
+        } else if (r < 0.8) {
+          const a = pick(['queries', 'intrinsics', 'extrinsics']);
+          if (s[a]) {
+            s[a] = Float32Array.from(s[a]);
+            s[a][Math.floor(rand() * s[a].length)] = pick(badValues);
+          }
+        } else if (r < 0.9) s[pick(arrays)] = pick([null, undefined, [1, 2, 3], 'x', {}, new Uint8Array(7)]);
+        else s.points = pick(odd);
+      }
+      return s;
+    };
+    const fuzz = { calls: 0, errors: 0, bad: [] };
+    for (let i = 0; i < 300; i++) {
+      const s = mutate();
+      const who = i % 10 === 0 ? tracker : klt;
+      const opts = i % 10 === 0 ? { resolution: pick(['native', 'model', [64, 64], [65536, 65536]]) } : undefined;
+      fuzz.calls++;
+      try {
+        who.track(s, opts);
+      } catch (e) {
+        fuzz.errors++;
+        if (!(e instanceof Error) || e instanceof WebAssembly.RuntimeError) {
+          fuzz.bad.push(`${String(e)} on ${JSON.stringify(Object.fromEntries(dims.map((d) => [d, s[d]])))}`);
+        }
+      }
+    }
+    out.fuzz = fuzz;
     // Still usable after all those errors; klt gives finite tracks.
     const again = tracker.track(scene, { resolution: 'native' });
     out.againTracks = maxDiff(again.tracks, exp.get('tracks').data);
@@ -121,6 +167,8 @@ async function apiTests(context) {
     out.errors.freed = thrown(() => tracker.track(scene));
     return out;
   });
+  check(r.fuzz.bad.length === 0 && r.fuzz.errors > 0,
+    `randomised scenes: ${r.fuzz.calls} calls, ${r.fuzz.errors} Errors thrown, ${r.fuzz.bad.length} traps or non-Errors${r.fuzz.bad.length ? `: ${r.fuzz.bad.slice(0, 3).join('; ')}` : ''}`);
   for (const file of ['weights.safetensors', 'checkpoint.pth', 'checkpoint.ckpt']) {
     const g = r[file];
     if (file === 'checkpoint.pth') {
