@@ -70,8 +70,8 @@ pub fn npz(data: &[u8]) {
 /// One `.npy` file, as the only member of an npz.
 pub fn npy(data: &[u8]) {
     let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
-    let opts = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Stored);
+    let opts =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
     if zip.start_file("a.npy", opts).is_err() || zip.write_all(data).is_err() {
         return;
     }
@@ -165,7 +165,10 @@ pub fn occlusion_model(data: &[u8]) {
 /// One PNG/JPEG frame through the frame reader's checks and decoder.
 pub fn frame(data: &[u8]) {
     if let Ok(img) = mvtap::io::frames::folder::decode_frame(Path::new("f.png"), data, None) {
-        assert_eq!(img.as_raw().len(), img.width() as usize * img.height() as usize * 3);
+        assert_eq!(
+            img.as_raw().len(),
+            img.width() as usize * img.height() as usize * 3
+        );
     }
 }
 
@@ -189,7 +192,9 @@ pub fn scene(data: &[u8]) {
     if video_len > 1 << 22 {
         return;
     }
-    let video: Vec<u8> = (0..video_len).map(|i| rest.get(i % rest.len().max(1)).copied().unwrap_or(0)).collect();
+    let video: Vec<u8> = (0..video_len)
+        .map(|i| rest.get(i % rest.len().max(1)).copied().unwrap_or(0))
+        .collect();
     let queries: Vec<f32> = (0..v * n * 3).map(at).collect();
     let cams = flags & 1 != 0;
     let scene = mvtap::Scene {
