@@ -10,7 +10,9 @@ mod readers;
 use std::path::Path;
 
 fn replay(kind: &str) -> usize {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz").join(kind);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz")
+        .join(kind);
     let mut count = 0;
     for target in readers::TARGETS {
         let dir = root.join(target);
