@@ -84,7 +84,10 @@ fn a_frame_claiming_100000x100000_is_refused_from_its_header() {
     let v = dir.path().join("cam0");
     std::fs::create_dir_all(&v).unwrap();
     std::fs::write(v.join("0.png"), bomb_png(100_000, 100_000)).unwrap();
-    let e = frames::open(&[v.clone()], None).err().unwrap().to_string();
+    let e = frames::open(std::slice::from_ref(&v), None)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("100000x100000") && e.contains("0.png"), "{e}");
     let bytes = bomb_png(100_000, 100_000);
     let e = frames::folder::decode_frame(Path::new("x.png"), &bytes, None)
@@ -100,14 +103,16 @@ fn rig_layouts_that_would_be_read_wrong_are_errors() {
     rig(&root, &["cam0", "cam1"]);
     // A stray image at the rig root.
     png(&root.join("stray.png"), 1);
-    let e = frames::open(&[root.clone()], None)
+    let e = frames::open(std::slice::from_ref(&root), None)
         .err()
         .unwrap()
         .to_string();
     assert!(e.contains("stray.png") && e.contains("cam0"), "{e}");
     std::fs::remove_file(root.join("stray.png")).unwrap();
     assert_eq!(
-        frames::open(&[root.clone()], None).unwrap().names(),
+        frames::open(std::slice::from_ref(&root), None)
+            .unwrap()
+            .names(),
         ["cam0", "cam1"]
     );
     // A JPEG copy of a PNG frame.
@@ -115,7 +120,7 @@ fn rig_layouts_that_would_be_read_wrong_are_errors() {
         .unwrap()
         .save(root.join("cam1/2.jpg"))
         .unwrap();
-    let e = frames::open(&[root.clone()], None)
+    let e = frames::open(std::slice::from_ref(&root), None)
         .err()
         .unwrap()
         .to_string();
@@ -135,11 +140,14 @@ fn view_names_with_commas_are_selected_and_round_trip() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("rig");
     rig(&root, &["left,top", "right"]);
-    let all = frames::open(&[root.clone()], None).unwrap();
+    let all = frames::open(std::slice::from_ref(&root), None).unwrap();
     assert_eq!(all.names(), ["left,top", "right"]);
-    let one = frames::open(&[root.clone()], Some(&["left,top".to_string()])).unwrap();
+    let one = frames::open(std::slice::from_ref(&root), Some(&["left,top".to_string()])).unwrap();
     assert_eq!(one.names(), ["left,top"]);
-    let two = frames::open(&[root.clone()], Some(&["right,left,top".to_string()]));
+    let two = frames::open(
+        std::slice::from_ref(&root),
+        Some(&["right,left,top".to_string()]),
+    );
     assert!(two.is_err(), "`left` alone is no view");
     let list = frames::open(
         &[root],
@@ -347,7 +355,7 @@ fn an_npz_member_is_never_inflated_past_its_declared_shape() {
     // A (2,) float32 array followed by 64 MiB of zeros in the same member.
     let mut npy = b"\x93NUMPY\x01\x00".to_vec();
     let mut dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }".to_string();
-    while (10 + dict.len() + 1) % 64 != 0 {
+    while !(10 + dict.len() + 1).is_multiple_of(64) {
         dict.push(' ');
     }
     dict.push('\n');
@@ -535,10 +543,10 @@ fn a_video_path_ending_in_dotdot_never_writes_outside_the_overlay() {
     ]);
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(!e.contains("panicked"), "{e}");
-    for f in 0..3 {
+    for (f, before) in frames_before.iter().enumerate() {
         assert_eq!(
-            std::fs::read(root.join(format!("cam0/{f}.png"))).unwrap(),
-            frames_before[f]
+            &std::fs::read(root.join(format!("cam0/{f}.png"))).unwrap(),
+            before
         );
     }
     if r.status.success() {

@@ -153,3 +153,14 @@ impl CameraQueryArgs {
         1 + self.backward as u64
     }
 }
+
+/// `e` reading `path`, the path said once: library errors about a file
+/// already begin with it ("reading x.npz: x.npz: ..." read twice).
+pub fn reading(path: &std::path::Path, e: impl std::fmt::Display) -> String {
+    let m = e.to_string();
+    if m.contains(&*path.to_string_lossy()) {
+        m
+    } else {
+        format!("reading {}: {m}", path.display())
+    }
+}

@@ -61,7 +61,7 @@ pub fn run(args: LiftArgs) -> Result<(), String> {
     let (mut scene, names) = match &args.input {
         Some(input) => {
             let scene =
-                Scene::from_npz(input).map_err(|e| format!("reading {}: {e}", input.display()))?;
+                Scene::from_npz(input).map_err(|e| super::input_cameras::reading(input, e))?;
             let names = SceneNames::numbered(scene.views);
             (scene, names)
         }
@@ -80,10 +80,10 @@ pub fn run(args: LiftArgs) -> Result<(), String> {
     files.apply(&mut scene, &names)?;
     let depth = match &args.depth {
         Some(p) => {
-            let mut z = NpzReader::open(p).map_err(|e| format!("reading {}: {e}", p.display()))?;
+            let mut z = NpzReader::open(p).map_err(|e| super::input_cameras::reading(p, e))?;
             Some(
                 z.read_f32("depth")
-                    .map_err(|e| format!("reading {}: {e}", p.display()))?
+                    .map_err(|e| super::input_cameras::reading(p, e))?
                     .data,
             )
         }

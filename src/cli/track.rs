@@ -160,7 +160,7 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
     let (mut scene, names, source) = match &args.input {
         Some(input) => {
             let scene =
-                Scene::from_npz(input).map_err(|e| format!("reading {}: {e}", input.display()))?;
+                Scene::from_npz(input).map_err(|e| super::input_cameras::reading(input, e))?;
             let names = SceneNames::numbered(scene.views);
             (scene, names, input.display().to_string())
         }

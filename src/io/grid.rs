@@ -63,7 +63,7 @@ pub fn grid_queries(
     q.try_reserve_exact(len).map_err(|_| {
         format!(
             "a {size}x{size} grid on {views} views needs {} MiB of queries, more than can be allocated",
-            len * 4 >> 20
+            (len * 4) >> 20
         )
     })?;
     let grid = grid_points(size, height, width);
