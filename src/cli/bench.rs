@@ -62,6 +62,11 @@ pub struct BenchArgs {
     /// model) instead of MV-TAP.
     #[arg(long, requires = "stream_frames")]
     pub stream_klt: bool,
+    /// Track N clips (synthetic, seeds 1..=N, the workload's sizes)
+    /// through one loaded tracker and print the peak RSS after clip 10 and
+    /// after clip N.
+    #[arg(long)]
+    pub soak: Option<usize>,
     /// Instead of timing stages, push frames one at a time into an online
     /// session and print the latency to final, the compute per frame and
     /// the peak RSS at each count of --online-frames.
@@ -267,6 +272,10 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
             peak_rss,
             cpu_seconds,
         );
+    }
+    if let Some(clips) = args.soak {
+        let clip = |seed| synthetic_scene(seed, (views, frames, h, w, points));
+        return super::bench_soak::run(&tracker, clips, &opts, clip, peak_rss);
     }
     if let Some(stream_frames) = args.stream_frames {
         let dir = args.stream_dir.clone();

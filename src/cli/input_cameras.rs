@@ -89,11 +89,9 @@ impl CameraQueryArgs {
             scene.points = q.points;
         }
         if let Some(n) = self.grid {
-            if n == 0 {
-                return Err("--grid must be at least 1".into());
-            }
             scene.queries =
-                grid_queries(n, scene.views, scene.frames, 0, scene.height, scene.width);
+                grid_queries(n, scene.views, scene.frames, 0, scene.height, scene.width)
+                    .map_err(|m| format!("--grid {n}: {m}"))?;
             scene.points = scene.views * n * n;
         }
         scene
@@ -153,5 +151,16 @@ impl CameraQueryArgs {
     /// How many times the video is tracked (for the progress bar).
     pub fn passes(&self) -> u64 {
         1 + self.backward as u64
+    }
+}
+
+/// `e` reading `path`, the path said once: library errors about a file
+/// already begin with it ("reading x.npz: x.npz: ..." read twice).
+pub fn reading(path: &std::path::Path, e: impl std::fmt::Display) -> String {
+    let m = e.to_string();
+    if m.contains(&*path.to_string_lossy()) {
+        m
+    } else {
+        format!("reading {}: {m}", path.display())
     }
 }

@@ -3,6 +3,7 @@
 
 pub mod bench;
 mod bench_online;
+mod bench_soak;
 mod bench_stream;
 pub mod checkpoint;
 pub mod demo;

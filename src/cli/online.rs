@@ -191,7 +191,8 @@ fn queries(
     match args.inputs.grid {
         Some(0) => Err("--grid must be at least 1".into()),
         Some(n) => {
-            let q = grid_queries(n, names.len(), UNBOUNDED_FRAMES, 0, height, width);
+            let q = grid_queries(n, names.len(), UNBOUNDED_FRAMES, 0, height, width)
+                .map_err(|e| format!("--grid {n}: {e}"))?;
             let points = q.len() / (3 * names.len());
             Ok((q, points))
         }

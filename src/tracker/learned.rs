@@ -87,6 +87,18 @@ impl Tracker {
             sx,
             sy,
         } = self.model_frame(scene.height, scene.width, options)?;
+        // Before anything is allocated: will the run fit in memory?
+        let shape = super::memory::RunShape {
+            views: scene.views,
+            frames: scene.frames,
+            points: scene.points,
+            frame: (scene.height, scene.width),
+            video_in_memory: scene.video.bytes().is_some(),
+            run: (h, w),
+            threads: worker_threads(),
+        };
+        let estimate = super::memory::estimate_learned(cfg, self.model.packed_bytes(), &shape);
+        super::memory::check(&estimate, super::memory::available_memory(), &shape)?;
         let cameras = match (&scene.intrinsics, &scene.extrinsics) {
             (Some(k), Some(e)) => Some(scene_cameras(k, e, scene.distortion.as_deref(), sx, sy)),
             _ if cfg.uses_camera() => {
@@ -317,5 +329,17 @@ impl PointTracker for Tracker {
 
     fn online(&self, setup: OnlineSetup, options: &TrackOptions) -> Result<OnlineSession<'_>> {
         super::online_learned::open(self, setup, options)
+    }
+}
+
+/// Threads the kernels may run on (each holds its own scratch).
+fn worker_threads() -> usize {
+    #[cfg(feature = "threads")]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(not(feature = "threads"))]
+    {
+        1
     }
 }
