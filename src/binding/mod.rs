@@ -9,6 +9,8 @@
 //! * [`RunOptions`]: the options a binding passes, checked once;
 //! * [`Progress`]: (done, total) events whose total is known from the
 //!   first one, with cancellation;
+//! * [`files`] (feature `files`): the frame, camera and query readers,
+//!   into the flat arrays [`SceneArrays`] takes;
 //! * [`crate::ErrorKind`]: what a binding reports for an error (a C status
 //!   code, a Python exception class).
 //!
@@ -32,6 +34,8 @@
 //! ```
 
 mod engine;
+#[cfg(feature = "files")]
+pub mod files;
 mod options;
 mod progress;
 mod scene;
