@@ -93,7 +93,7 @@ impl Tracks {
 
     /// Whether entry `i` (`[V][T][N]` order) counts as visible.
     fn visible_at(&self, i: usize, threshold: f32) -> bool {
-        self.visibility[i] * self.confidence[i] > threshold
+        is_visible(self.visibility[i], self.confidence[i], threshold)
     }
 
     /// Writes the CSV of the module docs.
@@ -309,4 +309,19 @@ impl Tracks {
             points: n,
         })
     }
+}
+
+/// The rule of the `visible` column: visibility x confidence above the threshold.
+fn is_visible(visibility: f32, confidence: f32, threshold: f32) -> bool {
+    visibility * confidence > threshold
+}
+
+/// `[V][T][N]` visible flags of the track files' rule (visibility x
+/// confidence above `threshold`), for bindings that hand the arrays out.
+pub fn visible_mask(visibility: &[f32], confidence: &[f32], threshold: f32) -> Vec<bool> {
+    visibility
+        .iter()
+        .zip(confidence)
+        .map(|(&v, &c)| is_visible(v, c, threshold))
+        .collect()
 }

@@ -86,7 +86,12 @@ impl ClipLayout {
 pub fn read_video(paths: &[PathBuf], select: Option<&[String]>) -> Result<VideoArrays> {
     let views = frames::open(paths, select)?;
     let layout = ClipLayout::of(&views);
-    let (v, t, h, w) = (layout.views.len(), layout.frames, layout.height, layout.width);
+    let (v, t, h, w) = (
+        layout.views.len(),
+        layout.frames,
+        layout.height,
+        layout.width,
+    );
     let len = array_len("video", "V*T*H*W*3", &[v, t, h, w, 3])?;
     let frame = h * w * 3;
     let mut video = vec![0u8; len];
@@ -152,10 +157,8 @@ mod tests {
 
     /// A fresh folder under the system temp dir.
     fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!(
-            "mvtap-binding-files-{name}-{}",
-            std::process::id()
-        ));
+        let dir =
+            std::env::temp_dir().join(format!("mvtap-binding-files-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
@@ -171,11 +174,7 @@ mod tests {
             for f in 0..t {
                 let mut img = image::RgbImage::new(w as u32, h as u32);
                 for (x, y, p) in img.enumerate_pixels_mut() {
-                    *p = image::Rgb([
-                        (vi * 100 + f) as u8,
-                        (x * 10) as u8,
-                        (y * 10 + 1) as u8,
-                    ]);
+                    *p = image::Rgb([(vi * 100 + f) as u8, (x * 10) as u8, (y * 10 + 1) as u8]);
                 }
                 img.save(folder.join(format!("{f}.png"))).unwrap();
                 expected.extend_from_slice(img.as_raw());

@@ -9,6 +9,7 @@ pub mod eval;
 pub mod input_cameras;
 pub mod input_video;
 pub mod lift;
+pub mod manifest;
 pub mod output;
 pub mod overlay;
 mod progress;

@@ -47,7 +47,7 @@ pub enum RefineWhen {
     Window,
 }
 
-#[derive(Args)]
+#[derive(Args, Clone)]
 pub struct TrackArgs {
     /// Weights: a .safetensors file (MV-TAP or CoTracker3 offline). Without
     /// it the method is klt with triangulation.
@@ -55,7 +55,7 @@ pub struct TrackArgs {
     pub weights: Option<PathBuf>,
     /// Scene npz: video (V,T,H,W,3) u8, queries (V,N,3) t,x,y px,
     /// intrinsics (V,T,3,3), extrinsics (V,T,4,4) world-to-camera.
-    #[arg(long, required_unless_present = "video", conflicts_with = "video")]
+    #[arg(long, required_unless_present_any = ["video", "manifest"], conflicts_with = "video")]
     pub input: Option<PathBuf>,
     #[command(flatten)]
     pub frames: super::input_video::VideoArgs,
@@ -119,6 +119,9 @@ pub struct TrackArgs {
     /// Lucas-Kanade's checks and the triangulation alone).
     #[arg(long, conflicts_with = "occlusion_model")]
     pub no_occlusion: bool,
+    /// Many clips: --manifest, --shard.
+    #[command(flatten)]
+    pub manifest: super::manifest::ManifestArgs,
 }
 
 /// The method layer's description of what the flags ask for; the flags'
@@ -191,6 +194,9 @@ pub fn spec(args: &TrackArgs, has_cameras: bool) -> Result<MethodSpec, String> {
 }
 
 pub fn run(args: TrackArgs) -> Result<(), String> {
+    if args.manifest.manifest.is_some() {
+        return super::manifest::run(args);
+    }
     args.out.check(&args.output)?;
     let (mut scene, names, source) = match &args.input {
         Some(input) => {
