@@ -70,7 +70,7 @@ class Tracker:
         are given. Needs no weights."""
     @property
     def name(self) -> str:
-        """``"mvtap"``, ``"cotracker3"`` or ``"klt"``."""
+        """``"mvtap"``, ``"cotracker3"`` or ``"weight-free"``."""
     def track(
         self,
         video: npt.ArrayLike,

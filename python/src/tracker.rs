@@ -66,7 +66,7 @@ impl Tracker {
         }
     }
 
-    /// What it runs: ``mvtap``, ``cotracker3`` or ``klt``.
+    /// What it runs: ``mvtap``, ``cotracker3`` or ``weight-free``.
     #[getter]
     fn name(&self) -> &str {
         self.engine.name()

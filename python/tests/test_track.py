@@ -71,7 +71,7 @@ def test_weights_from_bytes_match_the_file():
 def test_weight_free_tracks_a_synthetic_scene(synth_scene):
     s = load_scene(synth_scene)
     tracker = mvtap.Tracker.weight_free()
-    assert tracker.name == "klt"
+    assert tracker.name == "weight-free"
     out = tracker.track(s["video"], s["queries"], intrinsics=s["intrinsics"],
                         extrinsics=s["extrinsics"], progress=False)
     v, t = s["video"].shape[:2]
