@@ -187,7 +187,8 @@ mod tests {
     fn frames_are_read_in_view_and_frame_order() {
         let dir = scratch("video");
         let expected = frame_folders(&dir);
-        let out = read_video(&[dir.clone()], None).unwrap();
+        let dirs = [dir.clone()];
+        let out = read_video(&dirs, None).unwrap();
         assert_eq!(out.layout.views, ["cam0", "cam1"]);
         assert_eq!(
             (out.layout.frames, out.layout.height, out.layout.width),
@@ -196,9 +197,9 @@ mod tests {
         assert_eq!(out.layout.frame_files[1], ["0.png", "1.png", "2.png"]);
         assert_eq!(out.video, expected);
         // The layout alone matches what was read.
-        assert_eq!(ClipLayout::open(&[dir.clone()], None).unwrap(), out.layout);
+        assert_eq!(ClipLayout::open(&dirs, None).unwrap(), out.layout);
         // One view picked by name.
-        let one = read_video(&[dir.clone()], Some(&["cam1".to_string()])).unwrap();
+        let one = read_video(&dirs, Some(&["cam1".to_string()])).unwrap();
         assert_eq!(one.video, expected[expected.len() / 2..]);
         let e = read_video(&[dir.join("missing")], None).unwrap_err();
         assert_eq!(e.kind(), ErrorKind::Io, "{e}");
