@@ -101,6 +101,9 @@ pub fn load_video<'py>(
     PyArray1::from_vec(py, read.video).reshape(shape)
 }
 
+/// (intrinsics (V, T, 3, 3), extrinsics (V, T, 4, 4)), float32.
+type Cameras<'py> = (Bound<'py, PyArray4<f32>>, Bound<'py, PyArray4<f32>>);
+
 /// Reads cameras: (intrinsics (V, T, 3, 3), extrinsics (V, T, 4, 4)) float32.
 #[pyfunction]
 #[pyo3(signature = (path, video, views = None))]
@@ -109,7 +112,7 @@ pub fn load_cameras<'py>(
     path: &Bound<'py, PyAny>,
     video: &Bound<'py, PyAny>,
     views: Option<&Bound<'py, PyAny>>,
-) -> PyResult<(Bound<'py, PyArray4<f32>>, Bound<'py, PyArray4<f32>>)> {
+) -> PyResult<Cameras<'py>> {
     let path: PathBuf = path
         .extract()
         .map_err(|_| argument(format!("path must be a path, got {}", type_name(path))))?;
