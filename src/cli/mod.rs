@@ -11,6 +11,7 @@ pub mod eval;
 pub mod input_cameras;
 pub mod input_video;
 pub mod lift;
+pub mod manifest;
 mod online;
 pub mod output;
 pub mod overlay;

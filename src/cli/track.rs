@@ -36,7 +36,7 @@ pub enum RefineWhen {
     Window,
 }
 
-#[derive(Args)]
+#[derive(Args, Clone)]
 pub struct TrackArgs {
     /// Weights: a .safetensors file (MV-TAP or CoTracker3 offline). Without
     /// it the method is klt with triangulation.
@@ -44,7 +44,7 @@ pub struct TrackArgs {
     pub weights: Option<PathBuf>,
     /// Scene npz: video (V,T,H,W,3) u8, queries (V,N,3) t,x,y px,
     /// intrinsics (V,T,3,3), extrinsics (V,T,4,4) world-to-camera.
-    #[arg(long, required_unless_present = "video", conflicts_with = "video")]
+    #[arg(long, required_unless_present_any = ["video", "manifest"], conflicts_with = "video")]
     pub input: Option<PathBuf>,
     #[command(flatten)]
     pub frames: super::input_video::VideoArgs,
@@ -111,6 +111,9 @@ pub struct TrackArgs {
     /// Online mode: follow frame folders still being written.
     #[command(flatten)]
     pub online: super::online::OnlineArgs,
+    /// Many clips: --manifest, --shard.
+    #[command(flatten)]
+    pub manifest: super::manifest::ManifestArgs,
 }
 
 /// The method layer's description of what the flags ask for; the flags'
@@ -160,6 +163,9 @@ fn parse_method(s: &str) -> Result<Method, String> {
 pub fn run(args: TrackArgs) -> Result<(), String> {
     if args.online.online {
         return super::online::run(&args);
+    }
+    if args.manifest.manifest.is_some() {
+        return super::manifest::run(args);
     }
     args.out.check(&args.output)?;
     args.out.check_inputs(&args.output, &input_paths(&args))?;
