@@ -129,7 +129,8 @@ async function apiTests(context) {
         if (r < 0.35) s[pick(dims)] = pick(odd);
         else if (r < 0.55) {
           const a = pick(arrays);
-          if (s[a]) s[a] = s[a].subarray(0, Math.floor(rand() * s[a].length));
+          // A typed array cut short (an earlier step may have put a non-array there).
+          if (s[a] && typeof s[a].subarray === 'function') s[a] = s[a].subarray(0, Math.floor(rand() * s[a].length));
         } else if (r < 0.8) {
           const a = pick(['queries', 'intrinsics', 'extrinsics']);
           if (s[a]) {
