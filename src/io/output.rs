@@ -42,7 +42,7 @@ impl AtomicFile {
     }
 
     /// The temporary file's handle and path (ownership of the file moves
-    /// to the caller; [`commit_path`] renames it).
+    /// to the caller; [`AtomicPath::commit`] renames it).
     pub fn into_parts(self) -> (File, AtomicPath) {
         let (file, path) = self.temp.into_parts();
         (
