@@ -6,6 +6,10 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 SECONDS_PER=${FUZZ_SECONDS:-20}
+# A fixed seed by default, so that a CI run explores what the last one did
+# (a crash it finds comes from the change, not from chance); FUZZ_SEED=0
+# lets libFuzzer pick one, for longer runs by hand.
+SEED=${FUZZ_SEED:-1}
 rustup toolchain install nightly --profile minimal >/dev/null 2>&1 || true
 command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked
 cargo +nightly fuzz build -O
@@ -15,7 +19,7 @@ for target in $(cargo +nightly fuzz list); do
   work=$(mktemp -d)
   echo "== fuzz $target for ${SECONDS_PER}s"
   if ! cargo +nightly fuzz run -O "$target" "$work" "corpus/$target" -- \
-      -max_total_time="$SECONDS_PER" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 \
+      -seed="$SEED" -max_total_time="$SECONDS_PER" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 \
       -artifact_prefix="regressions/$target/" >"$work.log" 2>&1; then
     tail -n 40 "$work.log"
     echo "fuzz $target: a crash, hang or over-allocation; input kept under fuzz/regressions/$target/"
