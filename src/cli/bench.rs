@@ -157,9 +157,9 @@ impl Observer for FirstWindow {
     }
 }
 
-/// A `kB` field of /proc/self/status (`VmRSS`, `RssAnon`, `RssFile`), in
-/// bytes.
-fn status_bytes(field: &str) -> Option<u64> {
+/// A `kB` field of /proc/self/status (`VmRSS`, `VmHWM`, `RssAnon`,
+/// `RssFile`), in bytes.
+pub(super) fn status_bytes(field: &str) -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status
         .lines()
@@ -185,10 +185,7 @@ impl Observer for Timings {
 
 /// Peak resident memory of this process so far (VmHWM), in bytes.
 fn peak_rss() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
+    status_bytes("VmHWM")
 }
 
 /// CPU time this process has used so far (user + system, all threads), in

@@ -14,26 +14,12 @@ use mvtap::synth::SynthScene;
 use mvtap::tracker::{FrameCameras, OnlineCameras, OnlineSetup, PointTracker};
 use mvtap::TrackOptions;
 
-/// Frame `k` of the ping-pong sequence over a clip of `n` frames.
-fn ping_pong(k: usize, n: usize) -> usize {
-    if n <= 1 {
-        return 0;
-    }
-    let p = k % (2 * n - 2);
-    if p < n {
-        p
-    } else {
-        2 * n - 2 - p
-    }
-}
+use super::bench_stream::ping_pong;
 
 /// Resident memory of this process now (VmRSS), in bytes: unlike the
 /// peak it also shows memory given back.
 fn rss_now() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
+    super::bench::status_bytes("VmRSS")
 }
 
 /// Percentile `q` (0..=1) of sorted values (nearest rank).

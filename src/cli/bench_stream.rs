@@ -14,7 +14,7 @@ use mvtap::tracker::{NoObserver, PointTracker};
 use mvtap::{FrameSource, Scene, TrackOptions};
 
 /// Frame `k` of the ping-pong sequence over a clip of `n` frames.
-fn ping_pong(k: usize, n: usize) -> usize {
+pub(super) fn ping_pong(k: usize, n: usize) -> usize {
     if n <= 1 {
         return 0;
     }
