@@ -5,12 +5,16 @@ use super::packed::{PackedB, PANEL};
 use super::Precision;
 use crate::activation::Activation;
 use crate::simd::{dispatch, map_in_place, Isa, Level, SimdOp};
+use seq_macro::seq;
 
 /// Rows per register tile.
 pub const MR: usize = 6;
 /// Rows per task: the unit of threading. Fixed, so that the arithmetic of
 /// every output element is the same for any thread count.
 pub const MC: usize = 96;
+/// The widest strip [`micro`] runs, in vectors (AVX-512: 4 x 16 lanes,
+/// one whole panel).
+const MAX_NV: usize = 4;
 /// Depth of one K block: a panel's block (KC x PANEL f32 = 32 KiB) stays in L1.
 pub(crate) const KC: usize = 128;
 
@@ -441,37 +445,54 @@ unsafe fn micro<S: Isa, const NV: usize>(
     ldc: usize,
     start: Start,
 ) {
+    // The accumulators are addressed with literal indices (`seq!`), never
+    // through loops over the array: LLVM keeps an array indexed by loop
+    // counters in memory unless it happens to unroll those loops before
+    // promoting the array to registers, and when it did not (it depended on
+    // inlining elsewhere in the crate) every FMA stored its accumulator to
+    // the stack and the refiner ran 2.5x slower. Strips narrower than
+    // `MAX_NV` skip the unused indices (`V < NV` is a constant).
+    const _: () = assert!(MR == 6, "micro's seq! ranges spell out MR = 6");
+    const { assert!(NV <= MAX_NV, "a strip is at most MAX_NV vectors") };
     // SAFETY: (whole body) every offset stays within the bounds the caller
     // guarantees.
     unsafe {
-        let mut acc = [[s.zero(); NV]; MR];
-        for (r, row) in acc.iter_mut().enumerate() {
-            for (v, x) in row.iter_mut().enumerate() {
-                *x = match start {
-                    Start::Load => s.loadu(c.add(r * ldc + v * S::LANES)),
-                    Start::Zero => s.zero(),
-                    Start::Bias(bias) => s.loadu(bias.add(v * S::LANES)),
-                };
-            }
-        }
+        let mut acc = [s.zero(); MR * MAX_NV];
+        seq!(R in 0..6 {
+            seq!(V in 0..4 {
+                if V < NV {
+                    acc[R * MAX_NV + V] = match start {
+                        Start::Load => s.loadu(c.add(R * ldc + V * S::LANES)),
+                        Start::Zero => s.zero(),
+                        Start::Bias(bias) => s.loadu(bias.add(V * S::LANES)),
+                    };
+                }
+            });
+        });
         for k in 0..kc {
             let bk = b.add(k * PANEL);
-            let mut bv = [s.zero(); NV];
-            for (v, x) in bv.iter_mut().enumerate() {
-                *x = s.loadu(bk.add(v * S::LANES));
-            }
-            let ak = a.add(k);
-            for (r, row) in acc.iter_mut().enumerate() {
-                let ar = s.splat(*ak.add(r * lda));
-                for (x, &bvv) in row.iter_mut().zip(&bv) {
-                    *x = s.fma(ar, bvv, *x);
+            let mut bv = [s.zero(); MAX_NV];
+            seq!(V in 0..4 {
+                if V < NV {
+                    bv[V] = s.loadu(bk.add(V * S::LANES));
                 }
-            }
+            });
+            let ak = a.add(k);
+            seq!(R in 0..6 {
+                let ar = s.splat(*ak.add(R * lda));
+                seq!(V in 0..4 {
+                    if V < NV {
+                        acc[R * MAX_NV + V] = s.fma(ar, bv[V], acc[R * MAX_NV + V]);
+                    }
+                });
+            });
         }
-        for (r, row) in acc.iter().enumerate() {
-            for (v, &x) in row.iter().enumerate() {
-                s.storeu(c.add(r * ldc + v * S::LANES), x);
-            }
-        }
+        seq!(R in 0..6 {
+            seq!(V in 0..4 {
+                if V < NV {
+                    s.storeu(c.add(R * ldc + V * S::LANES), acc[R * MAX_NV + V]);
+                }
+            });
+        });
     }
 }
