@@ -39,6 +39,7 @@ enum Command {
 
 fn main() {
     let args = Args::parse();
+    cli::interrupt::install();
     let result = match args.command {
         Command::Track(a) => cli::track::run(a),
         Command::Bench(a) => cli::bench::run(a),

@@ -121,8 +121,10 @@ fn safetensors_dtypes(path: &Path) -> Result<std::collections::HashMap<String, S
 pub fn convert(args: ConvertArgs) -> Result<(), String> {
     let overrides = args.config.overrides()?;
     if args.pack {
-        let s = mvtap::checkpoint::pack_file(&args.input, &args.output, &overrides)
-            .map_err(|e| e.to_string())?;
+        let s = super::interrupt::writing(|| {
+            mvtap::checkpoint::pack_file(&args.input, &args.output, &overrides)
+        })
+        .map_err(|e| e.to_string())?;
         eprintln!(
             "mvtap: wrote {} packed matrices and {} plain tensors ({:.1} MB, data hash {:016x}) to {}",
             s.packed,
@@ -140,8 +142,10 @@ pub fn convert(args: ConvertArgs) -> Result<(), String> {
             args.input.display()
         )
     })?;
-    let n = mvtap::checkpoint::write_safetensors(&ckpt, &args.output, args.dtype, &cfg)
-        .map_err(|e| e.to_string())?;
+    let n = super::interrupt::writing(|| {
+        mvtap::checkpoint::write_safetensors(&ckpt, &args.output, args.dtype, &cfg)
+    })
+    .map_err(|e| e.to_string())?;
     let left_out: Vec<&str> = ckpt
         .tensors()
         .iter()

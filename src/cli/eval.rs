@@ -8,6 +8,7 @@
 //!   (--weights W | --pred PREDS/)`: every sequence of a benchmark, written
 //!   to `--out` as `results.md` and `results.json`.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
@@ -297,8 +298,10 @@ fn run_dataset(kind: DatasetKind, args: &EvalArgs) -> Result<(), String> {
     let json = serde_json::to_string_pretty(&result.to_json()).map_err(|e| e.to_string())?;
     let md_path = out.join("results.md");
     let json_path = out.join("results.json");
-    std::fs::write(&md_path, &md).map_err(|e| format!("eval: {}: {e}", md_path.display()))?;
-    std::fs::write(&json_path, &json).map_err(|e| format!("eval: {}: {e}", json_path.display()))?;
+    for (path, text) in [(&md_path, &md), (&json_path, &json)] {
+        mvtap::io::output::write_atomic(path, |w| w.write_all(text.as_bytes()))
+            .map_err(|e| format!("eval: {}: {e}", path.display()))?;
+    }
     if args.json {
         println!("{json}");
     } else {

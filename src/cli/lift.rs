@@ -97,14 +97,16 @@ pub fn run(args: LiftArgs) -> Result<(), String> {
     };
     let (lifted, stats) = lift_queries(&scene, args.view, maps.as_ref(), &params)
         .map_err(|e| format!("lifting: {e}"))?;
-    if csv {
-        write_queries_csv(&args.output, &lifted.queries, &names.views, lifted.frames)
-            .map_err(|e| format!("writing {e}"))?;
-    } else {
-        lifted
-            .write_npz(&args.output)
-            .map_err(|e| format!("writing {}: {e}", args.output.display()))?;
-    }
+    super::interrupt::writing(|| {
+        if csv {
+            write_queries_csv(&args.output, &lifted.queries, &names.views, lifted.frames)
+                .map_err(|e| format!("writing {e}"))
+        } else {
+            lifted
+                .write_npz(&args.output)
+                .map_err(|e| format!("writing {}: {e}", args.output.display()))
+        }
+    })?;
     eprintln!(
         "lifted {} of {} (point, view) pairs from {} queries of view {} ({} without a match, {} failed triangulation)",
         stats.lifted,

@@ -10,6 +10,7 @@ pub mod demo;
 pub mod eval;
 pub mod input_cameras;
 pub mod input_video;
+pub mod interrupt;
 pub mod lift;
 pub mod manifest;
 mod online;

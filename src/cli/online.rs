@@ -4,8 +4,8 @@
 //! A frame counts once every view's folder has it; only names with an image
 //! extension count (writers write `x.png.part` and rename it), taken in
 //! natural name order. The stream ends when no new frame has arrived for
-//! `--idle-timeout` seconds; the last windows then run and their frames
-//! are written. The tracking itself is the library's
+//! `--idle-timeout` seconds or at Ctrl-C; the last windows then run and
+//! their frames are written. The tracking itself is the library's
 //! [`mvtap::tracker::OnlineSession`].
 
 use std::io::Write;
@@ -128,6 +128,10 @@ pub fn run(args: &TrackArgs) -> Result<(), String> {
     let mut session = tracker
         .online(setup, &options)
         .map_err(|e| format!("--online: {e}"))?;
+    // Ctrl-C ends the stream like the idle timeout: the frames so far are
+    // finished and written (a second one ends the process; rows are
+    // written whole either way).
+    super::interrupt::end_streams_on_signal();
     let mut out: Box<dyn Write> = if to_stdout {
         Box::new(std::io::stdout().lock())
     } else {
@@ -161,11 +165,12 @@ pub fn run(args: &TrackArgs) -> Result<(), String> {
         let finals = session
             .push(&refs, None)
             .map_err(|e| format!("--online: {}: {e}", f.path.display()))?;
-        write_rows(&mut out, &finals, threshold).map_err(write_err)?;
+        super::interrupt::writing(|| write_rows(&mut out, &finals, threshold))
+            .map_err(write_err)?;
         t += 1;
     }
     let finals = session.finish().map_err(|e| format!("--online: {e}"))?;
-    write_rows(&mut out, &finals, threshold).map_err(write_err)?;
+    super::interrupt::writing(|| write_rows(&mut out, &finals, threshold)).map_err(write_err)?;
     out.flush().map_err(write_err)?;
     eprintln!("online: {t} frames of {views} views tracked");
     Ok(())
@@ -305,7 +310,7 @@ impl Folders {
             if self.files.iter().all(|f| f.len() > t) {
                 return Ok(true);
             }
-            if start.elapsed() >= idle {
+            if start.elapsed() >= idle || super::interrupt::requested() {
                 return Ok(false);
             }
             std::thread::sleep(POLL);

@@ -3,6 +3,7 @@
 //! OpenCV's pyramidal LK as a baseline row when python3 with cv2 is
 //! available; `--fit` refits the occlusion model.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -132,7 +133,8 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         );
         if let Some(path) = &args.fit_out {
             let text = serde_json::to_string_pretty(&m).map_err(|e| e.to_string())?;
-            std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+            mvtap::io::output::write_atomic(path, |w| writeln!(w, "{text}"))
+                .map_err(|e| format!("--fit-out {}: {e}", path.display()))?;
         }
         return Ok(());
     }

@@ -172,7 +172,7 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
     let start = std::time::Instant::now();
     let scene = generate(&params).map_err(|e| e.to_string())?;
     let secs = start.elapsed().as_secs_f64();
-    scene.write_npz(&args.output).map_err(|e| e.to_string())?;
+    super::interrupt::writing(|| scene.write_npz(&args.output)).map_err(|e| e.to_string())?;
     let json = args.output.with_extension("json");
     scene.write_json(&json).map_err(|e| e.to_string())?;
     if let Some(dir) = &args.frames_dir {

@@ -215,7 +215,7 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
         .track(&scene, &options, &mut bar)
         .map_err(|e| format!("tracking {source}: {e}"))?;
     bar.finish();
-    args.out.write(&scene, &tracks, &args.output)
+    super::interrupt::writing(|| args.out.write(&scene, &tracks, &args.output))
 }
 
 /// Every file or folder the run reads, by flag (what outputs must not

@@ -27,7 +27,6 @@ pub mod torch;
 #[cfg(feature = "mmap")]
 #[allow(unsafe_code)] // mapping a file is unsafe (see the module); the crate denies it elsewhere
 pub(crate) mod mmap;
-#[cfg(any(feature = "files", feature = "npz"))]
 pub mod output;
 
 /// A read-only file mapping and the function that maps a file (feature

@@ -26,10 +26,21 @@ impl AtomicFile {
         let name = target
             .file_name()
             .ok_or_else(|| std::io::Error::other("the output path names no file"))?;
-        let temp = tempfile::Builder::new()
-            .prefix(&format!(".{}.", name.to_string_lossy()))
-            .suffix(".tmp")
-            .tempfile_in(dir)?;
+        let prefix = format!(".{}.", name.to_string_lossy());
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(&prefix).suffix(".tmp");
+        // A temporary file is private (0600) by default; the result gets the
+        // mode a plain `File::create` would give it: an existing target's,
+        // or 0666 less the umask.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            builder.permissions(match std::fs::metadata(target) {
+                Ok(m) if m.is_file() => m.permissions(),
+                _ => std::fs::Permissions::from_mode(0o666),
+            });
+        }
+        let temp = builder.tempfile_in(dir)?;
         Ok(Self {
             target: target.to_path_buf(),
             temp,
@@ -92,6 +103,21 @@ pub fn write_atomic(
         w.flush()?;
     }
     out.commit()
+}
+
+/// Writes `target` through `write`, which is given the path of a
+/// temporary file beside it to write (for writers that open the file
+/// themselves); the file is flushed to disk and renamed into place when
+/// `write` succeeded, and removed when it failed.
+pub fn write_atomic_path(
+    target: &Path,
+    write: impl FnOnce(&Path) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let (file, path) = AtomicFile::create(target)?.into_parts();
+    drop(file);
+    write(&path.temp)?;
+    File::open(&path.temp)?.sync_all()?;
+    path.commit()
 }
 
 /// `dir` joined with a file name made from a view name and an extension:
@@ -163,6 +189,40 @@ mod tests {
         write_atomic(&target, |w| w.write_all(b"new")).unwrap();
         assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_writer_given_the_temporary_path_replaces_the_target_only_on_success() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("w.safetensors");
+        std::fs::write(&target, "old").unwrap();
+        let e = write_atomic_path(&target, |p| {
+            std::fs::write(p, "half")?;
+            Err(std::io::Error::other("serialiser failed"))
+        })
+        .unwrap_err();
+        assert_eq!(e.to_string(), "serialiser failed");
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "old");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        write_atomic_path(&target, |p| std::fs::write(p, "new")).unwrap();
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_result_gets_the_mode_a_plain_create_would_give_it() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain.csv");
+        std::fs::write(&plain, "x").unwrap();
+        let fresh = dir.path().join("fresh.csv");
+        write_atomic(&fresh, |w| w.write_all(b"x")).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&fresh), mode(&plain));
+        std::fs::set_permissions(&plain, std::fs::Permissions::from_mode(0o640)).unwrap();
+        write_atomic(&plain, |w| w.write_all(b"y")).unwrap();
+        assert_eq!(mode(&plain), 0o640);
     }
 
     #[test]

@@ -152,8 +152,13 @@ pub fn write_file(
             .map_err(|e| SafetensorsError::Format(format!("tensor `{name}`: {e}")))?;
         views.push((name.to_string(), view));
     }
-    safetensors::serialize_to_file(views, Some(metadata), path)
-        .map_err(|e| SafetensorsError::Format(format!("{}: {e}", path.display())))
+    // Through a temporary file renamed into place: an interrupted or failed
+    // conversion never leaves a truncated weight file.
+    super::output::write_atomic_path(path, |temp| {
+        safetensors::serialize_to_file(views, Some(metadata), temp)
+            .map_err(|e| std::io::Error::other(e.to_string()))
+    })
+    .map_err(|e| SafetensorsError::Format(format!("{}: {e}", path.display())))
 }
 
 /// Why a prepacked weight file (a safetensors container written by

@@ -368,21 +368,14 @@ pub fn write_packed(
     while (8 + json.len()) % 64 != 0 {
         json.push(b' ');
     }
-    let tmp = path.with_extension("packing.tmp");
-    let result = (|| {
-        let mut out = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(&tmp)?);
+    crate::io::output::write_atomic(path, |out| {
         out.write_all(&(json.len() as u64).to_le_bytes())?;
         out.write_all(&json)?;
         for (_, _, _, bytes) in &tensors {
             out.write_all(bytes)?;
         }
-        out.into_inner().map_err(|e| e.into_error())?.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
+        Ok(())
+    })?;
     Ok(PackSummary {
         packed: packed.len(),
         plain: plain.len(),

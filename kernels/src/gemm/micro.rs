@@ -435,6 +435,8 @@ impl Start {
 /// `(MR - 1) * ldc + NV * LANES` values, a [`Start::Bias`] pointer
 /// readable for `NV * LANES` values.
 #[inline(always)]
+// `seq!` spells the indices out as literals, 0 and 1 among them.
+#[allow(clippy::erasing_op, clippy::identity_op)]
 unsafe fn micro<S: Isa, const NV: usize>(
     s: S,
     kc: usize,
