@@ -1,8 +1,11 @@
-//! One loaded tracker shared by 8 threads, each tracking 50 points of its
-//! own: every result is bit-identical to the same run made serially.
+//! One loaded tracker shared by 8 threads, each making 50 tracks (of 8
+//! scenes with points of their own, taken in turn, so the threads run
+//! different scenes at once): every result is bit-identical to the same run
+//! made serially.
 
 use std::path::Path;
 
+use mvtap::synth::{generate, SynthParams};
 use mvtap::tracker::NoObserver;
 use mvtap::{PointTracker, Resolution, Scene, TrackOptions, Tracker};
 
@@ -12,9 +15,12 @@ fn fixture(f: &str) -> std::path::PathBuf {
         .join(f)
 }
 
-/// The fixture scene with 50 queries of its own for thread `k`.
-fn scene_for(base: &Scene<'static>, k: usize) -> Scene<'static> {
-    let (v, n) = (base.views, 50);
+/// Queries per scene.
+const POINTS: usize = 12;
+
+/// The base scene with `POINTS` queries of its own for thread `k`.
+fn scene_for<'a>(base: &Scene<'a>, k: usize) -> Scene<'a> {
+    let (v, n) = (base.views, POINTS);
     let mut s = base.clone();
     s.points = n;
     s.queries = (0..v * n)
@@ -32,41 +38,56 @@ fn scene_for(base: &Scene<'static>, k: usize) -> Scene<'static> {
 #[test]
 fn eight_threads_on_one_tracker_match_the_serial_runs_bit_for_bit() {
     let tracker = Tracker::from_file(&fixture("weights.safetensors")).unwrap();
-    let base = Scene::from_npz(&fixture("input.npz")).unwrap();
+    // One window of small frames: 400 tracks stay quick.
+    let synth = generate(&SynthParams {
+        seed: 4711,
+        views: 2,
+        frames: 8,
+        height: 48,
+        width: 64,
+        points: 4,
+        supersample: 1,
+        ..SynthParams::default()
+    })
+    .unwrap();
+    let base = synth.scene();
     let options = TrackOptions {
         resolution: Resolution::Native,
         ..TrackOptions::default()
     };
-    let scenes: Vec<Scene<'static>> = (0..8).map(|k| scene_for(&base, k)).collect();
+    let scenes: Vec<Scene<'_>> = (0..8).map(|k| scene_for(&base, k)).collect();
     let serial: Vec<_> = scenes
         .iter()
         .map(|s| PointTracker::track(&tracker, s, &options, &mut NoObserver).unwrap())
         .collect();
-    let parallel: Vec<_> = std::thread::scope(|scope| {
-        let handles: Vec<_> = scenes
-            .iter()
-            .map(|s| {
-                let (tracker, options) = (&tracker, &options);
+    const TRACKS_PER_THREAD: usize = 50;
+    let parallel: Vec<Vec<_>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..scenes.len())
+            .map(|k| {
+                let (tracker, options, scenes) = (&tracker, &options, &scenes);
                 scope.spawn(move || {
-                    PointTracker::track(tracker, s, options, &mut NoObserver).unwrap()
+                    (0..TRACKS_PER_THREAD)
+                        .map(|j| {
+                            let s = &scenes[(k + j) % scenes.len()];
+                            PointTracker::track(tracker, s, options, &mut NoObserver).unwrap()
+                        })
+                        .collect()
                 })
             })
             .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
-    for (k, (a, b)) in serial.iter().zip(&parallel).enumerate() {
-        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        assert_eq!(a.points, 50);
-        assert_eq!(bits(&a.tracks), bits(&b.tracks), "thread {k}: tracks");
-        assert_eq!(
-            bits(&a.visibility),
-            bits(&b.visibility),
-            "thread {k}: visibility"
-        );
-        assert_eq!(
-            bits(&a.confidence),
-            bits(&b.confidence),
-            "thread {k}: confidence"
-        );
+    let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for (k, runs) in parallel.iter().enumerate() {
+        for (j, b) in runs.iter().enumerate() {
+            let a = &serial[(k + j) % scenes.len()];
+            assert_eq!(a.points, POINTS);
+            assert!(
+                bits(&a.tracks) == bits(&b.tracks)
+                    && bits(&a.visibility) == bits(&b.visibility)
+                    && bits(&a.confidence) == bits(&b.confidence),
+                "thread {k}, track {j}: differs from the serial run"
+            );
+        }
     }
 }
