@@ -26,81 +26,132 @@ fn write_png(path: &Path, rgb: &[u8], w: usize, h: usize) {
     std::fs::rename(&part, path).unwrap();
 }
 
-#[test]
-fn follows_folders_being_written() {
-    let s = generate(&SynthParams {
-        seed: 9800,
-        views: 2,
-        frames: 14,
-        height: 48,
-        width: 64,
-        points: 5,
-        supersample: 1,
-        query_mode: QueryMode::Random,
-        ..SynthParams::default()
-    })
-    .unwrap();
-    let sc = s.scene();
-    let (v_, t_, n_, h, w) = (sc.views, sc.frames, sc.points, sc.height, sc.width);
-    let dir = std::env::temp_dir().join(format!("mvtap-online-cli-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    let frames = dir.join("frames");
-    for v in 0..v_ {
-        std::fs::create_dir_all(frames.join(format!("cam{v}"))).unwrap();
-    }
-    // Static cameras (frame 0's) and every point queried in every view, at
-    // half-pixel coordinates (exact in text).
-    let (k, e) = (
-        sc.intrinsics.as_ref().unwrap(),
-        sc.extrinsics.as_ref().unwrap(),
-    );
-    let mut views = serde_json::Map::new();
-    for v in 0..v_ {
-        let kk = &k[v * t_ * 9..v * t_ * 9 + 9];
-        let ee = &e[v * t_ * 16..v * t_ * 16 + 16];
-        let rows = |m: &[f32], n: usize| -> Vec<Vec<f64>> {
-            m.chunks(n)
-                .map(|r| r.iter().map(|&x| x as f64).collect())
-                .collect()
-        };
-        views.insert(
-            format!("cam{v}"),
-            serde_json::json!({ "K": rows(kk, 3), "matrix": rows(ee, 4) }),
+/// A synthetic rig written out for the command line: the clip, cameras
+/// (static, frame 0's) and every point queried in every view at
+/// half-pixel coordinates (exact in text), and empty view folders
+/// `frames/cam{v}`.
+struct Rig {
+    s: mvtap::synth::SynthScene,
+    dir: std::path::PathBuf,
+    frames: std::path::PathBuf,
+    cams: std::path::PathBuf,
+    queries: std::path::PathBuf,
+}
+
+impl Rig {
+    fn new(name: &str) -> Self {
+        let s = generate(&SynthParams {
+            seed: 9800,
+            views: 2,
+            frames: 14,
+            height: 48,
+            width: 64,
+            points: 5,
+            supersample: 1,
+            query_mode: QueryMode::Random,
+            ..SynthParams::default()
+        })
+        .unwrap();
+        let dir = std::env::temp_dir().join(format!("mvtap-{name}-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        let frames = dir.join("frames");
+        let sc = s.scene();
+        let (v_, t_, n_) = (sc.views, sc.frames, sc.points);
+        for v in 0..v_ {
+            std::fs::create_dir_all(frames.join(format!("cam{v}"))).unwrap();
+        }
+        let (k, e) = (
+            sc.intrinsics.as_ref().unwrap(),
+            sc.extrinsics.as_ref().unwrap(),
         );
-    }
-    let cams = dir.join("cameras.json");
-    std::fs::write(
-        &cams,
-        serde_json::json!({ "convention": "world_to_camera", "views": views }).to_string(),
-    )
-    .unwrap();
-    let mut q = String::from("view,t,x,y,point\n");
-    for v in 0..v_ {
-        for p in 0..n_ {
-            let t = (p * 3 + v) % t_;
-            q += &format!(
-                "cam{v},{t},{},{},{p}\n",
-                4.5 + 9.0 * p as f32,
-                6.5 + 7.0 * p as f32
+        let mut views = serde_json::Map::new();
+        for v in 0..v_ {
+            let kk = &k[v * t_ * 9..v * t_ * 9 + 9];
+            let ee = &e[v * t_ * 16..v * t_ * 16 + 16];
+            let rows = |m: &[f32], n: usize| -> Vec<Vec<f64>> {
+                m.chunks(n)
+                    .map(|r| r.iter().map(|&x| x as f64).collect())
+                    .collect()
+            };
+            views.insert(
+                format!("cam{v}"),
+                serde_json::json!({ "K": rows(kk, 3), "matrix": rows(ee, 4) }),
             );
         }
+        let cams = dir.join("cameras.json");
+        std::fs::write(
+            &cams,
+            serde_json::json!({ "convention": "world_to_camera", "views": views }).to_string(),
+        )
+        .unwrap();
+        let mut q = String::from("view,t,x,y,point\n");
+        for v in 0..v_ {
+            for p in 0..n_ {
+                let t = (p * 3 + v) % t_;
+                q += &format!(
+                    "cam{v},{t},{},{},{p}\n",
+                    4.5 + 9.0 * p as f32,
+                    6.5 + 7.0 * p as f32
+                );
+            }
+        }
+        let queries = dir.join("queries.csv");
+        std::fs::write(&queries, q).unwrap();
+        Self {
+            s,
+            dir,
+            frames,
+            cams,
+            queries,
+        }
     }
-    let queries = dir.join("queries.csv");
-    std::fs::write(&queries, q).unwrap();
-    let weights = fixture_dir("mvtap_tiny").join("weights.safetensors");
-    let common_args = |c: &mut Command| {
+
+    /// `mvtap track` on the tiny fixture model with this rig's queries and
+    /// cameras, reading `videos`.
+    fn track(&self, videos: &[std::path::PathBuf]) -> Command {
+        let weights = fixture_dir("mvtap_tiny").join("weights.safetensors");
+        let mut c = mvtap();
         c.args(["track", "--quiet", "--resolution", "native", "--iters", "2"])
             .arg("--weights")
-            .arg(&weights)
-            .arg("--video")
-            .arg(&frames)
+            .arg(weights)
             .arg("--queries")
-            .arg(&queries)
+            .arg(&self.queries)
             .arg("--cameras")
-            .arg(&cams);
-    };
-    let mut online = mvtap();
-    common_args(&mut online);
+            .arg(&self.cams);
+        for v in videos {
+            c.arg("--video").arg(v);
+        }
+        c
+    }
+
+    /// Frame `t` of view `v` as a PNG in its folder.
+    fn write_frame(&self, v: usize, t: usize) {
+        let sc = self.s.scene();
+        write_png(
+            &self.frames.join(format!("cam{v}")).join(format!("{t}.png")),
+            self.s.frame(v, t),
+            sc.width,
+            sc.height,
+        );
+    }
+}
+
+/// The rows of a CSV file written by `mvtap track`.
+fn csv_rows(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn follows_folders_being_written() {
+    let rig = Rig::new("online-cli");
+    let sc = rig.s.scene();
+    let (v_, t_, n_) = (sc.views, sc.frames, sc.points);
+    let (dir, frames) = (&rig.dir, &rig.frames);
+    let mut online = rig.track(std::slice::from_ref(frames));
     let mut child = online
         .args(["--online", "--idle-timeout", "4", "--output", "-"])
         .stdout(Stdio::piped())
@@ -117,12 +168,7 @@ fn follows_folders_being_written() {
     });
     let write_frame = |t: usize| {
         for v in 0..v_ {
-            write_png(
-                &frames.join(format!("cam{v}")).join(format!("{t}.png")),
-                s.frame(v, t),
-                w,
-                h,
-            );
+            rig.write_frame(v, t);
             std::thread::sleep(Duration::from_millis(20));
         }
     };
@@ -158,24 +204,95 @@ fn follows_folders_being_written() {
     // The offline run over the finished folders gives the same rows.
     std::fs::remove_file(frames.join("cam1").join("99.png.part")).unwrap();
     let off = dir.join("offline.csv");
-    let mut offline = mvtap();
-    common_args(&mut offline);
-    assert!(offline
+    assert!(rig
+        .track(std::slice::from_ref(frames))
         .arg("--output")
         .arg(&off)
         .status()
         .unwrap()
         .success());
-    let mut want: Vec<String> = std::fs::read_to_string(&off)
-        .unwrap()
-        .lines()
-        .map(str::to_string)
-        .collect();
+    let mut want = csv_rows(&off);
     let mut got = lines;
     want.sort();
     got.sort();
     assert_eq!(got, want);
-    std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_dir_all(dir).ok();
+}
+
+fn has_ffmpeg() -> bool {
+    ["ffmpeg", "ffprobe"].iter().all(|t| {
+        Command::new(t)
+            .arg("-version")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    })
+}
+
+#[test]
+fn ffmpeg_sources_track_like_the_offline_run() {
+    if !has_ffmpeg() {
+        eprintln!("ffmpeg not on PATH: ffmpeg sources not tested");
+        return;
+    }
+    let rig = Rig::new("online-ffmpeg");
+    let sc = rig.s.scene();
+    let (v_, t_, n_) = (sc.views, sc.frames, sc.points);
+    // One lossless video per view, named after it (the view names the
+    // cameras and queries use).
+    let mut videos = Vec::new();
+    for v in 0..v_ {
+        for t in 0..t_ {
+            rig.write_frame(v, t);
+        }
+        let video = rig.dir.join(format!("cam{v}.mkv"));
+        let ok = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-framerate", "10", "-i"])
+            .arg(rig.frames.join(format!("cam{v}")).join("%d.png"))
+            .args(["-c:v", "ffv1", "-pix_fmt", "bgr0"])
+            .arg(&video)
+            .status()
+            .unwrap();
+        assert!(ok.success(), "ffmpeg encoding {}", video.display());
+        videos.push(video);
+    }
+    let online_csv = rig.dir.join("online.csv");
+    let out = rig
+        .track(&videos)
+        .args(["--online", "--output"])
+        .arg(&online_csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let offline_csv = rig.dir.join("offline.csv");
+    assert!(rig
+        .track(&videos)
+        .arg("--output")
+        .arg(&offline_csv)
+        .status()
+        .unwrap()
+        .success());
+    let mut got = csv_rows(&online_csv);
+    let mut want = csv_rows(&offline_csv);
+    assert_eq!(got.len(), 1 + v_ * t_ * n_);
+    got.sort();
+    want.sort();
+    assert_eq!(got, want);
+    // A source ffmpeg cannot open is an error naming it.
+    let out = rig
+        .track(&[rig.dir.join("missing.mkv")])
+        .args(["--online", "--output", "-"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("--video") && e.contains("missing.mkv"), "{e}");
+    std::fs::remove_dir_all(&rig.dir).ok();
 }
 
 #[test]

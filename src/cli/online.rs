@@ -1,5 +1,7 @@
 //! `mvtap track --online`: follows frame folders that are still being
-//! written and prints each frame's CSV rows as soon as the frame is final.
+//! written, or sources that ffmpeg reads (URLs, devices, pipes, video files
+//! read once), and prints each frame's CSV rows as soon as the frame is
+//! final.
 //!
 //! A frame counts once every view's folder has it; only names with an image
 //! extension count (writers write `x.png.part` and rename it), taken in
@@ -14,6 +16,7 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 use mvtap::io::cameras::{read_cameras, CameraRequest};
+use mvtap::io::frames::ffmpeg::LiveVideo;
 use mvtap::io::frames::folder;
 use mvtap::io::grid::grid_queries;
 use mvtap::io::queries::{read_queries, QueryRequest};
@@ -26,15 +29,20 @@ use super::track::TrackArgs;
 /// The flags of the online mode (flattened into `mvtap track`'s).
 #[derive(Args, Debug, Clone)]
 pub struct OnlineArgs {
-    /// Track frames as they arrive in the --video folders (still being
-    /// written) and write each frame's CSV rows as soon as it is final
-    /// (--output FILE.csv, or - for stdout). Learned models only.
+    /// Track frames as they arrive — in the --video folders (still being
+    /// written), or from sources ffmpeg reads (URLs, devices, pipes, video
+    /// files read once) — and write each frame's CSV rows as soon as it is
+    /// final (--output FILE.csv, or - for stdout). Learned models only.
     #[arg(long, requires = "video")]
     pub online: bool,
-    /// With --online: end the stream after this many seconds without a new
-    /// frame.
+    /// With --online and folders: end the stream after this many seconds
+    /// without a new frame (an ffmpeg source ends with its stream).
     #[arg(long, default_value_t = 10.0, requires = "online")]
     pub idle_timeout: f64,
+    /// With --online and ffmpeg sources: ffmpeg's input format (`-f`), for
+    /// sources it cannot recognise by itself (e.g. `v4l2` for a camera).
+    #[arg(long, value_name = "FORMAT", requires = "online")]
+    pub ffmpeg_format: Option<String>,
 }
 
 /// Stands in for "not queried" before the stream's length is known (the
@@ -76,23 +84,30 @@ pub fn run(args: &TrackArgs) -> Result<(), String> {
             "--threshold must be a finite number, got {threshold}"
         ));
     }
-    let mut folders = Folders::new(&args.frames.video, args.frames.views.as_deref())?;
+    let mut feed = Feed::open(
+        &args.frames.video,
+        args.frames.views.as_deref(),
+        args.online.ffmpeg_format.as_deref(),
+    )?;
     let idle = Duration::from_secs_f64(timeout);
     // The first frame of every view fixes the size.
-    if !folders.wait_for(0, idle)? {
-        return Err(format!(
-            "--online: no frame arrived in every view within {timeout} s"
-        ));
-    }
-    let first = folders.read(0)?;
+    let Some(first) = feed.next(0, idle)? else {
+        return Err(match feed {
+            Feed::Folders(_) => {
+                format!("--online: no frame arrived in every view within {timeout} s")
+            }
+            Feed::Live { .. } => "--online: the ffmpeg source ended before its first frame".into(),
+        });
+    };
     let (height, width) = (first.height, first.width);
-    let views = folders.names.len();
-    let (queries, points) = queries(args, &folders.names, height, width)?;
+    let names = feed.names().to_vec();
+    let views = names.len();
+    let (queries, points) = queries(args, &names, height, width)?;
     let cameras = match &args.inputs.cameras {
         None => OnlineCameras::None,
         Some(path) => {
             let request = CameraRequest {
-                views: &folders.names,
+                views: &names,
                 frame_files: &[],
                 frames: 1,
                 image_size: Some((width, height)),
@@ -146,12 +161,10 @@ pub fn run(args: &TrackArgs) -> Result<(), String> {
     loop {
         let f = match frame.take() {
             Some(f) => f,
-            None => {
-                if !folders.wait_for(t, idle)? {
-                    break;
-                }
-                folders.read(t)?
-            }
+            None => match feed.next(t, idle)? {
+                Some(f) => f,
+                None => break,
+            },
         };
         if (f.height, f.width) != (height, width) {
             return Err(format!(
@@ -238,6 +251,141 @@ struct Frame {
     path: PathBuf,
 }
 
+/// Where the frames come from: folders being written, or ffmpeg sources.
+enum Feed {
+    Folders(Folders),
+    Live {
+        names: Vec<String>,
+        sources: Vec<LiveVideo>,
+    },
+}
+
+impl Feed {
+    /// Folders when every --video path is a folder, ffmpeg sources when
+    /// none is.
+    fn open(
+        paths: &[PathBuf],
+        select: Option<&[String]>,
+        format: Option<&str>,
+    ) -> Result<Self, String> {
+        let folders = paths.iter().filter(|p| p.is_dir()).count();
+        if folders == paths.len() {
+            return Folders::new(paths, select).map(Feed::Folders);
+        }
+        if folders > 0 {
+            return Err(
+                "--online: --video takes either frame folders or ffmpeg sources, not both".into(),
+            );
+        }
+        let mut names = live_names(paths);
+        let mut chosen: Vec<&PathBuf> = paths.iter().collect();
+        if let Some(select) = select {
+            let mut keep = Vec::new();
+            for s in select {
+                let i = names.iter().position(|n| n == s).ok_or_else(|| {
+                    format!(
+                        "--views: no source named {s} (there are: {})",
+                        names.join(", ")
+                    )
+                })?;
+                keep.push(i);
+            }
+            chosen = keep.iter().map(|&i| &paths[i]).collect();
+            names = keep.iter().map(|&i| names[i].clone()).collect();
+        }
+        let sources = chosen
+            .iter()
+            .map(|p| {
+                let source = p.to_string_lossy();
+                LiveVideo::open(&source, format).map_err(|e| format!("--video {source}: {e}"))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let size = sources[0].size();
+        if let Some(other) = sources.iter().find(|s| s.size() != size) {
+            return Err(format!(
+                "--online: {} is {}x{}, {} is {}x{}: every view must have one size",
+                other.source(),
+                other.size().1,
+                other.size().0,
+                sources[0].source(),
+                size.1,
+                size.0
+            ));
+        }
+        Ok(Feed::Live { names, sources })
+    }
+
+    fn names(&self) -> &[String] {
+        match self {
+            Feed::Folders(f) => &f.names,
+            Feed::Live { names, .. } => names,
+        }
+    }
+
+    /// Frame `t` of every view (the next one), or `None` once the stream
+    /// has ended (folders: nothing new for `idle`, or Ctrl-C).
+    fn next(&mut self, t: usize, idle: Duration) -> Result<Option<Frame>, String> {
+        match self {
+            Feed::Folders(f) => {
+                if f.wait_for(t, idle)? {
+                    f.read(t).map(Some)
+                } else {
+                    Ok(None)
+                }
+            }
+            Feed::Live { sources, .. } => {
+                let (height, width) = sources[0].size();
+                let mut views = Vec::with_capacity(sources.len());
+                for s in sources.iter_mut() {
+                    let mut buf = vec![0u8; height * width * 3];
+                    if !s
+                        .next_frame(&mut buf)
+                        .map_err(|e| format!("--video {}: frame {t}: {e}", s.source()))?
+                    {
+                        // One view ended: the stream has (a frame only
+                        // some views have is not a frame of the rig).
+                        return Ok(None);
+                    }
+                    views.push(buf);
+                }
+                Ok(Some(Frame {
+                    views,
+                    height,
+                    width,
+                    path: PathBuf::from(sources[0].source()),
+                }))
+            }
+        }
+    }
+}
+
+/// View names of ffmpeg sources: each source's last path segment without
+/// its extension (`rtsp://host/cam0` -> `cam0`, `/data/left.mp4` ->
+/// `left`), or `view_0`, `view_1`, ... when those are empty or repeat.
+fn live_names(paths: &[PathBuf]) -> Vec<String> {
+    let names: Vec<String> = paths
+        .iter()
+        .map(|p| {
+            let s = p.to_string_lossy();
+            let last = s.rsplit(['/', '\\']).next().unwrap_or("");
+            let stem = last.split(['?', '#']).next().unwrap_or("");
+            match stem.rsplit_once('.') {
+                Some((base, _)) if !base.is_empty() => base.to_string(),
+                _ => stem.to_string(),
+            }
+        })
+        .collect();
+    let unique = names
+        .iter()
+        .enumerate()
+        .all(|(i, n)| !n.is_empty() && !names[..i].contains(n));
+    if unique {
+        names
+    } else {
+        (0..paths.len()).map(|i| format!("view_{i}")).collect()
+    }
+}
+
 /// The views' folders and the image files seen in each so far.
 struct Folders {
     names: Vec<String>,
@@ -256,7 +404,7 @@ impl Folders {
         for d in &dirs {
             if !d.is_dir() {
                 return Err(format!(
-                    "--online follows frame folders: {} is not a folder (ffmpeg sources are not followed yet)",
+                    "--online follows frame folders: {} is not a folder",
                     d.display()
                 ));
             }

@@ -228,3 +228,132 @@ impl ViewFrames for FfmpegVideo {
         Ok(())
     }
 }
+
+/// A source `ffmpeg` reads as a live stream — a URL (`rtsp://…`,
+/// `udp://…`), a device, a named pipe, or a file read once front to back:
+/// frames arrive in order, their number is not known in advance, and the
+/// stream ends when ffmpeg's output does.
+pub struct LiveVideo {
+    source: String,
+    height: usize,
+    width: usize,
+    child: Option<(Child, ChildStdout)>,
+}
+
+impl Drop for LiveVideo {
+    fn drop(&mut self) {
+        stop(&mut self.child);
+    }
+}
+
+impl LiveVideo {
+    /// Probes `source` with `ffprobe` for the frame size and starts
+    /// `ffmpeg` on it; `format` is ffmpeg's input format (`-f`, e.g.
+    /// `v4l2` for a camera device) where it cannot tell by itself.
+    pub fn open(source: &str, format: Option<&str>) -> Result<Self, FrameError> {
+        let path = PathBuf::from(source);
+        let decode = |message: String| FrameError::Decode {
+            path: path.clone(),
+            message,
+        };
+        let mut probe = Command::new("ffprobe");
+        probe.args(["-v", "error", "-select_streams", "v:0"]);
+        probe.args(["-show_entries", "stream=width,height", "-of", "csv=p=0"]);
+        if let Some(f) = format {
+            probe.args(["-f", f]);
+        }
+        let out = probe
+            .arg(source)
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| spawn_error("ffprobe", &path, e))?;
+        if !out.status.success() {
+            return Err(decode(format!(
+                "ffprobe failed: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            )));
+        }
+        let text = String::from_utf8_lossy(&out.stdout);
+        let fields: Vec<usize> = text
+            .lines()
+            .next()
+            .unwrap_or("")
+            .split(',')
+            .filter_map(|s| s.trim().parse().ok())
+            .collect();
+        let [width, height] = fields[..] else {
+            return Err(decode(format!(
+                "no video stream (ffprobe said {:?})",
+                text.trim()
+            )));
+        };
+        if width == 0 || height == 0 {
+            return Err(decode(format!("an empty frame size {width}x{height}")));
+        }
+        let mut cmd = Command::new("ffmpeg");
+        cmd.args(["-v", "error", "-nostdin"]);
+        if let Some(f) = format {
+            cmd.args(["-f", f]);
+        }
+        let mut child = cmd
+            .arg("-i")
+            .arg(source)
+            .args(["-map", "0:v:0", "-fps_mode", "passthrough"])
+            .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .map_err(|e| spawn_error("ffmpeg", &path, e))?;
+        let pipe = child
+            .stdout
+            .take()
+            .ok_or_else(|| decode("ffmpeg gave no output pipe".into()))?;
+        Ok(Self {
+            source: source.to_string(),
+            height,
+            width,
+            child: Some((child, pipe)),
+        })
+    }
+
+    /// Frame size (height, width).
+    pub fn size(&self) -> (usize, usize) {
+        (self.height, self.width)
+    }
+
+    /// The source, as given.
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+
+    /// Reads the next frame (`H * W * 3` RGB bytes) into `out`; false when
+    /// the stream has ended (a frame cut short by the end counts as none).
+    pub fn next_frame(&mut self, out: &mut [u8]) -> Result<bool, FrameError> {
+        let n = self.height * self.width * 3;
+        if out.len() != n {
+            return Err(FrameError::Layout(format!(
+                "{}: a {n}-byte frame read into {} bytes",
+                self.source,
+                out.len()
+            )));
+        }
+        let Some((_, pipe)) = self.child.as_mut() else {
+            return Ok(false);
+        };
+        match pipe.read_exact(out) {
+            Ok(()) => Ok(true),
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+                stop(&mut self.child);
+                Ok(false)
+            }
+            Err(e) => {
+                stop(&mut self.child);
+                Err(FrameError::Io {
+                    path: PathBuf::from(&self.source),
+                    source: e,
+                })
+            }
+        }
+    }
+}
