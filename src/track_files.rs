@@ -417,7 +417,7 @@ impl Tracks {
 }
 
 /// The rule of the `visible` column: visibility x confidence above the threshold.
-fn is_visible(visibility: f32, confidence: f32, threshold: f32) -> bool {
+pub fn is_visible(visibility: f32, confidence: f32, threshold: f32) -> bool {
     visibility * confidence > threshold
 }
 

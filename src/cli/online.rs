@@ -20,7 +20,7 @@ use mvtap::io::frames::ffmpeg::LiveVideo;
 use mvtap::io::frames::folder;
 use mvtap::io::grid::grid_queries;
 use mvtap::io::queries::{read_queries, QueryRequest};
-use mvtap::track_files::CSV_HEADER;
+use mvtap::track_files::{is_visible, CSV_HEADER};
 use mvtap::tracker::{self, FinalFrame, FrameCameras, OnlineCameras, OnlineSetup};
 use mvtap::TrackOptions;
 
@@ -225,7 +225,7 @@ fn write_rows(out: &mut dyn Write, finals: &[FinalFrame], threshold: f32) -> std
         for v in 0..f.views {
             for p in 0..f.points {
                 let i = v * f.points + p;
-                let visible = f.visibility[i] * f.confidence[i] > threshold;
+                let visible = is_visible(f.visibility[i], f.confidence[i], threshold);
                 writeln!(
                     out,
                     "{v},{},{p},{},{},{},{},{}",
