@@ -225,6 +225,26 @@ impl Model {
         Ok(self.encode_frame(hwc, h, w, input.precision, view, t, scratch, obs))
     }
 
+    /// Encodes frame `t` of every view (`frames[v]`: `[H][W][3]` values in
+    /// 0..=255) at a stream's size and precision.
+    fn encode_views(
+        &self,
+        frames: Vec<Vec<f32>>,
+        spec: &stream::StreamSpec,
+        t: usize,
+        scratch: &mut EncoderScratch,
+        obs: &mut dyn Observer,
+    ) -> Vec<FramePyramid> {
+        frames
+            .into_iter()
+            .enumerate()
+            .map(|(v, hwc)| {
+                let (h, w) = (spec.height, spec.width);
+                self.encode_frame(hwc, h, w, spec.precision, v, t, scratch, obs)
+            })
+            .collect()
+    }
+
     /// Encodes one frame given as `[H][W][3]` values in 0..=255 (`view` and
     /// `t` only label what the observer sees).
     #[allow(clippy::too_many_arguments)]

@@ -142,18 +142,10 @@ impl<'m> WholeStream<'m> {
 
     pub(super) fn push(&mut self, frames: Vec<Vec<f32>>, obs: &mut dyn Observer) {
         let t = self.pushed();
-        let sp = &self.spec;
-        for (v, hwc) in frames.into_iter().enumerate() {
-            let p = self.model.encode_frame(
-                hwc,
-                sp.height,
-                sp.width,
-                sp.precision,
-                v,
-                t,
-                &mut self.enc,
-                obs,
-            );
+        let pyramids = self
+            .model
+            .encode_views(frames, &self.spec, t, &mut self.enc, obs);
+        for (v, p) in pyramids.into_iter().enumerate() {
             self.pyramids[v].push(p);
         }
     }

@@ -123,22 +123,7 @@ impl<'m> WindowStream<'m> {
         let model = self.model;
         let t = self.pushed;
         let sp = &self.spec;
-        let pyramids = frames
-            .into_iter()
-            .enumerate()
-            .map(|(v, hwc)| {
-                model.encode_frame(
-                    hwc,
-                    sp.height,
-                    sp.width,
-                    sp.precision,
-                    v,
-                    t,
-                    &mut self.enc,
-                    obs,
-                )
-            })
-            .collect();
+        let pyramids = model.encode_views(frames, sp, t, &mut self.enc, obs);
         self.held.push_back(HeldFrame { pyramids, cameras });
         self.pushed += 1;
         let mut out = Vec::new();
