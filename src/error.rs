@@ -155,6 +155,15 @@ pub enum OnlineError {
         /// The frame whose push ran the first window.
         first_window_frame: usize,
     },
+    /// A query added for a frame already pushed, to a tracker that starts
+    /// each point at its query frame (the weight-free tracker online).
+    #[error("a query at frame {query_frame} was added after {pushed} frames were pushed: queries are accepted until their frame is pushed")]
+    QueryFramePassed {
+        /// The query's frame.
+        query_frame: usize,
+        /// Frames pushed when it was added.
+        pushed: usize,
+    },
     /// `push`, `add_queries` or `finish` after `finish`.
     #[error("the session has finished")]
     Finished,

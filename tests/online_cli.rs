@@ -194,8 +194,10 @@ fn online_errors_name_the_flag() {
     };
     let weights = fixture_dir("mvtap_tiny").join("weights.safetensors");
     let weights = weights.to_str().unwrap();
-    let e = run(&["--grid", "2", "--output", "-"]);
-    assert!(e.contains("--online needs --weights"), "{e}");
+    // Without weights the weight-free tracker runs online too: it waits
+    // for frames like the learned ones.
+    let e = run(&["--grid", "2", "--output", "-", "--idle-timeout", "0.3"]);
+    assert!(e.contains("no frame arrived"), "{e}");
     let e = run(&["--weights", weights, "--grid", "2", "--output", "x.npz"]);
     assert!(e.contains("--output must be a .csv file or -"), "{e}");
     let e = run(&[

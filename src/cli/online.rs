@@ -51,12 +51,6 @@ pub fn run(args: &TrackArgs) -> Result<(), String> {
             "--idle-timeout must be a positive number of seconds, got {timeout}"
         ));
     }
-    if args.weights.is_none() {
-        return Err(
-            "--online needs --weights (mvtap or cotracker3): the weight-free tracker has no online mode yet"
-                .into(),
-        );
-    }
     if args.inputs.backward || args.inputs.support_grid > 0 || args.inputs.lift {
         return Err("--online does not take --backward, --support-grid or --lift".into());
     }

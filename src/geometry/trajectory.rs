@@ -236,16 +236,7 @@ pub fn fitted_trajectories(
     let mut out = vec![None; t * n];
     for p in 0..n {
         let samples: Vec<Option<(DVec3, f64)>> = (0..t)
-            .map(|f| match placed[f * n + p] {
-                Placed::Triangulated(x, k) => Some((
-                    x,
-                    (k.saturating_sub(1).max(1) as f64).powf(params.inlier_power),
-                )),
-                Placed::Propagated(x) if params.propagated_weight > 0.0 => {
-                    Some((x, params.propagated_weight))
-                }
-                _ => None,
-            })
+            .map(|f| trajectory_sample(placed[f * n + p], params))
             .collect();
         let mut fitted = smooth_trajectory(&samples, &params.trajectory);
         if params.bridge {
@@ -256,6 +247,21 @@ pub fn fitted_trajectories(
         }
     }
     out
+}
+
+/// A 3D position as a sample of the trajectory fit, with its weight (see
+/// [`HiddenParams::propagated_weight`]); `None` when it is not one.
+pub fn trajectory_sample(placed: Placed, params: &HiddenParams) -> Option<(DVec3, f64)> {
+    match placed {
+        Placed::Triangulated(x, k) => Some((
+            x,
+            (k.saturating_sub(1).max(1) as f64).powf(params.inlier_power),
+        )),
+        Placed::Propagated(x) if params.propagated_weight > 0.0 => {
+            Some((x, params.propagated_weight))
+        }
+        _ => None,
+    }
 }
 
 /// Fills the `None` frames of `x` by linear interpolation between the

@@ -449,6 +449,16 @@ impl State {
     }
 }
 
+/// The pyramid Lucas-Kanade reads of one `[h][w][3]` RGB frame, with its
+/// noise estimate when [`KltParams::noise_aware_ncc`].
+pub(crate) fn frame_pyramid(rgb: &[u8], h: usize, w: usize, params: &KltParams) -> Pyramid {
+    let mut p = Pyramid::from_rgb(rgb, h, w, params.levels, params.window);
+    if params.noise_aware_ncc {
+        p.noise = appearance::noise_sigma(&p.levels[0].img, h, w);
+    }
+    p
+}
+
 /// Pyramids of the frames `keys` (`view * T + frame`), built in parallel
 /// from frames read from the scene (memory or stream).
 fn build_pyramids(scene: &Scene, params: &KltParams, keys: &[usize]) -> Result<Vec<Pyramid>> {
@@ -456,13 +466,11 @@ fn build_pyramids(scene: &Scene, params: &KltParams, keys: &[usize]) -> Result<V
     let mut built: Vec<Option<Result<Pyramid>>> = (0..keys.len()).map(|_| None).collect();
     kernels::par::for_each_chunk(&mut built, 1, |i, slot| {
         let k = keys[i];
-        slot[0] = Some(scene.frame(k / t, k % t).map(|rgb| {
-            let mut p = Pyramid::from_rgb(&rgb, h, w, params.levels, params.window);
-            if params.noise_aware_ncc {
-                p.noise = appearance::noise_sigma(&p.levels[0].img, h, w);
-            }
-            p
-        }));
+        slot[0] = Some(
+            scene
+                .frame(k / t, k % t)
+                .map(|rgb| frame_pyramid(&rgb, h, w, params)),
+        );
     });
     built
         .into_iter()
@@ -473,9 +481,23 @@ fn build_pyramids(scene: &Scene, params: &KltParams, keys: &[usize]) -> Result<V
 struct Engine<'a> {
     scene: &'a Scene<'a>,
     params: &'a KltParams,
-    settings: LkSettings,
+    /// The steps themselves (shared with the online tracker).
+    stepper: Stepper,
     /// `[V][T]` pyramids, `Some` only for the frames the current step reads.
     pyramids: Vec<Option<Pyramid>>,
+}
+
+/// What a Lucas-Kanade step reads besides the pyramids: the settings and
+/// every query's patch and noise.
+#[derive(Debug, Clone)]
+struct Stepper {
+    params: KltParams,
+    settings: LkSettings,
+    /// Points N per view.
+    points: usize,
+    /// Frames T: a query frame at or past it means "not queried"
+    /// (`usize::MAX` online, where the length is not known).
+    frames: usize,
     /// `[V][N]` query patches (level 0), empty when not queried.
     query_patches: Vec<Vec<f32>>,
     /// `[V][N]` noise of each query's frame ([`Pyramid::noise`], 0 when
@@ -526,10 +548,15 @@ impl<'a> Engine<'a> {
         Ok(Self {
             scene,
             params,
-            settings: params.settings(),
+            stepper: Stepper {
+                params: params.clone(),
+                settings: params.settings(),
+                points: n,
+                frames: t,
+                query_patches,
+                query_noise,
+            },
             pyramids: vec![None; v * t],
-            query_patches,
-            query_noise,
         })
     }
 
@@ -573,14 +600,26 @@ impl<'a> Engine<'a> {
 
     /// Advances every state to frame `f` in one direction.
     fn step_all(&self, states: &mut [State], f: usize, forward: bool) {
-        let n = self.scene.points;
+        let pyramid = |view: usize, frame: usize| self.pyramid(view, frame);
+        self.stepper.step_all(states, f, forward, &pyramid);
+    }
+}
+
+/// The pyramid of (view, frame) for a step (resident by then).
+type PyramidOf<'p> = dyn Fn(usize, usize) -> &'p Pyramid + Sync + 'p;
+
+impl Stepper {
+    /// Advances every state to frame `f` in one direction, reading the
+    /// pyramids through `pyramid`.
+    fn step_all<'p>(&self, states: &mut [State], f: usize, forward: bool, pyramid: &PyramidOf<'p>) {
+        let n = self.points;
         kernels::par::for_each_chunk(states, 32, |c, chunk| {
             let mut scratch = LkScratch::default();
             let mut patches = StepPatches::default();
             for (k, st) in chunk.iter_mut().enumerate() {
                 let i = c * 32 + k;
                 let (view, p) = (i / n, i % n);
-                if st.query_t >= self.scene.frames {
+                if st.query_t >= self.frames {
                     st.out = None;
                     continue;
                 }
@@ -598,7 +637,7 @@ impl<'a> Engine<'a> {
                     st.out = Some(Obs::query(st.query));
                     continue;
                 }
-                let o = self.step(view, p, st, f, &mut scratch, &mut patches);
+                let o = self.step(view, p, st, f, pyramid, &mut scratch, &mut patches);
                 st.out = Some(o);
             }
         });
@@ -680,19 +719,21 @@ impl<'a> Engine<'a> {
             && c.ncc_query >= self.params.query_ncc_threshold
     }
 
-    fn step(
+    #[allow(clippy::too_many_arguments)]
+    fn step<'p>(
         &self,
         view: usize,
         p: usize,
         st: &mut State,
         f: usize,
+        pyramid: &PyramidOf<'p>,
         scratch: &mut LkScratch,
         patches: &mut StepPatches,
     ) -> Obs {
-        let src = self.pyramid(view, st.anchor_t);
-        let dst = self.pyramid(view, f);
+        let src = pyramid(view, st.anchor_t);
+        let dst = pyramid(view, f);
         let guess = [st.last[0] + st.vel[0], st.last[1] + st.vel[1]];
-        let qi = view * self.scene.points + p;
+        let qi = view * self.points + p;
         let first = self.solve(
             src,
             dst,
@@ -771,5 +812,192 @@ impl<'a> Engine<'a> {
                 }
             }
         }
+    }
+}
+
+/// Lucas-Kanade forward in time, one frame at a time: the forward pass of
+/// [`track_klt`] for a stream (the online tracker). A point is tracked
+/// from its query frame on; there is no backward pass, so frames before
+/// it keep the placeholder (the query's position, visibility 0). Holds
+/// the pyramids of the current frame and of the points' anchor frames (at
+/// most one per (view, point)), nothing that grows with the stream.
+#[derive(Debug)]
+pub(crate) struct KltForward {
+    stepper: Stepper,
+    views: usize,
+    height: usize,
+    width: usize,
+    /// `[V][N]` (t, x, y) queries.
+    queries: Vec<f32>,
+    /// `[V][N]` tracker states (the forward direction's).
+    states: Vec<State>,
+    /// The pyramids held, by (view, frame).
+    held: std::collections::HashMap<(usize, usize), Pyramid>,
+    /// Frames pushed so far (the next frame's index).
+    frame: usize,
+}
+
+impl KltForward {
+    /// A stream of `views` views of `height` x `width` frames tracking
+    /// `[V][N]` queries (t, x, y); the parameters are checked.
+    pub(crate) fn new(
+        params: &KltParams,
+        views: usize,
+        height: usize,
+        width: usize,
+        points: usize,
+        queries: &[f32],
+    ) -> Result<Self> {
+        params.validate()?;
+        params.check_frame(height, width)?;
+        Ok(Self {
+            stepper: Stepper {
+                params: params.clone(),
+                settings: params.settings(),
+                points,
+                frames: usize::MAX,
+                query_patches: vec![Vec::new(); views * points],
+                query_noise: vec![0.0; views * points],
+            },
+            views,
+            height,
+            width,
+            queries: queries.to_vec(),
+            states: queries.chunks_exact(3).map(State::new).collect(),
+            held: std::collections::HashMap::new(),
+            frame: 0,
+        })
+    }
+
+    /// Adds `[V][M][3]` queries after every view's existing ones (their
+    /// frames not pushed yet: the caller checks).
+    pub(crate) fn add_queries(&mut self, queries: &[f32], added: usize) {
+        let (v, n) = (self.views, self.stepper.points);
+        let m = n + added;
+        let old_q = std::mem::take(&mut self.queries);
+        let old_s = std::mem::take(&mut self.states);
+        let old_p = std::mem::take(&mut self.stepper.query_patches);
+        let old_noise = std::mem::take(&mut self.stepper.query_noise);
+        for view in 0..v {
+            let (a, b) = (view * n, (view + 1) * n);
+            self.queries.extend_from_slice(&old_q[3 * a..3 * b]);
+            self.queries
+                .extend_from_slice(&queries[3 * view * added..3 * (view + 1) * added]);
+            self.states.extend_from_slice(&old_s[a..b]);
+            self.states.extend(
+                queries[3 * view * added..3 * (view + 1) * added]
+                    .chunks_exact(3)
+                    .map(State::new),
+            );
+            self.stepper.query_patches.extend_from_slice(&old_p[a..b]);
+            self.stepper
+                .query_patches
+                .extend((0..added).map(|_| Vec::new()));
+            self.stepper.query_noise.extend_from_slice(&old_noise[a..b]);
+            self.stepper.query_noise.extend((0..added).map(|_| 0.0));
+        }
+        self.stepper.points = m;
+    }
+
+    /// Points per view.
+    pub(crate) fn points(&self) -> usize {
+        self.stepper.points
+    }
+
+    /// Frames pushed so far.
+    pub(crate) fn frames_pushed(&self) -> usize {
+        self.frame
+    }
+
+    /// Pyramids held now (the current frame's and the anchors').
+    #[cfg(test)]
+    pub(crate) fn held_frames(&self) -> usize {
+        self.held.len()
+    }
+
+    /// The pushed frame `f`'s level-0 grey image of `view`, while held
+    /// (the latest frame always is).
+    pub(crate) fn grey(&self, view: usize, f: usize) -> Option<&[f32]> {
+        self.held.get(&(view, f)).map(|p| p.levels[0].img.as_slice())
+    }
+
+    /// Tracks the next frame (`[V]` RGB frames of the stream's size):
+    /// `(V, 1, N)` tracks and Lucas-Kanade's measurements, as the offline
+    /// forward pass writes them for this frame.
+    pub(crate) fn push(&mut self, frames: &[&[u8]]) -> (Tracks, KltEvidence) {
+        let (v, n, f) = (self.views, self.stepper.points, self.frame);
+        let (h, w) = (self.height, self.width);
+        let params = &self.stepper.params;
+        let mut built: Vec<Option<Pyramid>> = (0..v).map(|_| None).collect();
+        kernels::par::for_each_chunk(&mut built, 1, |view, slot| {
+            slot[0] = Some(frame_pyramid(frames[view], h, w, params));
+        });
+        for (view, p) in built.into_iter().enumerate() {
+            self.held
+                .insert((view, f), p.expect("every slot is filled"));
+        }
+        // Query patches of the points whose query frame this is.
+        let r = params.window / 2;
+        for i in 0..v * n {
+            if self.states[i].query_t == f {
+                let q = &self.queries[i * 3..i * 3 + 3];
+                let pyr = &self.held[&(i / n, f)];
+                let l0 = &pyr.levels[0];
+                let mut patch = vec![0.0; (2 * r + 1) * (2 * r + 1)];
+                sample_patch(&l0.img, l0.h, l0.w, q[1], q[2], r, &mut patch);
+                self.stepper.query_patches[i] = patch;
+                self.stepper.query_noise[i] = pyr.noise;
+            }
+        }
+        let held = &self.held;
+        let pyramid = |view: usize, frame: usize| {
+            held.get(&(view, frame))
+                .expect("the anchor frames of stepping points are held")
+        };
+        self.stepper.step_all(&mut self.states, f, true, &pyramid);
+        let mut out = Tracks::zeros(v, 1, n);
+        let mut evidence = KltEvidence::new(v, 1, n);
+        for view in 0..v {
+            evidence.noise[view] = self.held[&(view, f)].noise;
+        }
+        for (i, st) in self.states.iter().enumerate() {
+            let o = st.out.unwrap_or(Obs {
+                pos: [self.queries[i * 3 + 1], self.queries[i * 3 + 2]],
+                vis: 0.0,
+                conf: 0.0,
+                ..Obs::query([0.0; 2])
+            });
+            out.tracks[2 * i] = o.pos[0];
+            out.tracks[2 * i + 1] = o.pos[1];
+            out.visibility[i] = o.vis;
+            out.confidence[i] = o.conf;
+            if st.out.is_some() {
+                evidence.fb[i] = o.fb;
+                evidence.ncc_anchor[i] = o.ncc_anchor;
+                evidence.ncc_query[i] = o.ncc_query;
+                evidence.solved[i] = o.solved;
+                evidence.age[i] = o.age;
+            }
+        }
+        self.frame += 1;
+        self.drop_unused(f);
+        (out, evidence)
+    }
+
+    /// Keeps the pyramids a later step reads: the anchors of the points
+    /// being tracked, and frame `f` (the latest, for [`KltForward::grey`]
+    /// and as the next step's anchor).
+    fn drop_unused(&mut self, f: usize) {
+        let n = self.stepper.points;
+        let mut need = std::collections::HashSet::new();
+        for view in 0..self.views {
+            need.insert((view, f));
+        }
+        for (i, st) in self.states.iter().enumerate() {
+            if st.started {
+                need.insert((i / n, st.anchor_t));
+            }
+        }
+        self.held.retain(|k, _| need.contains(k));
     }
 }

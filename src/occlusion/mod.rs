@@ -23,6 +23,7 @@
 //! generated scenes whose seeds are disjoint from the evaluation's
 //! (`mvtap quality --fit` reproduces them; docs/klt.md lists them).
 
+pub(crate) mod causal;
 pub mod features;
 pub mod fit;
 pub mod hmm;
@@ -98,6 +99,17 @@ impl OcclusionModel {
         )
     }
 
+    /// The Platt calibration of a smoothed (or filtered) probability.
+    pub fn calibrated(&self, p: f64) -> f64 {
+        sigmoid(self.calibration[0] * logit(p) + self.calibration[1])
+    }
+
+    /// The online counterpart of the smoothing: a causal filter (the
+    /// forward pass alone) with the same prior and stay probability.
+    pub fn forward_filter(&self) -> hmm::ForwardFilter {
+        hmm::ForwardFilter::new(self.prior, self.stay)
+    }
+
     /// Calibrated, smoothed probabilities of visible `[V][T][N]` (0 where
     /// `mask` is false) from per-frame probabilities.
     fn smoothed(&self, per_frame: &[f64], mask: &[bool], views: usize, frames: usize) -> Vec<f64> {
@@ -120,8 +132,7 @@ impl OcclusionModel {
                 let s = hmm::smooth(&p, &pinned, self.prior, self.stay);
                 for f in 0..frames {
                     if mask[i(f)] {
-                        out[i(f)] =
-                            sigmoid(self.calibration[0] * logit(s[f]) + self.calibration[1]);
+                        out[i(f)] = self.calibrated(s[f]);
                     }
                 }
             }

@@ -14,6 +14,8 @@ use crate::model::Observer;
 use crate::occlusion::{track_with_occlusion, OcclusionModel};
 use crate::scene::{Scene, Tracks};
 
+use super::online::{OnlineSession, OnlineSetup};
+use super::online_weight_free::{self, Stage};
 use super::{check_cancel, PointTracker, TrackOptions, Tracker};
 
 /// Pyramidal Lucas-Kanade in each view on its own (no weights, no cameras).
@@ -36,6 +38,12 @@ impl PointTracker for Klt {
     ) -> Result<Tracks> {
         check_cancel(observer)?;
         track_klt(scene, &self.params)
+    }
+
+    /// Lucas-Kanade's forward pass, a frame at a time (each frame final
+    /// when pushed; see docs/online.md).
+    fn online(&self, setup: OnlineSetup, _options: &TrackOptions) -> Result<OnlineSession<'_>> {
+        online_weight_free::open(&self.params, Stage::PerView, setup)
     }
 }
 
@@ -176,6 +184,17 @@ impl PointTracker for KltOccluded {
         check_cancel(observer)?;
         track_with_occlusion(scene, &self.klt, &self.params, &self.model)
     }
+
+    /// The causal pipeline: Lucas-Kanade forwards, triangulation per
+    /// frame, the occlusion model's forward filter (each frame final when
+    /// pushed; see docs/online.md). The setup needs cameras.
+    fn online(&self, setup: OnlineSetup, _options: &TrackOptions) -> Result<OnlineSession<'_>> {
+        let stage = Stage::Occluded {
+            refine: &self.params,
+            model: &self.model,
+        };
+        online_weight_free::open(&self.klt, stage, setup)
+    }
 }
 
 /// The tracker that needs no weights: Lucas-Kanade, triangulated on the
@@ -221,6 +240,16 @@ impl PointTracker for WeightFree {
             self.occluded.track(scene, options, observer)
         } else {
             self.per_view.track(scene, options, observer)
+        }
+    }
+
+    /// [`KltOccluded`]'s online session when the setup has cameras,
+    /// [`Klt`]'s otherwise (see docs/online.md).
+    fn online(&self, setup: OnlineSetup, options: &TrackOptions) -> Result<OnlineSession<'_>> {
+        if matches!(setup.cameras, super::OnlineCameras::None) {
+            self.per_view.online(setup, options)
+        } else {
+            self.occluded.online(setup, options)
         }
     }
 }

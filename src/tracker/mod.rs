@@ -17,6 +17,7 @@ pub mod memory;
 mod methods;
 pub mod online;
 mod online_learned;
+mod online_weight_free;
 mod predictor;
 
 pub use crate::model::{NoObserver, Observer, Progress};
@@ -28,6 +29,7 @@ pub use methods::{
     WeightFree,
 };
 pub use online::{FinalFrame, FrameCameras, OnlineCameras, OnlineSession, OnlineSetup};
+pub use online_weight_free::replay_online;
 pub use predictor::{time_reversed, Backward, SupportGrid, COTRACKER_SUPPORT_GRID};
 
 use crate::error::Result;
