@@ -1,7 +1,8 @@
 //! `mvtap quality`: the no-weights tracker on the fixed evaluation set (or
 //! the held-out set, or the scene files of a folder with `--dir`), with
 //! OpenCV's pyramidal LK as a baseline row when python3 with cv2 is
-//! available; `--fit` refits the occlusion model.
+//! available; `--fit` refits the occlusion model; `--online` scores the
+//! online weight-free tracker.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -64,6 +65,13 @@ pub struct QualityArgs {
     /// writes it); the shipped fit by default.
     #[arg(long, conflicts_with = "fit")]
     pub occlusion_model: Option<PathBuf>,
+    /// Score the online weight-free tracker instead (frames pushed one at
+    /// a time: Lucas-Kanade forwards, triangulation per frame, the
+    /// occlusion model's causal filter; docs/online.md): its per-view and
+    /// occlusion rows, to set beside the offline table. OpenCV's row is
+    /// left out (it is offline).
+    #[arg(long, conflicts_with = "fit")]
+    pub online: bool,
     /// Leave out OpenCV's row.
     #[arg(long)]
     pub no_opencv: bool,
@@ -136,18 +144,23 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         }
         return Ok(());
     }
-    let methods = [
-        Method::PerView,
-        Method::TriangulateFinal,
-        Method::TriangulateWindow(args.window),
-        Method::Occlusion,
-    ];
+    let methods: &[Method] = if args.online {
+        &[Method::PerViewOnline, Method::OcclusionOnline]
+    } else {
+        &[
+            Method::PerView,
+            Method::TriangulateFinal,
+            Method::TriangulateWindow(args.window),
+            Method::Occlusion,
+        ]
+    };
     let script = args
         .opencv_script
         .clone()
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/opencv_lk.py"));
-    let opencv = if args.no_opencv {
-        eprintln!("OpenCV row: left out (--no-opencv)");
+    let opencv = if args.no_opencv || args.online {
+        let why = if args.online { "--online" } else { "--no-opencv" };
+        eprintln!("OpenCV row: left out ({why})");
         None
     } else {
         match opencv_available(&script) {
@@ -170,12 +183,12 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
     let rows: Result<(Vec<QualityRow>, f64), String> = match &args.dir {
         Some(dir) => {
             let files = scene_files(dir).map_err(|e| e.to_string())?;
-            benchmark_files(&files, &methods, &klt, &refine, &occlusion, external, |p| {
+            benchmark_files(&files, methods, &klt, &refine, &occlusion, external, |p| {
                 eprintln!("quality: {}", p.display())
             })
             .map_err(|e| e.to_string())
         }
-        None => benchmark(set, scenes, &methods, &klt, &refine, &occlusion, external)
+        None => benchmark(set, scenes, methods, &klt, &refine, &occlusion, external)
             .map_err(|e| e.to_string()),
     };
     let (rows, always) = rows?;

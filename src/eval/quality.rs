@@ -17,7 +17,9 @@ use crate::klt::KltParams;
 use crate::occlusion::{fit_model, fit_scene, FitScene, OcclusionModel, Prepared};
 use crate::scene::{Scene, Tracks};
 use crate::synth::{generate, QueryMode, SynthParams, SynthScene};
-use crate::tracker::{open, MethodSpec, NoObserver, TrackOptions, Triangulation};
+use crate::tracker::{
+    open, replay_online, MethodSpec, NoObserver, PointTracker, TrackOptions, Triangulation,
+};
 
 use super::{evaluate, EvalInput, MetricOptions, Metrics};
 
@@ -269,6 +271,12 @@ pub enum Method {
     /// Lucas-Kanade, triangulation on the final tracks and the occlusion
     /// model (the weight-free tracker's default).
     Occlusion,
+    /// [`Method::PerView`] online: the scene's frames pushed one at a time
+    /// ([`crate::tracker::replay_online`]).
+    PerViewOnline,
+    /// [`Method::Occlusion`] online: Lucas-Kanade forwards, triangulation
+    /// per frame, the occlusion model's causal filter (docs/online.md).
+    OcclusionOnline,
 }
 
 impl Method {
@@ -279,7 +287,14 @@ impl Method {
             Method::TriangulateFinal => "LK + triangulation (final)".into(),
             Method::TriangulateWindow(w) => format!("LK + triangulation (window {w})"),
             Method::Occlusion => "LK + triangulation + occlusion model".into(),
+            Method::PerViewOnline => "LK (per view), online".into(),
+            Method::OcclusionOnline => "LK + triangulation + occlusion model, online".into(),
         }
+    }
+
+    /// Whether the method runs online (frames pushed one at a time).
+    pub fn is_online(&self) -> bool {
+        matches!(self, Method::PerViewOnline | Method::OcclusionOnline)
     }
 
     /// The method as the method layer's description (`occlusion`: the
@@ -291,8 +306,10 @@ impl Method {
         occlusion: &OcclusionModel,
     ) -> MethodSpec {
         let triangulation = match *self {
-            Method::PerView => Triangulation::None,
-            Method::TriangulateFinal | Method::Occlusion => Triangulation::Final,
+            Method::PerView | Method::PerViewOnline => Triangulation::None,
+            Method::TriangulateFinal | Method::Occlusion | Method::OcclusionOnline => {
+                Triangulation::Final
+            }
             Method::TriangulateWindow(window) => Triangulation::Window(window),
         };
         MethodSpec {
@@ -435,11 +452,13 @@ impl<'m, 'e> QualityTally<'m, 'e> {
         for (k, m) in self.methods.iter().enumerate() {
             let start = std::time::Instant::now();
             let spec = m.spec(self.klt, self.refine, self.occlusion);
-            let tracks = open(&spec, s.scene.has_cameras())?.track(
-                &s.scene,
-                &TrackOptions::default(),
-                &mut NoObserver,
-            )?;
+            let tracker = open(&spec, s.scene.has_cameras())?;
+            let options = TrackOptions::default();
+            let tracks = if m.is_online() {
+                replay_online(&tracker, &s.scene, &options)?
+            } else {
+                tracker.track(&s.scene, &options, &mut NoObserver)?
+            };
             self.per[k].1 += start.elapsed().as_secs_f64();
             self.per[k].0.push(s.score(&tracks)?);
         }
