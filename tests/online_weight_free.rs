@@ -125,7 +125,11 @@ fn pushes_of_1_3_and_8_frames_give_the_same_frames_once_each_in_order() {
             .all(|p| (0.0..=1.0).contains(p)));
     }
     for chunk in [3, 8] {
-        assert_eq!(run_chunked(&tracker, &sc, chunk, true), one, "chunk {chunk}");
+        assert_eq!(
+            run_chunked(&tracker, &sc, chunk, true),
+            one,
+            "chunk {chunk}"
+        );
     }
     // Without cameras (per-view Lucas-Kanade) too.
     let one = run_chunked(&tracker, &sc, 1, false);
@@ -146,7 +150,10 @@ fn queries_sit_on_their_query_frames_and_the_replay_gathers_every_frame() {
                 continue; // not queried in this view
             }
             let i = tracks.index(v, q[0] as usize, p);
-            assert_eq!([tracks.tracks[2 * i], tracks.tracks[2 * i + 1]], [q[1], q[2]]);
+            assert_eq!(
+                [tracks.tracks[2 * i], tracks.tracks[2 * i + 1]],
+                [q[1], q[2]]
+            );
             assert_eq!((tracks.visibility[i], tracks.confidence[i]), (1.0, 1.0));
             // Before its query frame a point is not tracked (no backward
             // pass): never called visible.
@@ -293,7 +300,10 @@ fn a_query_is_accepted_until_its_frame_is_pushed() {
     // are accepted and start on their query.
     let tracker = WeightFree::default();
     let whole = run_chunked(&tracker, &all, 1, true);
-    assert_eq!(run_with_late_queries(&tracker, &s, &all, true, n - 3, 0), whole);
+    assert_eq!(
+        run_with_late_queries(&tracker, &s, &all, true, n - 3, 0),
+        whole
+    );
     let late = run_with_late_queries(&tracker, &s, &all, true, n - 3, late_t);
     for view in 0..v {
         for p in n - 3..n {
@@ -318,7 +328,10 @@ fn errors_are_typed() {
     let (v, h, w) = (sc.views, sc.height, sc.width);
     let tracker = WeightFree::default();
     let mut session = tracker
-        .online(setup(&sc, OnlineCameras::PerFrame), &TrackOptions::default())
+        .online(
+            setup(&sc, OnlineCameras::PerFrame),
+            &TrackOptions::default(),
+        )
         .unwrap();
     let cams = frame_cameras(&sc, 0);
     let frames: Vec<&[u8]> = (0..v).map(|view| s.frame(view, 0)).collect();
@@ -356,7 +369,10 @@ fn errors_are_typed() {
     // After finish.
     let e = online_error(session.push(&frames, Some(&cams)).unwrap_err());
     assert_eq!(e, OnlineError::Finished);
-    assert_eq!(online_error(session.finish().unwrap_err()), OnlineError::Finished);
+    assert_eq!(
+        online_error(session.finish().unwrap_err()),
+        OnlineError::Finished
+    );
     // The occlusion tracker needs cameras; a window larger than the frame
     // is refused at setup.
     let e = KltOccluded::default()

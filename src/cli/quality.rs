@@ -159,7 +159,11 @@ pub fn run(args: QualityArgs) -> Result<(), String> {
         .clone()
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/opencv_lk.py"));
     let opencv = if args.no_opencv || args.online {
-        let why = if args.online { "--online" } else { "--no-opencv" };
+        let why = if args.online {
+            "--online"
+        } else {
+            "--no-opencv"
+        };
         eprintln!("OpenCV row: left out ({why})");
         None
     } else {

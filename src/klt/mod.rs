@@ -918,7 +918,9 @@ impl KltForward {
     /// The pushed frame `f`'s level-0 grey image of `view`, while held
     /// (the latest frame always is).
     pub(crate) fn grey(&self, view: usize, f: usize) -> Option<&[f32]> {
-        self.held.get(&(view, f)).map(|p| p.levels[0].img.as_slice())
+        self.held
+            .get(&(view, f))
+            .map(|p| p.levels[0].img.as_slice())
     }
 
     /// Tracks the next frame (`[V]` RGB frames of the stream's size):

@@ -21,8 +21,7 @@ use std::collections::VecDeque;
 use glam::DVec3;
 
 use super::features::{
-    frame_features, query_patch_at, track_pos, FrameInputs, NeighbourGrids, QueryEvidence,
-    FEATURES,
+    frame_features, query_patch_at, track_pos, FrameInputs, NeighbourGrids, QueryEvidence, FEATURES,
 };
 use super::hmm::ForwardFilter;
 use super::{retriangulate, OcclusionModel};
@@ -201,8 +200,7 @@ impl CausalOcclusion {
     fn remember_neighbours(&mut self, f: usize, refined: &Tracks) {
         let (v_n, n) = (self.views, self.points);
         let threshold = self.refine.confident;
-        let confident =
-            |i: usize| refined.visibility[i] * refined.confidence[i] > threshold;
+        let confident = |i: usize| refined.visibility[i] * refined.confidence[i] > threshold;
         let grids = NeighbourGrids::new(refined, self.height, self.width, &confident);
         for i in 0..v_n * n {
             let qt = self.query_t[i];

@@ -67,14 +67,8 @@ fn engine(klt: &KltParams, stage: Stage<'_>, setup: &OnlineSetup) -> Result<Weig
                 OnlineCameras::Fixed(c) => Some(cameras(c, v)?),
                 OnlineCameras::PerFrame => None,
             };
-            let stage = CausalOcclusion::new(
-                model,
-                refine,
-                klt.window / 2,
-                (v, h, w),
-                n,
-                &setup.queries,
-            )?;
+            let stage =
+                CausalOcclusion::new(model, refine, klt.window / 2, (v, h, w), n, &setup.queries)?;
             Some((stage, fixed))
         }
     };
@@ -159,7 +153,10 @@ impl OnlineEngine for WeightFreeEngine {
 
     fn add_queries(&mut self, queries: &[f32], added: usize) -> Result<()> {
         let pushed = self.lk.frames_pushed();
-        if let Some(q) = queries.chunks_exact(3).find(|q| (q[0].trunc() as usize) < pushed) {
+        if let Some(q) = queries
+            .chunks_exact(3)
+            .find(|q| (q[0].trunc() as usize) < pushed)
+        {
             return Err(OnlineError::QueryFramePassed {
                 query_frame: q[0].trunc() as usize,
                 pushed,
@@ -245,7 +242,11 @@ fn frame_cameras(scene: &Scene<'_>, f: usize) -> FrameCameras {
     let (v, t) = (scene.views, scene.frames);
     let pick = |a: &[f32], k: usize| -> Vec<f32> {
         (0..v)
-            .flat_map(|view| a[(view * t + f) * k..(view * t + f + 1) * k].iter().copied())
+            .flat_map(|view| {
+                a[(view * t + f) * k..(view * t + f + 1) * k]
+                    .iter()
+                    .copied()
+            })
             .collect()
     };
     FrameCameras {
@@ -319,7 +320,11 @@ mod tests {
         for push in 0..200 {
             // 0, 1, ..., 23, 22, ..., 1, 0, 1, ...
             let phase = push % (2 * (t - 1));
-            let f = if phase < t { phase } else { 2 * (t - 1) - phase };
+            let f = if phase < t {
+                phase
+            } else {
+                2 * (t - 1) - phase
+            };
             let frames: Vec<&[u8]> = (0..v).map(|view| s.frame(view, f)).collect();
             let out = engine.push(&frames, None, &mut NoObserver).unwrap();
             assert_eq!(out.len(), 1);
@@ -334,5 +339,4 @@ mod tests {
         assert_eq!(most.1, n * window, "the window fills and stays full");
         assert!(engine.finish(&mut NoObserver).unwrap().is_empty());
     }
-
 }
