@@ -10,8 +10,8 @@ use std::process::Command;
 use mvtap::klt::{track_klt, KltParams};
 use mvtap::synth::{generate, QueryMode, SynthParams, SynthScene};
 use mvtap::tracker::{
-    replay_online, FinalFrame, FrameCameras, Klt, KltOccluded, OnlineCameras, OnlineSession,
-    OnlineSetup, WeightFree,
+    replay_online, FinalFrame, FrameCameras, Klt, KltOccluded, OnlineCameras, OnlineSetup,
+    WeightFree,
 };
 use mvtap::{Error, OnlineError, PointTracker, Scene, TrackOptions};
 
