@@ -33,6 +33,10 @@
 //! window of frames (the multi-view triangulation of
 //! [`crate::geometry::refine`]): corrected positions of occluded points
 //! re-seed the tracker for the next window.
+//!
+//! Online (the weight-free tracker's online stream) the forward pass runs
+//! one frame at a time with the same steps (`KltForward`); there is no
+//! backward pass.
 
 pub mod appearance;
 pub(crate) mod lucas_kanade;
