@@ -32,7 +32,8 @@ pub struct OnlineArgs {
     /// Track frames as they arrive — in the --video folders (still being
     /// written), or from sources ffmpeg reads (URLs, devices, pipes, video
     /// files read once) — and write each frame's CSV rows as soon as it is
-    /// final (--output FILE.csv, or - for stdout). Learned models only.
+    /// final (--output FILE.csv, or - for stdout). The learned models give
+    /// the offline rows bit for bit; the weight-free tracker runs causally.
     #[arg(long, requires = "video")]
     pub online: bool,
     /// With --online and folders: end the stream after this many seconds
@@ -58,12 +59,6 @@ pub fn run(args: &TrackArgs) -> Result<(), String> {
         return Err(format!(
             "--idle-timeout must be a positive number of seconds, got {timeout}"
         ));
-    }
-    if args.weights.is_none() {
-        return Err(
-            "--online needs --weights (mvtap or cotracker3): the weight-free tracker has no online mode yet"
-                .into(),
-        );
     }
     if args.inputs.backward || args.inputs.support_grid > 0 || args.inputs.lift {
         return Err("--online does not take --backward, --support-grid or --lift".into());
