@@ -6,6 +6,7 @@ use crate::model::windowing::window_starts;
 use crate::scene::{Scene, Tracks};
 use crate::tracker::{Backward, Observer, PointTracker, SupportGrid, Tracker, WeightFree};
 
+use super::online::{OnlineArrays, OnlineStream};
 use super::progress::Reporter;
 use super::{Progress, RunOptions};
 
@@ -13,15 +14,30 @@ use super::{Progress, RunOptions};
 /// offline) from weights, or the weight-free tracker. Shared between
 /// threads: `track` takes `&self`.
 pub struct Engine {
-    tracker: Box<dyn PointTracker + Send + Sync>,
+    tracker: Held,
     /// The learned model's configuration; `None` for the weight-free tracker.
     config: Option<ModelConfig>,
+}
+
+/// The tracker an engine runs, held so that an online stream opened from
+/// it can own what it needs ([`Engine::online`]): the learned tracker
+/// shares its network with its streams; the weight-free tracker is one
+/// process-wide value that no stream outlives.
+enum Held {
+    Learned(Tracker),
+    Static(&'static (dyn PointTracker + Send + Sync)),
+}
+
+/// The weight-free tracker with its default settings (made once).
+fn weight_free_tracker() -> &'static WeightFree {
+    static WEIGHT_FREE: std::sync::OnceLock<WeightFree> = std::sync::OnceLock::new();
+    WEIGHT_FREE.get_or_init(WeightFree::default)
 }
 
 impl std::fmt::Debug for Engine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Engine")
-            .field("tracker", &self.tracker.name())
+            .field("tracker", &self.name())
             .finish()
     }
 }
@@ -53,7 +69,7 @@ impl Engine {
     /// the occlusion model when the scene has cameras.
     pub fn weight_free() -> Self {
         Self {
-            tracker: Box::new(WeightFree::default()),
+            tracker: Held::Static(weight_free_tracker()),
             config: None,
         }
     }
@@ -62,13 +78,50 @@ impl Engine {
     pub fn learned(tracker: Tracker) -> Self {
         Self {
             config: Some(tracker.config().clone()),
-            tracker: Box::new(tracker),
+            tracker: Held::Learned(tracker),
         }
     }
 
     /// The tracker's name (`mvtap`, `cotracker3`, `klt`, ...).
     pub fn name(&self) -> &str {
-        self.tracker.name()
+        self.tracker().name()
+    }
+
+    /// The tracker, whichever it is.
+    fn tracker(&self) -> &(dyn PointTracker + Send + Sync) {
+        match &self.tracker {
+            Held::Learned(t) => t,
+            Held::Static(t) => *t,
+        }
+    }
+
+    /// Opens an online stream (frames pushed as they arrive, see
+    /// [`OnlineStream`]) over `setup` under `options`. The stream owns what
+    /// it needs: it may outlive the engine. Trackers without an online mode
+    /// refuse with [`crate::OnlineError::Unsupported`]; the support grid
+    /// and the backward pass are offline options and refused here.
+    pub fn online(&self, setup: &OnlineArrays<'_>, options: &RunOptions) -> Result<OnlineStream> {
+        options.check()?;
+        if options.support_grid != 0 {
+            return Err(Error::InvalidOption {
+                option: "options.support_grid".into(),
+                reason: "the support grid is an offline option (online streams track the queries alone)".into(),
+            });
+        }
+        if options.backward {
+            return Err(Error::InvalidOption {
+                option: "options.backward".into(),
+                reason: "the backward pass needs the whole clip: it is an offline option".into(),
+            });
+        }
+        let (setup, shape) = setup.setup()?;
+        let track_options = options.track_options();
+        let session = match &self.tracker {
+            Held::Learned(t) => t.online_owned(setup, &track_options)?,
+            // The 'static tracker's session borrows nothing shorter.
+            &Held::Static(t) => t.online(setup, &track_options)?,
+        };
+        Ok(OnlineStream::new(session, shape))
     }
 
     /// The learned model's configuration; `None` for the weight-free tracker.
@@ -88,7 +141,7 @@ impl Engine {
     ) -> Result<Tracks> {
         options.check()?;
         let mut reporter = Reporter::new(self.total_work(scene, options), progress);
-        let inner: &dyn PointTracker = &*self.tracker;
+        let inner: &dyn PointTracker = self.tracker();
         let track_options = options.track_options();
         let tracks = match (options.support_grid, options.backward) {
             (0, false) => inner.track(scene, &track_options, &mut reporter),

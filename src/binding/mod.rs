@@ -7,6 +7,9 @@
 //! * [`SceneArrays`]: a scene from flat borrowed arrays, every size checked
 //!   (overflow included) before the library reads them;
 //! * [`RunOptions`]: the options a binding passes, checked once;
+//! * [`OnlineArrays`], [`OnlineStream`]: online tracking over flat arrays
+//!   ([`Engine::online`]), a stream that owns what it needs so a binding's
+//!   handle can hold it;
 //! * [`Progress`]: (done, total) events whose total is known from the
 //!   first one, with cancellation;
 //! * [`files`] (feature `files`): the frame, camera and query readers,
@@ -36,11 +39,13 @@
 mod engine;
 #[cfg(feature = "files")]
 pub mod files;
+mod online;
 mod options;
 mod progress;
 mod scene;
 
 pub use engine::Engine;
+pub use online::{FrameCameraArrays, OnlineArrays, OnlineStream};
 pub use options::{
     RunOptions, PRECISION_EXACT, PRECISION_FAST, RESOLUTION_FIXED, RESOLUTION_MODEL,
     RESOLUTION_NATIVE,

@@ -5,7 +5,7 @@
 use super::encoder::EncoderScratch;
 use super::features::FramePyramid;
 use super::iteration::{WindowContext, WindowState};
-use super::stream::{FrameOutput, StreamSpec};
+use super::stream::{FrameOutput, ModelRef, StreamSpec};
 use super::{Model, ModelInput, ModelOutput, Observer, Progress};
 use crate::error::Result;
 
@@ -111,7 +111,7 @@ impl Model {
 /// video, so every frame's pyramids are held and every result becomes
 /// final at `finish` (memory grows with the stream; see docs/online.md).
 pub(crate) struct WholeStream<'m> {
-    model: &'m Model,
+    model: ModelRef<'m>,
     spec: StreamSpec,
     /// `[V][T]` pyramids.
     pyramids: Vec<Vec<FramePyramid>>,
@@ -119,7 +119,7 @@ pub(crate) struct WholeStream<'m> {
 }
 
 impl<'m> WholeStream<'m> {
-    pub(super) fn new(model: &'m Model, spec: StreamSpec) -> Self {
+    pub(super) fn new(model: ModelRef<'m>, spec: StreamSpec) -> Self {
         Self {
             model,
             pyramids: (0..spec.views).map(|_| Vec::new()).collect(),

@@ -6,6 +6,9 @@
 //! The offline passes are this stream fed the whole video and finished, so
 //! the online and offline answers are the same computation.
 
+use std::ops::Deref;
+use std::sync::Arc;
+
 use kernels::gemm::Precision;
 
 use super::offline::WholeStream;
@@ -56,17 +59,33 @@ pub(crate) enum ModelStream<'m> {
     Whole(WholeStream<'m>),
 }
 
-impl Model {
-    /// A stream over `spec`'s queries.
-    pub(crate) fn stream(&self, spec: StreamSpec) -> ModelStream<'_> {
-        match self.config.family {
-            Family::Mvtap => ModelStream::Windows(WindowStream::new(self, spec)),
-            Family::Cotracker3Offline => ModelStream::Whole(WholeStream::new(self, spec)),
+/// The model a stream runs: borrowed (the offline passes, which end
+/// before their caller returns) or shared (an online stream that outlives
+/// the tracker it was opened from, e.g. one a binding holds).
+pub(crate) enum ModelRef<'m> {
+    Borrowed(&'m Model),
+    Shared(Arc<Model>),
+}
+
+impl Deref for ModelRef<'_> {
+    type Target = Model;
+    fn deref(&self) -> &Model {
+        match self {
+            ModelRef::Borrowed(m) => m,
+            ModelRef::Shared(m) => m,
         }
     }
 }
 
-impl ModelStream<'_> {
+impl<'m> ModelStream<'m> {
+    /// A stream of `model` over `spec`'s queries.
+    pub(crate) fn new(model: ModelRef<'m>, spec: StreamSpec) -> Self {
+        match model.config.family {
+            Family::Mvtap => ModelStream::Windows(WindowStream::new(model, spec)),
+            Family::Cotracker3Offline => ModelStream::Whole(WholeStream::new(model, spec)),
+        }
+    }
+
     /// Takes frame `t` (the next one) of every view as `[H][W][3]` values in
     /// 0..=255, with its `[V]` cameras when the model uses them; returns the
     /// frames that became final.

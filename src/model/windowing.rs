@@ -9,7 +9,7 @@ use std::collections::VecDeque;
 use super::encoder::EncoderScratch;
 use super::features::FramePyramid;
 use super::iteration::{WindowContext, WindowState};
-use super::stream::{FrameOutput, StreamSpec};
+use super::stream::{FrameOutput, ModelRef, StreamSpec};
 use super::{Model, ModelInput, ModelOutput, Observer, Progress};
 use crate::error::{Error, Result};
 use crate::geometry::PinholeCamera;
@@ -43,7 +43,7 @@ struct HeldFrame {
 /// are final: no later window writes them. Only the frames from the next
 /// window's start on are held, so memory does not grow with the stream.
 pub(crate) struct WindowStream<'m> {
-    model: &'m Model,
+    model: ModelRef<'m>,
     spec: StreamSpec,
     /// `[V][N][levels][side^2][C]`, zero until a query's first window.
     track_feats: Vec<f32>,
@@ -64,7 +64,7 @@ pub(crate) struct WindowStream<'m> {
 }
 
 impl<'m> WindowStream<'m> {
-    pub(super) fn new(model: &'m Model, spec: StreamSpec) -> Self {
+    pub(super) fn new(model: ModelRef<'m>, spec: StreamSpec) -> Self {
         let mut s = Self {
             model,
             spec,
@@ -120,7 +120,7 @@ impl<'m> WindowStream<'m> {
         cameras: Option<Vec<PinholeCamera>>,
         obs: &mut dyn Observer,
     ) -> Result<Vec<FrameOutput>> {
-        let model = self.model;
+        let model = &*self.model;
         let t = self.pushed;
         let sp = &self.spec;
         let pyramids = frames
@@ -172,7 +172,7 @@ impl<'m> WindowStream<'m> {
     /// (frames past it repeat the last one), `None` while streaming (the
     /// window's frames are all pushed).
     fn run_window(&mut self, frames: Option<usize>, obs: &mut dyn Observer) -> Result<()> {
-        let model = self.model;
+        let model = &*self.model;
         let cfg = &model.config;
         let (v_, n_) = (self.spec.views, self.spec.points);
         let s_ = cfg.window_len;
@@ -347,7 +347,7 @@ impl Model {
     ) -> Result<ModelOutput> {
         let (v_, t_, n_) = (input.views, input.num_frames, input.num_points);
         let mut stream = WindowStream::new(
-            self,
+            ModelRef::Borrowed(self),
             StreamSpec {
                 views: v_,
                 height: input.height,

@@ -9,11 +9,14 @@ use crate::scene::{Scene, Tracks};
 use crate::weights::WeightStore;
 
 use super::online::{OnlineSession, OnlineSetup};
+use std::sync::Arc;
 use super::{PointTracker, Resolution, TrackOptions};
 
 /// A tracker: the network and its configuration.
 pub struct Tracker {
-    model: Model,
+    /// Shared with the online streams opened from this tracker, which may
+    /// outlive it ([`Tracker::online_owned`]).
+    model: Arc<Model>,
 }
 
 impl Tracker {
@@ -30,7 +33,9 @@ impl Tracker {
         // Packing read every matrix once; the model now uses its packed
         // copies, so the mapped file's pages need not stay resident.
         weights.release_resident_pages();
-        Ok(Self { model })
+        Ok(Self {
+            model: Arc::new(model),
+        })
     }
 
     /// Memory-maps a `.safetensors` file or a PyTorch checkpoint (`.pth`,
@@ -205,9 +210,20 @@ impl Tracker {
         })
     }
 
-    /// The network (for the online session).
-    pub(super) fn model(&self) -> &Model {
-        &self.model
+    /// The network, shared (for the online session).
+    pub(super) fn shared_model(&self) -> Arc<Model> {
+        Arc::clone(&self.model)
+    }
+
+    /// [`PointTracker::online`], as a session that holds the network
+    /// itself (shared, not copied) instead of borrowing the tracker: it may
+    /// outlive `self`, which is what a binding's handle needs.
+    pub fn online_owned(
+        &self,
+        setup: OnlineSetup,
+        options: &TrackOptions,
+    ) -> Result<OnlineSession<'static>> {
+        super::online_learned::open(self, setup, options)
     }
 
     /// Encoder FLOPs for one `h` x `w` frame (benchmarks).
@@ -328,7 +344,7 @@ impl PointTracker for Tracker {
     }
 
     fn online(&self, setup: OnlineSetup, options: &TrackOptions) -> Result<OnlineSession<'_>> {
-        super::online_learned::open(self, setup, options)
+        self.online_owned(setup, options)
     }
 }
 

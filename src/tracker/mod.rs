@@ -90,6 +90,9 @@ impl<T: PointTracker + ?Sized> PointTracker for &T {
     ) -> Result<Tracks> {
         (**self).track(scene, options, observer)
     }
+    fn online(&self, setup: OnlineSetup, options: &TrackOptions) -> Result<OnlineSession<'_>> {
+        (**self).online(setup, options)
+    }
 }
 
 /// An error when the observer asks to stop.
@@ -171,5 +174,52 @@ impl Default for TrackOptions {
             resolution: Resolution::Model,
             precision: Precision::Exact,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tracker whose online mode answers with a mark of its own.
+    struct Marked;
+
+    impl PointTracker for Marked {
+        fn name(&self) -> &str {
+            "marked"
+        }
+        fn track(&self, _: &Scene<'_>, _: &TrackOptions, _: &mut dyn Observer) -> Result<Tracks> {
+            Err(crate::Error::Input("track".into()))
+        }
+        fn online(&self, _: OnlineSetup, _: &TrackOptions) -> Result<OnlineSession<'_>> {
+            Err(crate::Error::Input("marked online".into()))
+        }
+    }
+
+    fn online_of(t: &dyn PointTracker) -> String {
+        let setup = OnlineSetup {
+            views: 1,
+            height: 8,
+            width: 8,
+            points: 1,
+            queries: vec![0.0, 1.0, 1.0],
+            cameras: OnlineCameras::None,
+        };
+        match t.online(setup, &TrackOptions::default()) {
+            Ok(_) => "a session".into(),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn references_and_boxes_forward_online() {
+        let direct = online_of(&Marked);
+        assert!(direct.contains("marked online"), "{direct}");
+        // `&T` and `Box<T>` reach the tracker's own `online`, not the
+        // default that refuses.
+        assert_eq!(online_of(&&Marked), direct);
+        assert_eq!(online_of(&Box::new(Marked)), direct);
+        let boxed: Box<dyn PointTracker> = Box::new(Marked);
+        assert_eq!(online_of(&&*boxed), direct);
     }
 }

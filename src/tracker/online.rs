@@ -78,8 +78,10 @@ pub struct FinalFrame {
 }
 
 /// A tracker's online machinery behind an [`OnlineSession`]; the session
-/// has checked every argument's shape before a call.
-pub(crate) trait OnlineEngine {
+/// has checked every argument's shape before a call. `Send`, so that a
+/// session can move to another thread (a Python call that releases the
+/// GIL, a C caller's worker).
+pub(crate) trait OnlineEngine: Send {
     /// Frame `t` (the next one) of every view, `[H][W][3]` bytes each, with
     /// its cameras when the setup said so.
     fn push(

@@ -13,15 +13,15 @@ use super::online::{
 use super::TrackOptions;
 use crate::error::{Error, OnlineError, Result};
 use crate::geometry::PinholeCamera;
-use crate::model::stream::{FrameOutput, ModelStream, StreamSpec};
+use crate::model::stream::{FrameOutput, ModelRef, ModelStream, StreamSpec};
 use crate::model::Observer;
 
 /// Opens `tracker`'s online session.
-pub(super) fn open<'a>(
-    tracker: &'a Tracker,
+pub(super) fn open(
+    tracker: &Tracker,
     setup: OnlineSetup,
     options: &TrackOptions,
-) -> Result<OnlineSession<'a>> {
+) -> Result<OnlineSession<'static>> {
     validate_setup(&setup)?;
     let frame = tracker.model_frame(setup.height, setup.width, options)?;
     let uses_camera = tracker.config().uses_camera();
@@ -37,7 +37,8 @@ pub(super) fn open<'a>(
     };
     let mut queries = setup.queries.clone();
     scale_queries(&mut queries, &frame);
-    let stream = tracker.model().stream(StreamSpec {
+    // The stream holds the network (shared), so the session borrows nothing.
+    let stream = ModelStream::new(ModelRef::Shared(tracker.shared_model()), StreamSpec {
         views: setup.views,
         height: frame.height,
         width: frame.width,
@@ -58,8 +59,8 @@ pub(super) fn open<'a>(
     Ok(OnlineSession::new(&setup, Box::new(engine)))
 }
 
-struct LearnedEngine<'a> {
-    stream: ModelStream<'a>,
+struct LearnedEngine {
+    stream: ModelStream<'static>,
     frame: ModelFrame,
     uses_camera: bool,
     /// The setup's cameras at the model's resolution, when fixed.
@@ -89,7 +90,7 @@ fn scale_queries(queries: &mut [f32], frame: &ModelFrame) {
     }
 }
 
-impl LearnedEngine<'_> {
+impl LearnedEngine {
     fn to_final(&self, out: Vec<FrameOutput>) -> Vec<FinalFrame> {
         out.into_iter()
             .map(|mut r| {
@@ -107,7 +108,7 @@ impl LearnedEngine<'_> {
     }
 }
 
-impl OnlineEngine for LearnedEngine<'_> {
+impl OnlineEngine for LearnedEngine {
     fn push(
         &mut self,
         frames: &[&[u8]],
