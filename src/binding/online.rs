@@ -299,8 +299,9 @@ impl OnlineStream {
     /// t of every view), `cameras` its cameras when the stream takes them
     /// per frame. Returns the frames that became final. `cancel` is asked
     /// before and during the work; `true` stops it with
-    /// [`Error::Cancelled`] (the stream is then unusable, unless the stop
-    /// came before any work).
+    /// [`Error::Cancelled`] at the next point where the tracker checks (the
+    /// stream is then unusable, unless the stop came before any work; a
+    /// push whose work completed returns its frames).
     pub fn push(
         &mut self,
         frames: &[u8],
