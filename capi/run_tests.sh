@@ -30,6 +30,7 @@ HELPERS=(capi/examples/fixture.c capi/examples/npz.c)
 "$CC" "${CFLAGS[@]}" capi/tests/errors.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/errors"
 "$CC" "${CFLAGS[@]}" capi/tests/threads.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/threads"
 "$CC" "${CFLAGS[@]}" capi/tests/soak.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/soak"
+"$CC" "${CFLAGS[@]}" capi/tests/online.c "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/online"
 
 echo "== the example on $FIXTURE"
 "$OUT/track" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
@@ -38,6 +39,9 @@ echo "== error paths"
 tail -n 1 "$OUT/errors.log"
 echo "== one tracker, two threads"
 "$OUT/threads" "$FIXTURE"
+echo "== online streams (pushed frame by frame == mvtap_track bit for bit)"
+"$OUT/online" "$FIXTURE" > "$OUT/online.log" || { cat "$OUT/online.log"; exit 1; }
+tail -n 1 "$OUT/online.log"
 
 # The same C programs under AddressSanitizer and UndefinedBehaviorSanitizer
 # (clang, Debian's libclang-rt): out-of-bounds or use-after-free on the C
@@ -53,16 +57,17 @@ if [ -z "${MVTAP_NO_SANITIZERS:-}" ]; then
     $SUDO apt-get update -qq && $SUDO apt-get install -y -qq clang >/dev/null
   fi
   SAN=(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
-  for prog in examples/track tests/errors tests/threads tests/soak; do
+  for prog in examples/track tests/errors tests/threads tests/soak tests/online; do
     name=$(basename "$prog")
     clang "${CFLAGS[@]}" "${SAN[@]}" "capi/$prog.c" "${HELPERS[@]}" "${LIBS[@]}" -o "$OUT/$name-san"
   done
   export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-  echo "== under ASan + UBSan: the example, the error paths, two threads, a 20-clip soak"
+  echo "== under ASan + UBSan: the example, the error paths, two threads, a 20-clip soak, online"
   "$OUT/track-san" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
   "$OUT/errors-san" "$FIXTURE" > "$OUT/errors-san.log" || { cat "$OUT/errors-san.log"; exit 1; }
   "$OUT/threads-san" "$FIXTURE"
   "$OUT/soak-san" "$FIXTURE" 20
+  "$OUT/online-san" "$FIXTURE" > "$OUT/online-san.log" || { cat "$OUT/online-san.log"; exit 1; }
   unset ASAN_OPTIONS UBSAN_OPTIONS
 fi
 
@@ -85,4 +90,8 @@ echo "== the example under valgrind"
 valgrind --error-exitcode=1 --leak-check=full --show-leak-kinds=definite \
   --errors-for-leak-kinds=definite -q \
   "$OUT/track" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
+echo "== the online test under valgrind"
+valgrind --error-exitcode=1 --leak-check=full --show-leak-kinds=definite \
+  --errors-for-leak-kinds=definite -q "$OUT/online" "$FIXTURE" > "$OUT/online-valgrind.log" \
+  || { cat "$OUT/online-valgrind.log"; exit 1; }
 echo "== capi: all passed"

@@ -16,7 +16,9 @@
  * Ownership: the library never keeps a pointer it is given past the call
  * that received it; the caller owns every array it passes in and out.
  * Trackers are created by mvtap_tracker_open / _from_bytes / _klt and
- * released with mvtap_tracker_free.
+ * released with mvtap_tracker_free; online streams by mvtap_online_open,
+ * released with mvtap_online_free (the frames a stream returns point into
+ * it, see MvtapOnlineFrame).
  *
  * Thread safety: a tracker may be used from several threads at once
  * (concurrent mvtap_track calls on one tracker are safe and give the same
@@ -128,6 +130,71 @@ void mvtap_tracker_free(MvtapTracker *tracker);                          /* NULL
  * other or the scene's arrays. options == NULL means the defaults. */
 MvtapStatus mvtap_track(const MvtapTracker *tracker, const MvtapScene *scene, const MvtapOptions *options /* NULL: defaults */,
                         float *tracks /* views*frames*points*2 */, float *visibility, float *confidence /* views*frames*points */);
+
+/* ---- Online tracking: a live rig's frames pushed as they arrive. ----
+ *
+ * mvtap_online_open starts a stream on a tracker; mvtap_online_push takes
+ * frame t of every view (t = 0, 1, ...) and makes ready the frames whose
+ * tracks became final; mvtap_online_finish ends the stream and makes the
+ * rest ready. Read the ready frames with mvtap_online_frame. For the
+ * learned models, the frames of all pushes and the finish, in order, are
+ * bit for bit what mvtap_track gives on the whole clip (same options).
+ * Trackers without an online mode refuse at open with MVTAP_ERR_ARGUMENT
+ * ("... has no online mode").
+ *
+ * Ownership: the stream holds what it needs (the learned network is
+ * shared with the tracker, not copied), so the tracker may be freed while
+ * the stream is in use. A stream is used by one call at a time (it may
+ * move between threads); free it with mvtap_online_free. */
+typedef struct MvtapOnline MvtapOnline;
+
+/* What a stream tracks. Borrowed for the duration of mvtap_online_open only. */
+typedef struct MvtapOnlineSetup {
+  uint32_t views, height, width, points; /* non-zero; frames are height x width */
+  const float *queries;    /* views*points*3: (t, x, y), t the stream's frame index */
+  const float *intrinsics; /* views*9 cameras fixed for the whole stream, or NULL */
+  const float *extrinsics; /* views*16 world-to-camera, or NULL (with intrinsics) */
+  const float *distortion; /* views*5 OpenCV (k1, k2, p1, p2, k3) of the fixed cameras, or NULL */
+  uint32_t per_frame_cameras; /* non-zero: every push brings its frame's cameras (fixed ones NULL) */
+} MvtapOnlineSetup;
+
+/* One frame whose tracks are final. Its arrays point into the stream and
+ * stay valid until the next push, finish or free of that stream. */
+typedef struct MvtapOnlineFrame {
+  uint32_t frame;            /* index in the stream */
+  uint32_t views, points;    /* points: every query added before the frame became final */
+  const float *tracks;       /* views*points*2: (x, y) in pixels */
+  const float *visibility;   /* views*points */
+  const float *confidence;   /* views*points */
+} MvtapOnlineFrame;
+
+/* Opens a stream. options: iters, resolution, precision as for mvtap_track
+ * (NULL: defaults); its progress callback is not called. On error *out is NULL. */
+MvtapStatus mvtap_online_open(const MvtapTracker *tracker, const MvtapOnlineSetup *setup,
+                              const MvtapOptions *options /* NULL: defaults */, MvtapOnline **out);
+
+/* Pushes the next frame: frames is len == views*height*width*3 RGB bytes
+ * (frame t of every view, view-major; another len is MVTAP_ERR_INPUT). intrinsics (views*9) and extrinsics
+ * (views*16) are that frame's cameras when the setup said per_frame_cameras,
+ * else NULL. *ready (may be NULL) is set to the number of frames made ready
+ * (0 on error). Push after finish: MVTAP_ERR_INPUT. */
+MvtapStatus mvtap_online_push(MvtapOnline *stream, const uint8_t *frames, size_t len,
+                              const float *intrinsics, const float *extrinsics, uint32_t *ready);
+
+/* Adds points queries per view (views*points*3, (t, x, y)) after the
+ * existing ones; refused (MVTAP_ERR_INPUT) once they would change frames
+ * already made ready. */
+MvtapStatus mvtap_online_add_queries(MvtapOnline *stream, uint32_t points, const float *queries);
+
+/* Ends the stream; *ready (may be NULL) frames not made ready before are now. */
+MvtapStatus mvtap_online_finish(MvtapOnline *stream, uint32_t *ready);
+
+/* Ready frame index (0 <= index < *ready of the last push or finish), in
+ * stream order. */
+MvtapStatus mvtap_online_frame(const MvtapOnline *stream, uint32_t index, MvtapOnlineFrame *out);
+
+/* Releases a stream. NULL is a no-op. */
+void mvtap_online_free(MvtapOnline *stream);
 
 /* This thread's last error message, "" after success; valid until the next call on this thread.
  * Set by every function returning MvtapStatus; never NULL. */

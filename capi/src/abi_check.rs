@@ -49,6 +49,9 @@ named!(
     MvtapTracker => "MvtapTracker",
     MvtapScene => "MvtapScene",
     MvtapOptions => "MvtapOptions",
+    MvtapOnline => "MvtapOnline",
+    MvtapOnlineSetup => "MvtapOnlineSetup",
+    MvtapOnlineFrame => "MvtapOnlineFrame",
 );
 
 impl<T: CType> CType for *const T {
@@ -141,6 +144,30 @@ fn functions() -> Vec<(&'static str, String)> {
             c_of(mvtap_last_error as extern "C" fn() -> _),
         ),
         ("mvtap_version", c_of(mvtap_version as extern "C" fn() -> _)),
+        (
+            "mvtap_online_open",
+            c_of(mvtap_online_open as unsafe extern "C" fn(_, _, _, _) -> _),
+        ),
+        (
+            "mvtap_online_push",
+            c_of(mvtap_online_push as unsafe extern "C" fn(_, _, _, _, _, _) -> _),
+        ),
+        (
+            "mvtap_online_add_queries",
+            c_of(mvtap_online_add_queries as unsafe extern "C" fn(_, _, _) -> _),
+        ),
+        (
+            "mvtap_online_finish",
+            c_of(mvtap_online_finish as unsafe extern "C" fn(_, _) -> _),
+        ),
+        (
+            "mvtap_online_frame",
+            c_of(mvtap_online_frame as unsafe extern "C" fn(_, _, _) -> _),
+        ),
+        (
+            "mvtap_online_free",
+            c_of(mvtap_online_free as unsafe extern "C" fn(_)),
+        ),
     ]
 }
 
@@ -233,6 +260,25 @@ fn layouts() -> Vec<Layout> {
             precision,
             progress,
             user
+        }),
+        layout!(MvtapOnlineSetup {
+            views,
+            height,
+            width,
+            points,
+            queries,
+            intrinsics,
+            extrinsics,
+            distortion,
+            per_frame_cameras
+        }),
+        layout!(MvtapOnlineFrame {
+            frame,
+            views,
+            points,
+            tracks,
+            visibility,
+            confidence
         }),
     ]
 }

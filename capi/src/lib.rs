@@ -15,7 +15,10 @@ use std::ffi::{c_char, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 
-use mvtap::binding::{self, Engine, RunOptions, SceneArrays};
+use mvtap::binding::{
+    self, Engine, FrameCameraArrays, OnlineArrays, OnlineStream, RunOptions, SceneArrays,
+};
+use mvtap::tracker::FinalFrame;
 use mvtap::ErrorKind;
 
 #[cfg(test)]
@@ -31,6 +34,62 @@ const _: () = {
     const fn shareable<T: Send + Sync>() {}
     shareable::<MvtapTracker>()
 };
+
+/// An online stream (opaque to C): frames pushed one at a time, with the
+/// frames that became final at the last push or finish.
+pub struct MvtapOnline {
+    stream: OnlineStream,
+    ready: Vec<FinalFrame>,
+}
+
+// A stream may be handed to another thread (one call at a time).
+const _: () = {
+    const fn movable<T: Send>() {}
+    movable::<MvtapOnline>()
+};
+
+/// What an online stream tracks (`MvtapOnlineSetup` in the header).
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct MvtapOnlineSetup {
+    /// Views V.
+    pub views: u32,
+    /// Frame height H.
+    pub height: u32,
+    /// Frame width W.
+    pub width: u32,
+    /// Query points N per view at the start.
+    pub points: u32,
+    /// `views*points*3` (t, x, y).
+    pub queries: *const f32,
+    /// Fixed cameras: `views*9`, or NULL.
+    pub intrinsics: *const f32,
+    /// Fixed cameras: `views*16`, or NULL.
+    pub extrinsics: *const f32,
+    /// Fixed cameras: `views*5` distortion, or NULL.
+    pub distortion: *const f32,
+    /// Non-zero: every push brings its frame's cameras.
+    pub per_frame_cameras: u32,
+}
+
+/// One final frame of an online stream (`MvtapOnlineFrame` in the header),
+/// pointing into the stream.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct MvtapOnlineFrame {
+    /// The frame's index in the stream.
+    pub frame: u32,
+    /// Views V.
+    pub views: u32,
+    /// Points N.
+    pub points: u32,
+    /// `views*points*2`.
+    pub tracks: *const f32,
+    /// `views*points`.
+    pub visibility: *const f32,
+    /// `views*points`.
+    pub confidence: *const f32,
+}
 
 /// What a call returned (`MvtapStatus` in the header).
 #[repr(C)]
@@ -499,6 +558,259 @@ pub unsafe extern "C" fn mvtap_track(
         }
         Ok(())
     })
+}
+
+/// Opens an online stream on `tracker`.
+///
+/// # Safety
+/// `tracker` is NULL or from this library; `setup` and `options` NULL or
+/// readable, the setup's arrays readable for their sizes; `out` NULL or
+/// writable.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_online_open(
+    tracker: *const MvtapTracker,
+    setup: *const MvtapOnlineSetup,
+    options: *const MvtapOptions,
+    out: *mut *mut MvtapOnline,
+) -> MvtapStatus {
+    guard("mvtap_online_open", || {
+        if out.is_null() {
+            return Err(Failure::argument("out is NULL"));
+        }
+        // SAFETY: non-NULL; the caller promises it is valid for one write.
+        unsafe { out.write(std::ptr::null_mut()) };
+        if tracker.is_null() {
+            return Err(Failure::argument("tracker is NULL"));
+        }
+        if setup.is_null() {
+            return Err(Failure::argument("setup is NULL"));
+        }
+        // SAFETY: non-NULL; made by this library and alive by contract.
+        let tracker = unsafe { &*tracker };
+        // SAFETY: non-NULL and readable by the caller's promise; copied.
+        let s = unsafe { setup.read() };
+        let o = if options.is_null() {
+            MvtapOptions::default()
+        } else {
+            // SAFETY: non-NULL and readable by the caller's promise; copied.
+            unsafe { options.read() }
+        };
+        let run = self::options(&o)?;
+        let (v, n) = (s.views, s.points);
+        if v == 0 || s.height == 0 || s.width == 0 || n == 0 {
+            return Err(Failure::argument(format!(
+                "setup has a zero size: views={v} height={} width={} points={n}",
+                s.height, s.width
+            )));
+        }
+        let query_len = product("queries", &[v, n, 3])?;
+        // The slices end with this block: the stream copies what it keeps.
+        let stream = {
+            // SAFETY: readable for query_len floats by the caller's promise.
+            let queries = unsafe { input("setup.queries", s.queries, query_len)? };
+            let camera = |what: &str, ptr: *const f32, k: u32| -> Result<Option<&[f32]>, Failure> {
+                if ptr.is_null() {
+                    return Ok(None);
+                }
+                let len = product(what, &[v, k])?;
+                // SAFETY: non-NULL, readable for views*k floats (caller).
+                Ok(Some(unsafe { input(what, ptr, len)? }))
+            };
+            let arrays = OnlineArrays {
+                intrinsics: camera("setup.intrinsics", s.intrinsics, 9)?,
+                extrinsics: camera("setup.extrinsics", s.extrinsics, 16)?,
+                distortion: camera("setup.distortion", s.distortion, 5)?,
+                per_frame_cameras: s.per_frame_cameras != 0,
+                ..OnlineArrays::new(v as usize, s.height as usize, s.width as usize, queries)
+            };
+            tracker.engine.online(&arrays, &run)?
+        };
+        let handle = Box::into_raw(Box::new(MvtapOnline {
+            stream,
+            ready: Vec::new(),
+        }));
+        // SAFETY: `out` is non-NULL and writable (checked above).
+        unsafe { out.write(handle) };
+        Ok(())
+    })
+}
+
+/// The stream behind a handle, checked for NULL.
+///
+/// # Safety
+/// `stream` is NULL or from `mvtap_online_open`, not freed, used by no
+/// other call at the same time.
+unsafe fn stream_mut<'a>(stream: *mut MvtapOnline) -> Result<&'a mut MvtapOnline, Failure> {
+    if stream.is_null() {
+        return Err(Failure::argument("stream is NULL"));
+    }
+    // SAFETY: non-NULL, from Box::into_raw, exclusive by the caller's promise.
+    Ok(unsafe { &mut *stream })
+}
+
+/// Writes the number of ready frames, when asked.
+///
+/// # Safety
+/// `ready` is NULL or writable.
+unsafe fn tell_ready(ready: *mut u32, s: &MvtapOnline) {
+    if !ready.is_null() {
+        // SAFETY: non-NULL and writable by the caller's promise.
+        unsafe { ready.write(saturate(s.ready.len() as u64)) };
+    }
+}
+
+/// Pushes the next frame of every view.
+///
+/// # Safety
+/// `stream` NULL or a live stream used by no other call at the same time;
+/// `frames` NULL or readable for `len` bytes; `intrinsics`
+/// and `extrinsics` NULL or readable for views*9 and views*16 floats;
+/// `ready` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_online_push(
+    stream: *mut MvtapOnline,
+    frames: *const u8,
+    len: usize,
+    intrinsics: *const f32,
+    extrinsics: *const f32,
+    ready: *mut u32,
+) -> MvtapStatus {
+    guard("mvtap_online_push", || {
+        // SAFETY: forwarded caller promise.
+        let s = unsafe { stream_mut(stream)? };
+        s.ready.clear();
+        // SAFETY: forwarded caller promise on `ready`.
+        unsafe { tell_ready(ready, s) };
+        let v = saturate(s.stream.views() as u64);
+        if len > isize::MAX as usize {
+            return Err(Failure::argument("len is too large"));
+        }
+        // SAFETY: readable for `len` bytes (caller), len <= isize::MAX; the
+        // core checks it is views*height*width*3.
+        let frames = unsafe { input("frames", frames, len)? };
+        let cameras = match (intrinsics.is_null(), extrinsics.is_null()) {
+            (true, true) => None,
+            (false, false) => Some(FrameCameraArrays {
+                // SAFETY: non-NULL, readable for views*9 floats (caller).
+                intrinsics: unsafe { input("intrinsics", intrinsics, product("intrinsics", &[v, 9])?)? },
+                // SAFETY: non-NULL, readable for views*16 floats (caller).
+                extrinsics: unsafe { input("extrinsics", extrinsics, product("extrinsics", &[v, 16])?)? },
+                distortion: None,
+            }),
+            _ => {
+                return Err(Failure::argument(
+                    "intrinsics and extrinsics are given together (or neither)",
+                ))
+            }
+        };
+        s.ready = s.stream.push(frames, cameras, &mut || false)?;
+        // SAFETY: forwarded caller promise on `ready`.
+        unsafe { tell_ready(ready, s) };
+        Ok(())
+    })
+}
+
+/// Adds query points to every view.
+///
+/// # Safety
+/// `stream` NULL or a live stream used by no other call at the same time;
+/// `queries` NULL or readable for views*points*3 floats.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_online_add_queries(
+    stream: *mut MvtapOnline,
+    points: u32,
+    queries: *const f32,
+) -> MvtapStatus {
+    guard("mvtap_online_add_queries", || {
+        // SAFETY: forwarded caller promise.
+        let s = unsafe { stream_mut(stream)? };
+        if points == 0 {
+            return Err(Failure::argument("points is 0"));
+        }
+        let len = product("queries", &[saturate(s.stream.views() as u64), points, 3])?;
+        // SAFETY: readable for views*points*3 floats (caller).
+        let queries = unsafe { input("queries", queries, len)? };
+        s.stream.add_queries(queries)?;
+        Ok(())
+    })
+}
+
+/// Ends the stream; the frames not returned yet become ready.
+///
+/// # Safety
+/// `stream` NULL or a live stream used by no other call at the same time;
+/// `ready` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_online_finish(
+    stream: *mut MvtapOnline,
+    ready: *mut u32,
+) -> MvtapStatus {
+    guard("mvtap_online_finish", || {
+        // SAFETY: forwarded caller promise.
+        let s = unsafe { stream_mut(stream)? };
+        s.ready.clear();
+        // SAFETY: forwarded caller promise on `ready`.
+        unsafe { tell_ready(ready, s) };
+        s.ready = s.stream.finish(&mut || false)?;
+        // SAFETY: forwarded caller promise on `ready`.
+        unsafe { tell_ready(ready, s) };
+        Ok(())
+    })
+}
+
+/// Ready frame `index` of the last push or finish.
+///
+/// # Safety
+/// `stream` NULL or a live stream not being pushed to by another call;
+/// `out` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_online_frame(
+    stream: *const MvtapOnline,
+    index: u32,
+    out: *mut MvtapOnlineFrame,
+) -> MvtapStatus {
+    guard("mvtap_online_frame", || {
+        if stream.is_null() {
+            return Err(Failure::argument("stream is NULL"));
+        }
+        if out.is_null() {
+            return Err(Failure::argument("out is NULL"));
+        }
+        // SAFETY: non-NULL, from Box::into_raw, alive by contract; read only.
+        let s = unsafe { &*stream };
+        let Some(f) = s.ready.get(index as usize) else {
+            return Err(Failure::argument(format!(
+                "index {index}: the last push or finish made {} frames ready",
+                s.ready.len()
+            )));
+        };
+        let frame = MvtapOnlineFrame {
+            frame: saturate(f.frame as u64),
+            views: saturate(f.views as u64),
+            points: saturate(f.points as u64),
+            tracks: f.tracks.as_ptr(),
+            visibility: f.visibility.as_ptr(),
+            confidence: f.confidence.as_ptr(),
+        };
+        // SAFETY: non-NULL and writable by the caller's promise.
+        unsafe { out.write(frame) };
+        Ok(())
+    })
+}
+
+/// Frees a stream; NULL is a no-op.
+///
+/// # Safety
+/// `stream` is NULL or came from `mvtap_online_open` and is not used afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn mvtap_online_free(stream: *mut MvtapOnline) {
+    if stream.is_null() {
+        return;
+    }
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: made by Box::into_raw in mvtap_online_open, freed once by contract.
+        drop(unsafe { Box::from_raw(stream) });
+    }));
 }
 
 /// A count as the C header's `uint32_t`, saturated.
