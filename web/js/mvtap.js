@@ -6,7 +6,10 @@
 //   const tracker = Tracker.fromBytes(bytes);   // .safetensors / .pth / .ckpt
 //   const klt = Tracker.klt();
 //   const out = tracker.track(scene, { iters: 4, resolution: 'model', onProgress });
-//   tracker.free(); klt.free();
+//   const stream = tracker.online({ views, height, width, queries, intrinsics, extrinsics });
+//   for (const frame of live) for (const f of stream.push(frame)) draw(f);  // f.frame, f.tracks, ...
+//   for (const f of stream.finish()) draw(f);
+//   stream.free(); tracker.free(); klt.free();
 //
 // Also exported for the demo page: synth(params) and lift(scene, view).
 
@@ -281,7 +284,136 @@ export class Tracker {
     }
   }
 
+  /**
+   * Opens an online stream: frames pushed as they arrive, each frame's
+   * tracks returned once final (see OnlineStream). `setup`: { views,
+   * height, width, queries (views*points*3, (t, x, y), t the stream's
+   * frame index), intrinsics (views*9) and extrinsics (views*16) for
+   * cameras that do not move, or perFrameCameras: true when every push
+   * brings its own }. `options`: { iters, resolution } as for track.
+   * The stream owns what it needs: the tracker may be freed first.
+   */
+  online(setup, options) {
+    if (this.#id === 0) throw new Error('the tracker was freed');
+    if (setup === null || typeof setup !== 'object') throw new Error('setup must be an object');
+    const dims = ['views', 'height', 'width'].map((k) => count(setup, k));
+    const queries = floatsOf(setup.queries, 'setup.queries', false);
+    const k = floatsOf(setup.intrinsics, 'setup.intrinsics', true);
+    const e = floatsOf(setup.extrinsics, 'setup.extrinsics', true);
+    const perFrame = setup.perFrameCameras ?? false;
+    if (typeof perFrame !== 'boolean') throw new Error('setup.perFrameCameras must be a boolean');
+    const o = trackOptions(options);
+    if (o.onProgress !== null) throw new Error('options.onProgress is not taken by online streams');
+    const ids = [];
+    try {
+      ids.push(copyIn(queries, true));
+      ids.push(k === null ? 0 : copyIn(k, true));
+      ids.push(e === null ? 0 : copyIn(e, true));
+    } catch (err) {
+      ids.forEach((id) => { if (id !== 0) call('mvtap_web_free', id); });
+      throw err;
+    }
+    // The buffers are consumed by the call, whatever its outcome.
+    const id = checked(call('mvtap_web_online_open', this.#id, ...dims, ...ids, perFrame ? 1 : 0,
+                            o.iters, ...o.res));
+    return new OnlineStream(constructing, id, dims[0]);
+  }
+
   /** Releases the tracker's memory; the object cannot track afterwards. */
+  free() {
+    if (this.#id !== 0) {
+      registry?.unregister(this);
+      if (wasm !== null && broken === null) call('mvtap_web_free', this.#id);
+      this.#id = 0;
+    }
+  }
+}
+
+/** The frames of a frames object, copied out, and the object freed. */
+function framesOut(id, views) {
+  try {
+    const out = [];
+    const n = call('mvtap_web_frames_count', id) >>> 0;
+    for (let i = 0; i < n; i++) {
+      const visibility = copyOut(Float32Array, id, 3 * i + 1);
+      out.push({
+        frame: call('mvtap_web_frames_index', id, i) >>> 0,
+        views,
+        points: visibility.length / views,
+        tracks: copyOut(Float32Array, id, 3 * i),
+        visibility,
+        confidence: copyOut(Float32Array, id, 3 * i + 2),
+      });
+    }
+    return out;
+  } finally {
+    call('mvtap_web_free', id);
+  }
+}
+
+/**
+ * An online stream (from tracker.online). push(frames, cameras) takes
+ * frame t of every view (Uint8Array views*height*width*3, view-major) and
+ * cameras { intrinsics (views*9), extrinsics (views*16) } when the setup
+ * said perFrameCameras; it returns the frames that became final, in
+ * order: [{ frame, views, points, tracks (Float32Array (views, points, 2)),
+ * visibility, confidence (views, points) }]. finish() returns the rest.
+ * For the learned models they are, concatenated, bit for bit what track
+ * gives on the whole clip. Errors throw an Error with the library's message.
+ */
+export class OnlineStream {
+  #id;
+  #views;
+
+  /** Not for callers: use tracker.online(setup). */
+  constructor(token, id, views) {
+    if (token !== constructing) throw new Error('use tracker.online(setup)');
+    this.#id = id;
+    this.#views = views;
+    registry?.register(this, id, this);
+  }
+
+  #live() {
+    if (this.#id === 0) throw new Error('the online stream was freed');
+  }
+
+  /** Pushes the next frame of every view; returns the frames that became final. */
+  push(frames, cameras) {
+    this.#live();
+    if (!isBytes(frames)) throw new Error('push: frames must be a Uint8Array');
+    let k = null;
+    let e = null;
+    if (cameras !== undefined && cameras !== null) {
+      if (typeof cameras !== 'object') throw new Error('push: cameras must be { intrinsics, extrinsics }');
+      k = floatsOf(cameras.intrinsics, 'push: cameras.intrinsics', false);
+      e = floatsOf(cameras.extrinsics, 'push: cameras.extrinsics', false);
+    }
+    const ids = [];
+    try {
+      ids.push(copyIn(frames, false));
+      ids.push(k === null ? 0 : copyIn(k, true));
+      ids.push(e === null ? 0 : copyIn(e, true));
+    } catch (err) {
+      ids.forEach((id) => { if (id !== 0) call('mvtap_web_free', id); });
+      throw err;
+    }
+    return framesOut(checked(call('mvtap_web_online_push', this.#id, ...ids)), this.#views);
+  }
+
+  /** Adds queries (views*m*3, (t, x, y)) after every view's existing ones. */
+  addQueries(queries) {
+    this.#live();
+    const q = copyIn(floatsOf(queries, 'addQueries: queries', false), true);
+    checked(call('mvtap_web_online_add_queries', this.#id, q));
+  }
+
+  /** Ends the stream; returns the frames not returned yet. */
+  finish() {
+    this.#live();
+    return framesOut(checked(call('mvtap_web_online_finish', this.#id)), this.#views);
+  }
+
+  /** Releases the stream's memory. */
   free() {
     if (this.#id !== 0) {
       registry?.unregister(this);

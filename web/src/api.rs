@@ -4,7 +4,11 @@
 //! library that refuses). The wasm exports in `exports.rs` only move
 //! numbers and handles; the native tests call these functions directly.
 
-use mvtap::binding::{array_len, Engine, Progress, RunOptions, SceneArrays};
+use mvtap::binding::{
+    array_len, Engine, FrameCameraArrays, OnlineArrays, OnlineStream, Progress, RunOptions,
+    SceneArrays,
+};
+use mvtap::tracker::FinalFrame;
 use mvtap::lift::{lift_queries, LiftParams};
 use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::{Error, Scene, Tracks};
@@ -97,6 +101,80 @@ pub fn track(
             progress(saturate(p.done), saturate(p.total))
         })
         .map_err(|e| message(&e))
+}
+
+/// What `tracker.online(setup)` hands over: sizes, queries and the fixed
+/// cameras (`[V][3][3]`, `[V][4][4]`, or neither; `per_frame_cameras`:
+/// each push brings its own).
+#[derive(Debug, Clone, Copy)]
+pub struct OnlineArgs<'a> {
+    /// V.
+    pub views: u32,
+    /// H.
+    pub height: u32,
+    /// W.
+    pub width: u32,
+    /// `views*points*3` (t, x, y).
+    pub queries: &'a [f32],
+    /// `views*9`, with `extrinsics` or neither.
+    pub intrinsics: Option<&'a [f32]>,
+    /// `views*16` world-to-camera.
+    pub extrinsics: Option<&'a [f32]>,
+    /// Every push brings its frame's cameras.
+    pub per_frame_cameras: bool,
+}
+
+/// Opens an online stream; the library checks every size and value.
+pub fn online(
+    engine: &Engine,
+    a: &OnlineArgs<'_>,
+    options: &RunOptions,
+) -> Result<OnlineStream, String> {
+    let arrays = OnlineArrays {
+        intrinsics: a.intrinsics,
+        extrinsics: a.extrinsics,
+        per_frame_cameras: a.per_frame_cameras,
+        ..OnlineArrays::new(
+            a.views as usize,
+            a.height as usize,
+            a.width as usize,
+            a.queries,
+        )
+    };
+    engine.online(&arrays, options).map_err(|e| message(&e))
+}
+
+/// Pushes frame t of every view (`views*height*width*3` bytes) with its
+/// cameras when the stream takes them per frame (`intrinsics` and
+/// `extrinsics` together); returns the frames that became final.
+pub fn push(
+    stream: &mut OnlineStream,
+    frames: &[u8],
+    intrinsics: Option<&[f32]>,
+    extrinsics: Option<&[f32]>,
+) -> Result<Vec<FinalFrame>, String> {
+    let cameras = match (intrinsics, extrinsics) {
+        (None, None) => None,
+        (Some(intrinsics), Some(extrinsics)) => Some(FrameCameraArrays {
+            intrinsics,
+            extrinsics,
+            distortion: None,
+        }),
+        _ => return Err("push: intrinsics and extrinsics are given together (or neither)".into()),
+    };
+    stream
+        .push(frames, cameras, &mut || false)
+        .map_err(|e| message(&e))
+}
+
+/// Adds `views*m*3` queries to the stream.
+pub fn add_queries(stream: &mut OnlineStream, queries: &[f32]) -> Result<(), String> {
+    stream.add_queries(queries).map_err(|e| message(&e))
+}
+
+/// Ends the stream; returns the frames not returned yet.
+pub fn finish(stream: &mut OnlineStream) -> Result<Vec<FinalFrame>, String> {
+    stream.finish(&mut || false).map_err(|e| message(&e))
 }
 
 /// A synthetic scene from the library's generator (its other parameters
@@ -225,6 +303,32 @@ mod tests {
         assert_eq!(seen, vec![(0, 1), (1, 1)]);
         let e = track(&klt(), &sc, &o, &mut |_, _| true).unwrap_err();
         assert!(e.contains("cancelled"));
+    }
+
+    #[test]
+    fn klt_online_opens_or_refuses_with_a_message() {
+        let s = tiny();
+        let o = options(4, RESOLUTION_MODEL, 0, 0).unwrap();
+        let a = OnlineArgs {
+            views: 2,
+            height: 48,
+            width: 64,
+            queries: &s.queries,
+            intrinsics: None,
+            extrinsics: None,
+            per_frame_cameras: false,
+        };
+        match online(&klt(), &a, &o) {
+            Ok(mut stream) => {
+                let frame = &s.video[..0];
+                assert!(push(&mut stream, frame, None, None)
+                    .unwrap_err()
+                    .contains("frames have 0 bytes"));
+            }
+            Err(e) => assert!(e.contains("no online mode"), "{e}"),
+        }
+        let bad = OnlineArgs { views: 0, ..a };
+        assert!(online(&klt(), &bad, &o).unwrap_err().contains("empty online setup"));
     }
 
     #[test]

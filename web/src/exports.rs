@@ -14,11 +14,12 @@ use std::collections::HashMap;
 use std::rc::Rc;
 
 use mvtap::synth::SynthScene;
+use mvtap::tracker::FinalFrame;
 use mvtap::Tracks;
 
-use mvtap::binding::Engine;
+use mvtap::binding::{Engine, OnlineStream};
 
-use crate::api::{self, SceneArgs};
+use crate::api::{self, OnlineArgs, SceneArgs};
 
 /// One object of the handle table.
 enum Object {
@@ -30,6 +31,11 @@ enum Object {
     Engine(Rc<Engine>),
     /// A run's results: parts 0 tracks, 1 visibility, 2 confidence.
     Tracks(Tracks),
+    /// An online stream (it owns what it needs; the tracker may be freed).
+    Online(Box<OnlineStream>),
+    /// Frames made final by a push or finish: frame i's parts are 3i
+    /// tracks, 3i+1 visibility, 3i+2 confidence (see `mvtap_web_frames_*`).
+    Frames(Vec<FinalFrame>),
     /// A generated scene: parts 0 video (u8), 1 queries, 2 intrinsics,
     /// 3 extrinsics, 4 ground-truth tracks, 5 ground-truth visibility (u8).
     Synth(Box<SynthScene>),
@@ -155,6 +161,14 @@ fn part(id: u32, part: u32) -> Option<(*mut u8, usize)> {
             (Object::Tracks(r), 0) => of(&mut r.tracks),
             (Object::Tracks(r), 1) => of(&mut r.visibility),
             (Object::Tracks(r), 2) => of(&mut r.confidence),
+            (Object::Frames(f), p) => {
+                let frame = f.get_mut(p as usize / 3)?;
+                match p % 3 {
+                    0 => of(&mut frame.tracks),
+                    1 => of(&mut frame.visibility),
+                    _ => of(&mut frame.confidence),
+                }
+            }
             (Object::Synth(s), 0) => of(&mut s.video),
             (Object::Synth(s), 1) => of(&mut s.queries),
             (Object::Synth(s), 2) => of(&mut s.intrinsics),
@@ -293,6 +307,145 @@ pub extern "C" fn mvtap_web_track(
         api::track(&engine, &scene, &options, &mut host::report).map(Object::Tracks)
     };
     done(run())
+}
+
+/// Opens an online stream on tracker `tracker`; `queries` (floats) and the
+/// fixed cameras `intrinsics`, `extrinsics` (floats, 0 for none) are
+/// consumed; `per_frame_cameras` non-zero: every push brings its cameras.
+/// Returns the stream's handle.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub extern "C" fn mvtap_web_online_open(
+    tracker: u32,
+    views: u32,
+    height: u32,
+    width: u32,
+    queries: u32,
+    intrinsics: u32,
+    extrinsics: u32,
+    per_frame_cameras: u32,
+    iters: u32,
+    resolution: u32,
+    res_height: u32,
+    res_width: u32,
+) -> u32 {
+    host::install_panic_hook();
+    let engine = TABLE.with(|t| match t.borrow().objects.get(&tracker) {
+        Some(Object::Engine(e)) => Some(Rc::clone(e)),
+        _ => None,
+    });
+    let floats = |id: u32, what: &str| match take(id) {
+        Some(Object::Floats(v)) => Ok(v),
+        _ => Err(format!("online: {what} is not a float buffer")),
+    };
+    let queries = floats(queries, "queries");
+    let k = (intrinsics != 0).then(|| floats(intrinsics, "intrinsics"));
+    let e = (extrinsics != 0).then(|| floats(extrinsics, "extrinsics"));
+    let Some(engine) = engine else {
+        return fail("the tracker was freed");
+    };
+    let run = || -> Result<Object, String> {
+        let (queries, k, e) = (queries?, k.transpose()?, e.transpose()?);
+        let options = api::options(iters, resolution, res_height, res_width)?;
+        let args = OnlineArgs {
+            views,
+            height,
+            width,
+            queries: &queries,
+            intrinsics: k.as_deref(),
+            extrinsics: e.as_deref(),
+            per_frame_cameras: per_frame_cameras != 0,
+        };
+        api::online(&engine, &args, &options).map(|s| Object::Online(Box::new(s)))
+    };
+    done(run())
+}
+
+/// Runs `f` on stream `stream`, taken out of the table for the call (so no
+/// borrow of the table is held) and put back after.
+fn with_stream<T>(
+    stream: u32,
+    f: impl FnOnce(&mut OnlineStream) -> Result<T, String>,
+) -> Result<T, String> {
+    let Some(Object::Online(mut s)) = take(stream) else {
+        return Err("the online stream was freed (or is not one)".into());
+    };
+    let out = f(&mut s);
+    TABLE.with(|t| t.borrow_mut().objects.insert(stream, Object::Online(s)));
+    out
+}
+
+/// Pushes the next frame: `frames` (bytes, `views*height*width*3`) and the
+/// frame's cameras (floats, 0 unless the stream takes them per frame) are
+/// consumed. Returns a frames object (see [`Object::Frames`]).
+#[no_mangle]
+pub extern "C" fn mvtap_web_online_push(
+    stream: u32,
+    frames: u32,
+    intrinsics: u32,
+    extrinsics: u32,
+) -> u32 {
+    host::install_panic_hook();
+    let bytes = match take(frames) {
+        Some(Object::Bytes(v)) => Ok(v),
+        _ => Err("push: frames is not a byte buffer".to_string()),
+    };
+    let floats = |id: u32, what: &str| match take(id) {
+        Some(Object::Floats(v)) => Ok(v),
+        _ => Err(format!("push: {what} is not a float buffer")),
+    };
+    let k = (intrinsics != 0).then(|| floats(intrinsics, "intrinsics"));
+    let e = (extrinsics != 0).then(|| floats(extrinsics, "extrinsics"));
+    let run = || -> Result<Object, String> {
+        let (bytes, k, e) = (bytes?, k.transpose()?, e.transpose()?);
+        with_stream(stream, |s| api::push(s, &bytes, k.as_deref(), e.as_deref()))
+            .map(Object::Frames)
+    };
+    done(run())
+}
+
+/// Adds the queries of float object `queries` (consumed) to the stream;
+/// returns 1, or 0 on failure.
+#[no_mangle]
+pub extern "C" fn mvtap_web_online_add_queries(stream: u32, queries: u32) -> u32 {
+    host::install_panic_hook();
+    let Some(Object::Floats(q)) = take(queries) else {
+        return fail("add_queries: queries is not a float buffer");
+    };
+    match with_stream(stream, |s| api::add_queries(s, &q)) {
+        Ok(()) => {
+            LAST_ERROR.with(|e| e.borrow_mut().clear());
+            1
+        }
+        Err(m) => fail(m),
+    }
+}
+
+/// Ends the stream; returns a frames object with the frames left.
+#[no_mangle]
+pub extern "C" fn mvtap_web_online_finish(stream: u32) -> u32 {
+    host::install_panic_hook();
+    done(with_stream(stream, api::finish).map(Object::Frames))
+}
+
+/// How many frames a frames object holds.
+#[no_mangle]
+pub extern "C" fn mvtap_web_frames_count(id: u32) -> u32 {
+    TABLE.with(|t| match t.borrow().objects.get(&id) {
+        Some(Object::Frames(f)) => u32::try_from(f.len()).unwrap_or(u32::MAX),
+        _ => 0,
+    })
+}
+
+/// The stream index of frame `i` of a frames object (`u32::MAX`: none).
+#[no_mangle]
+pub extern "C" fn mvtap_web_frames_index(id: u32, i: u32) -> u32 {
+    TABLE.with(|t| match t.borrow().objects.get(&id) {
+        Some(Object::Frames(f)) => f
+            .get(i as usize)
+            .map_or(u32::MAX, |f| u32::try_from(f.frame).unwrap_or(u32::MAX)),
+        _ => u32::MAX,
+    })
 }
 
 /// A synthetic scene (parts 0-5 of the object); `supersample` samples

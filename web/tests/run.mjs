@@ -6,6 +6,8 @@
 //    and .ckpt bytes) against expected.npz within the golden tolerances.
 // 2. Bad bytes, scenes and options throw an Error with the library's
 //    message; progress and cancellation.
+// 2b. Online streams: the fixture pushed frame by frame equals track bit
+//    for bit; the stream outlives its tracker; bad pushes throw an Error.
 // 3. The demo page: generate, click a point (lifted), add samples, track
 //    (weight-free, then with the fixture's weights), tracks drawn (canvas
 //    pixels change), CSV, and no errors logged by the page.
@@ -36,6 +38,7 @@ const profile = await mkdtemp(path.join(tmpdir(), 'mvtap-chromium-'));
 const browser = await launch(profile);
 try {
   await apiTests(browser);
+  await onlineTests(browser);
   await demoTests(browser);
   await folderTests(browser);
 } catch (e) {
@@ -48,6 +51,118 @@ try {
 }
 console.log(failures === 0 ? 'browser tests: all passed' : `browser tests: ${failures} failed`);
 process.exit(failures === 0 ? 0 : 1);
+
+async function onlineTests(context) {
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(String(e)));
+  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  await page.goto(`${server.url}/__blank.html`);
+  const r = await page.evaluate(async () => {
+    const { init, Tracker } = await import('/mvtap.js');
+    const { readNpz, asFloat32 } = await import('/npz.js');
+    await init();
+    const get = async (p) => new Uint8Array(await (await fetch(p)).arrayBuffer());
+    const inp = await readNpz(await get('/fixtures/mvtap_tiny/input.npz'));
+    const [views, frames, height, width] = inp.get('video').shape;
+    const video = inp.get('video').data;
+    const queries = asFloat32(inp.get('queries'));
+    const intrinsics = asFloat32(inp.get('intrinsics'));
+    const extrinsics = asFloat32(inp.get('extrinsics'));
+    const points = queries.length / (3 * views);
+    const scene = { views, frames, height, width, video, queries, intrinsics, extrinsics };
+    const one = height * width * 3;
+    const frameOf = (t) => {
+      const out = new Uint8Array(views * one);
+      for (let v = 0; v < views; v++) out.set(video.subarray((v * frames + t) * one, (v * frames + t + 1) * one), v * one);
+      return out;
+    };
+    const camOf = (a, t, k) => {
+      const out = new Float32Array(views * k);
+      for (let v = 0; v < views; v++) out.set(a.subarray((v * frames + t) * k, (v * frames + t + 1) * k), v * k);
+      return out;
+    };
+    const cams = (t) => ({ intrinsics: camOf(intrinsics, t, 9), extrinsics: camOf(extrinsics, t, 16) });
+    const thrown = (f) => {
+      try { f(); return null; } catch (e) { return { isError: e instanceof Error, message: e.message }; }
+    };
+    const tracker = Tracker.fromBytes(await get('/fixtures/mvtap_tiny/weights.safetensors'));
+    const offline = tracker.track(scene, { resolution: 'native' });
+    const stream = tracker.online({ views, height, width, queries, perFrameCameras: true }, { resolution: 'native' });
+    tracker.free(); // the stream holds what it needs
+    const got = [];
+    for (let t = 0; t < frames; t++) got.push(...stream.push(frameOf(t), cams(t)));
+    got.push(...stream.finish());
+    const tracks = new Float32Array(offline.tracks.length);
+    const visibility = new Float32Array(offline.visibility.length);
+    const confidence = new Float32Array(offline.confidence.length);
+    let order = true;
+    got.forEach((f, i) => {
+      order &&= f.frame === i && f.points === points && f.views === views;
+      for (let v = 0; v < views; v++) {
+        const dst = (v * frames + f.frame) * points;
+        tracks.set(f.tracks.subarray(v * points * 2, (v + 1) * points * 2), dst * 2);
+        visibility.set(f.visibility.subarray(v * points, (v + 1) * points), dst);
+        confidence.set(f.confidence.subarray(v * points, (v + 1) * points), dst);
+      }
+    });
+    const same = (a, b) => {
+      const x = new Uint32Array(a.buffer, a.byteOffset, a.length);
+      const y = new Uint32Array(b.buffer, b.byteOffset, b.length);
+      return x.length === y.length && x.every((u, i) => u === y[i]);
+    };
+    const out = {
+      count: got.length,
+      order,
+      bits: same(tracks, offline.tracks) && same(visibility, offline.visibility) && same(confidence, offline.confidence),
+      isF32: got.length > 0 && got[0].tracks instanceof Float32Array,
+    };
+    out.afterFinish = thrown(() => stream.push(frameOf(0), cams(0)));
+    stream.free();
+    out.freed = thrown(() => stream.finish());
+    const t2 = Tracker.fromBytes(await get('/fixtures/mvtap_tiny/weights.safetensors'));
+    const s2 = t2.online({ views, height, width, queries, perFrameCameras: true }, { resolution: 'native' });
+    out.wrongSize = thrown(() => s2.push(frameOf(0).subarray(1), cams(0)));
+    out.noCameras = thrown(() => s2.push(frameOf(0)));
+    out.notBytes = thrown(() => s2.push([1, 2, 3], cams(0)));
+    out.shortCameras = thrown(() => s2.push(frameOf(0), { intrinsics: new Float32Array(3), extrinsics: cams(0).extrinsics }));
+    out.emptyFinish = thrown(() => s2.finish());
+    out.pushAfterErrors = thrown(() => s2.push(frameOf(0), cams(0)));
+    out.badQueries = thrown(() => s2.addQueries(new Float32Array(5)));
+    s2.free();
+    out.needsCameras = thrown(() => t2.online({ views, height, width, queries }, { resolution: 'native' }));
+    out.badSetup = thrown(() => t2.online({ views: 0, height, width, queries }));
+    out.badOption = thrown(() => t2.online({ views, height, width, queries, perFrameCameras: true }, { iters: 0 }));
+    const klt = Tracker.klt();
+    const k = thrown(() => klt.online({ views, height, width, queries, perFrameCameras: true }).free());
+    out.klt = k === null ? 'opened' : k;
+    klt.free();
+    t2.free();
+    return out;
+  });
+  check(r.count === 12 && r.order && r.isF32, `online: ${r.count} frames, each once, in order, Float32Array`);
+  check(r.bits, 'online frames concatenated == track, bit for bit (pushed one at a time; tracker freed first)');
+  const expect = (name, part) => {
+    const x = r[name];
+    check(x !== null && x.isError && x.message.includes(part), `online ${name} throws an Error: ${x ? JSON.stringify(x.message) : 'nothing thrown'}`);
+  };
+  expect('afterFinish', 'finished');
+  expect('freed', 'freed');
+  expect('wrongSize', 'bytes, expected V*H*W*3');
+  expect('noCameras', 'frame 0');
+  expect('notBytes', 'push: frames must be a Uint8Array');
+  expect('shortCameras', 'intrinsics have 3 values');
+  expect('emptyFinish', 'no frames were pushed');
+  check(r.pushAfterErrors === null, 'online: the stream is usable after refused pushes');
+  expect('badQueries', 'added queries have 5 values');
+  expect('needsCameras', 'needs cameras');
+  expect('badSetup', 'empty online setup');
+  expect('badOption', 'options.iters');
+  check(r.klt === 'opened' || (r.klt.isError && r.klt.message.includes('no online mode')),
+    `online with the weight-free tracker opens or throws an Error: ${JSON.stringify(r.klt)}`);
+  check(errors.length === 0, `online page logged no errors${errors.length ? `: ${errors.join('; ')}` : ''}`);
+  await page.close();
+}
 
 async function apiTests(context) {
   const page = await context.newPage();
