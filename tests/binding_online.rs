@@ -53,13 +53,20 @@ fn run(stream: &mut OnlineStream, scene: &Scene) -> Vec<FinalFrame> {
     let mut out = Vec::new();
     for t in 0..scene.frames {
         let k = scene.intrinsics.as_ref().map(|k| per_frame(k, scene, t, 9));
-        let e = scene.extrinsics.as_ref().map(|e| per_frame(e, scene, t, 16));
+        let e = scene
+            .extrinsics
+            .as_ref()
+            .map(|e| per_frame(e, scene, t, 16));
         let cams = k.as_ref().zip(e.as_ref()).map(|(k, e)| FrameCameraArrays {
             intrinsics: k,
             extrinsics: e,
             distortion: None,
         });
-        out.extend(stream.push(&frame_bytes(scene, t), cams, &mut || false).unwrap());
+        out.extend(
+            stream
+                .push(&frame_bytes(scene, t), cams, &mut || false)
+                .unwrap(),
+        );
     }
     out.extend(stream.finish(&mut || false).unwrap());
     out
@@ -143,7 +150,9 @@ fn fixed_cameras_and_added_queries() {
     }
     .scene()
     .unwrap();
-    let offline = engine.track(&static_scene, &options, &mut |_| false).unwrap();
+    let offline = engine
+        .track(&static_scene, &options, &mut |_| false)
+        .unwrap();
     // The first point of every view at setup, the rest added after frame 0.
     let n = scene.points;
     let pick = |r: std::ops::Range<usize>| -> Vec<f32> {
@@ -261,7 +270,10 @@ fn cancellation_before_and_during_a_push() {
         calls += 1;
         calls > 1
     };
-    assert!(stream.push(&frame, Some(cams), &mut late).unwrap().is_empty());
+    assert!(stream
+        .push(&frame, Some(cams), &mut late)
+        .unwrap()
+        .is_empty());
     for _ in 1..7 {
         stream.push(&frame, Some(cams), &mut || false).unwrap();
     }

@@ -692,9 +692,13 @@ pub unsafe extern "C" fn mvtap_online_push(
             (true, true) => None,
             (false, false) => Some(FrameCameraArrays {
                 // SAFETY: non-NULL, readable for views*9 floats (caller).
-                intrinsics: unsafe { input("intrinsics", intrinsics, product("intrinsics", &[v, 9])?)? },
+                intrinsics: unsafe {
+                    input("intrinsics", intrinsics, product("intrinsics", &[v, 9])?)?
+                },
                 // SAFETY: non-NULL, readable for views*16 floats (caller).
-                extrinsics: unsafe { input("extrinsics", extrinsics, product("extrinsics", &[v, 16])?)? },
+                extrinsics: unsafe {
+                    input("extrinsics", extrinsics, product("extrinsics", &[v, 16])?)?
+                },
                 distortion: None,
             }),
             _ => {

@@ -52,6 +52,57 @@ class Tracks:
         """bool (V, T, N): ``visibility * confidence > threshold`` (the rule
         of the ``visible`` column of ``mvtap track``'s CSV and JSON)."""
 
+class FinalFrame:
+    """One frame's final tracks from an online stream."""
+
+    @property
+    def frame(self) -> int:
+        """The frame's index in the stream (0, 1, ...)."""
+    @property
+    def tracks(self) -> npt.NDArray[np.float32]:
+        """float32 (V, N, 2): (x, y) in pixels of each view."""
+    @property
+    def visibility(self) -> npt.NDArray[np.float32]:
+        """float32 (V, N): probability that the point is visible."""
+    @property
+    def confidence(self) -> npt.NDArray[np.float32]:
+        """float32 (V, N): probability that the estimate is within a few pixels."""
+
+class OnlineStream:
+    """Frames pushed as they arrive, each frame's tracks returned once final
+    (from ``Tracker.online``). Frames come back in order, each exactly once;
+    for the learned models, stacked along a new axis 1 they are bit for bit
+    what ``Tracker.track`` gives on the whole clip. The GIL is released
+    during ``push`` and ``finish`` (Ctrl-C raises KeyboardInterrupt; the
+    stream is then unusable); calls from several threads take turns."""
+
+    @property
+    def views(self) -> int: ...
+    @property
+    def points(self) -> int:
+        """Query points per view so far."""
+    @property
+    def frames_pushed(self) -> int: ...
+    def push(
+        self,
+        frames: npt.ArrayLike,
+        intrinsics: Optional[npt.ArrayLike] = None,
+        extrinsics: Optional[npt.ArrayLike] = None,
+    ) -> List[FinalFrame]:
+        """Pushes the next frame of every view: uint8 RGB (V, H, W, 3), or
+        (H, W, 3) for one view (converted as ``track``'s video is).
+        intrinsics (V, 3, 3) and extrinsics (V, 4, 4): this frame's
+        cameras, given when the stream was opened with
+        ``per_frame_cameras=True`` and only then. Returns the frames that
+        became final (MV-TAP: after each window; CoTracker3 offline: all at
+        ``finish``)."""
+    def add_queries(self, queries: npt.ArrayLike) -> None:
+        """Adds float (V, M, 3) (or (M, 3) for one view) queries (t, x, y)
+        after every view's existing ones. InputError once they would change
+        frames already returned (learned models: after the first window)."""
+    def finish(self) -> List[FinalFrame]:
+        """Ends the stream; returns every frame not returned yet."""
+
 class Tracker:
     """A point tracker, opened once and used for many clips, from any
     number of threads at once (``track`` releases the GIL).
@@ -118,6 +169,36 @@ class Tracker:
 
         Returns the tracks at the video's own resolution. Raises
         InputError (a ValueError) for bad arguments or input.
+        """
+
+    def online(
+        self,
+        height: int,
+        width: int,
+        queries: npt.ArrayLike,
+        views: Optional[int] = None,
+        intrinsics: Optional[npt.ArrayLike] = None,
+        extrinsics: Optional[npt.ArrayLike] = None,
+        distortion: Optional[npt.ArrayLike] = None,
+        per_frame_cameras: bool = False,
+        iters: int = 4,
+        resolution: str = "model",
+        precision: str = "exact",
+    ) -> OnlineStream:
+        """Opens an online stream of height x width frames.
+
+        queries: float (V, N, 3), or (N, 3) for one view: (t, x, y), t the
+            stream's frame index (as ``track``'s).
+        views: V (default: from queries; given, it must agree).
+        intrinsics: float (V, 3, 3), extrinsics (V, 4, 4) world-to-camera,
+            distortion (V, 5) OpenCV (k1, k2, p1, p2, k3): cameras that do
+            not move, given together; or per_frame_cameras=True and each
+            push brings its frame's intrinsics and extrinsics.
+        iters, resolution, precision: as for ``track``.
+
+        The stream holds what it needs (the network is shared, not
+        copied). Raises InputError for bad arguments, and for trackers
+        without an online mode.
         """
 
 def load_video(path: _Paths, views: Optional[List[str]] = None) -> npt.NDArray[np.uint8]:

@@ -57,11 +57,27 @@ fn contiguous<'py>(arr: &Bound<'py, PyUntypedArray>, dtype: &str) -> PyResult<Bo
 /// A C-contiguous uint8 array is borrowed; integer arrays with values in
 /// 0..=255 are converted once; floats are refused (their scale is unknown).
 pub fn video<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
-    let arr = as_array("video", obj)?;
+    rgb("video", obj, &[5, 4], "(V, T, H, W, 3) or (T, H, W, 3)")
+}
+
+/// One frame of every view for an online push: uint8 RGB `(V, H, W, 3)`
+/// or `(H, W, 3)` (one view), converted as [`video`] converts.
+pub fn frames<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
+    rgb("frames", obj, &[4, 3], "(V, H, W, 3) or (H, W, 3)")
+}
+
+/// `obj` as C-contiguous uint8 RGB of one of the `ranks` (last side 3).
+fn rgb<'py>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+    ranks: &[usize],
+    expected: &str,
+) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
+    let arr = as_array(name, obj)?;
     let shape = arr.shape().to_vec();
-    if !(shape.len() == 5 || shape.len() == 4) || shape.last() != Some(&3) {
+    if !ranks.contains(&shape.len()) || shape.last() != Some(&3) {
         return Err(argument(format!(
-            "video has shape {}, expected (V, T, H, W, 3) or (T, H, W, 3) RGB",
+            "{name} has shape {}, expected {expected} RGB",
             fmt_shape(&shape)
         )));
     }
@@ -78,7 +94,7 @@ pub fn video<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<u8>
                     let hi: i128 = np.call_method1("max", (&arr,))?.extract()?;
                     if lo < 0 || hi > 255 {
                         return Err(argument(format!(
-                            "video ({}) has values in [{lo}, {hi}], expected uint8 RGB in [0, 255]",
+                            "{name} ({}) has values in [{lo}, {hi}], expected uint8 RGB in [0, 255]",
                             dtype_name(&arr)
                         )));
                     }
@@ -88,14 +104,14 @@ pub fn video<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<u8>
         }
         _ => {
             return Err(argument(format!(
-                "video has dtype {}, expected uint8 RGB in [0, 255] (for floats in [0, 1] pass (x * 255).round().astype(numpy.uint8))",
+                "{name} has dtype {}, expected uint8 RGB in [0, 255] (for floats in [0, 1] pass (x * 255).round().astype(numpy.uint8))",
                 dtype_name(&arr)
             )))
         }
     };
     ready
         .cast_into::<PyArrayDyn<u8>>()
-        .map_err(|_| argument("video: could not be converted to uint8"))
+        .map_err(|_| argument(format!("{name}: could not be converted to uint8")))
 }
 
 /// A real-valued array (queries, cameras) as C-contiguous float32 (one

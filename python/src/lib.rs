@@ -7,6 +7,7 @@
 //!
 //! * `tracker.rs`: the `Tracker` class;
 //! * `result.rs`: the `Tracks` result class;
+//! * `online.rs`: `OnlineStream` and its `FinalFrame`s (`Tracker.online`);
 //! * `files.rs`: `load_video`, `load_cameras`, `load_queries`;
 //! * `arrays.rs`: array-likes to checked contiguous numpy arrays;
 //! * `progress.rs`: progress callables, the tqdm bar and Ctrl-C;
@@ -17,6 +18,7 @@ use pyo3::prelude::*;
 mod arrays;
 mod errors;
 mod files;
+mod online;
 mod progress;
 mod result;
 mod tracker;
@@ -26,6 +28,8 @@ fn _mvtap(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     m.add_class::<tracker::Tracker>()?;
     m.add_class::<result::Tracks>()?;
+    m.add_class::<online::OnlineStream>()?;
+    m.add_class::<online::FinalFrame>()?;
     m.add_function(wrap_pyfunction!(files::load_video, m)?)?;
     m.add_function(wrap_pyfunction!(files::load_cameras, m)?)?;
     m.add_function(wrap_pyfunction!(files::load_queries, m)?)?;

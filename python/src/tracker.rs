@@ -3,13 +3,14 @@
 
 use std::path::PathBuf;
 
-use mvtap::binding::{Engine, Progress, RunOptions, SceneArrays};
+use mvtap::binding::{Engine, OnlineArrays, Progress, RunOptions, SceneArrays};
 use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyByteArray, PyBytes};
 
 use crate::arrays::{self, count, flag, text, type_name};
 use crate::errors::{argument, guard, library};
+use crate::online::{frame_camera, values, OnlineStream};
 use crate::progress::Reporter;
 use crate::result::Tracks;
 
@@ -214,6 +215,112 @@ impl Tracker {
             return Err(e);
         }
         Tracks::new(py, outcome?)
+    }
+
+    /// Opens an online stream: frames pushed as they arrive
+    /// (``OnlineStream.push``), each frame's tracks returned once final.
+    ///
+    /// See the stub ``mvtap/__init__.pyi`` or ``docs/python.md`` for the
+    /// arguments. Returns ``mvtap.OnlineStream``.
+    #[pyo3(signature = (
+        height, width, queries, views = None, intrinsics = None, extrinsics = None,
+        distortion = None, per_frame_cameras = false, iters = None, resolution = None,
+        precision = None
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn online(
+        &self,
+        py: Python<'_>,
+        height: &Bound<'_, PyAny>,
+        width: &Bound<'_, PyAny>,
+        queries: &Bound<'_, PyAny>,
+        views: Option<&Bound<'_, PyAny>>,
+        intrinsics: Option<&Bound<'_, PyAny>>,
+        extrinsics: Option<&Bound<'_, PyAny>>,
+        distortion: Option<&Bound<'_, PyAny>>,
+        per_frame_cameras: bool,
+        iters: Option<&Bound<'_, PyAny>>,
+        resolution: Option<&Bound<'_, PyAny>>,
+        precision: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<OnlineStream> {
+        let height = count("height", height)?;
+        let width = count("width", width)?;
+        let iters = match iters {
+            Some(o) if !o.is_none() => count("iters", o)?,
+            _ => RunOptions::default().iters,
+        };
+        let word = |name: &str, o: Option<&Bound<'_, PyAny>>, default: &str| match o {
+            Some(o) if !o.is_none() => text(name, o),
+            _ => Ok(default.to_string()),
+        };
+        let options = RunOptions::from_words(
+            iters,
+            &word("resolution", resolution, "model")?,
+            &word("precision", precision, "exact")?,
+        )
+        .map_err(library)?;
+        let q = arrays::float32(
+            "queries",
+            queries,
+            "(V, N, 3) or (N, 3) as (t, x, y)",
+            |s| matches!(s, [_, _, 3] | [_, 3]),
+        )?;
+        let from_queries = match q.shape() {
+            [v, _, _] => *v,
+            _ => 1,
+        };
+        let v = match views {
+            Some(o) if !o.is_none() => count("views", o)?,
+            _ => from_queries,
+        };
+        if v != from_queries {
+            return Err(argument(format!(
+                "queries have {from_queries} views (shape {}), views is {v}",
+                arrays::fmt_shape(q.shape())
+            )));
+        }
+        let given = |o: Option<&Bound<'_, PyAny>>| o.filter(|o| !o.is_none()).is_some();
+        if given(intrinsics) != given(extrinsics) {
+            return Err(argument(
+                "intrinsics and extrinsics are given together (or neither)",
+            ));
+        }
+        if per_frame_cameras && given(intrinsics) {
+            return Err(argument(
+                "per_frame_cameras=True: the cameras come with every push, give no intrinsics or extrinsics here",
+            ));
+        }
+        let k = frame_camera("intrinsics", intrinsics, 3, v)?;
+        let e = frame_camera("extrinsics", extrinsics, 4, v)?;
+        let d = distortion
+            .filter(|o| !o.is_none())
+            .map(|o| {
+                arrays::float32(
+                    "distortion",
+                    o,
+                    &format!("(V, 5) with V={v}"),
+                    |s| match s {
+                        [dv, 5] => *dv == v,
+                        [5] => v == 1,
+                        _ => false,
+                    },
+                )
+            })
+            .transpose()?;
+        let q_ro = q.readonly();
+        let k_ro = k.as_ref().map(|c| c.readonly());
+        let e_ro = e.as_ref().map(|c| c.readonly());
+        let d_ro = d.as_ref().map(|c| c.readonly());
+        let arrays = OnlineArrays {
+            intrinsics: k_ro.as_ref().map(|a| values("intrinsics", a)).transpose()?,
+            extrinsics: e_ro.as_ref().map(|a| values("extrinsics", a)).transpose()?,
+            distortion: d_ro.as_ref().map(|a| values("distortion", a)).transpose()?,
+            per_frame_cameras,
+            ..OnlineArrays::new(v, height, width, values("queries", &q_ro)?)
+        };
+        let engine = &self.engine;
+        let stream = py.detach(|| guard("Tracker.online", || engine.online(&arrays, &options)))?;
+        Ok(OnlineStream::new(stream))
     }
 }
 

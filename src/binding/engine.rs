@@ -105,7 +105,9 @@ impl Engine {
         if options.support_grid != 0 {
             return Err(Error::InvalidOption {
                 option: "options.support_grid".into(),
-                reason: "the support grid is an offline option (online streams track the queries alone)".into(),
+                reason:
+                    "the support grid is an offline option (online streams track the queries alone)"
+                        .into(),
             });
         }
         if options.backward {

@@ -3,8 +3,8 @@
 //! hold it without borrowing the engine.
 
 use crate::error::{Error, OnlineError, Result};
-use crate::tracker::{Observer, Progress as Event};
 use crate::tracker::{FinalFrame, FrameCameras, OnlineCameras, OnlineSession, OnlineSetup};
+use crate::tracker::{Observer, Progress as Event};
 
 use super::scene::array_len;
 

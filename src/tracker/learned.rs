@@ -9,8 +9,8 @@ use crate::scene::{Scene, Tracks};
 use crate::weights::WeightStore;
 
 use super::online::{OnlineSession, OnlineSetup};
-use std::sync::Arc;
 use super::{PointTracker, Resolution, TrackOptions};
+use std::sync::Arc;
 
 /// A tracker: the network and its configuration.
 pub struct Tracker {

@@ -38,15 +38,18 @@ pub(super) fn open(
     let mut queries = setup.queries.clone();
     scale_queries(&mut queries, &frame);
     // The stream holds the network (shared), so the session borrows nothing.
-    let stream = ModelStream::new(ModelRef::Shared(tracker.shared_model()), StreamSpec {
-        views: setup.views,
-        height: frame.height,
-        width: frame.width,
-        queries,
-        points: setup.points,
-        iters: options.iters,
-        precision: options.precision,
-    });
+    let stream = ModelStream::new(
+        ModelRef::Shared(tracker.shared_model()),
+        StreamSpec {
+            views: setup.views,
+            height: frame.height,
+            width: frame.width,
+            queries,
+            points: setup.points,
+            iters: options.iters,
+            precision: options.precision,
+        },
+    );
     let engine = LearnedEngine {
         stream,
         frame,

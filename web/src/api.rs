@@ -8,9 +8,9 @@ use mvtap::binding::{
     array_len, Engine, FrameCameraArrays, OnlineArrays, OnlineStream, Progress, RunOptions,
     SceneArrays,
 };
-use mvtap::tracker::FinalFrame;
 use mvtap::lift::{lift_queries, LiftParams};
 use mvtap::synth::{generate, SynthParams, SynthScene};
+use mvtap::tracker::FinalFrame;
 use mvtap::{Error, Scene, Tracks};
 
 pub use mvtap::binding::{RESOLUTION_FIXED, RESOLUTION_MODEL, RESOLUTION_NATIVE};
@@ -328,7 +328,9 @@ mod tests {
             Err(e) => assert!(e.contains("no online mode"), "{e}"),
         }
         let bad = OnlineArgs { views: 0, ..a };
-        assert!(online(&klt(), &bad, &o).unwrap_err().contains("empty online setup"));
+        assert!(online(&klt(), &bad, &o)
+            .unwrap_err()
+            .contains("empty online setup"));
     }
 
     #[test]
