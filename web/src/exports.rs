@@ -564,4 +564,126 @@ mod tests {
         assert!(!error().is_empty());
         assert_eq!(mvtap_web_error_len(), error().len());
     }
+
+    fn fill_bytes(data: &[u8]) -> u32 {
+        let id = mvtap_web_alloc_bytes(data.len());
+        TABLE.with(|t| {
+            if let Some(Object::Bytes(v)) = t.borrow_mut().objects.get_mut(&id) {
+                v.copy_from_slice(data);
+            }
+        });
+        id
+    }
+
+    fn floats_of(id: u32, part: u32) -> Vec<f32> {
+        let (ptr, len) = (mvtap_web_part_ptr(id, part), mvtap_web_part_len(id, part));
+        assert!(!ptr.is_null());
+        TABLE
+            .with(|t| match t.borrow().objects.get(&id) {
+                Some(Object::Frames(f)) => {
+                    let f = &f[part as usize / 3];
+                    match part % 3 {
+                        0 => f.tracks.clone(),
+                        1 => f.visibility.clone(),
+                        _ => f.confidence.clone(),
+                    }
+                }
+                _ => panic!("not frames"),
+            })
+            .into_iter()
+            .take(len)
+            .collect()
+    }
+
+    #[test]
+    fn online_through_handles_equals_track() {
+        let weights = std::fs::read(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../fixtures/mvtap_tiny/weights.safetensors"),
+        )
+        .unwrap();
+        let tracker = mvtap_web_tracker_from_bytes(fill_bytes(&weights));
+        assert_ne!(tracker, 0, "{}", error());
+        let s = api::synth(4, 2, 10, 48, 64, 5, true, 1).unwrap();
+        let (v, t_, n, one) = (2usize, 10usize, 5usize, 48 * 64 * 3);
+        let r = mvtap_web_track(
+            tracker,
+            2,
+            10,
+            48,
+            64,
+            fill_bytes(&s.video),
+            fill_floats(&s.queries),
+            fill_floats(&s.intrinsics),
+            fill_floats(&s.extrinsics),
+            4,
+            1,
+            0,
+            0,
+        );
+        assert_ne!(r, 0, "{}", error());
+        let Some(Object::Tracks(offline)) = take(r) else {
+            panic!("not tracks")
+        };
+        let stream = mvtap_web_online_open(
+            tracker,
+            2,
+            48,
+            64,
+            fill_floats(&s.queries),
+            0,
+            0,
+            1,
+            4,
+            1,
+            0,
+            0,
+        );
+        assert_ne!(stream, 0, "{}", error());
+        // The stream holds what it needs.
+        mvtap_web_free(tracker);
+        let mut tracks = vec![0f32; v * t_ * n * 2];
+        let mut seen = 0;
+        let mut collect = |frames: u32| {
+            assert_ne!(frames, 0, "{}", error());
+            for i in 0..mvtap_web_frames_count(frames) {
+                let f = mvtap_web_frames_index(frames, i) as usize;
+                assert_eq!(f, seen);
+                let part = floats_of(frames, 3 * i);
+                for view in 0..v {
+                    let dst = (view * t_ + f) * n * 2;
+                    tracks[dst..dst + n * 2]
+                        .copy_from_slice(&part[view * n * 2..(view + 1) * n * 2]);
+                }
+                seen += 1;
+            }
+            mvtap_web_free(frames);
+        };
+        for t in 0..t_ {
+            let frame: Vec<u8> = (0..v)
+                .flat_map(|view| s.video[(view * t_ + t) * one..(view * t_ + t + 1) * one].to_vec())
+                .collect();
+            let pick = |a: &[f32], k: usize| -> Vec<f32> {
+                (0..v)
+                    .flat_map(|view| a[(view * t_ + t) * k..(view * t_ + t + 1) * k].to_vec())
+                    .collect()
+            };
+            collect(mvtap_web_online_push(
+                stream,
+                fill_bytes(&frame),
+                fill_floats(&pick(&s.intrinsics, 9)),
+                fill_floats(&pick(&s.extrinsics, 16)),
+            ));
+        }
+        collect(mvtap_web_online_finish(stream));
+        assert_eq!(seen, t_);
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&tracks), bits(&offline.tracks));
+        // Used up, then freed: messages, no panic.
+        assert_eq!(mvtap_web_online_finish(stream), 0);
+        assert!(error().contains("finished"), "{}", error());
+        mvtap_web_free(stream);
+        assert_eq!(mvtap_web_online_push(stream, fill_bytes(&[0; 3]), 0, 0), 0);
+        assert!(error().contains("freed"), "{}", error());
+    }
 }
