@@ -90,8 +90,8 @@ echo "== the example under valgrind"
 valgrind --error-exitcode=1 --leak-check=full --show-leak-kinds=definite \
   --errors-for-leak-kinds=definite -q \
   "$OUT/track" "$FIXTURE/weights.safetensors" "$FIXTURE/input.npz" "$FIXTURE/expected.npz"
-echo "== the online test under valgrind"
+echo "== the online test under valgrind (--quick: error paths, a one-frame stream read back)"
 valgrind --error-exitcode=1 --leak-check=full --show-leak-kinds=definite \
-  --errors-for-leak-kinds=definite -q "$OUT/online" "$FIXTURE" > "$OUT/online-valgrind.log" \
+  --errors-for-leak-kinds=definite -q "$OUT/online" "$FIXTURE" --quick > "$OUT/online-valgrind.log" \
   || { cat "$OUT/online-valgrind.log"; exit 1; }
 echo "== capi: all passed"

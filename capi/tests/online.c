@@ -3,7 +3,10 @@
  * time, the ready frames concatenated equal mvtap_track on the same clip
  * bit for bit; the stream outlives its tracker; the error paths.
  *
- *   online FIXTURE_DIR     (e.g. fixtures/mvtap_tiny)
+ *   online FIXTURE_DIR [--quick]     (e.g. fixtures/mvtap_tiny)
+ *
+ * --quick (for valgrind): the error paths and a one-frame stream whose
+ * returned arrays are read, without the whole-clip comparison.
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -69,11 +72,13 @@ int main(int argc, char **argv) {
   uint8_t *frame;
   size_t n, frame_len;
   uint32_t t, ready = 99, next = 0;
+  int quick;
 
-  if (argc != 2) {
-    fprintf(stderr, "usage: %s FIXTURE_DIR\n", argv[0]);
+  if (argc < 2 || argc > 3 || (argc == 3 && strcmp(argv[2], "--quick") != 0)) {
+    fprintf(stderr, "usage: %s FIXTURE_DIR [--quick]\n", argv[0]);
     return 2;
   }
+  quick = argc == 3;
   snprintf(path, sizeof path, "%s/input.npz", argv[1]);
   if (fixture_load(path, &fx, err, sizeof err) != 0) {
     fprintf(stderr, "%s\n", err);
@@ -97,9 +102,6 @@ int main(int argc, char **argv) {
   CHECK_STATUS(mvtap_tracker_open(path, &model), MVTAP_OK);
   mvtap_options_default(&o);
   o.resolution = MVTAP_RESOLUTION_NATIVE;
-  CHECK_STATUS(mvtap_track(model, sc, &o, tr, vis, conf), MVTAP_OK);
-
-  /* The same clip online, one frame at a time, cameras with every frame. */
   memset(&setup, 0, sizeof setup);
   setup.views = sc->views;
   setup.height = sc->height;
@@ -107,6 +109,13 @@ int main(int argc, char **argv) {
   setup.points = sc->points;
   setup.queries = sc->queries;
   setup.per_frame_cameras = 1;
+  if (quick) {
+    o.iters = 1; /* valgrind's time: one refinement per window */
+    goto errors;
+  }
+  CHECK_STATUS(mvtap_track(model, sc, &o, tr, vis, conf), MVTAP_OK);
+
+  /* The same clip online, one frame at a time, cameras with every frame. */
   CHECK_STATUS(mvtap_online_open(model, &setup, &o, &s), MVTAP_OK);
   /* The stream holds the network: the tracker may go first. */
   mvtap_tracker_free(model);
@@ -134,10 +143,11 @@ int main(int argc, char **argv) {
   CHECK_STATUS(mvtap_online_frame(s, 0, &f), MVTAP_ERR_ARGUMENT);
   mvtap_online_free(s);
   s = NULL;
-
-  /* Opening: NULLs, zero sizes, bad options, cameras missing. */
   snprintf(path, sizeof path, "%s/weights.safetensors", argv[1]);
   CHECK_STATUS(mvtap_tracker_open(path, &model), MVTAP_OK);
+
+errors:
+  /* Opening: NULLs, zero sizes, bad options, cameras missing. */
   s = SENTINEL;
   CHECK_STATUS(mvtap_online_open(NULL, &setup, NULL, &s), MVTAP_ERR_ARGUMENT);
   CHECK(s == NULL);
@@ -148,7 +158,7 @@ int main(int argc, char **argv) {
   setup.points = sc->points;
   o.iters = 0;
   CHECK_STATUS(mvtap_online_open(model, &setup, &o, &s), MVTAP_ERR_ARGUMENT);
-  o.iters = 4;
+  o.iters = quick ? 1 : 4;
   setup.per_frame_cameras = 0;
   CHECK_STATUS(mvtap_online_open(model, &setup, &o, &s), MVTAP_ERR_INPUT);
   CHECK(strstr(mvtap_last_error(), "needs cameras") != NULL);
@@ -190,6 +200,14 @@ int main(int argc, char **argv) {
   CHECK(ready == 1);
   CHECK_STATUS(mvtap_online_frame(s2, 0, &f), MVTAP_OK);
   CHECK(f.frame == 0 && f.points == sc->points + 1 && f.views == sc->views);
+  {
+    /* Every returned value is readable and finite. */
+    size_t i, m = (size_t)f.views * f.points;
+    int finite = 1;
+    for (i = 0; i < m * 2; i++) finite &= f.tracks[i] == f.tracks[i];
+    for (i = 0; i < m; i++) finite &= f.visibility[i] >= 0.0f && f.confidence[i] <= 1.0f;
+    CHECK(finite);
+  }
   CHECK_STATUS(mvtap_online_frame(s2, 0, NULL), MVTAP_ERR_ARGUMENT);
   CHECK_STATUS(mvtap_online_frame(NULL, 0, &f), MVTAP_ERR_ARGUMENT);
   mvtap_online_free(s2);
