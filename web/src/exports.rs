@@ -14,11 +14,12 @@ use std::collections::HashMap;
 use std::rc::Rc;
 
 use mvtap::synth::SynthScene;
+use mvtap::tracker::FinalFrame;
 use mvtap::Tracks;
 
-use mvtap::binding::Engine;
+use mvtap::binding::{Engine, OnlineStream};
 
-use crate::api::{self, SceneArgs};
+use crate::api::{self, OnlineArgs, SceneArgs};
 
 /// One object of the handle table.
 enum Object {
@@ -30,6 +31,11 @@ enum Object {
     Engine(Rc<Engine>),
     /// A run's results: parts 0 tracks, 1 visibility, 2 confidence.
     Tracks(Tracks),
+    /// An online stream (it owns what it needs; the tracker may be freed).
+    Online(Box<OnlineStream>),
+    /// Frames made final by a push or finish: frame i's parts are 3i
+    /// tracks, 3i+1 visibility, 3i+2 confidence (see `mvtap_web_frames_*`).
+    Frames(Vec<FinalFrame>),
     /// A generated scene: parts 0 video (u8), 1 queries, 2 intrinsics,
     /// 3 extrinsics, 4 ground-truth tracks, 5 ground-truth visibility (u8).
     Synth(Box<SynthScene>),
@@ -155,6 +161,14 @@ fn part(id: u32, part: u32) -> Option<(*mut u8, usize)> {
             (Object::Tracks(r), 0) => of(&mut r.tracks),
             (Object::Tracks(r), 1) => of(&mut r.visibility),
             (Object::Tracks(r), 2) => of(&mut r.confidence),
+            (Object::Frames(f), p) => {
+                let frame = f.get_mut(p as usize / 3)?;
+                match p % 3 {
+                    0 => of(&mut frame.tracks),
+                    1 => of(&mut frame.visibility),
+                    _ => of(&mut frame.confidence),
+                }
+            }
             (Object::Synth(s), 0) => of(&mut s.video),
             (Object::Synth(s), 1) => of(&mut s.queries),
             (Object::Synth(s), 2) => of(&mut s.intrinsics),
@@ -295,6 +309,145 @@ pub extern "C" fn mvtap_web_track(
     done(run())
 }
 
+/// Opens an online stream on tracker `tracker`; `queries` (floats) and the
+/// fixed cameras `intrinsics`, `extrinsics` (floats, 0 for none) are
+/// consumed; `per_frame_cameras` non-zero: every push brings its cameras.
+/// Returns the stream's handle.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub extern "C" fn mvtap_web_online_open(
+    tracker: u32,
+    views: u32,
+    height: u32,
+    width: u32,
+    queries: u32,
+    intrinsics: u32,
+    extrinsics: u32,
+    per_frame_cameras: u32,
+    iters: u32,
+    resolution: u32,
+    res_height: u32,
+    res_width: u32,
+) -> u32 {
+    host::install_panic_hook();
+    let engine = TABLE.with(|t| match t.borrow().objects.get(&tracker) {
+        Some(Object::Engine(e)) => Some(Rc::clone(e)),
+        _ => None,
+    });
+    let floats = |id: u32, what: &str| match take(id) {
+        Some(Object::Floats(v)) => Ok(v),
+        _ => Err(format!("online: {what} is not a float buffer")),
+    };
+    let queries = floats(queries, "queries");
+    let k = (intrinsics != 0).then(|| floats(intrinsics, "intrinsics"));
+    let e = (extrinsics != 0).then(|| floats(extrinsics, "extrinsics"));
+    let Some(engine) = engine else {
+        return fail("the tracker was freed");
+    };
+    let run = || -> Result<Object, String> {
+        let (queries, k, e) = (queries?, k.transpose()?, e.transpose()?);
+        let options = api::options(iters, resolution, res_height, res_width)?;
+        let args = OnlineArgs {
+            views,
+            height,
+            width,
+            queries: &queries,
+            intrinsics: k.as_deref(),
+            extrinsics: e.as_deref(),
+            per_frame_cameras: per_frame_cameras != 0,
+        };
+        api::online(&engine, &args, &options).map(|s| Object::Online(Box::new(s)))
+    };
+    done(run())
+}
+
+/// Runs `f` on stream `stream`, taken out of the table for the call (so no
+/// borrow of the table is held) and put back after.
+fn with_stream<T>(
+    stream: u32,
+    f: impl FnOnce(&mut OnlineStream) -> Result<T, String>,
+) -> Result<T, String> {
+    let Some(Object::Online(mut s)) = take(stream) else {
+        return Err("the online stream was freed (or is not one)".into());
+    };
+    let out = f(&mut s);
+    TABLE.with(|t| t.borrow_mut().objects.insert(stream, Object::Online(s)));
+    out
+}
+
+/// Pushes the next frame: `frames` (bytes, `views*height*width*3`) and the
+/// frame's cameras (floats, 0 unless the stream takes them per frame) are
+/// consumed. Returns a frames object (see [`Object::Frames`]).
+#[no_mangle]
+pub extern "C" fn mvtap_web_online_push(
+    stream: u32,
+    frames: u32,
+    intrinsics: u32,
+    extrinsics: u32,
+) -> u32 {
+    host::install_panic_hook();
+    let bytes = match take(frames) {
+        Some(Object::Bytes(v)) => Ok(v),
+        _ => Err("push: frames is not a byte buffer".to_string()),
+    };
+    let floats = |id: u32, what: &str| match take(id) {
+        Some(Object::Floats(v)) => Ok(v),
+        _ => Err(format!("push: {what} is not a float buffer")),
+    };
+    let k = (intrinsics != 0).then(|| floats(intrinsics, "intrinsics"));
+    let e = (extrinsics != 0).then(|| floats(extrinsics, "extrinsics"));
+    let run = || -> Result<Object, String> {
+        let (bytes, k, e) = (bytes?, k.transpose()?, e.transpose()?);
+        with_stream(stream, |s| api::push(s, &bytes, k.as_deref(), e.as_deref()))
+            .map(Object::Frames)
+    };
+    done(run())
+}
+
+/// Adds the queries of float object `queries` (consumed) to the stream;
+/// returns 1, or 0 on failure.
+#[no_mangle]
+pub extern "C" fn mvtap_web_online_add_queries(stream: u32, queries: u32) -> u32 {
+    host::install_panic_hook();
+    let Some(Object::Floats(q)) = take(queries) else {
+        return fail("add_queries: queries is not a float buffer");
+    };
+    match with_stream(stream, |s| api::add_queries(s, &q)) {
+        Ok(()) => {
+            LAST_ERROR.with(|e| e.borrow_mut().clear());
+            1
+        }
+        Err(m) => fail(m),
+    }
+}
+
+/// Ends the stream; returns a frames object with the frames left.
+#[no_mangle]
+pub extern "C" fn mvtap_web_online_finish(stream: u32) -> u32 {
+    host::install_panic_hook();
+    done(with_stream(stream, api::finish).map(Object::Frames))
+}
+
+/// How many frames a frames object holds.
+#[no_mangle]
+pub extern "C" fn mvtap_web_frames_count(id: u32) -> u32 {
+    TABLE.with(|t| match t.borrow().objects.get(&id) {
+        Some(Object::Frames(f)) => u32::try_from(f.len()).unwrap_or(u32::MAX),
+        _ => 0,
+    })
+}
+
+/// The stream index of frame `i` of a frames object (`u32::MAX`: none).
+#[no_mangle]
+pub extern "C" fn mvtap_web_frames_index(id: u32, i: u32) -> u32 {
+    TABLE.with(|t| match t.borrow().objects.get(&id) {
+        Some(Object::Frames(f)) => f
+            .get(i as usize)
+            .map_or(u32::MAX, |f| u32::try_from(f.frame).unwrap_or(u32::MAX)),
+        _ => u32::MAX,
+    })
+}
+
 /// A synthetic scene (parts 0-5 of the object); `supersample` samples
 /// per pixel side.
 #[no_mangle]
@@ -410,5 +563,127 @@ mod tests {
         assert_eq!(mvtap_web_tracker_from_bytes(bytes), 0);
         assert!(!error().is_empty());
         assert_eq!(mvtap_web_error_len(), error().len());
+    }
+
+    fn fill_bytes(data: &[u8]) -> u32 {
+        let id = mvtap_web_alloc_bytes(data.len());
+        TABLE.with(|t| {
+            if let Some(Object::Bytes(v)) = t.borrow_mut().objects.get_mut(&id) {
+                v.copy_from_slice(data);
+            }
+        });
+        id
+    }
+
+    fn floats_of(id: u32, part: u32) -> Vec<f32> {
+        let (ptr, len) = (mvtap_web_part_ptr(id, part), mvtap_web_part_len(id, part));
+        assert!(!ptr.is_null());
+        TABLE
+            .with(|t| match t.borrow().objects.get(&id) {
+                Some(Object::Frames(f)) => {
+                    let f = &f[part as usize / 3];
+                    match part % 3 {
+                        0 => f.tracks.clone(),
+                        1 => f.visibility.clone(),
+                        _ => f.confidence.clone(),
+                    }
+                }
+                _ => panic!("not frames"),
+            })
+            .into_iter()
+            .take(len)
+            .collect()
+    }
+
+    #[test]
+    fn online_through_handles_equals_track() {
+        let weights = std::fs::read(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../fixtures/mvtap_tiny/weights.safetensors"),
+        )
+        .unwrap();
+        let tracker = mvtap_web_tracker_from_bytes(fill_bytes(&weights));
+        assert_ne!(tracker, 0, "{}", error());
+        let s = api::synth(4, 2, 10, 48, 64, 5, true, 1).unwrap();
+        let (v, t_, n, one) = (2usize, 10usize, 5usize, 48 * 64 * 3);
+        let r = mvtap_web_track(
+            tracker,
+            2,
+            10,
+            48,
+            64,
+            fill_bytes(&s.video),
+            fill_floats(&s.queries),
+            fill_floats(&s.intrinsics),
+            fill_floats(&s.extrinsics),
+            4,
+            1,
+            0,
+            0,
+        );
+        assert_ne!(r, 0, "{}", error());
+        let Some(Object::Tracks(offline)) = take(r) else {
+            panic!("not tracks")
+        };
+        let stream = mvtap_web_online_open(
+            tracker,
+            2,
+            48,
+            64,
+            fill_floats(&s.queries),
+            0,
+            0,
+            1,
+            4,
+            1,
+            0,
+            0,
+        );
+        assert_ne!(stream, 0, "{}", error());
+        // The stream holds what it needs.
+        mvtap_web_free(tracker);
+        let mut tracks = vec![0f32; v * t_ * n * 2];
+        let mut seen = 0;
+        let mut collect = |frames: u32| {
+            assert_ne!(frames, 0, "{}", error());
+            for i in 0..mvtap_web_frames_count(frames) {
+                let f = mvtap_web_frames_index(frames, i) as usize;
+                assert_eq!(f, seen);
+                let part = floats_of(frames, 3 * i);
+                for view in 0..v {
+                    let dst = (view * t_ + f) * n * 2;
+                    tracks[dst..dst + n * 2]
+                        .copy_from_slice(&part[view * n * 2..(view + 1) * n * 2]);
+                }
+                seen += 1;
+            }
+            mvtap_web_free(frames);
+        };
+        for t in 0..t_ {
+            let frame: Vec<u8> = (0..v)
+                .flat_map(|view| s.video[(view * t_ + t) * one..(view * t_ + t + 1) * one].to_vec())
+                .collect();
+            let pick = |a: &[f32], k: usize| -> Vec<f32> {
+                (0..v)
+                    .flat_map(|view| a[(view * t_ + t) * k..(view * t_ + t + 1) * k].to_vec())
+                    .collect()
+            };
+            collect(mvtap_web_online_push(
+                stream,
+                fill_bytes(&frame),
+                fill_floats(&pick(&s.intrinsics, 9)),
+                fill_floats(&pick(&s.extrinsics, 16)),
+            ));
+        }
+        collect(mvtap_web_online_finish(stream));
+        assert_eq!(seen, t_);
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&tracks), bits(&offline.tracks));
+        // Used up, then freed: messages, no panic.
+        assert_eq!(mvtap_web_online_finish(stream), 0);
+        assert!(error().contains("finished"), "{}", error());
+        mvtap_web_free(stream);
+        assert_eq!(mvtap_web_online_push(stream, fill_bytes(&[0; 3]), 0, 0), 0);
+        assert!(error().contains("freed"), "{}", error());
     }
 }
