@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
-use common::fixture_dir;
+use common::{fixture_dir, has_ffmpeg};
 use mvtap::io::frames::{self, folder::ImageSequence, FrameSource, ViewFrames};
 use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::tracker::{Klt, NoObserver, PointTracker, Triangulated};
@@ -329,15 +329,6 @@ fn csv_and_json_round_trip() {
 
 fn mvtap() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mvtap"))
-}
-
-fn has_ffmpeg() -> bool {
-    ["ffmpeg", "ffprobe"].iter().all(|t| {
-        Command::new(t)
-            .arg("-version")
-            .output()
-            .is_ok_and(|o| o.status.success())
-    })
 }
 
 #[test]

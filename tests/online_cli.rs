@@ -219,17 +219,6 @@ fn follows_folders_being_written() {
     std::fs::remove_dir_all(dir).ok();
 }
 
-fn has_ffmpeg() -> bool {
-    ["ffmpeg", "ffprobe"].iter().all(|t| {
-        Command::new(t)
-            .arg("-version")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
-    })
-}
-
 #[test]
 fn ffmpeg_sources_track_like_the_offline_run() {
     if !has_ffmpeg() {

@@ -126,3 +126,14 @@ pub fn assert_close_rel_max(name: &str, got: &[f32], want: &[f32], rel: f32) -> 
 pub const TRACK_TOL: f32 = 2e-3;
 pub const PROB_TOL: f32 = 2e-4;
 pub const STAGE_REL: f32 = 2e-4;
+
+/// Whether `ffmpeg` and `ffprobe` run (tests of video files skip, and say
+/// so, without them).
+pub fn has_ffmpeg() -> bool {
+    ["ffmpeg", "ffprobe"].iter().all(|t| {
+        std::process::Command::new(t)
+            .arg("-version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    })
+}

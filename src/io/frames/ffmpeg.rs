@@ -71,6 +71,33 @@ fn spawn_error(tool: &'static str, path: &Path, e: std::io::Error) -> FrameError
     }
 }
 
+/// Runs an `ffprobe` command (`csv=p=0` output) on `path`: the numbers of
+/// its first line, and what it printed (for messages).
+fn probe_fields(mut probe: Command, path: &Path) -> Result<(Vec<usize>, String), FrameError> {
+    let out = probe
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| spawn_error("ffprobe", path, e))?;
+    if !out.status.success() {
+        return Err(FrameError::Decode {
+            path: path.to_path_buf(),
+            message: format!(
+                "ffprobe failed: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            ),
+        });
+    }
+    let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let fields = text
+        .lines()
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    Ok((fields, text))
+}
+
 impl FfmpegVideo {
     /// Probes `path` with `ffprobe` (size, and the frame count by counting
     /// packets of the first video stream). Errors name the file, or
@@ -82,46 +109,17 @@ impl FfmpegVideo {
                 source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such video file"),
             });
         }
-        let out = Command::new("ffprobe")
-            .args([
-                "-v",
-                "error",
-                "-select_streams",
-                "v:0",
-                "-count_packets",
-                "-show_entries",
-                "stream=width,height,nb_read_packets",
-                "-of",
-                "csv=p=0",
-            ])
-            .arg(path)
-            .stdin(Stdio::null())
-            .output()
-            .map_err(|e| spawn_error("ffprobe", path, e))?;
+        let mut probe = Command::new("ffprobe");
+        probe.args(["-v", "error", "-select_streams", "v:0", "-count_packets"]);
+        probe.args(["-show_entries", "stream=width,height,nb_read_packets"]);
+        probe.args(["-of", "csv=p=0"]).arg(path);
+        let (fields, said) = probe_fields(probe, path)?;
         let decode = |message: String| FrameError::Decode {
             path: path.to_path_buf(),
             message,
         };
-        if !out.status.success() {
-            return Err(decode(format!(
-                "ffprobe failed: {}",
-                String::from_utf8_lossy(&out.stderr).trim()
-            )));
-        }
-        let text = String::from_utf8_lossy(&out.stdout);
-        let fields: Vec<usize> = text
-            .trim()
-            .lines()
-            .next()
-            .unwrap_or("")
-            .split(',')
-            .filter_map(|s| s.trim().parse().ok())
-            .collect();
         let [width, height, frames] = fields[..] else {
-            return Err(decode(format!(
-                "no video stream (ffprobe said {:?})",
-                text.trim()
-            )));
+            return Err(decode(format!("no video stream (ffprobe said {said:?})")));
         };
         if width == 0 || height == 0 || frames == 0 {
             return Err(decode(format!(
@@ -262,30 +260,10 @@ impl LiveVideo {
         if let Some(f) = format {
             probe.args(["-f", f]);
         }
-        let out = probe
-            .arg(source)
-            .stdin(Stdio::null())
-            .output()
-            .map_err(|e| spawn_error("ffprobe", &path, e))?;
-        if !out.status.success() {
-            return Err(decode(format!(
-                "ffprobe failed: {}",
-                String::from_utf8_lossy(&out.stderr).trim()
-            )));
-        }
-        let text = String::from_utf8_lossy(&out.stdout);
-        let fields: Vec<usize> = text
-            .lines()
-            .next()
-            .unwrap_or("")
-            .split(',')
-            .filter_map(|s| s.trim().parse().ok())
-            .collect();
+        probe.arg(source);
+        let (fields, said) = probe_fields(probe, &path)?;
         let [width, height] = fields[..] else {
-            return Err(decode(format!(
-                "no video stream (ffprobe said {:?})",
-                text.trim()
-            )));
+            return Err(decode(format!("no video stream (ffprobe said {said:?})")));
         };
         if width == 0 || height == 0 {
             return Err(decode(format!("an empty frame size {width}x{height}")));
