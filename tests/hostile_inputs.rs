@@ -422,6 +422,22 @@ fn os(p: &Path) -> &std::ffi::OsStr {
     p.as_os_str()
 }
 
+/// `mvtap track --video VIDEO --grid 2 --output OUTPUT [--overlay DIR]`.
+fn track_grid(video: &Path, output: &Path, overlay: Option<&Path>) -> std::process::Output {
+    let mut args = vec![
+        os(Path::new("--video")),
+        os(video),
+        os(Path::new("--grid")),
+        os(Path::new("2")),
+        os(Path::new("--output")),
+        os(output),
+    ];
+    if let Some(dir) = overlay {
+        args.extend([os(Path::new("--overlay")), os(dir)]);
+    }
+    track(&args)
+}
+
 #[test]
 fn the_cli_refuses_outputs_over_inputs_and_impossible_sizes() {
     let dir = tempfile::tempdir().unwrap();
@@ -431,14 +447,7 @@ fn the_cli_refuses_outputs_over_inputs_and_impossible_sizes() {
     let before = std::fs::read(&frame).unwrap();
     // --output equal to an input frame (through `..`).
     let out = root.join("cam1/../cam0/0.png");
-    let e = err_of(track(&[
-        os(Path::new("--video")),
-        os(&root),
-        os(Path::new("--grid")),
-        os(Path::new("2")),
-        os(Path::new("--output")),
-        os(&out),
-    ]));
+    let e = err_of(track_grid(&root, &out, None));
     assert!(e.contains("extension"), "{e}");
     let qjson = dir.path().join("q.json");
     std::fs::write(&qjson, r#"[{"view": "cam0", "t": 0, "x": 5, "y": 5}]"#).unwrap();
@@ -454,16 +463,7 @@ fn the_cli_refuses_outputs_over_inputs_and_impossible_sizes() {
     assert!(std::fs::read_to_string(&qjson).unwrap().contains("cam0"));
     // --overlay on the rig folder could replace the view folders.
     let good = dir.path().join("t.csv");
-    let e = err_of(track(&[
-        os(Path::new("--video")),
-        os(&root),
-        os(Path::new("--grid")),
-        os(Path::new("2")),
-        os(Path::new("--output")),
-        os(&good),
-        os(Path::new("--overlay")),
-        os(&root),
-    ]));
+    let e = err_of(track_grid(&root, &good, Some(&root)));
     assert!(e.contains("--overlay"), "{e}");
     // Impossible sizes are refused at once.
     for (flag, value) in [
@@ -493,16 +493,7 @@ fn the_cli_refuses_outputs_over_inputs_and_impossible_sizes() {
     );
     // And a good run, with an overlay, writes both.
     let ov = dir.path().join("overlay");
-    let ok = track(&[
-        os(Path::new("--video")),
-        os(&root),
-        os(Path::new("--grid")),
-        os(Path::new("2")),
-        os(Path::new("--output")),
-        os(&good),
-        os(Path::new("--overlay")),
-        os(&ov),
-    ]);
+    let ok = track_grid(&root, &good, Some(&ov));
     assert!(
         ok.status.success(),
         "{}",
@@ -531,16 +522,7 @@ fn a_video_path_ending_in_dotdot_never_writes_outside_the_overlay() {
     let out = dir.path().join("t.csv");
     let video = root.join("cam0").join("sub").join("..");
     std::fs::create_dir_all(root.join("cam0/sub")).unwrap();
-    let r = track(&[
-        os(Path::new("--video")),
-        os(&video),
-        os(Path::new("--grid")),
-        os(Path::new("2")),
-        os(Path::new("--output")),
-        os(&out),
-        os(Path::new("--overlay")),
-        os(&ov),
-    ]);
+    let r = track_grid(&video, &out, Some(&ov));
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(!e.contains("panicked"), "{e}");
     for (f, before) in frames_before.iter().enumerate() {

@@ -60,30 +60,8 @@ impl Rig {
         for v in 0..v_ {
             std::fs::create_dir_all(frames.join(format!("cam{v}"))).unwrap();
         }
-        let (k, e) = (
-            sc.intrinsics.as_ref().unwrap(),
-            sc.extrinsics.as_ref().unwrap(),
-        );
-        let mut views = serde_json::Map::new();
-        for v in 0..v_ {
-            let kk = &k[v * t_ * 9..v * t_ * 9 + 9];
-            let ee = &e[v * t_ * 16..v * t_ * 16 + 16];
-            let rows = |m: &[f32], n: usize| -> Vec<Vec<f64>> {
-                m.chunks(n)
-                    .map(|r| r.iter().map(|&x| x as f64).collect())
-                    .collect()
-            };
-            views.insert(
-                format!("cam{v}"),
-                serde_json::json!({ "K": rows(kk, 3), "matrix": rows(ee, 4) }),
-            );
-        }
         let cams = dir.join("cameras.json");
-        std::fs::write(
-            &cams,
-            serde_json::json!({ "convention": "world_to_camera", "views": views }).to_string(),
-        )
-        .unwrap();
+        write_frame0_cameras(&sc, &cams);
         let mut q = String::from("view,t,x,y,point\n");
         for v in 0..v_ {
             for p in 0..n_ {

@@ -4,9 +4,12 @@
 //! until their frame is pushed, typed errors, and `mvtap track --online`
 //! without weights.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
+use common::write_frame0_cameras;
 use mvtap::klt::{track_klt, KltParams};
 use mvtap::synth::{generate, QueryMode, SynthParams, SynthScene};
 use mvtap::tracker::{
@@ -419,31 +422,8 @@ fn mvtap_track_online_runs_the_weight_free_default() {
         }
     }
     // Static cameras (frame 0's), queries at half pixels (exact in text).
-    let (k, e) = (
-        sc.intrinsics.as_ref().unwrap(),
-        sc.extrinsics.as_ref().unwrap(),
-    );
-    let mut views = serde_json::Map::new();
-    for v in 0..v_ {
-        let rows = |m: &[f32], n: usize| -> Vec<Vec<f64>> {
-            m.chunks(n)
-                .map(|r| r.iter().map(|&x| x as f64).collect())
-                .collect()
-        };
-        views.insert(
-            format!("cam{v}"),
-            serde_json::json!({
-                "K": rows(&k[v * t_ * 9..v * t_ * 9 + 9], 3),
-                "matrix": rows(&e[v * t_ * 16..v * t_ * 16 + 16], 4),
-            }),
-        );
-    }
     let cams = dir.join("cameras.json");
-    std::fs::write(
-        &cams,
-        serde_json::json!({ "convention": "world_to_camera", "views": views }).to_string(),
-    )
-    .unwrap();
+    write_frame0_cameras(&sc, &cams);
     let mut q = String::from("view,t,x,y,point\n");
     let mut queries = Vec::new();
     for v in 0..v_ {

@@ -137,3 +137,33 @@ pub fn has_ffmpeg() -> bool {
             .is_ok_and(|o| o.status.success())
     })
 }
+
+/// Writes `scene`'s frame-0 cameras to `path` as mvtap camera JSON, views
+/// named `cam0`, `cam1`, ... (static cameras, as the online CLI reads them).
+pub fn write_frame0_cameras(scene: &mvtap::Scene, path: &std::path::Path) {
+    let t_ = scene.frames;
+    let (k, e) = (
+        scene.intrinsics.as_ref().unwrap(),
+        scene.extrinsics.as_ref().unwrap(),
+    );
+    let rows = |m: &[f32], n: usize| -> Vec<Vec<f64>> {
+        m.chunks(n)
+            .map(|r| r.iter().map(|&x| x as f64).collect())
+            .collect()
+    };
+    let mut views = serde_json::Map::new();
+    for v in 0..scene.views {
+        views.insert(
+            format!("cam{v}"),
+            serde_json::json!({
+                "K": rows(&k[v * t_ * 9..v * t_ * 9 + 9], 3),
+                "matrix": rows(&e[v * t_ * 16..v * t_ * 16 + 16], 4),
+            }),
+        );
+    }
+    std::fs::write(
+        path,
+        serde_json::json!({ "convention": "world_to_camera", "views": views }).to_string(),
+    )
+    .unwrap();
+}
