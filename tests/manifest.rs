@@ -36,44 +36,23 @@ fn temp_dir(name: &str) -> PathBuf {
 /// and a manifest listing them, relative to its folder.
 fn clips(dir: &Path) {
     std::fs::create_dir_all(dir.join("clips")).unwrap();
+    // One small clip: `mvtap synth` with `seed` and `extra` arguments.
+    let synth = |seed: &str, extra: &[&str]| {
+        ok(mvtap(dir)
+            .args(["synth", "--seed", seed, "--views", "2", "--frames", "6"])
+            .args(["--size", "48x64", "--points", "6", "--supersample", "1"])
+            .args(extra));
+    };
     for seed in 0..4 {
-        ok(mvtap(dir).args([
-            "synth",
-            "--seed",
+        synth(
             &seed.to_string(),
-            "--views",
-            "2",
-            "--frames",
-            "6",
-            "--size",
-            "48x64",
-            "--points",
-            "6",
-            "--supersample",
-            "1",
-            "--output",
-            &format!("clips/c{seed}.npz"),
-        ]));
+            &["--output", &format!("clips/c{seed}.npz")],
+        );
     }
-    ok(mvtap(dir).args([
-        "synth",
-        "--seed",
+    synth(
         "9",
-        "--views",
-        "2",
-        "--frames",
-        "6",
-        "--size",
-        "48x64",
-        "--points",
-        "6",
-        "--supersample",
-        "1",
-        "--output",
-        "clips/f.npz",
-        "--frames-dir",
-        "clips/frames",
-    ]));
+        &["--output", "clips/f.npz", "--frames-dir", "clips/frames"],
+    );
     std::fs::write(
         dir.join("clips/list.txt"),
         "# four scenes and one frame folder\nc0.npz\nc1.npz\n\nc2.npz\nc3.npz\nframes\n",
