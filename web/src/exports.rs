@@ -237,6 +237,15 @@ struct SceneArrays {
     extrinsics: Option<Vec<f32>>,
 }
 
+/// The engine behind a tracker handle (`None` once freed, or for a handle
+/// of another kind).
+fn engine_of(tracker: u32) -> Option<Rc<Engine>> {
+    TABLE.with(|t| match t.borrow().objects.get(&tracker) {
+        Some(Object::Engine(e)) => Some(Rc::clone(e)),
+        _ => None,
+    })
+}
+
 fn scene_arrays(video: u32, queries: u32, k: u32, e: u32) -> Result<SceneArrays, String> {
     let floats = |id: u32, what: &str| match take(id) {
         Some(Object::Floats(v)) => Ok(v),
@@ -292,10 +301,7 @@ pub extern "C" fn mvtap_web_track(
     res_width: u32,
 ) -> u32 {
     host::install_panic_hook();
-    let engine = TABLE.with(|t| match t.borrow().objects.get(&tracker) {
-        Some(Object::Engine(e)) => Some(Rc::clone(e)),
-        _ => None,
-    });
+    let engine = engine_of(tracker);
     let arrays = scene_arrays(video, queries, intrinsics, extrinsics);
     let Some(engine) = engine else {
         return fail("the tracker was freed");
@@ -330,10 +336,7 @@ pub extern "C" fn mvtap_web_online_open(
     res_width: u32,
 ) -> u32 {
     host::install_panic_hook();
-    let engine = TABLE.with(|t| match t.borrow().objects.get(&tracker) {
-        Some(Object::Engine(e)) => Some(Rc::clone(e)),
-        _ => None,
-    });
+    let engine = engine_of(tracker);
     let floats = |id: u32, what: &str| match take(id) {
         Some(Object::Floats(v)) => Ok(v),
         _ => Err(format!("online: {what} is not a float buffer")),
