@@ -212,6 +212,21 @@ pub extern "C" fn mvtap_web_error_len() -> usize {
     LAST_ERROR.with(|e| e.borrow().len())
 }
 
+/// The vector instructions this module was built with: 2 relaxed SIMD
+/// (`mvtap_web_relaxed.wasm`), 1 simd128 (`mvtap_web.wasm`), 0 none (a
+/// build without `web/build.sh`'s flags). `mvtap.js` reports it as
+/// `simdLevel()`, also for a module the page passed in itself.
+#[no_mangle]
+pub extern "C" fn mvtap_web_simd_level() -> u32 {
+    if cfg!(all(target_arch = "wasm32", target_feature = "relaxed-simd")) {
+        2
+    } else if cfg!(all(target_arch = "wasm32", target_feature = "simd128")) {
+        1
+    } else {
+        0
+    }
+}
+
 /// A tracker from the bytes of object `bytes` (which this consumes).
 #[no_mangle]
 pub extern "C" fn mvtap_web_tracker_from_bytes(bytes: u32) -> u32 {
