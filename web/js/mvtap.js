@@ -1,8 +1,9 @@
 // mvtap in the browser: an ES module over mvtap_web.wasm (plain exports,
 // no generated glue). See README.md, "In the browser".
 //
-//   import { init, Tracker } from './mvtap.js';
-//   await init();
+//   import { init, Tracker, simdLevel } from './mvtap.js';
+//   await init();                               // or init({ simd: 'relaxed' | 'simd128' | 'auto' })
+//   simdLevel();                                // 'relaxed' or 'simd128': the module init loaded
 //   const tracker = Tracker.fromBytes(bytes);   // .safetensors / .pth / .ckpt
 //   const klt = Tracker.klt();
 //   const out = tracker.track(scene, { iters: 4, resolution: 'model', onProgress });
@@ -47,21 +48,106 @@ const imports = {
   },
 };
 
+// Two builds of the engine sit next to this module (web/build.sh):
+// mvtap_web_relaxed.wasm uses relaxed SIMD (f32x4.relaxed_madd: fused
+// multiply-add where the CPU has it), mvtap_web.wasm plain simd128.
+const MODULES = { relaxed: 'mvtap_web_relaxed.wasm', simd128: 'mvtap_web.wasm' };
+const LEVELS = ['none', 'simd128', 'relaxed']; // mvtap_web_simd_level()'s answers
+
+// The smallest modules using one instruction of each proposal: a function
+// (v128, v128, v128) -> v128 returning f32x4.mul(a, b) (simd128) or
+// f32x4.relaxed_madd(a, b, c) (relaxed SIMD). A browser validates a module
+// only if it implements every instruction in it.
+const PROBE_HEAD = [0x00, 0x61, 0x73, 0x6d, 0x01, 0x00, 0x00, 0x00,
+  0x01, 0x08, 0x01, 0x60, 0x03, 0x7b, 0x7b, 0x7b, 0x01, 0x7b, // type: (v128 v128 v128) -> v128
+  0x03, 0x02, 0x01, 0x00]; // one function of that type
+const PROBE_SIMD128 = new Uint8Array([...PROBE_HEAD,
+  0x0a, 0x0b, 0x01, 0x09, 0x00, 0x20, 0x00, 0x20, 0x01, 0xfd, 0xe6, 0x01, 0x0b]); // local.get 0 1, f32x4.mul
+const PROBE_RELAXED = new Uint8Array([...PROBE_HEAD,
+  0x0a, 0x0d, 0x01, 0x0b, 0x00, 0x20, 0x00, 0x20, 0x01, 0x20, 0x02, 0xfd, 0x85, 0x02, 0x0b]); // f32x4.relaxed_madd
+
 /**
- * Loads the wasm. `source` (optional): a URL, a Response, bytes
- * (ArrayBuffer / typed array) or a WebAssembly.Module; by default the
- * `mvtap_web.wasm` that sits next to this module.
+ * What this browser's WebAssembly implements: { simd128, relaxed }
+ * (booleans). init({ simd: 'auto' }) takes the relaxed module when
+ * `relaxed` is true.
  */
-export function init(source) {
-  // One instance per module: concurrent and repeated calls share it.
-  loading ??= instantiate(source).then((instance) => { wasm = instance; }, (e) => { loading = null; throw e; });
-  return loading;
+export function simdSupport() {
+  const has = typeof WebAssembly === 'object' && typeof WebAssembly.validate === 'function';
+  return {
+    simd128: has && WebAssembly.validate(PROBE_SIMD128),
+    relaxed: has && WebAssembly.validate(PROBE_RELAXED),
+  };
+}
+
+/** A wasm source init can load: a URL, a Response, bytes or a compiled module. */
+function isSource(x) {
+  return typeof x === 'string' || x instanceof URL || x instanceof Response ||
+    x instanceof ArrayBuffer || ArrayBuffer.isView(x) || x instanceof WebAssembly.Module;
+}
+
+/** init's argument as { simd: 'auto' | 'relaxed' | 'simd128' | null (a source given), source }. */
+function initOptions(options) {
+  if (options === undefined || options === null) return { simd: 'auto', source: null };
+  if (isSource(options)) return { simd: null, source: options };
+  if (typeof options !== 'object') {
+    throw new Error(`mvtap: init takes { simd } or a wasm source (URL, Response, bytes, WebAssembly.Module), got ${typeof options}`);
+  }
+  const simd = options.simd ?? 'auto';
+  if (!['auto', 'relaxed', 'simd128'].includes(simd)) {
+    throw new Error(`mvtap: init: options.simd must be 'auto', 'relaxed' or 'simd128', got ${JSON.stringify(simd)}`);
+  }
+  return { simd, source: null };
+}
+
+/**
+ * Loads the engine; resolves once it is ready. `options`:
+ * - `{ simd: 'auto' }` (the default): `mvtap_web_relaxed.wasm` where the
+ *   browser has relaxed SIMD, else `mvtap_web.wasm` (simd128), both from
+ *   beside this module;
+ * - `{ simd: 'relaxed' }` or `{ simd: 'simd128' }`: that one; 'relaxed'
+ *   rejects with an Error on a browser without relaxed SIMD;
+ * - a source (a URL, a Response, bytes (ArrayBuffer / typed array) or a
+ *   WebAssembly.Module): that module, whichever build it is.
+ * A page runs one module: later calls share it (and reject when they ask
+ * for the other level). `simdLevel()` says which one runs.
+ */
+export function init(options) {
+  let want;
+  try {
+    want = initOptions(options);
+  } catch (e) {
+    return Promise.reject(e);
+  }
+  loading ??= instantiate(want).then((instance) => { wasm = instance; }, (e) => { loading = null; throw e; });
+  return loading.then(() => {
+    const level = simdLevel();
+    if (want.simd !== null && want.simd !== 'auto' && want.simd !== level) {
+      throw new Error(`mvtap: init({ simd: '${want.simd}' }): the ${level} module is already loaded on this page (reload it to change)`);
+    }
+  });
 }
 
 let loading = null;
 
-async function instantiate(source) {
-  const src = source ?? new URL('./mvtap_web.wasm', import.meta.url);
+/** 'relaxed' or 'simd128': the build the loaded module is ('none' for a build without SIMD). */
+export function simdLevel() {
+  return LEVELS[exportsOrThrow().mvtap_web_simd_level()] ?? 'none';
+}
+
+async function instantiate(want) {
+  let src = want.source;
+  let expect = null;
+  if (src === null) {
+    const support = simdSupport();
+    if (!support.simd128) {
+      throw new Error('mvtap: this browser does not support WebAssembly SIMD (simd128), which mvtap needs');
+    }
+    if (want.simd === 'relaxed' && !support.relaxed) {
+      throw new Error("mvtap: init({ simd: 'relaxed' }): this browser does not support WebAssembly relaxed SIMD; use simd: 'auto' or 'simd128'");
+    }
+    expect = want.simd === 'auto' ? (support.relaxed ? 'relaxed' : 'simd128') : want.simd;
+    src = new URL(`./${MODULES[expect]}`, import.meta.url);
+  }
   let result;
   if (src instanceof WebAssembly.Module) {
     result = { instance: await WebAssembly.instantiate(src, imports) };
@@ -79,7 +165,14 @@ async function instantiate(source) {
       result = await WebAssembly.instantiate(await response.arrayBuffer(), imports);
     }
   }
-  return result.instance;
+  const instance = result.instance;
+  if (expect !== null) {
+    const got = LEVELS[instance.exports.mvtap_web_simd_level?.() ?? 0] ?? 'none';
+    if (got !== expect) {
+      throw new Error(`mvtap: ${MODULES[expect]} is the ${got} build, expected ${expect} (rebuild with web/build.sh)`);
+    }
+  }
+  return instance;
 }
 
 function exportsOrThrow() {

@@ -30,7 +30,11 @@ let nextId = 1;
 const pending = new Map();
 
 function startWorker() {
-  worker = new Worker(new URL('./worker.js', import.meta.url), { type: 'module' });
+  // ?simd=simd128|relaxed on the page's URL forces that module (default: the best the browser runs).
+  const url = new URL('./worker.js', import.meta.url);
+  const simd = new URLSearchParams(window.location.search).get('simd');
+  if (simd !== null) url.searchParams.set('simd', simd);
+  worker = new Worker(url, { type: 'module' });
   worker.onmessage = (event) => {
     const m = event.data;
     if (m.type === 'progress') {
@@ -775,8 +779,9 @@ function wire() {
 wire();
 startWorker();
 setBusy(false);
-request('scene', { scene: null }).then(() => {
-  setEngine('engine ready · wasm simd128', 'ready');
+request('scene', { scene: null }).then(({ simd }) => {
+  document.body.dataset.simd = simd;
+  setEngine(`engine ready · wasm ${simd === 'relaxed' ? 'relaxed SIMD' : simd}`, 'ready');
   setPhase('ready');
 }).catch((e) => {
   setEngine('engine failed', 'failed');

@@ -4,9 +4,11 @@
 // Messages in: { id, type, ... }; out: { id, ok, result | error } and,
 // while tracking, { type: 'progress', id, done, total }.
 
-import { init, Tracker, synth, lift } from './mvtap.js';
+import { init, simdLevel, Tracker, synth, lift } from './mvtap.js';
 
-const ready = init();
+// The page may pick the module (index.html?simd=simd128|relaxed; the
+// worker's URL carries it); by default the best the browser runs.
+const ready = init({ simd: new URLSearchParams(self.location.search).get('simd') ?? 'auto' });
 let scene = null; // { views, frames, height, width, video, intrinsics, extrinsics }
 let model = null; // Tracker from the weights the person opened
 let klt = null;
@@ -27,7 +29,7 @@ const handlers = {
   },
   scene({ scene: s }) {
     scene = s;
-    return [{ ok: true }, []];
+    return [{ ok: true, simd: simdLevel() }, []];
   },
   lift({ view, t, x, y }) {
     if (scene === null) throw new Error('no scene');

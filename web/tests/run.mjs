@@ -1,7 +1,9 @@
 // Browser tests of web/dist (build it first: bash web/build.sh).
 //
-//   node web/tests/run.mjs [--screenshot docs/web-demo.png]
+//   node web/tests/run.mjs [--simd relaxed|simd128] [--screenshot docs/web-demo.png]
 //
+// Steps 1-4 run once per wasm module, init({ simd: 'simd128' }) and
+// init({ simd: 'relaxed' }) (--simd: only that one), then 5:
 // 1. The golden fixture mvtap_tiny through the JS API (safetensors, .pth
 //    and .ckpt bytes) against expected.npz within the golden tolerances.
 // 2. Bad bytes, scenes and options throw an Error with the library's
@@ -14,7 +16,13 @@
 // 4. The demo page opens a folder of PNG frames per view with a
 //    cameras.npz (the fixture's video written as PNGs, its input.npz as
 //    the cameras), lifts a click and tracks.
+// 5. Choosing the module: init() takes relaxed SIMD in Chromium, which
+//    has it; a browser without it (emulated: Chromium cannot turn it off)
+//    gets simd128 from init() and an Error from init({ simd: 'relaxed' });
+//    node 20's engine, without and with --experimental-wasm-relaxed-simd,
+//    the same for real (node_init.mjs); repeated and bad init calls.
 
+import { spawnSync } from 'node:child_process';
 import { copyFile, mkdir, mkdtemp, rm, writeFile } from 'node:fs/promises';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
@@ -27,9 +35,17 @@ const args = process.argv.slice(2);
 const shotAt = args.indexOf('--screenshot');
 const screenshot = shotAt >= 0 ? path.resolve(args[shotAt + 1]) : null;
 
+const simdAt = args.indexOf('--simd');
+const modules = simdAt >= 0 ? [args[simdAt + 1]] : ['simd128', 'relaxed'];
+if (!modules.every((m) => m === 'simd128' || m === 'relaxed')) {
+  console.log(`--simd takes relaxed or simd128, got ${modules[0]}`);
+  process.exit(2);
+}
+
 let failures = 0;
+let tag = ''; // the module under test, in front of every line
 function check(ok, what) {
-  console.log(`${ok ? 'ok  ' : 'FAIL'} ${what}`);
+  console.log(`${ok ? 'ok  ' : 'FAIL'} ${tag}${what}`);
   if (!ok) failures++;
 }
 
@@ -37,10 +53,16 @@ const server = await serve();
 const profile = await mkdtemp(path.join(tmpdir(), 'mvtap-chromium-'));
 const browser = await launch(profile);
 try {
-  await apiTests(browser);
-  await onlineTests(browser);
-  await demoTests(browser);
-  await folderTests(browser);
+  for (const simd of modules) {
+    tag = `[${simd}] `;
+    await apiTests(browser, simd);
+    await onlineTests(browser, simd);
+    // One screenshot (of the first module's demo).
+    await demoTests(browser, simd, simd === modules[0] ? screenshot : null);
+    await folderTests(browser, simd);
+  }
+  tag = '[choice] ';
+  await choiceTests(browser);
 } catch (e) {
   console.log(`FAIL ${e.stack ?? e}`);
   failures++;
@@ -52,16 +74,17 @@ try {
 console.log(failures === 0 ? 'browser tests: all passed' : `browser tests: ${failures} failed`);
 process.exit(failures === 0 ? 0 : 1);
 
-async function onlineTests(context) {
+async function onlineTests(context, simd) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
   await page.goto(`${server.url}/__blank.html`);
-  const r = await page.evaluate(async () => {
-    const { init, Tracker } = await import('/mvtap.js');
+  const r = await page.evaluate(async (simd) => {
+    const { init, simdLevel, Tracker } = await import('/mvtap.js');
     const { readNpz, asFloat32 } = await import('/npz.js');
-    await init();
+    await init({ simd });
+    const level = simdLevel();
     const get = async (p) => new Uint8Array(await (await fetch(p)).arrayBuffer());
     const inp = await readNpz(await get('/fixtures/mvtap_tiny/input.npz'));
     const [views, frames, height, width] = inp.get('video').shape;
@@ -112,6 +135,7 @@ async function onlineTests(context) {
       return x.length === y.length && x.every((u, i) => u === y[i]);
     };
     const out = {
+      level,
       count: got.length,
       order,
       bits: same(tracks, offline.tracks) && same(visibility, offline.visibility) && same(confidence, offline.confidence),
@@ -139,7 +163,8 @@ async function onlineTests(context) {
     klt.free();
     t2.free();
     return out;
-  });
+  }, simd);
+  check(r.level === simd, `online: init({ simd: '${simd}' }) loaded the ${r.level} module`);
   check(r.count === 12 && r.order && r.isF32, `online: ${r.count} frames, each once, in order, Float32Array`);
   check(r.bits, 'online frames concatenated == track, bit for bit (pushed one at a time; tracker freed first)');
   const expect = (name, part) => {
@@ -164,16 +189,16 @@ async function onlineTests(context) {
   await page.close();
 }
 
-async function apiTests(context) {
+async function apiTests(context, simd) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
   await page.goto(`${server.url}/__blank.html`);
-  const r = await page.evaluate(async () => {
-    const { init, Tracker } = await import('/mvtap.js');
+  const r = await page.evaluate(async (simd) => {
+    const { init, simdLevel, Tracker } = await import('/mvtap.js');
     const { readNpz, asFloat32 } = await import('/npz.js');
-    await init();
+    await init({ simd });
     const get = async (p) => new Uint8Array(await (await fetch(p)).arrayBuffer());
     const inp = await readNpz(await get('/fixtures/mvtap_tiny/input.npz'));
     const exp = await readNpz(await get('/fixtures/mvtap_tiny/expected.npz'));
@@ -191,7 +216,7 @@ async function apiTests(context) {
       for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
       return m;
     };
-    const out = {};
+    const out = { level: simdLevel() };
     for (const file of ['weights.safetensors', 'checkpoint.pth', 'checkpoint.ckpt']) {
       const tracker = Tracker.fromBytes(await get(`/fixtures/mvtap_tiny/${file}`));
       const progress = [];
@@ -282,7 +307,8 @@ async function apiTests(context) {
     klt.free();
     out.errors.freed = thrown(() => tracker.track(scene));
     return out;
-  });
+  }, simd);
+  check(r.level === simd, `init({ simd: '${simd}' }) loaded the ${r.level} module`);
   check(r.fuzz.bad.length === 0 && r.fuzz.errors > 0,
     `randomised scenes: ${r.fuzz.calls} calls, ${r.fuzz.errors} Errors thrown, ${r.fuzz.bad.length} traps or non-Errors${r.fuzz.bad.length ? `: ${r.fuzz.bad.slice(0, 3).join('; ')}` : ''}`);
   for (const file of ['weights.safetensors', 'checkpoint.pth', 'checkpoint.ckpt']) {
@@ -341,16 +367,18 @@ async function waitIdle(page) {
   await page.waitForFunction(() => document.body.dataset.busy === '0');
 }
 
-async function demoTests(context) {
+async function demoTests(context, simd, screenshot) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(`pageerror: ${e}`));
   page.on('console', (m) => { if (m.type() === 'error' || m.type() === 'warning') errors.push(`${m.type()}: ${m.text()}`); });
   page.on('requestfailed', (r) => errors.push(`request failed: ${r.url()}`));
   page.on('response', (r) => { if (r.status() >= 400) errors.push(`HTTP ${r.status()}: ${r.url()}`); });
-  await page.goto(`${server.url}/index.html`);
+  await page.goto(`${server.url}/index.html?simd=${simd}`);
   await page.waitForFunction(() => document.body.dataset.phase === 'ready', null, { timeout: 30000 });
-  check(true, 'demo: the engine started in the worker');
+  const engine = await page.textContent('#engine');
+  check(await page.evaluate(() => document.body.dataset.simd) === simd,
+    `demo: the engine started in the worker with the ${simd} module (${engine.trim()})`);
 
   await page.fill('#synth-frames', '16');
   await page.fill('#synth-views', '4');
@@ -429,13 +457,14 @@ async function demoTests(context) {
   await page.close();
 }
 
-async function folderTests(context) {
+async function folderTests(context, simd) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(`pageerror: ${e}`));
   page.on('console', (m) => { if (m.type() === 'error' || m.type() === 'warning') errors.push(`${m.type()}: ${m.text()}`); });
-  await page.goto(`${server.url}/index.html`);
+  await page.goto(`${server.url}/index.html?simd=${simd}`);
   await page.waitForFunction(() => document.body.dataset.phase === 'ready', null, { timeout: 30000 });
+  check(await page.evaluate(() => document.body.dataset.simd) === simd, `folder: the demo runs the ${simd} module`);
   // The fixture's frames as PNG files, one folder per view.
   const pngs = await page.evaluate(async () => {
     const { readNpz } = await import('/npz.js');
@@ -503,4 +532,102 @@ async function folderTests(context) {
     await rm(dir, { recursive: true, force: true });
     await page.close();
   }
+}
+
+/** Which module init loads: Chromium, Chromium without relaxed SIMD (emulated), node's engine. */
+async function choiceTests(context) {
+  const open = async (noRelaxed) => {
+    const page = await context.newPage();
+    if (noRelaxed) {
+      // A browser without relaxed SIMD refuses every module that uses one
+      // of its instructions (opcodes 0xfd 0x100-0x113, LEB128-encoded).
+      await page.addInitScript(() => {
+        const validate = WebAssembly.validate;
+        WebAssembly.validate = (bytes) => {
+          const b = bytes instanceof ArrayBuffer ? new Uint8Array(bytes) : new Uint8Array(bytes.buffer, bytes.byteOffset, bytes.byteLength);
+          for (let i = 0; i + 2 < b.length; i++) {
+            if (b[i] === 0xfd && b[i + 1] >= 0x80 && b[i + 1] <= 0x93 && b[i + 2] === 0x02) return false;
+          }
+          return validate(bytes);
+        };
+      });
+    }
+    await page.goto(`${server.url}/__blank.html`);
+    return page;
+  };
+  // Chromium has relaxed SIMD: init() takes it; later calls share it.
+  let page = await open(false);
+  let r = await page.evaluate(async () => {
+    const caught = (e) => ({ isError: e instanceof Error, message: e.message });
+    const m = await import('/mvtap.js');
+    const out = { support: m.simdSupport() };
+    try { m.simdLevel(); out.early = null; } catch (e) { out.early = caught(e); }
+    out.bad = await m.init({ simd: 'avx2' }).then(() => null, caught);
+    out.badType = await m.init(42).then(() => null, caught);
+    await Promise.all([m.init(), m.init()]);
+    out.level = m.simdLevel();
+    out.again = await m.init({ simd: 'relaxed' }).then(() => m.simdLevel(), caught);
+    out.other = await m.init({ simd: 'simd128' }).then(() => null, caught);
+    return out;
+  });
+  await page.close();
+  check(r.support.simd128 && r.support.relaxed, `Chromium: simdSupport() ${JSON.stringify(r.support)}`);
+  check(r.level === 'relaxed', `Chromium: init() (auto) loaded the ${r.level} module`);
+  check(r.early?.isError && r.early.message.includes('call `await init()` first'), `simdLevel() before init throws: ${r.early?.message}`);
+  check(r.bad?.isError && r.bad.message.includes("options.simd must be 'auto', 'relaxed' or 'simd128', got \"avx2\""), `init({ simd: 'avx2' }) rejects: ${r.bad?.message}`);
+  check(r.badType?.isError && r.badType.message.includes('init takes { simd }'), `init(42) rejects: ${r.badType?.message}`);
+  check(r.again === 'relaxed', `a second init({ simd: 'relaxed' }) shares the module (${JSON.stringify(r.again)})`);
+  check(r.other?.isError && r.other.message.includes('the relaxed module is already loaded'), `init({ simd: 'simd128' }) after it rejects: ${r.other?.message}`);
+
+  // A module given by the page: its own build says which it is.
+  page = await open(false);
+  r = await page.evaluate(async () => {
+    const m = await import('/mvtap.js');
+    await m.init(await fetch('/mvtap_web.wasm'));
+    return m.simdLevel();
+  });
+  await page.close();
+  check(r === 'simd128', `init(fetch('/mvtap_web.wasm')) runs the ${r} module`);
+
+  // Without relaxed SIMD: auto falls back, a forced 'relaxed' is an Error.
+  page = await open(true);
+  r = await page.evaluate(async () => {
+    const m = await import('/mvtap.js');
+    const support = m.simdSupport();
+    await m.init();
+    return { support, level: m.simdLevel() };
+  });
+  await page.close();
+  check(!r.support.relaxed && r.support.simd128 && r.level === 'simd128',
+    `no relaxed SIMD (emulated): simdSupport() ${JSON.stringify(r.support)}, init() loaded the ${r.level} module`);
+  page = await open(true);
+  r = await page.evaluate(async () => {
+    const m = await import('/mvtap.js');
+    const forced = await m.init({ simd: 'relaxed' }).then(() => null, (e) => ({ isError: e instanceof Error, message: e.message }));
+    await m.init({ simd: 'simd128' }); // the failed call left nothing behind
+    return { forced, level: m.simdLevel() };
+  });
+  await page.close();
+  check(r.forced?.isError && r.forced.message.includes('does not support WebAssembly relaxed SIMD'),
+    `no relaxed SIMD (emulated): init({ simd: 'relaxed' }) rejects: ${r.forced?.message}`);
+  check(r.level === 'simd128', `no relaxed SIMD (emulated): init({ simd: 'simd128' }) afterwards loads the ${r.level} module`);
+
+  // node 20's V8 has relaxed SIMD only behind a flag: a real engine each way.
+  const node = (flags, simd) => {
+    const p = spawnSync(process.execPath, [...flags, path.join(root, 'web', 'tests', 'node_init.mjs'), simd],
+      { encoding: 'utf8', stdio: ['ignore', 'pipe', 'inherit'] });
+    try {
+      return JSON.parse(p.stdout.trim().split('\n').at(-1));
+    } catch {
+      return { error: `node_init.mjs exited ${p.status}: ${p.stdout}` };
+    }
+  };
+  const plain = node([], 'auto');
+  check(!plain.support?.relaxed && plain.level === 'simd128' && plain.finite,
+    `node without relaxed SIMD: init() loaded ${plain.level}, tracks finite: ${JSON.stringify(plain)}`);
+  const refused = node([], 'relaxed');
+  check(refused.error?.includes('does not support WebAssembly relaxed SIMD'), `node without relaxed SIMD: init({ simd: 'relaxed' }) rejects: ${refused.error}`);
+  const flagged = node(['--experimental-wasm-relaxed-simd'], 'auto');
+  check(flagged.support?.relaxed && flagged.level === 'relaxed' && flagged.finite,
+    `node --experimental-wasm-relaxed-simd: init() loaded ${flagged.level}, tracks finite: ${JSON.stringify(flagged)}`);
 }
