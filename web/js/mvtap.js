@@ -1,5 +1,5 @@
-// mvtap in the browser: an ES module over mvtap_web.wasm (plain exports,
-// no generated glue). See README.md, "In the browser".
+// mvtap in the browser: an ES module over mvtap_web_relaxed.wasm or
+// mvtap_web.wasm (plain exports, no generated glue). See docs/web.md.
 //
 //   import { init, Tracker, simdLevel } from './mvtap.js';
 //   await init();                               // or init({ simd: 'relaxed' | 'simd128' | 'auto' })
@@ -81,7 +81,8 @@ export function simdSupport() {
 
 /** A wasm source init can load: a URL, a Response, bytes or a compiled module. */
 function isSource(x) {
-  return typeof x === 'string' || x instanceof URL || x instanceof Response ||
+  return typeof x === 'string' || x instanceof URL ||
+    (typeof Response === 'function' && x instanceof Response) ||
     x instanceof ArrayBuffer || ArrayBuffer.isView(x) || x instanceof WebAssembly.Module;
 }
 
@@ -91,6 +92,10 @@ function initOptions(options) {
   if (isSource(options)) return { simd: null, source: options };
   if (typeof options !== 'object') {
     throw new Error(`mvtap: init takes { simd } or a wasm source (URL, Response, bytes, WebAssembly.Module), got ${typeof options}`);
+  }
+  const unknown = Object.keys(options).filter((k) => k !== 'simd');
+  if (unknown.length > 0) {
+    throw new Error(`mvtap: init: unknown option ${JSON.stringify(unknown[0])} (init takes { simd })`);
   }
   const simd = options.simd ?? 'auto';
   if (!['auto', 'relaxed', 'simd128'].includes(simd)) {

@@ -564,6 +564,7 @@ async function choiceTests(context) {
     try { m.simdLevel(); out.early = null; } catch (e) { out.early = caught(e); }
     out.bad = await m.init({ simd: 'avx2' }).then(() => null, caught);
     out.badType = await m.init(42).then(() => null, caught);
+    out.badKey = await m.init({ smid: 'relaxed' }).then(() => null, caught);
     await Promise.all([m.init(), m.init()]);
     out.level = m.simdLevel();
     out.again = await m.init({ simd: 'relaxed' }).then(() => m.simdLevel(), caught);
@@ -576,6 +577,7 @@ async function choiceTests(context) {
   check(r.early?.isError && r.early.message.includes('call `await init()` first'), `simdLevel() before init throws: ${r.early?.message}`);
   check(r.bad?.isError && r.bad.message.includes("options.simd must be 'auto', 'relaxed' or 'simd128', got \"avx2\""), `init({ simd: 'avx2' }) rejects: ${r.bad?.message}`);
   check(r.badType?.isError && r.badType.message.includes('init takes { simd }'), `init(42) rejects: ${r.badType?.message}`);
+  check(r.badKey?.isError && r.badKey.message.includes('unknown option "smid"'), `init({ smid: 'relaxed' }) rejects: ${r.badKey?.message}`);
   check(r.again === 'relaxed', `a second init({ simd: 'relaxed' }) shares the module (${JSON.stringify(r.again)})`);
   check(r.other?.isError && r.other.message.includes('the relaxed module is already loaded'), `init({ simd: 'simd128' }) after it rejects: ${r.other?.message}`);
 

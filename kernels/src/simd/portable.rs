@@ -29,10 +29,11 @@ impl Portable {
 }
 
 // SAFETY: `Portable` uses only `wide` and, in a relaxed-simd wasm build,
-// the wasm32 intrinsics of features that build enables (baseline features
-// of the build: a module using an instruction its host lacks does not
-// validate, so it never runs), so every CPU the build runs on supports it; `f32x8` is exactly 8 f32 and
-// `loadu`/`storeu` move exactly 8.
+// the wasm32 intrinsics of the features that build enables: baseline
+// features of the build (a wasm module using an instruction its host lacks
+// does not validate, so it never runs), so every CPU the build runs on
+// supports them; `f32x8` is exactly 8 f32 and `loadu`/`storeu` move
+// exactly 8.
 unsafe impl Isa for Portable {
     type F = f32x8;
     const LANES: usize = 8;
