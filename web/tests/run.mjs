@@ -625,10 +625,15 @@ async function choiceTests(context) {
     }
   };
   const plain = node([], 'auto');
-  check(!plain.support?.relaxed && plain.level === 'simd128' && plain.finite,
-    `node without relaxed SIMD: init() loaded ${plain.level}, tracks finite: ${JSON.stringify(plain)}`);
-  const refused = node([], 'relaxed');
-  check(refused.error?.includes('does not support WebAssembly relaxed SIMD'), `node without relaxed SIMD: init({ simd: 'relaxed' }) rejects: ${refused.error}`);
+  if (plain.support?.relaxed) {
+    // A newer node has relaxed SIMD by default: no engine without it here.
+    check(plain.level === 'relaxed' && plain.finite, `node (relaxed SIMD by default): init() loaded ${plain.level}, tracks finite: ${JSON.stringify(plain)}`);
+  } else {
+    check(plain.support?.simd128 && plain.level === 'simd128' && plain.finite,
+      `node without relaxed SIMD: init() loaded ${plain.level}, tracks finite: ${JSON.stringify(plain)}`);
+    const refused = node([], 'relaxed');
+    check(refused.error?.includes('does not support WebAssembly relaxed SIMD'), `node without relaxed SIMD: init({ simd: 'relaxed' }) rejects: ${refused.error}`);
+  }
   const flagged = node(['--experimental-wasm-relaxed-simd'], 'auto');
   check(flagged.support?.relaxed && flagged.level === 'relaxed' && flagged.finite,
     `node --experimental-wasm-relaxed-simd: init() loaded ${flagged.level}, tracks finite: ${JSON.stringify(flagged)}`);
