@@ -74,16 +74,23 @@ fn main() {
             2.0 * (m * k * n * reps) as f64 / s / 1e9
         );
     }
-    for &(m, k, n, what) in &[
+    for &(m, k, n, act, what) in &[
         (
             4096usize,
             384usize,
             384usize,
+            Activation::None,
             "refiner q/out (V=2,N=64,S=16)",
         ),
-        (4096, 384, 1536, "refiner mlp.fc1"),
-        (4096, 1536, 384, "refiner mlp.fc2"),
-        (2048, 2401, 384, "corr_mlp.fc1"),
+        (
+            4096,
+            384,
+            1536,
+            Activation::GeluTanh,
+            "refiner mlp.fc1 + GELU",
+        ),
+        (4096, 1536, 384, Activation::None, "refiner mlp.fc2"),
+        (2048, 2401, 384, Activation::GeluErf, "corr_mlp.fc1 + GELU"),
     ] {
         let x = vec![0.5f32; m * k];
         let w = vec![0.25f32; n * k];
@@ -92,7 +99,7 @@ fn main() {
         let packed = PackedB::from_weight(&w, n, k);
         let epi = Epilogue {
             bias: Some(&b),
-            act: Activation::None,
+            act,
             accumulate: false,
         };
         let s = time(|| {

@@ -4,7 +4,8 @@
 //! with no gathers. Fused per (sequence, head): scores, softmax and the
 //! weighted sum of values never leave a small scratch buffer.
 
-use crate::simd::{dispatch, math, Isa, SimdOp};
+use crate::simd::{dispatch, math, Isa, Level, SimdOp};
+use seq_macro::seq;
 
 /// A batch of `count` sequences of `len` rows each. Row `i` of sequence `b`
 /// is matrix row `offset + (b / inner) * outer_stride + (b % inner) *
@@ -170,102 +171,264 @@ struct Batch<'a, 'b> {
     b1: usize,
 }
 
+/// Queries per register block: their score rows (and their weighted sums)
+/// are computed together, so that each key (value) vector loaded serves
+/// `QUERY_BLOCK` independent FMA chains instead of one, whose latency
+/// bounded the time attention's 16-key rows.
+pub const QUERY_BLOCK: usize = 4;
+/// Vectors of keys (of channels) per strip, at most.
+pub const MAX_STRIP: usize = 4;
+
+/// What one (sequence, head) pair of a [`Batch`] works from.
+struct Head<'s> {
+    /// Keys transposed, `[head_dim][lkp]`, zero past the keys.
+    kt: &'s [f32],
+    lkp: usize,
+    /// Matrix row offsets (times `kv_ld`, plus the value column and the
+    /// head's column) of the sequence's values.
+    vrows: &'s [usize],
+}
+
 impl SimdOp for Batch<'_, '_> {
     type Output = ();
     #[inline(always)]
     fn run<S: Isa>(self, s: S) {
+        // Key and channel vectors per strip: with QUERY_BLOCK rows, up to
+        // 4 x 4 accumulators and the loaded vectors fit AVX-512's 32
+        // registers; AVX2's 16 take 2 per row; the portable f32x8 (two
+        // 128-bit registers) one.
+        if S::LANES == 16 {
+            self.run_nv::<S, MAX_STRIP>(s)
+        } else if S::LEVEL == Level::Portable {
+            self.run_nv::<S, 1>(s)
+        } else {
+            self.run_nv::<S, 2>(s)
+        }
+    }
+}
+
+impl Batch<'_, '_> {
+    #[inline(always)]
+    fn run_nv<S: Isa, const NV: usize>(self, s: S) {
         let a = self.args;
         let (lq, lk, dh) = (a.q_seqs.len, a.kv_seqs.len, a.head_dim);
         let lkp = lk.div_ceil(S::LANES) * S::LANES;
-        let scale = 1.0 / (dh as f32).sqrt();
-        // Keys of one head transposed, `[dh][lkp]` (zero past lk), and scores.
         let mut kt = vec![0f32; dh * lkp];
-        let mut scores = vec![0f32; lkp];
-        let mut acc = vec![0f32; dh];
+        let mut scores = vec![0f32; QUERY_BLOCK * lkp];
+        let mut vrows = vec![0usize; lk];
+        let mut qrows = vec![0usize; lq];
         for b in self.b0..self.b1 {
+            for (i, r) in qrows.iter_mut().enumerate() {
+                *r = a.q_seqs.row(b, i);
+            }
             for h in 0..a.heads {
                 let col = h * dh;
-                for j in 0..lk {
-                    let r = a.kv_seqs.row(b, j) * a.kv_ld + a.k_col + col;
-                    for (d, &v) in a.kv[r..r + dh].iter().enumerate() {
+                for (j, vr) in vrows.iter_mut().enumerate() {
+                    let row = a.kv_seqs.row(b, j) * a.kv_ld;
+                    *vr = row + a.v_col + col;
+                    let kr = row + a.k_col + col;
+                    for (d, &v) in a.kv[kr..kr + dh].iter().enumerate() {
                         kt[d * lkp + j] = v;
                     }
                 }
-                for i in 0..lq {
-                    let qr = a.q_seqs.row(b, i);
-                    let q = &a.q[qr * a.q_ld + col..][..dh];
-                    // Scores, up to four vectors of keys at a time.
-                    let mut j0 = 0;
-                    while j0 < lkp {
-                        let nv = ((lkp - j0) / S::LANES).min(4);
-                        let mut sv = [s.zero(); 4];
-                        for (d, &qd) in q.iter().enumerate() {
-                            let qv = s.splat(qd);
-                            let row = &kt[d * lkp + j0..];
-                            for (u, acc) in sv.iter_mut().enumerate().take(nv) {
-                                *acc = s.fma(qv, s.load(&row[u * S::LANES..]), *acc);
-                            }
-                        }
-                        for (u, acc) in sv.iter().enumerate().take(nv) {
-                            s.store(
-                                &mut scores[j0 + u * S::LANES..],
-                                s.mul(*acc, s.splat(scale)),
-                            );
-                        }
-                        j0 += nv * S::LANES;
-                    }
-                    scores[lk..].fill(f32::NEG_INFINITY);
-                    let mut mv = s.splat(f32::NEG_INFINITY);
-                    for c in scores.chunks_exact(S::LANES) {
-                        mv = s.max(mv, s.load(c));
-                    }
-                    let max = s.splat(s.reduce_max(mv));
-                    let mut sum = s.zero();
-                    for c in scores.chunks_exact_mut(S::LANES) {
-                        let e = math::exp(s, s.sub(s.load(c), max));
-                        sum = s.add(sum, e);
-                        s.store(c, e);
-                    }
-                    let inv = 1.0 / s.reduce_add(sum);
-                    // Weighted sum of values, up to four vectors of channels
-                    // held in registers across all keys.
-                    let mut d0 = 0;
-                    while d0 + S::LANES <= dh {
-                        let nv = ((dh - d0) / S::LANES).min(4);
-                        let mut av = [s.zero(); 4];
-                        for (j, &p) in scores[..lk].iter().enumerate() {
-                            let vr = a.kv_seqs.row(b, j) * a.kv_ld + a.v_col + col + d0;
-                            let vrow = &a.kv[vr..vr + nv * S::LANES];
-                            let pv = s.splat(p);
-                            for (u, x) in av.iter_mut().enumerate().take(nv) {
-                                *x = s.fma(pv, s.load(&vrow[u * S::LANES..]), *x);
-                            }
-                        }
-                        for (u, x) in av.iter().enumerate().take(nv) {
-                            s.store(&mut acc[d0 + u * S::LANES..], *x);
-                        }
-                        d0 += nv * S::LANES;
-                    }
-                    for (dd, slot) in acc.iter_mut().enumerate().skip(d0) {
-                        *slot = scores[..lk]
-                            .iter()
-                            .enumerate()
-                            .map(|(j, &p)| {
-                                p * a.kv[a.kv_seqs.row(b, j) * a.kv_ld + a.v_col + col + dd]
-                            })
-                            .sum();
-                    }
-                    let orow = qr * self.out_ld + col;
-                    for (d, &v) in acc.iter().enumerate() {
-                        // SAFETY: row `qr` belongs to sequence b alone (the
-                        // query pattern is injective, checked), and `check`
-                        // bounded every row's `head_dim` columns by out.len().
-                        unsafe { *self.out.0.add(orow + d) = v * inv };
-                    }
+                let head = Head {
+                    kt: &kt,
+                    lkp,
+                    vrows: &vrows,
+                };
+                let mut blocks = qrows.chunks_exact(QUERY_BLOCK);
+                for rows in &mut blocks {
+                    let rows: &[usize; QUERY_BLOCK] = rows.try_into().expect("a whole block");
+                    self.queries::<S, NV, QUERY_BLOCK>(s, &head, col, rows, &mut scores);
+                }
+                for &row in blocks.remainder() {
+                    self.queries::<S, NV, 1>(s, &head, col, &[row], &mut scores);
                 }
             }
         }
     }
+
+    /// Attention of the `QB` queries at matrix rows `rows` (one head) to
+    /// the head's keys and values, written to the same rows of the output.
+    /// Every score sums its `head_dim` products in order from zero, and
+    /// every output channel its keys' terms in order from zero, whatever
+    /// `QB` and `NV`: blocking changes which sums run side by side, never
+    /// the sums.
+    #[inline(always)]
+    fn queries<S: Isa, const NV: usize, const QB: usize>(
+        &self,
+        s: S,
+        head: &Head,
+        col: usize,
+        rows: &[usize; QB],
+        scores: &mut [f32],
+    ) {
+        let a = self.args;
+        let (lk, dh, lkp) = (a.kv_seqs.len, a.head_dim, head.lkp);
+        let scale = 1.0 / (dh as f32).sqrt();
+        let q: [&[f32]; QB] = std::array::from_fn(|i| &a.q[rows[i] * a.q_ld + col..][..dh]);
+        let mut j0 = 0;
+        while j0 < lkp {
+            let nv = ((lkp - j0) / S::LANES).min(NV);
+            match nv {
+                1 => score_strip::<S, 1, QB>(s, &q, &head.kt[j0..], lkp, scale, &mut scores[j0..]),
+                2 => score_strip::<S, 2, QB>(s, &q, &head.kt[j0..], lkp, scale, &mut scores[j0..]),
+                3 => score_strip::<S, 3, QB>(s, &q, &head.kt[j0..], lkp, scale, &mut scores[j0..]),
+                _ => score_strip::<S, NV, QB>(s, &q, &head.kt[j0..], lkp, scale, &mut scores[j0..]),
+            }
+            j0 += nv * S::LANES;
+        }
+        let mut inv = [0f32; QB];
+        for (qi, inv) in inv.iter_mut().enumerate() {
+            let row = &mut scores[qi * lkp..(qi + 1) * lkp];
+            row[lk..].fill(f32::NEG_INFINITY);
+            let mut mv = s.splat(f32::NEG_INFINITY);
+            for c in row.chunks_exact(S::LANES) {
+                mv = s.max(mv, s.load(c));
+            }
+            let max = s.splat(s.reduce_max(mv));
+            let mut sum = s.zero();
+            for c in row.chunks_exact_mut(S::LANES) {
+                let e = math::exp(s, s.sub(s.load(c), max));
+                sum = s.add(sum, e);
+                s.store(c, e);
+            }
+            *inv = 1.0 / s.reduce_add(sum);
+        }
+        let out: [usize; QB] = std::array::from_fn(|i| rows[i] * self.out_ld + col);
+        let mut d0 = 0;
+        while d0 + S::LANES <= dh {
+            let nv = ((dh - d0) / S::LANES).min(NV);
+            let args = (s, &*scores, lkp, head.vrows, a.kv, d0);
+            // SAFETY: each query row belongs to one sequence alone (the
+            // query pattern is injective, checked) and `check` bounded every
+            // row's `head_dim` columns by the output's length; d0 + nv *
+            // LANES <= head_dim.
+            unsafe {
+                match nv {
+                    1 => pv_strip::<S, 1, QB>(args, &inv, self.out.0, &out),
+                    2 => pv_strip::<S, 2, QB>(args, &inv, self.out.0, &out),
+                    3 => pv_strip::<S, 3, QB>(args, &inv, self.out.0, &out),
+                    _ => pv_strip::<S, NV, QB>(args, &inv, self.out.0, &out),
+                }
+            }
+            d0 += nv * S::LANES;
+        }
+        for qi in 0..QB {
+            let p = &scores[qi * lkp..qi * lkp + lk];
+            for dd in d0..dh {
+                let v: f32 = p
+                    .iter()
+                    .zip(head.vrows)
+                    .map(|(&p, &vr)| p * a.kv[vr + dd])
+                    .sum();
+                // SAFETY: as for the strips above.
+                unsafe { *self.out.0.add(out[qi] + dd) = v * inv[qi] };
+            }
+        }
+    }
+}
+
+/// Scores of `QB` queries against `NV` vectors of keys: `scores[qi * lkp +
+/// j] = scale * sum_d q[qi][d] kt[d * lkp + j]`, the sum over d in order.
+#[inline(always)]
+// `seq!` spells the indices out as literals, 0 and 1 among them.
+#[allow(clippy::erasing_op, clippy::identity_op)]
+fn score_strip<S: Isa, const NV: usize, const QB: usize>(
+    s: S,
+    q: &[&[f32]; QB],
+    kt: &[f32],
+    lkp: usize,
+    scale: f32,
+    scores: &mut [f32],
+) {
+    // Literal indices (`seq!`), as in the GEMM microkernel: an accumulator
+    // array indexed by loop counters can stay in memory.
+    const { assert!(NV <= 4 && QB <= 4, "strips are at most 4 x 4") };
+    let dh = q[0].len();
+    let mut acc = [s.zero(); 16];
+    for d in 0..dh {
+        let row = &kt[d * lkp..];
+        let mut kv = [s.zero(); 4];
+        seq!(V in 0..4 {
+            if V < NV {
+                kv[V] = s.load(&row[V * S::LANES..]);
+            }
+        });
+        seq!(Q in 0..4 {
+            if Q < QB {
+                let qv = s.splat(q[Q][d]);
+                seq!(V in 0..4 {
+                    if V < NV {
+                        acc[Q * 4 + V] = s.fma(qv, kv[V], acc[Q * 4 + V]);
+                    }
+                });
+            }
+        });
+    }
+    let sv = s.splat(scale);
+    seq!(Q in 0..4 {
+        if Q < QB {
+            seq!(V in 0..4 {
+                if V < NV {
+                    s.store(&mut scores[Q * lkp + V * S::LANES..], s.mul(acc[Q * 4 + V], sv));
+                }
+            });
+        }
+    });
+}
+
+/// The weighted sums of `NV` vectors of channels from `d0` for `QB` query
+/// rows: `out[qi] + d = inv[qi] * sum_j p[qi][j] v[j][d]`, the sum over j
+/// in order. `args` is (isa, scores `[QB][lkp]`, lkp, the values' row
+/// offsets, the values' matrix, d0).
+///
+/// # Safety
+/// `out_ptr + out[qi] + d0 .. + NV * LANES` writable for every qi.
+#[inline(always)]
+#[allow(clippy::erasing_op, clippy::identity_op)]
+unsafe fn pv_strip<S: Isa, const NV: usize, const QB: usize>(
+    args: (S, &[f32], usize, &[usize], &[f32], usize),
+    inv: &[f32; QB],
+    out_ptr: *mut f32,
+    out: &[usize; QB],
+) {
+    let (s, scores, lkp, vrows, kv, d0) = args;
+    const { assert!(NV <= 4 && QB <= 4, "strips are at most 4 x 4") };
+    let mut acc = [s.zero(); 16];
+    for (j, &vr) in vrows.iter().enumerate() {
+        let vrow = &kv[vr + d0..vr + d0 + NV * S::LANES];
+        let mut vv = [s.zero(); 4];
+        seq!(V in 0..4 {
+            if V < NV {
+                vv[V] = s.load(&vrow[V * S::LANES..]);
+            }
+        });
+        seq!(Q in 0..4 {
+            if Q < QB {
+                let pv = s.splat(scores[Q * lkp + j]);
+                seq!(V in 0..4 {
+                    if V < NV {
+                        acc[Q * 4 + V] = s.fma(pv, vv[V], acc[Q * 4 + V]);
+                    }
+                });
+            }
+        });
+    }
+    seq!(Q in 0..4 {
+        if Q < QB {
+            let iv = s.splat(inv[Q]);
+            seq!(V in 0..4 {
+                if V < NV {
+                    // SAFETY: the caller guarantees these NV vectors of the
+                    // row are writable.
+                    unsafe {
+                        s.storeu(out_ptr.add(out[Q] + d0 + V * S::LANES), s.mul(acc[Q * 4 + V], iv))
+                    };
+                }
+            });
+        }
+    });
 }
 
 /// Scalar reference for [`attention`] (f64 arithmetic).

@@ -2,8 +2,9 @@
 //! the GEMM's rows, `(ky, kx, ci)` its depth, output channels its columns.
 //! Patches are gathered straight into the GEMM's packed row tiles (no im2col
 //! buffer); filters are packed once ([`PackedConv::new`]), bias fused.
-//! 3x3 stride-1 padding-1 convolutions run as [`Winograd3x3`] in the exact
-//! mode (2.25x fewer multiply-adds, the same f32 accuracy or better).
+//! 3x3 stride-1 padding-1 convolutions run as [`Winograd3x3`] (2.25x fewer
+//! multiply-adds; in the exact mode the same f32 accuracy or better, in the
+//! fast mode with bf16 products).
 
 use crate::activation::Activation;
 use crate::gemm::bf16::{copy_short, to_bf16_slice, BF16_DEPTH};
@@ -23,7 +24,12 @@ pub struct Conv2d {
 impl Conv2d {
     /// Output (height, width) for an input of (h, w).
     pub fn output_size(&self, h: usize, w: usize) -> (usize, usize) {
-        let f = |n: usize| (n + 2 * self.padding).saturating_sub(self.kernel) / self.stride + 1;
+        // No output where the padded input is narrower than the kernel
+        // (an empty image included).
+        let f = |n: usize| match (n + 2 * self.padding).checked_sub(self.kernel) {
+            Some(span) if n > 0 => span / self.stride + 1,
+            _ => 0,
+        };
         (f(h), f(w))
     }
 
@@ -36,9 +42,7 @@ impl Conv2d {
 
 /// A convolution with its filters packed for the GEMM, or, for 3x3
 /// stride-1 padding-1 shapes, transformed for [`Winograd3x3`] (2.25x fewer
-/// multiply-adds), which the exact mode runs. The direct packing of those
-/// shapes is kept only where the CPU has a bf16 unit, for the fast mode
-/// (which multiplies the direct product in bf16).
+/// multiply-adds), which both modes run.
 pub struct PackedConv {
     pub shape: Conv2d,
     direct: Option<PackedB>,
@@ -51,33 +55,17 @@ impl PackedConv {
         Self::new_with(shape, weight, true)
     }
 
-    /// Packs `weight` in every form a CPU may run: the Winograd filters
-    /// where the shape has them and the direct packing always (what a
-    /// prepacked weight file holds, so that it serves every CPU).
-    pub fn new_all_forms(shape: Conv2d, weight: &[f32]) -> Self {
-        Self::new_with_forms(shape, weight, true, true)
-    }
-
-    fn new_with(shape: Conv2d, weight: &[f32], allow_winograd: bool) -> Self {
-        Self::new_with_forms(shape, weight, allow_winograd, fast_unit_kind().is_some())
-    }
-
     /// Whether `shape` runs as [`Winograd3x3`] in the exact mode.
     pub fn has_winograd(shape: &Conv2d) -> bool {
         shape.kernel == 3 && shape.stride == 1 && shape.padding == 1
     }
 
-    fn new_with_forms(
-        shape: Conv2d,
-        weight: &[f32],
-        allow_winograd: bool,
-        keep_direct: bool,
-    ) -> Self {
+    fn new_with(shape: Conv2d, weight: &[f32], allow_winograd: bool) -> Self {
         let (ci, co, k) = (shape.in_channels, shape.out_channels, shape.kernel);
         assert_eq!(weight.len(), co * ci * k * k, "conv: weight shape");
         let winograd = (allow_winograd && Self::has_winograd(&shape))
             .then(|| Winograd3x3::new(ci, co, weight));
-        let direct = (winograd.is_none() || keep_direct).then(|| {
+        let direct = winograd.is_none().then(|| {
             PackedB::from_fn(k * k * ci, co, |d, o| {
                 let (tap, c) = (d / ci, d % ci);
                 let (ky, kx) = (tap / k, tap % k);
@@ -99,8 +87,10 @@ impl PackedConv {
 
     /// From packings made earlier (a prepacked weight file): `direct` is the
     /// implicit GEMM's `[(ky, kx, ci)][out]` operand, `winograd` the
-    /// transformed filters, which a [`Self::has_winograd`] shape needs (the
-    /// exact mode runs them) and others must not have.
+    /// transformed filters, which a [`Self::has_winograd`] shape needs (both
+    /// modes run them; files written before the fast mode did also hold a
+    /// direct packing of those shapes, which is dropped) and others must
+    /// not have.
     pub fn from_packings(
         shape: Conv2d,
         direct: Option<PackedB>,
@@ -136,7 +126,7 @@ impl PackedConv {
             (None, false, None) => Err(LayoutError("conv: no direct packing".into())),
             _ => Ok(Self {
                 shape,
-                direct,
+                direct: if winograd.is_some() { None } else { direct },
                 winograd,
             }),
         }
@@ -185,10 +175,8 @@ impl PackedConv {
         );
         let fast = precision == Precision::Fast && fast_unit_kind().is_some();
         let direct = match (&self.direct, &self.winograd) {
+            (_, Some(wg)) => return wg.forward(input, h, w, bias, out, precision),
             (Some(direct), None) => direct,
-            (Some(direct), Some(_)) if fast => direct,
-            // Exact, or no direct packing (no bf16 unit when it was made).
-            (_, Some(wg)) => return wg.forward(input, h, w, bias, out),
             (None, None) => unreachable!("PackedConv::new keeps at least one packing"),
         };
         // The fast mode rounds the input once (each value feeds k^2 taps)

@@ -55,6 +55,12 @@ pub mod consts {
     pub const BF16_BLOCK_ROWS: usize = crate::gemm::BF16_BLOCK_ROWS;
     /// Tiles per Winograd group (transformed and multiplied together).
     pub const WINOGRAD_GROUP: usize = crate::winograd::TILES;
+    /// Tiles per Winograd group in the fast mode (the bf16 row block).
+    pub const WINOGRAD_FAST_GROUP: usize = crate::winograd::FAST_TILES;
+    /// Queries per attention register block.
+    pub const ATTENTION_QUERY_BLOCK: usize = crate::attention::QUERY_BLOCK;
+    /// Key (and channel) vectors per attention strip, at most.
+    pub const ATTENTION_STRIP: usize = crate::attention::MAX_STRIP;
     /// The most lanes of any SIMD level (AVX-512: 16 f32).
     pub const MAX_LANES: usize = crate::simd::MAX_LANES;
 

@@ -55,3 +55,15 @@ pub fn for_each_index(n: usize, f: impl Fn(usize) + Sync + Send) {
         (0..n).for_each(f);
     }
 }
+
+/// Threads the parallel loops run on (1 without the `threads` feature).
+pub fn threads() -> usize {
+    #[cfg(feature = "threads")]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(not(feature = "threads"))]
+    {
+        1
+    }
+}

@@ -19,13 +19,16 @@
 //! not depend on the thread count.
 
 use crate::activation::Activation;
-use crate::gemm::{gemm_seq, Epilogue, LayoutError, PackedB, RowMajor};
+use crate::gemm::{fast_unit_kind, gemm_seq, Epilogue, LayoutError, PackedB, Precision, RowMajor};
 use crate::simd::{dispatch, Isa, SimdOp};
 
 /// Tiles transformed and multiplied together: a multiple of the GEMM's
 /// 6-row register tile, small enough that the transformed tiles of the
 /// widest layer (416 channels: 16 x 36 x 416 f32, 0.96 MB) stay near L2.
 pub(crate) const TILES: usize = 36;
+/// [`TILES`] of the fast mode: the bf16 GEMM's 32-row block (36 tiles
+/// would run a second, nearly empty block).
+pub(crate) const FAST_TILES: usize = 32;
 
 /// `G` of F(2, 3): the filter transform (4 x 3).
 const G: [[f64; 3]; 4] = [
@@ -128,7 +131,10 @@ impl Winograd3x3 {
     }
 
     /// Convolves `input` (`[h][w][in]`) into `out` (`[h][w][out]`, bias
-    /// added when given).
+    /// added when given). At [`Precision::Fast`], where the CPU has a bf16
+    /// unit, the 16 products over input channels take bf16 operands (the
+    /// transformed tiles and filters rounded once) with f32 accumulation;
+    /// the transforms stay f32.
     pub fn forward(
         &self,
         input: &[f32],
@@ -136,6 +142,7 @@ impl Winograd3x3 {
         w: usize,
         bias: Option<&[f32]>,
         out: &mut [f32],
+        precision: Precision,
     ) {
         let (ci, co) = (self.in_channels, self.out_channels);
         assert_eq!(
@@ -154,18 +161,25 @@ impl Winograd3x3 {
         if h == 0 || w == 0 {
             return;
         }
+        let fast = precision == Precision::Fast && fast_unit_kind().is_some();
+        let group_tiles = if fast { FAST_TILES } else { TILES };
         let tiles_x = w.div_ceil(2);
         // Bands of tile rows, the unit of threading (each writes its own
         // output rows); about two tile groups each.
-        let band_rows = (2 * TILES).div_ceil(tiles_x);
+        let band_rows = (2 * group_tiles).div_ceil(tiles_x);
         let band_len = 2 * band_rows * w * co;
-        let scratch = || (vec![0f32; 16 * TILES * ci], vec![0f32; 16 * TILES * co]);
+        let scratch = || {
+            (
+                vec![0f32; 16 * group_tiles * ci],
+                vec![0f32; 16 * group_tiles * co],
+            )
+        };
         crate::par::for_each_chunk_with(out, band_len, scratch, |(v, m), band, rows| {
             let ty0 = band * band_rows;
             let band_tiles = rows.len().div_ceil(2 * w * co) * tiles_x;
             let mut t0 = 0;
             while t0 < band_tiles {
-                let n = TILES.min(band_tiles - t0);
+                let n = group_tiles.min(band_tiles - t0);
                 let group = Group {
                     x: input,
                     h,
@@ -174,6 +188,7 @@ impl Winograd3x3 {
                     ty0,
                     first: t0,
                     count: n,
+                    stride: group_tiles,
                 };
                 dispatch(InputTransform {
                     group,
@@ -186,8 +201,9 @@ impl Winograd3x3 {
                     accumulate: false,
                 };
                 for (xi, u) in self.u.iter().enumerate() {
-                    let a = RowMajor::new(&v[xi * TILES * ci..], n, ci, ci);
-                    gemm_seq(&a, u, &mut m[xi * TILES * co..], co, epi);
+                    let a = RowMajor::new(&v[xi * group_tiles * ci..], n, ci, ci);
+                    let m = &mut m[xi * group_tiles * co..];
+                    gemm_seq(&a, u, m, co, epi, precision);
                 }
                 dispatch(OutputTransform {
                     group,
@@ -213,6 +229,8 @@ struct Group<'a> {
     ty0: usize,
     first: usize,
     count: usize,
+    /// Tiles per group in the transformed buffers' layout.
+    stride: usize,
 }
 
 impl Group<'_> {
@@ -224,7 +242,7 @@ impl Group<'_> {
 }
 
 /// `V = B^T d B` of every tile of a group, written to
-/// `v[(xi * TILES + t) * channels + c]`.
+/// `v[(xi * stride + t) * channels + c]`.
 struct InputTransform<'a, 'b> {
     group: Group<'a>,
     channels: usize,
@@ -286,7 +304,7 @@ impl SimdOp for InputTransform<'_, '_> {
                         s.sub(r[1], r[3]),
                     ];
                     for (j, &x) in vals.iter().enumerate() {
-                        let o = ((4 * i + j) * TILES + t) * ci + c;
+                        let o = ((4 * i + j) * g.stride + t) * ci + c;
                         if lanes == S::LANES {
                             s.store(&mut v[o..], x);
                         } else {
@@ -343,7 +361,7 @@ impl SimdOp for OutputTransform<'_, '_> {
                 let mut r = [[s.zero(); 4]; 2];
                 for j in 0..4 {
                     let mm: [S::F; 4] =
-                        std::array::from_fn(|i| load(((4 * i + j) * TILES + t) * co + c));
+                        std::array::from_fn(|i| load(((4 * i + j) * g.stride + t) * co + c));
                     r[0][j] = s.add(s.add(mm[0], mm[1]), mm[2]);
                     r[1][j] = s.sub(s.sub(mm[1], mm[2]), mm[3]);
                 }

@@ -233,9 +233,10 @@ fn fast_gemm_is_the_same_for_any_thread_count() {
 #[test]
 fn fast_conv_matches_a_bf16_rounded_reference() {
     report_unit();
+    // (3x3 stride-1 shapes run as Winograd: the test below.)
     for &(ci, co, k, stride, h, w) in &[
         (3usize, 64usize, 7usize, 2usize, 19usize, 23usize),
-        (20, 33, 3, 1, 9, 14),
+        (20, 33, 3, 2, 9, 14),
         (64, 32, 1, 1, 5, 7),
     ] {
         let cfg = Conv2d {
@@ -323,4 +324,158 @@ fn fast_gemm_reads_strided_rows() {
         Precision::Fast,
     );
     assert_eq!(a, b);
+}
+
+/// The fast mode's Winograd F(2x2, 3x3) in f64 from bf16-rounded operands:
+/// each tile's transformed input `V = B^T d B` and the transformed filters
+/// `U = G g G^T` (f64, rounded to f32 as the kernel stores them) rounded to
+/// bf16, their products summed over input channels and transformed back.
+/// Returns the outputs and, per output, the same sums over |terms| (the
+/// magnitude that bf16 rounding errors scale with).
+fn winograd_bf16_reference(
+    x: &[f32],
+    (h, w, ci, co): (usize, usize, usize, usize),
+    wt: &[f32],
+    bias: &[f32],
+) -> (Vec<f64>, Vec<f64>) {
+    const BT: [[f64; 4]; 4] = [
+        [1.0, 0.0, -1.0, 0.0],
+        [0.0, 1.0, 1.0, 0.0],
+        [0.0, -1.0, 1.0, 0.0],
+        [0.0, 1.0, 0.0, -1.0],
+    ];
+    const G: [[f64; 3]; 4] = [
+        [1.0, 0.0, 0.0],
+        [0.5, 0.5, 0.5],
+        [0.5, -0.5, 0.5],
+        [0.0, 0.0, 1.0],
+    ];
+    const AT: [[f64; 4]; 2] = [[1.0, 1.0, 1.0, 0.0], [0.0, 1.0, -1.0, -1.0]];
+    let bf = |v: f64| round_bf16(v as f32) as f64;
+    // u[o][c][i][j]
+    let mut u = vec![[[0f64; 4]; 4]; co * ci];
+    for (oc, uu) in u.iter_mut().enumerate() {
+        let g = &wt[oc * 9..oc * 9 + 9];
+        for (i, row) in uu.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                let mut s = 0.0;
+                for ky in 0..3 {
+                    for kx in 0..3 {
+                        s += G[i][ky] * g[ky * 3 + kx] as f64 * G[j][kx];
+                    }
+                }
+                *v = bf(s);
+            }
+        }
+    }
+    let (mut out, mut mag) = (vec![0f64; h * w * co], vec![0f64; h * w * co]);
+    for ty in 0..h.div_ceil(2) {
+        for tx in 0..w.div_ceil(2) {
+            // v[c][i][j]
+            let mut v = vec![[[0f64; 4]; 4]; ci];
+            for (c, vc) in v.iter_mut().enumerate() {
+                let d = |r: usize, q: usize| {
+                    let (y, xx) = ((2 * ty + r) as isize - 1, (2 * tx + q) as isize - 1);
+                    if y < 0 || xx < 0 || y as usize >= h || xx as usize >= w {
+                        0.0
+                    } else {
+                        x[(y as usize * w + xx as usize) * ci + c] as f64
+                    }
+                };
+                for (i, row) in vc.iter_mut().enumerate() {
+                    for (j, val) in row.iter_mut().enumerate() {
+                        let mut s = 0.0;
+                        for r in 0..4 {
+                            for q in 0..4 {
+                                s += BT[i][r] * d(r, q) * BT[j][q];
+                            }
+                        }
+                        *val = bf(s);
+                    }
+                }
+            }
+            for o in 0..co {
+                let (mut m, mut ma) = ([[0f64; 4]; 4], [[0f64; 4]; 4]);
+                for (c, vc) in v.iter().enumerate() {
+                    let uu = &u[o * ci + c];
+                    for i in 0..4 {
+                        for j in 0..4 {
+                            m[i][j] += uu[i][j] * vc[i][j];
+                            ma[i][j] += (uu[i][j] * vc[i][j]).abs();
+                        }
+                    }
+                }
+                for a in 0..2 {
+                    for b in 0..2 {
+                        let (oy, ox) = (2 * ty + a, 2 * tx + b);
+                        if oy >= h || ox >= w {
+                            continue;
+                        }
+                        let (mut y, mut ya) = (bias[o] as f64, bias[o].abs() as f64);
+                        for i in 0..4 {
+                            for j in 0..4 {
+                                y += AT[a][i] * m[i][j] * AT[b][j];
+                                ya += (AT[a][i] * AT[b][j]).abs() * ma[i][j];
+                            }
+                        }
+                        out[(oy * w + ox) * co + o] = y;
+                        mag[(oy * w + ox) * co + o] = ya;
+                    }
+                }
+            }
+        }
+    }
+    (out, mag)
+}
+
+/// The fast mode's 3x3 stride-1 convolutions (Winograd with bf16 products)
+/// against [`winograd_bf16_reference`], on images of 0, 1, X - 1, X, X + 1
+/// and 2X + 1 tiles per row for X = the fast group, and channel counts
+/// around the bf16 block depth; on a CPU without a bf16 unit, against the
+/// exact mode.
+#[test]
+fn fast_winograd_matches_a_bf16_rounded_reference() {
+    use mvtap_kernels::consts::{edges, BF16_DEPTH, WINOGRAD_FAST_GROUP};
+    report_unit();
+    let mut shapes = vec![(0usize, 4usize), (3, 0)];
+    for t in edges(WINOGRAD_FAST_GROUP).into_iter().filter(|&t| t > 0) {
+        shapes.extend([(2, 2 * t), (3, 2 * t - 1), (2 * t + 1, 2)]);
+    }
+    for &(ci, co) in &[(1usize, 1usize), (BF16_DEPTH + 1, 33), (2 * BF16_DEPTH, 16)] {
+        let cfg = Conv2d {
+            in_channels: ci,
+            out_channels: co,
+            kernel: 3,
+            stride: 1,
+            padding: 1,
+        };
+        let wt = values(co * ci * 9, 21 + ci as u64);
+        let bias = values(co, 22);
+        let conv = PackedConv::new(cfg, &wt);
+        for &(h, w) in &shapes {
+            let x = values(h * w * ci, 23 + (h * w) as u64);
+            let mut fast = vec![f32::NAN; h * w * co];
+            conv.forward(&x, h, w, Some(&bias), &mut fast, Precision::Fast);
+            if fast_unit().is_none() {
+                let mut exact = vec![f32::NAN; h * w * co];
+                conv.forward(&x, h, w, Some(&bias), &mut exact, Precision::Exact);
+                assert!(fast
+                    .iter()
+                    .zip(&exact)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()));
+                continue;
+            }
+            let (want, mag) = winograd_bf16_reference(&x, (h, w, ci, co), &wt, &bias);
+            for (i, ((&got, &want), &mag)) in fast.iter().zip(&want).zip(&mag).enumerate() {
+                // The kernel's f32 transforms may round a value to the
+                // other side of a bf16 rounding boundary than f64 does (one
+                // bf16 ulp, 2^-8 relative, on that term), plus f32 sums.
+                let tol = mag / 128.0 + 1e-6;
+                assert!(
+                    (got as f64 - want).abs() <= tol,
+                    "fast winograd {ci}->{co} {h}x{w}: [{i}] {got} vs {want} (tolerance {tol:e})"
+                );
+            }
+        }
+    }
 }

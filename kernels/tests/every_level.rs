@@ -126,7 +126,14 @@ fn winograd_matches_the_direct_reference() {
                 let mut want = vec![0.0; co * h * w];
                 conv2d_hwc_scalar(&cfg, &x, h, w, &wt, Some(&b), &mut want);
                 let mut got = vec![f32::NAN; co * h * w];
-                Winograd3x3::new(ci, co, &wt).forward(&x, h, w, Some(&b), &mut got);
+                Winograd3x3::new(ci, co, &wt).forward(
+                    &x,
+                    h,
+                    w,
+                    Some(&b),
+                    &mut got,
+                    Precision::Exact,
+                );
                 // The sums have 9 ci terms of magnitude < 1.
                 let tol = 1e-6 * (9 * ci) as f32;
                 assert_close(
@@ -136,7 +143,14 @@ fn winograd_matches_the_direct_reference() {
                     tol,
                 );
                 let mut unbiased = vec![f32::NAN; co * h * w];
-                Winograd3x3::new(ci, co, &wt).forward(&x, h, w, None, &mut unbiased);
+                Winograd3x3::new(ci, co, &wt).forward(
+                    &x,
+                    h,
+                    w,
+                    None,
+                    &mut unbiased,
+                    Precision::Exact,
+                );
                 for (i, (u, g)) in unbiased.iter().zip(&got).enumerate() {
                     let d = (g - u - b[i % co]).abs();
                     assert!(d <= 1e-5 * (1.0 + g.abs()), "bias {ci}->{co} {h}x{w}[{i}]");

@@ -168,7 +168,7 @@ fn a_convolution_from_borrowed_packings_convolves_as_the_packed_one() {
                 padding,
             };
             let w = values(co * ci * kernel * kernel, (ci * 7 + co) as u64);
-            let all = PackedConv::new_all_forms(shape, &w);
+            let all = PackedConv::new(shape, &w);
             let direct = all.direct().map(shared_copy);
             let winograd = all.winograd().map(|wg| {
                 let u = wg.transformed().iter().map(shared_copy).collect();

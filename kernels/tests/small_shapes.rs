@@ -52,7 +52,7 @@ fn gemm_small() {
                 let got: Vec<f32> = (0..m * n).map(|i| out[i / n * ldc + i % n]).collect();
                 assert_close(&format!("gemm {m}x{k}x{n}"), &got, &want, 1e-4);
                 let mut seq = vec![0.0; out.len()];
-                gemm_seq(&a, &packed, &mut seq, ldc, epi);
+                gemm_seq(&a, &packed, &mut seq, ldc, epi, Precision::Exact);
                 assert_eq!(seq, out, "gemm_seq {m}x{k}x{n}");
             }
         });

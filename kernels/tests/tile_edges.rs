@@ -62,7 +62,7 @@ fn check_gemm(level: Level, m: usize, k: usize, n: usize) {
             let mut out = vec![FILL; out_len(m, n, ldc)];
             gemm(&a, &packed, &mut out, ldc, epi, Precision::Exact);
             let mut seq = vec![FILL; out.len()];
-            gemm_seq(&a, &packed, &mut seq, ldc, epi);
+            gemm_seq(&a, &packed, &mut seq, ldc, epi, Precision::Exact);
             assert!(
                 out.iter()
                     .zip(&seq)
@@ -221,7 +221,7 @@ fn winograd_at_its_group_edges() {
                 for &(h, w) in &shapes {
                     let x = values(h * w * ci, 10 + (h * w) as u64);
                     let mut got = vec![f32::NAN; h * w * co];
-                    conv.forward(&x, h, w, Some(&b), &mut got);
+                    conv.forward(&x, h, w, Some(&b), &mut got, Precision::Exact);
                     if h * w == 0 {
                         // Nothing to convolve (the direct reference needs
                         // at least one pixel: `Conv2d::output_size`).
@@ -319,5 +319,49 @@ fn bf16_gemm_at_its_block_edges() {
                 }
             }
         }
+    }
+}
+
+/// Attention around its query block (queries) and its strips (keys, and
+/// channels per head), at every level, against the f64 reference: 0, 1,
+/// X - 1, X, X + 1 and 2X + 1 queries for X = the query block, keys for X
+/// = one strip of the widest level (and one vector), head widths with and
+/// without a channel tail.
+#[test]
+fn attention_at_its_block_edges() {
+    use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
+    use mvtap_kernels::consts::{ATTENTION_QUERY_BLOCK, ATTENTION_STRIP};
+    let keys = union(&[edges(MAX_LANES), edges(ATTENTION_STRIP * MAX_LANES)]);
+    for level in available() {
+        with_level(level, || {
+            for lq in edges(ATTENTION_QUERY_BLOCK) {
+                for &lk in keys.iter().filter(|&&k| k > 0) {
+                    for (heads, dh) in [(2usize, 48usize), (1, MAX_LANES + 3)] {
+                        let hd = heads * dh;
+                        let count = 3;
+                        let q = values(count * lq * hd, (lq * 7 + lk) as u64);
+                        let kv = values(count * lk * 2 * hd, (lk * 5 + dh) as u64);
+                        let args = AttnArgs {
+                            q: &q,
+                            q_ld: hd,
+                            kv: &kv,
+                            kv_ld: 2 * hd,
+                            k_col: 0,
+                            v_col: hd,
+                            heads,
+                            head_dim: dh,
+                            q_seqs: Seqs::contiguous(count, lq),
+                            kv_seqs: Seqs::contiguous(count, lk),
+                        };
+                        let mut got = vec![FILL; count * lq * hd];
+                        let mut want = vec![FILL; count * lq * hd];
+                        attention(&args, &mut got, hd);
+                        attention_scalar(&args, &mut want, hd);
+                        let name = format!("{} attention {lq}x{lk} h{heads}x{dh}", level.name());
+                        assert_close(&name, &got, &want, 1e-5);
+                    }
+                }
+            }
+        });
     }
 }

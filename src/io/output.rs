@@ -113,8 +113,9 @@ pub fn write_atomic_path(
     target: &Path,
     write: impl FnOnce(&Path) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let (file, path) = AtomicFile::create(target)?.into_parts();
-    drop(file);
+    // The handle is closed at the end of this statement (`_` binds
+    // nothing), before `write` opens the path itself.
+    let (_, path) = AtomicFile::create(target)?.into_parts();
     write(&path.temp)?;
     File::open(&path.temp)?.sync_all()?;
     path.commit()

@@ -391,7 +391,7 @@ impl<'a> WeightPath<'a> {
         if self.store.recorder.is_none() {
             return Ok(PackedConv::new(shape, w.data()));
         }
-        let conv = PackedConv::new_all_forms(shape, w.data());
+        let conv = PackedConv::new(shape, w.data());
         let mut entries = Vec::new();
         if let Some(d) = conv.direct() {
             entries.push((format!("{full}@direct"), d.clone()));

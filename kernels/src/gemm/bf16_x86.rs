@@ -22,7 +22,7 @@ use std::arch::x86_64::*;
 use std::sync::OnceLock;
 
 use super::bf16::{AlignedBf16, PackedBf16, BF16_DEPTH, BF16_PANEL};
-use super::micro::{ASource, Epilogue, MC};
+use super::micro::{task_rows, ASource, Epilogue, MC};
 use crate::activation::{activate, Activation};
 
 /// Rows of A (and C) per register block.
@@ -131,12 +131,41 @@ pub(crate) fn gemm(
     assert!(a.depth() > 0, "bf16 GEMM with no depth");
     let m = a.rows();
     let n = b.n();
-    crate::par::for_each_chunk(&mut out[..(m - 1) * ldc + n], MC * ldc, |block, c| {
-        let r0 = block * MC;
+    let mc = task_rows(m, crate::par::threads(), BLOCK_ROWS);
+    crate::par::for_each_chunk(&mut out[..(m - 1) * ldc + n], mc * ldc, |block, c| {
+        let r0 = block * mc;
         // SAFETY: `unit.available()` holds: the CPU has AVX512-BF16 and
         // AVX-512F/BW, and for AMX also AMX-BF16 and the tile permission.
-        unsafe { task(unit, a, b, c, ldc, r0, MC.min(m - r0), epi) };
+        unsafe { task(unit, a, b, c, ldc, r0, mc.min(m - r0), epi) };
     });
+}
+
+/// [`gemm`] on the calling thread only, for callers that already split
+/// their work across threads (the same arithmetic per output, so the same
+/// bits).
+///
+/// # Panics
+/// As [`gemm`].
+pub(crate) fn gemm_seq(
+    unit: FastUnit,
+    a: &impl ASource,
+    b: &PackedBf16,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+) {
+    assert!(
+        unit.available(),
+        "bf16 GEMM on {}, which this CPU lacks",
+        unit.name()
+    );
+    assert!(a.depth() > 0, "bf16 GEMM with no depth");
+    let (m, n) = (a.rows(), b.n());
+    for (block, c) in out[..(m - 1) * ldc + n].chunks_mut(MC * ldc).enumerate() {
+        let r0 = block * MC;
+        // SAFETY: as in `gemm`.
+        unsafe { task(unit, a, b, c, ldc, r0, MC.min(m - r0), epi) };
+    }
 }
 
 /// One row block (`rows` rows from `r0`) of [`gemm`].

@@ -4,19 +4,23 @@
 use super::packed::{PackedB, PANEL};
 use super::Precision;
 use crate::activation::Activation;
-use crate::simd::{dispatch, map_in_place, Isa, Level, SimdOp};
+use crate::simd::{dispatch, map_in_place, Isa, Lanewise, Level, SimdOp};
 use seq_macro::seq;
 
 /// Rows per register tile.
 pub const MR: usize = 6;
-/// Rows per task: the unit of threading. Fixed, so that the arithmetic of
-/// every output element is the same for any thread count.
+/// Rows per task, the unit of threading, at most (see [`task_rows`]). No
+/// output's arithmetic depends on which rows share its task, so results
+/// are the same for any thread count.
 pub const MC: usize = 96;
 /// The widest strip [`micro`] runs, in vectors (AVX-512: 4 x 16 lanes,
 /// one whole panel).
 const MAX_NV: usize = 4;
 /// Depth of one K block: a panel's block (KC x PANEL f32 = 32 KiB) stays in L1.
 pub(crate) const KC: usize = 128;
+/// Panels per column group (see [`Task::run_nv`]): a group's C block of
+/// MC x 384 f32 (147 KiB) and its B blocks (192 KiB) share L2.
+const NC_PANELS: usize = 6;
 
 /// The left operand of [`gemm`]: anything that can pack `MR` rows of a
 /// K range.
@@ -161,42 +165,83 @@ pub(super) fn check(a: &impl ASource, b: &PackedB, out: &[f32], ldc: usize, epi:
 pub(super) fn gemm_f32(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epilogue) {
     let (m, n) = (a.rows(), b.n());
     let out = &mut out[..(m - 1) * ldc + n];
-    crate::par::for_each_chunk(out, MC * ldc, |block, c| {
-        row_block(a, b, c, ldc, block, epi)
+    let mc = task_rows(m, crate::par::threads(), MR);
+    crate::par::for_each_chunk(out, mc * ldc, |block, c| {
+        row_block(a, b, c, ldc, block * mc, mc, epi)
     });
 }
 
-/// [`gemm`] in f32 on the calling thread only, for callers that already
-/// split their work across threads (the same arithmetic per output as
-/// [`gemm`], so the same bits).
-pub fn gemm_seq(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epilogue) {
+/// Rows per task of an `m`-row product on `threads` threads, a multiple
+/// of `granule` (the register block): [`MC`], or fewer where `MC` would
+/// leave the threads unevenly loaded (1,024 rows are 11 tasks of 96: one
+/// thread runs 6, the other 5 and a bit). The first task count from there
+/// up that splits into whole rounds of `threads` with a last task at least
+/// half full wins. Which rows share a task does not change any output's
+/// arithmetic, so results stay the same for every thread count.
+pub(super) fn task_rows(m: usize, threads: usize, granule: usize) -> usize {
+    let tasks = m.div_ceil(MC);
+    if threads <= 1 || tasks % threads == 0 {
+        return MC;
+    }
+    let balanced = |t: usize| {
+        let rows = m.div_ceil(t).next_multiple_of(granule);
+        let chunks = m.div_ceil(rows);
+        let last = m - (chunks - 1) * rows;
+        (chunks % threads == 0 && 2 * last >= rows).then_some(rows)
+    };
+    (tasks.next_multiple_of(threads)..=4 * tasks)
+        .step_by(threads)
+        .find_map(balanced)
+        .unwrap_or(MC)
+}
+
+/// [`gemm`] on the calling thread only, for callers that already split
+/// their work across threads (the same arithmetic per output as [`gemm`],
+/// so the same bits).
+pub fn gemm_seq(
+    a: &impl ASource,
+    b: &PackedB,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+    precision: Precision,
+) {
     if !check(a, b, out, ldc, epi) {
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if precision == Precision::Fast && a.depth() > 0 {
+        if let Some(unit) = super::fast_unit_kind() {
+            return super::bf16_x86::gemm_seq(unit, a, b.bf16(), out, ldc, epi);
+        }
+    }
+    let _ = precision;
     let (m, n) = (a.rows(), b.n());
     let out = &mut out[..(m - 1) * ldc + n];
     for (block, c) in out.chunks_mut(MC * ldc).enumerate() {
-        row_block(a, b, c, ldc, block, epi);
+        row_block(a, b, c, ldc, block * MC, MC, epi);
     }
 }
 
-/// Rows `block * MC ..` of the product into `c`, their rows of the output.
+/// Rows `r0..r0 + mc` (at most [`MC`]) of the product into `c`, their
+/// rows of the output.
 fn row_block(
     a: &impl ASource,
     b: &PackedB,
     c: &mut [f32],
     ldc: usize,
-    block: usize,
+    r0: usize,
+    mc: usize,
     epi: Epilogue,
 ) {
-    let r0 = block * MC;
+    debug_assert!(mc <= MC);
     dispatch(Task {
         a,
         b,
         c,
         ldc,
         r0,
-        rows: MC.min(a.rows() - r0),
+        rows: mc.min(a.rows() - r0),
         epi,
     });
 }
@@ -276,57 +321,61 @@ impl<A: ASource> Task<'_, '_, A> {
         // (Reading whole row tiles of a row-major A in place, without the
         // packing copy, measured 2-3% slower on the refiner's shapes: the
         // packed tiles are contiguous.)
-        let mut k0 = 0;
-        while k0 < k {
-            let kc = KC.min(k - k0);
-            for t in 0..tiles {
-                a.pack(r0 + t * MR, MR, k0, kc, &mut apack[t * KC * MR..]);
-            }
-            for p in 0..b.panels() {
-                let bp = &b.panel(p)[k0 * PANEL..];
-                let cols = PANEL.min(n - p * PANEL);
-                // What this K block's accumulators start from.
-                let bias = epi.bias.map(|b| &b[p * PANEL..p * PANEL + cols]);
-                let start = match (fresh && k0 == 0, bias) {
-                    (false, _) => Start::Load,
-                    (true, None) => Start::Zero,
-                    (true, Some(b)) => Start::Bias(b.as_ptr()),
+        //
+        // Panels in groups of NC_PANELS, each group through every K block
+        // before the next: the group's C block (MC x NC_PANELS * PANEL)
+        // stays in L2 between K blocks, where a sweep over all of a wide
+        // product's panels (fc1's 1536 columns) sent C to memory and back
+        // once per K block. Each output still sums its K blocks in order.
+        let panels = b.panels();
+        for g0 in (0..panels).step_by(NC_PANELS) {
+            let group = g0..panels.min(g0 + NC_PANELS);
+            let mut k0 = 0;
+            while k0 < k {
+                let kc = KC.min(k - k0);
+                // The activation is applied to the accumulators of the last
+                // K block before they are stored: the same function on the
+                // same values as a pass over C afterwards, without the pass.
+                let act = if k0 + kc == k {
+                    epi.act
+                } else {
+                    Activation::None
                 };
+                // (Packed again for each group: a copy of MC x KC values
+                // against NC_PANELS * MC * KC * PANEL multiply-adds.)
                 for t in 0..tiles {
-                    // A packed tile: MR rows of stride kc.
-                    let (ap, lda) = (&apack[t * KC * MR..][..kc * MR], kc);
-                    let rows_t = MR.min(rows - t * MR);
-                    let c0 = t * MR * ldc + p * PANEL;
-                    // Edge tiles (a partial panel or row tile), in strips of
-                    // NV vectors: whole strips of a whole row tile run in
-                    // place; a partial strip or a partial row tile runs
-                    // through a copy with only the vectors it needs.
-                    if rows_t == MR && cols == PANEL {
-                        // Whole tile, in place: the panel's strips side by
-                        // side (the hot path, kept as one tight loop).
-                        let ct = &mut c[c0..c0 + (MR - 1) * ldc + PANEL];
-                        // SAFETY: `ap` holds MR rows of stride lda and kc
-                        // columns, `bp` kc rows of PANEL, `ct` MR rows of
-                        // stride ldc and PANEL columns, a bias pointer a
-                        // whole panel.
-                        unsafe {
-                            let (a_ptr, b_ptr) = (ap.as_ptr(), bp.as_ptr());
-                            tile::<S, NV>(s, kc, a_ptr, lda, b_ptr, ct.as_mut_ptr(), ldc, start)
-                        };
-                        continue;
-                    }
-                    let w = NV * S::LANES;
-                    for j in (0..cols).step_by(w) {
-                        let width = w.min(cols - j);
-                        let (a_ptr, b_ptr) = (ap.as_ptr(), bp[j..].as_ptr());
-                        if rows_t == MR && width == w {
-                            let ct = &mut c[c0 + j..c0 + j + (MR - 1) * ldc + w];
+                    a.pack(r0 + t * MR, MR, k0, kc, &mut apack[t * KC * MR..]);
+                }
+                for p in group.clone() {
+                    let bp = &b.panel(p)[k0 * PANEL..];
+                    let cols = PANEL.min(n - p * PANEL);
+                    // What this K block's accumulators start from.
+                    let bias = epi.bias.map(|b| &b[p * PANEL..p * PANEL + cols]);
+                    let start = match (fresh && k0 == 0, bias) {
+                        (false, _) => Start::Load,
+                        (true, None) => Start::Zero,
+                        (true, Some(b)) => Start::Bias(b.as_ptr()),
+                    };
+                    for t in 0..tiles {
+                        // A packed tile: MR rows of stride kc.
+                        let (ap, lda) = (&apack[t * KC * MR..][..kc * MR], kc);
+                        let rows_t = MR.min(rows - t * MR);
+                        let c0 = t * MR * ldc + p * PANEL;
+                        // Edge tiles (a partial panel or row tile), in strips of
+                        // NV vectors: whole strips of a whole row tile run in
+                        // place; a partial strip or a partial row tile runs
+                        // through a copy with only the vectors it needs.
+                        if rows_t == MR && cols == PANEL {
+                            // Whole tile, in place: the panel's strips side by
+                            // side (the hot path, kept as one tight loop).
+                            let ct = &mut c[c0..c0 + (MR - 1) * ldc + PANEL];
                             // SAFETY: `ap` holds MR rows of stride lda and kc
-                            // columns, `bp[j..]` kc rows of stride PANEL with
-                            // j + w <= PANEL, `ct` MR rows of stride ldc and
-                            // w columns, a bias pointer `cols` columns.
+                            // columns, `bp` kc rows of PANEL, `ct` MR rows of
+                            // stride ldc and PANEL columns, a bias pointer a
+                            // whole panel.
                             unsafe {
-                                micro::<S, NV>(
+                                let (a_ptr, b_ptr) = (ap.as_ptr(), bp.as_ptr());
+                                tile::<S, NV>(
                                     s,
                                     kc,
                                     a_ptr,
@@ -334,44 +383,112 @@ impl<A: ASource> Task<'_, '_, A> {
                                     b_ptr,
                                     ct.as_mut_ptr(),
                                     ldc,
-                                    start.offset(j),
+                                    start,
+                                    act,
                                 )
                             };
                             continue;
                         }
-                        let mut tmp = [0f32; MR * PANEL];
-                        for r in 0..rows_t {
-                            let t = &mut tmp[r * w..r * w + width];
-                            let at = c0 + r * ldc + j;
-                            match (start, bias) {
-                                (Start::Load, _) => t.copy_from_slice(&c[at..at + width]),
-                                (_, Some(b)) => t.copy_from_slice(&b[j..j + width]),
-                                (_, None) => {} // already zero
+                        let w = NV * S::LANES;
+                        for j in (0..cols).step_by(w) {
+                            let width = w.min(cols - j);
+                            let (a_ptr, b_ptr) = (ap.as_ptr(), bp[j..].as_ptr());
+                            if rows_t == MR && width == w {
+                                let ct = &mut c[c0 + j..c0 + j + (MR - 1) * ldc + w];
+                                // SAFETY: `ap` holds MR rows of stride lda and kc
+                                // columns, `bp[j..]` kc rows of stride PANEL with
+                                // j + w <= PANEL, `ct` MR rows of stride ldc and
+                                // w columns, a bias pointer `cols` columns.
+                                unsafe {
+                                    micro::<S, NV>(
+                                        s,
+                                        kc,
+                                        a_ptr,
+                                        lda,
+                                        b_ptr,
+                                        ct.as_mut_ptr(),
+                                        ldc,
+                                        start.offset(j),
+                                        act,
+                                    )
+                                };
+                                continue;
                             }
-                        }
-                        let o = tmp.as_mut_ptr();
-                        // SAFETY: as above with `tmp` (MR rows of stride w
-                        // >= the vectors' columns, w <= PANEL); the strip's
-                        // vectors stay within the panel (j + w <= PANEL).
-                        unsafe {
-                            match width.div_ceil(S::LANES) {
-                                1 => micro::<S, 1>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
-                                2 => micro::<S, 2>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
-                                3 => micro::<S, 3>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
-                                _ => micro::<S, NV>(s, kc, a_ptr, lda, b_ptr, o, w, Start::Load),
+                            let mut tmp = [0f32; MR * PANEL];
+                            for r in 0..rows_t {
+                                let t = &mut tmp[r * w..r * w + width];
+                                let at = c0 + r * ldc + j;
+                                match (start, bias) {
+                                    (Start::Load, _) => t.copy_from_slice(&c[at..at + width]),
+                                    (_, Some(b)) => t.copy_from_slice(&b[j..j + width]),
+                                    (_, None) => {} // already zero
+                                }
                             }
-                        };
-                        for r in 0..rows_t {
-                            let at = c0 + r * ldc + j;
-                            c[at..at + width].copy_from_slice(&tmp[r * w..r * w + width]);
+                            let o = tmp.as_mut_ptr();
+                            // SAFETY: as above with `tmp` (MR rows of stride w
+                            // >= the vectors' columns, w <= PANEL); the strip's
+                            // vectors stay within the panel (j + w <= PANEL).
+                            unsafe {
+                                match width.div_ceil(S::LANES) {
+                                    1 => micro::<S, 1>(
+                                        s,
+                                        kc,
+                                        a_ptr,
+                                        lda,
+                                        b_ptr,
+                                        o,
+                                        w,
+                                        Start::Load,
+                                        act,
+                                    ),
+                                    2 => micro::<S, 2>(
+                                        s,
+                                        kc,
+                                        a_ptr,
+                                        lda,
+                                        b_ptr,
+                                        o,
+                                        w,
+                                        Start::Load,
+                                        act,
+                                    ),
+                                    3 => micro::<S, 3>(
+                                        s,
+                                        kc,
+                                        a_ptr,
+                                        lda,
+                                        b_ptr,
+                                        o,
+                                        w,
+                                        Start::Load,
+                                        act,
+                                    ),
+                                    _ => micro::<S, NV>(
+                                        s,
+                                        kc,
+                                        a_ptr,
+                                        lda,
+                                        b_ptr,
+                                        o,
+                                        w,
+                                        Start::Load,
+                                        act,
+                                    ),
+                                }
+                            };
+                            for r in 0..rows_t {
+                                let at = c0 + r * ldc + j;
+                                c[at..at + width].copy_from_slice(&tmp[r * w..r * w + width]);
+                            }
                         }
                     }
                 }
+                k0 += kc;
             }
-            k0 += kc;
         }
         A_PACK.set(apack);
-        if epi.act != Activation::None {
+        if k == 0 && epi.act != Activation::None {
+            // No K block ran: C holds the bias.
             for i in 0..rows {
                 map_in_place(s, &mut c[i * ldc..i * ldc + n], epi.act);
             }
@@ -396,10 +513,14 @@ unsafe fn tile<S: Isa, const NV: usize>(
     c: *mut f32,
     ldc: usize,
     start: Start,
+    act: Activation,
 ) {
     for j in (0..PANEL).step_by(NV * S::LANES) {
         // SAFETY: column j + NV * LANES <= PANEL, within the caller's bounds.
-        unsafe { micro::<S, NV>(s, kc, a, lda, b.add(j), c.add(j), ldc, start.offset(j)) };
+        unsafe {
+            let (bj, cj) = (b.add(j), c.add(j));
+            micro::<S, NV>(s, kc, a, lda, bj, cj, ldc, start.offset(j), act)
+        };
     }
 }
 
@@ -446,6 +567,7 @@ unsafe fn micro<S: Isa, const NV: usize>(
     c: *mut f32,
     ldc: usize,
     start: Start,
+    act: Activation,
 ) {
     // The accumulators are addressed with literal indices (`seq!`), never
     // through loops over the array: LLVM keeps an array indexed by loop
@@ -485,6 +607,15 @@ unsafe fn micro<S: Isa, const NV: usize>(
                 seq!(V in 0..4 {
                     if V < NV {
                         acc[R * MAX_NV + V] = s.fma(ar, bv[V], acc[R * MAX_NV + V]);
+                    }
+                });
+            });
+        }
+        if act != Activation::None {
+            seq!(R in 0..6 {
+                seq!(V in 0..4 {
+                    if V < NV {
+                        acc[R * MAX_NV + V] = act.apply(s, acc[R * MAX_NV + V]);
                     }
                 });
             });
