@@ -180,14 +180,14 @@ pub(super) fn gemm_f32(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usiz
 /// arithmetic, so results stay the same for every thread count.
 pub(super) fn task_rows(m: usize, threads: usize, granule: usize) -> usize {
     let tasks = m.div_ceil(MC);
-    if threads <= 1 || tasks % threads == 0 {
+    if threads <= 1 || tasks.is_multiple_of(threads) {
         return MC;
     }
     let balanced = |t: usize| {
         let rows = m.div_ceil(t).next_multiple_of(granule);
         let chunks = m.div_ceil(rows);
         let last = m - (chunks - 1) * rows;
-        (chunks % threads == 0 && 2 * last >= rows).then_some(rows)
+        (chunks.is_multiple_of(threads) && 2 * last >= rows).then_some(rows)
     };
     (tasks.next_multiple_of(threads)..=4 * tasks)
         .step_by(threads)
