@@ -88,9 +88,8 @@ impl PackedConv {
     /// From packings made earlier (a prepacked weight file): `direct` is the
     /// implicit GEMM's `[(ky, kx, ci)][out]` operand, `winograd` the
     /// transformed filters, which a [`Self::has_winograd`] shape needs (both
-    /// modes run them; files written before the fast mode did also hold a
-    /// direct packing of those shapes, which is dropped) and others must
-    /// not have.
+    /// modes run them; a direct packing given with them is dropped) and
+    /// others must not have.
     pub fn from_packings(
         shape: Conv2d,
         direct: Option<PackedB>,

@@ -376,16 +376,18 @@ impl<'a> WeightPath<'a> {
             })
         };
         if self.store.packed_info.is_some() {
-            let direct = self.shared_packing(&format!("{full}@direct"), k * k * ci, co)?;
-            let winograd = if PackedConv::has_winograd(&shape) {
+            // A Winograd shape runs its transformed filters in both modes
+            // and has no direct packing (files written before the fast mode
+            // ran Winograd hold one, which is not read).
+            if PackedConv::has_winograd(&shape) {
                 let u = (0..16)
                     .map(|xi| self.shared_packing(&format!("{full}@winograd.{xi}"), ci, co))
                     .collect::<Result<Vec<_>>>()?;
-                Some(Winograd3x3::from_transformed(ci, co, u).map_err(layout)?)
-            } else {
-                None
-            };
-            return PackedConv::from_packings(shape, Some(direct), winograd).map_err(layout);
+                let winograd = Winograd3x3::from_transformed(ci, co, u).map_err(layout)?;
+                return PackedConv::from_packings(shape, None, Some(winograd)).map_err(layout);
+            }
+            let direct = self.shared_packing(&format!("{full}@direct"), k * k * ci, co)?;
+            return PackedConv::from_packings(shape, Some(direct), None).map_err(layout);
         }
         let w = self.get(name, &[co, ci, k, k])?;
         if self.store.recorder.is_none() {

@@ -496,8 +496,8 @@ impl<A: ASource> Task<'_, '_, A> {
     }
 }
 
-/// `C[MR][PANEL] += A B` over `kc` steps, as `PANEL / (NV * LANES)`
-/// microkernel calls side by side.
+/// `C[MR][PANEL] += A B` over `kc` steps (then `act`), as
+/// `PANEL / (NV * LANES)` microkernel calls side by side.
 ///
 /// # Safety
 /// `a` readable for `(MR - 1) * lda + kc`, `b` for `kc * PANEL`, `c`
@@ -547,8 +547,9 @@ impl Start {
     }
 }
 
-/// `C[MR][NV*LANES] += A B` over `kc` steps: `a` is MR rows of stride
-/// `lda`, `b` rows of stride `PANEL`, `c` rows of stride `ldc`.
+/// `C[MR][NV*LANES] += A B` over `kc` steps, `act` applied to the sums
+/// before they are stored: `a` is MR rows of stride `lda`, `b` rows of
+/// stride `PANEL`, `c` rows of stride `ldc`.
 ///
 /// # Safety
 /// `a` readable for `(MR - 1) * lda + kc`, `b` for
