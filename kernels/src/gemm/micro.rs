@@ -630,3 +630,32 @@ unsafe fn micro<S: Isa, const NV: usize>(
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{task_rows, MC, MR};
+
+    #[test]
+    fn task_rows_are_whole_granules_and_share_rows_evenly() {
+        for granule in [MR, 32] {
+            for threads in 1..=4 {
+                for m in 1..=3000 {
+                    let rows = task_rows(m, threads, granule);
+                    assert!(rows > 0 && rows <= MC, "{m} rows on {threads}: {rows}");
+                    assert!(
+                        rows == MC || rows.is_multiple_of(granule),
+                        "{m} rows on {threads}: {rows} is not whole granules of {granule}"
+                    );
+                }
+            }
+        }
+        // The case that motivated it: 1,024 rows on two threads.
+        let rows = task_rows(1024, 2, MR);
+        let tasks = 1024usize.div_ceil(rows);
+        assert!(tasks.is_multiple_of(2), "{tasks} tasks of {rows}");
+        assert!(2 * (1024 - (tasks - 1) * rows) >= rows);
+        // Already even: MC as before.
+        assert_eq!(task_rows(2 * MC, 2, MR), MC);
+        assert_eq!(task_rows(1024, 1, MR), MC);
+    }
+}
