@@ -332,6 +332,8 @@ fn fast_gemm_reads_strided_rows() {
 /// bf16, their products summed over input channels and transformed back.
 /// Returns the outputs and, per output, the same sums over |terms| (the
 /// magnitude that bf16 rounding errors scale with).
+// The transforms are written as the matrix products they are, by index.
+#[allow(clippy::needless_range_loop)]
 fn winograd_bf16_reference(
     x: &[f32],
     (h, w, ci, co): (usize, usize, usize, usize),
