@@ -9,9 +9,10 @@ use seq_macro::seq;
 
 /// Rows per register tile.
 pub const MR: usize = 6;
-/// Rows per task, the unit of threading, at most (see [`task_rows`]). No
-/// output's arithmetic depends on which rows share its task, so results
-/// are the same for any thread count.
+/// Rows per task, the unit of threading, at most: a product whose tasks
+/// of `MC` rows would load the threads unevenly takes smaller ones (whole
+/// register tiles). No output's arithmetic depends on which rows share its
+/// task, so results are the same for any thread count.
 pub const MC: usize = 96;
 /// The widest strip [`micro`] runs, in vectors (AVX-512: 4 x 16 lanes,
 /// one whole panel).
