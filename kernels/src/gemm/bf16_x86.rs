@@ -123,12 +123,7 @@ pub(crate) fn gemm(
     ldc: usize,
     epi: Epilogue,
 ) {
-    assert!(
-        unit.available(),
-        "bf16 GEMM on {}, which this CPU lacks",
-        unit.name()
-    );
-    assert!(a.depth() > 0, "bf16 GEMM with no depth");
+    check_unit(unit, a);
     let m = a.rows();
     let n = b.n();
     let mc = task_rows(m, crate::par::threads(), BLOCK_ROWS);
@@ -138,6 +133,16 @@ pub(crate) fn gemm(
         // AVX-512F/BW, and for AMX also AMX-BF16 and the tile permission.
         unsafe { task(unit, a, b, c, ldc, r0, mc.min(m - r0), epi) };
     });
+}
+
+/// The preconditions of [`gemm`] and [`gemm_seq`].
+fn check_unit(unit: FastUnit, a: &impl ASource) {
+    assert!(
+        unit.available(),
+        "bf16 GEMM on {}, which this CPU lacks",
+        unit.name()
+    );
+    assert!(a.depth() > 0, "bf16 GEMM with no depth");
 }
 
 /// [`gemm`] on the calling thread only, for callers that already split
@@ -154,12 +159,7 @@ pub(crate) fn gemm_seq(
     ldc: usize,
     epi: Epilogue,
 ) {
-    assert!(
-        unit.available(),
-        "bf16 GEMM on {}, which this CPU lacks",
-        unit.name()
-    );
-    assert!(a.depth() > 0, "bf16 GEMM with no depth");
+    check_unit(unit, a);
     let (m, n) = (a.rows(), b.n());
     for (block, c) in out[..(m - 1) * ldc + n].chunks_mut(MC * ldc).enumerate() {
         let r0 = block * MC;

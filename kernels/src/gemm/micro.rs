@@ -425,56 +425,16 @@ impl<A: ASource> Task<'_, '_, A> {
                                     (_, None) => {} // already zero
                                 }
                             }
-                            let o = tmp.as_mut_ptr();
+                            let (o, load) = (tmp.as_mut_ptr(), Start::Load);
                             // SAFETY: as above with `tmp` (MR rows of stride w
                             // >= the vectors' columns, w <= PANEL); the strip's
                             // vectors stay within the panel (j + w <= PANEL).
                             unsafe {
                                 match width.div_ceil(S::LANES) {
-                                    1 => micro::<S, 1>(
-                                        s,
-                                        kc,
-                                        a_ptr,
-                                        lda,
-                                        b_ptr,
-                                        o,
-                                        w,
-                                        Start::Load,
-                                        act,
-                                    ),
-                                    2 => micro::<S, 2>(
-                                        s,
-                                        kc,
-                                        a_ptr,
-                                        lda,
-                                        b_ptr,
-                                        o,
-                                        w,
-                                        Start::Load,
-                                        act,
-                                    ),
-                                    3 => micro::<S, 3>(
-                                        s,
-                                        kc,
-                                        a_ptr,
-                                        lda,
-                                        b_ptr,
-                                        o,
-                                        w,
-                                        Start::Load,
-                                        act,
-                                    ),
-                                    _ => micro::<S, NV>(
-                                        s,
-                                        kc,
-                                        a_ptr,
-                                        lda,
-                                        b_ptr,
-                                        o,
-                                        w,
-                                        Start::Load,
-                                        act,
-                                    ),
+                                    1 => micro::<S, 1>(s, kc, a_ptr, lda, b_ptr, o, w, load, act),
+                                    2 => micro::<S, 2>(s, kc, a_ptr, lda, b_ptr, o, w, load, act),
+                                    3 => micro::<S, 3>(s, kc, a_ptr, lda, b_ptr, o, w, load, act),
+                                    _ => micro::<S, NV>(s, kc, a_ptr, lda, b_ptr, o, w, load, act),
                                 }
                             };
                             for r in 0..rows_t {
