@@ -22,7 +22,7 @@ use std::arch::x86_64::*;
 use std::sync::OnceLock;
 
 use super::bf16::{AlignedBf16, PackedBf16, BF16_DEPTH, BF16_PANEL};
-use super::micro::{task_rows, ASource, Epilogue, MC};
+use super::micro::{ASource, Epilogue, Split};
 use crate::activation::{activate, Activation};
 
 /// Rows of A (and C) per register block.
@@ -111,7 +111,9 @@ impl TileConfig {
 }
 
 /// `out = act(A B + bias)` (+ old `out` when accumulating), `A` rounded to
-/// bf16, for the `a.rows()` rows of `out` (stride `ldc`) on `unit`.
+/// bf16, for the `a.rows()` rows of `out` (stride `ldc`) on `unit`, its
+/// row blocks run as `split` says (the same arithmetic per output either
+/// way, so the same bits).
 ///
 /// # Panics
 /// When `unit` is not [`FastUnit::available`], or `a` has no columns.
@@ -122,50 +124,21 @@ pub(crate) fn gemm(
     out: &mut [f32],
     ldc: usize,
     epi: Epilogue,
+    split: Split,
 ) {
-    check_unit(unit, a);
-    let m = a.rows();
-    let n = b.n();
-    let mc = task_rows(m, crate::par::threads(), BLOCK_ROWS);
-    crate::par::for_each_chunk(&mut out[..(m - 1) * ldc + n], mc * ldc, |block, c| {
-        let r0 = block * mc;
-        // SAFETY: `unit.available()` holds: the CPU has AVX512-BF16 and
-        // AVX-512F/BW, and for AMX also AMX-BF16 and the tile permission.
-        unsafe { task(unit, a, b, c, ldc, r0, mc.min(m - r0), epi) };
-    });
-}
-
-/// The preconditions of [`gemm`] and [`gemm_seq`].
-fn check_unit(unit: FastUnit, a: &impl ASource) {
     assert!(
         unit.available(),
         "bf16 GEMM on {}, which this CPU lacks",
         unit.name()
     );
     assert!(a.depth() > 0, "bf16 GEMM with no depth");
-}
-
-/// [`gemm`] on the calling thread only, for callers that already split
-/// their work across threads (the same arithmetic per output, so the same
-/// bits).
-///
-/// # Panics
-/// As [`gemm`].
-pub(crate) fn gemm_seq(
-    unit: FastUnit,
-    a: &impl ASource,
-    b: &PackedBf16,
-    out: &mut [f32],
-    ldc: usize,
-    epi: Epilogue,
-) {
-    check_unit(unit, a);
     let (m, n) = (a.rows(), b.n());
-    for (block, c) in out[..(m - 1) * ldc + n].chunks_mut(MC * ldc).enumerate() {
-        let r0 = block * MC;
-        // SAFETY: as in `gemm`.
-        unsafe { task(unit, a, b, c, ldc, r0, MC.min(m - r0), epi) };
-    }
+    let out = &mut out[..(m - 1) * ldc + n];
+    split.for_each_block(out, m, ldc, BLOCK_ROWS, |r0, rows, c| {
+        // SAFETY: `unit.available()` holds: the CPU has AVX512-BF16 and
+        // AVX-512F/BW, and for AMX also AMX-BF16 and the tile permission.
+        unsafe { task(unit, a, b, c, ldc, r0, rows, epi) };
+    });
 }
 
 /// One row block (`rows` rows from `r0`) of [`gemm`].

@@ -125,17 +125,68 @@ pub fn gemm(
     epi: Epilogue,
     precision: Precision,
 ) {
+    product(a, b, out, ldc, epi, precision, Split::Threads);
+}
+
+/// How a product's row blocks are run.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(super) enum Split {
+    /// Spread over the threads, in blocks of [`task_rows`].
+    Threads,
+    /// On the calling thread, in blocks of [`MC`].
+    Caller,
+}
+
+impl Split {
+    /// Runs `f(first row, rows, the block's output)` for each row block of
+    /// an `m`-row product (row blocks a multiple of `granule` rows) whose
+    /// output rows have stride `ldc`.
+    pub(super) fn for_each_block(
+        self,
+        out: &mut [f32],
+        m: usize,
+        ldc: usize,
+        granule: usize,
+        f: impl Fn(usize, usize, &mut [f32]) + Sync + Send,
+    ) {
+        match self {
+            Split::Threads => {
+                let mc = task_rows(m, crate::par::threads(), granule);
+                crate::par::for_each_chunk(out, mc * ldc, |block, c| {
+                    f(block * mc, mc.min(m - block * mc), c)
+                });
+            }
+            Split::Caller => {
+                for (block, c) in out.chunks_mut(MC * ldc).enumerate() {
+                    f(block * MC, MC.min(m - block * MC), c);
+                }
+            }
+        }
+    }
+}
+
+/// [`gemm`] and [`gemm_seq`]: the shapes checked, then the bf16 product
+/// where asked for and a unit exists, else the f32 one.
+fn product(
+    a: &impl ASource,
+    b: &PackedB,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+    precision: Precision,
+    split: Split,
+) {
     if !check(a, b, out, ldc, epi) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
     if precision == Precision::Fast && a.depth() > 0 {
         if let Some(unit) = super::fast_unit_kind() {
-            return super::bf16_x86::gemm(unit, a, b.bf16(), out, ldc, epi);
+            return super::bf16_x86::gemm(unit, a, b.bf16(), out, ldc, epi, split);
         }
     }
     let _ = precision;
-    gemm_f32(a, b, out, ldc, epi);
+    gemm_f32(a, b, out, ldc, epi, split);
 }
 
 /// Checks the shapes [`gemm`] documents (panics on a mismatch); false when
@@ -163,12 +214,25 @@ pub(super) fn check(a: &impl ASource, b: &PackedB, out: &[f32], ldc: usize, epi:
 }
 
 /// The f32 product, after [`check`].
-pub(super) fn gemm_f32(a: &impl ASource, b: &PackedB, out: &mut [f32], ldc: usize, epi: Epilogue) {
+pub(super) fn gemm_f32(
+    a: &impl ASource,
+    b: &PackedB,
+    out: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+    split: Split,
+) {
     let (m, n) = (a.rows(), b.n());
-    let out = &mut out[..(m - 1) * ldc + n];
-    let mc = task_rows(m, crate::par::threads(), MR);
-    crate::par::for_each_chunk(out, mc * ldc, |block, c| {
-        row_block(a, b, c, ldc, block * mc, mc, epi)
+    split.for_each_block(&mut out[..(m - 1) * ldc + n], m, ldc, MR, |r0, rows, c| {
+        dispatch(Task {
+            a,
+            b,
+            c,
+            ldc,
+            r0,
+            rows,
+            epi,
+        })
     });
 }
 
@@ -207,44 +271,7 @@ pub fn gemm_seq(
     epi: Epilogue,
     precision: Precision,
 ) {
-    if !check(a, b, out, ldc, epi) {
-        return;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if precision == Precision::Fast && a.depth() > 0 {
-        if let Some(unit) = super::fast_unit_kind() {
-            return super::bf16_x86::gemm_seq(unit, a, b.bf16(), out, ldc, epi);
-        }
-    }
-    let _ = precision;
-    let (m, n) = (a.rows(), b.n());
-    let out = &mut out[..(m - 1) * ldc + n];
-    for (block, c) in out.chunks_mut(MC * ldc).enumerate() {
-        row_block(a, b, c, ldc, block * MC, MC, epi);
-    }
-}
-
-/// Rows `r0..r0 + mc` (at most [`MC`]) of the product into `c`, their
-/// rows of the output.
-fn row_block(
-    a: &impl ASource,
-    b: &PackedB,
-    c: &mut [f32],
-    ldc: usize,
-    r0: usize,
-    mc: usize,
-    epi: Epilogue,
-) {
-    debug_assert!(mc <= MC);
-    dispatch(Task {
-        a,
-        b,
-        c,
-        ldc,
-        r0,
-        rows: mc.min(a.rows() - r0),
-        epi,
-    });
+    product(a, b, out, ldc, epi, precision, Split::Caller);
 }
 
 thread_local! {

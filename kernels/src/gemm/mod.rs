@@ -128,9 +128,9 @@ pub fn gemm_on(
         assert!(unit.available(), "gemm_on: this CPU has no {}", unit.name());
         if a.depth() == 0 {
             // Nothing to round: the sum is empty.
-            return micro::gemm_f32(a, b, out, ldc, epi);
+            return micro::gemm_f32(a, b, out, ldc, epi, micro::Split::Threads);
         }
-        bf16_x86::gemm(unit, a, b.bf16(), out, ldc, epi)
+        bf16_x86::gemm(unit, a, b.bf16(), out, ldc, epi, micro::Split::Threads)
     }
     #[cfg(not(target_arch = "x86_64"))]
     match unit {}
