@@ -74,12 +74,19 @@ try {
 console.log(failures === 0 ? 'browser tests: all passed' : `browser tests: ${failures} failed`);
 process.exit(failures === 0 ? 0 : 1);
 
-async function onlineTests(context, simd) {
+/** A blank page of the test server, collecting its errors (uncaught
+ * exceptions and console errors) into `errors`. */
+async function blankPage(context) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
   await page.goto(`${server.url}/__blank.html`);
+  return { page, errors };
+}
+
+async function onlineTests(context, simd) {
+  const { page, errors } = await blankPage(context);
   const r = await page.evaluate(async (simd) => {
     const { init, simdLevel, Tracker } = await import('/mvtap.js');
     const { readNpz, asFloat32 } = await import('/npz.js');
@@ -190,11 +197,7 @@ async function onlineTests(context, simd) {
 }
 
 async function apiTests(context, simd) {
-  const page = await context.newPage();
-  const errors = [];
-  page.on('pageerror', (e) => errors.push(String(e)));
-  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
-  await page.goto(`${server.url}/__blank.html`);
+  const { page, errors } = await blankPage(context);
   const r = await page.evaluate(async (simd) => {
     const { init, simdLevel, Tracker } = await import('/mvtap.js');
     const { readNpz, asFloat32 } = await import('/npz.js');
