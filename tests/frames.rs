@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
-use common::{fixture_dir, has_ffmpeg};
+use common::{fixture_dir, has_ffmpeg, output_ok};
 use mvtap::io::frames::{self, folder::ImageSequence, FrameSource, ViewFrames};
 use mvtap::synth::{generate, SynthParams, SynthScene};
 use mvtap::tracker::{Klt, NoObserver, PointTracker, Triangulated};
@@ -349,20 +349,15 @@ fn track_writes_csv_and_overlay_and_checks_the_extension_first() {
     assert!(msg.contains("out.xyz") && msg.contains(".json"), "{msg}");
     // Without ffmpeg on PATH the overlay falls back to PNGs.
     let png_dir = dir.0.join("overlay_png");
-    let out = mvtap()
-        .env("PATH", "")
-        .args(["track", "--quiet", "--input"])
-        .arg(&npz)
-        .arg("--output")
-        .arg(&csv)
-        .arg("--overlay")
-        .arg(&png_dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    output_ok(
+        mvtap()
+            .env("PATH", "")
+            .args(["track", "--quiet", "--input"])
+            .arg(&npz)
+            .arg("--output")
+            .arg(&csv)
+            .arg("--overlay")
+            .arg(&png_dir),
     );
     let tr = Tracks::from_csv(&csv).unwrap();
     assert_eq!((tr.views, tr.frames), (3, 12));
@@ -375,19 +370,14 @@ fn track_writes_csv_and_overlay_and_checks_the_extension_first() {
     }
     if has_ffmpeg() {
         let mp4_dir = dir.0.join("overlay_mp4");
-        let out = mvtap()
-            .args(["track", "--quiet", "--input"])
-            .arg(&npz)
-            .arg("--output")
-            .arg(dir.0.join("out.json"))
-            .arg("--overlay")
-            .arg(&mp4_dir)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        output_ok(
+            mvtap()
+                .args(["track", "--quiet", "--input"])
+                .arg(&npz)
+                .arg("--output")
+                .arg(dir.0.join("out.json"))
+                .arg("--overlay")
+                .arg(&mp4_dir),
         );
         for v in 0..3 {
             let mp4 =

@@ -225,16 +225,10 @@ fn ffmpeg_sources_track_like_the_offline_run() {
         videos.push(video);
     }
     let online_csv = rig.dir.join("online.csv");
-    let out = rig
-        .track(&videos)
-        .args(["--online", "--output"])
-        .arg(&online_csv)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    output_ok(
+        rig.track(&videos)
+            .args(["--online", "--output"])
+            .arg(&online_csv),
     );
     let offline_csv = rig.dir.join("offline.csv");
     assert!(rig

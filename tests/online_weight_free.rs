@@ -9,7 +9,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use common::write_frame0_cameras;
+use common::{output_ok, write_frame0_cameras};
 use mvtap::klt::{track_klt, KltParams};
 use mvtap::synth::{generate, QueryMode, SynthParams, SynthScene};
 use mvtap::tracker::{
@@ -436,21 +436,16 @@ fn mvtap_track_online_runs_the_weight_free_default() {
     }
     let qfile = dir.join("queries.csv");
     std::fs::write(&qfile, q).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_mvtap"))
-        .args(["track", "--quiet", "--online", "--idle-timeout", "1"])
-        .arg("--video")
-        .arg(&frames)
-        .arg("--queries")
-        .arg(&qfile)
-        .arg("--cameras")
-        .arg(&cams)
-        .args(["--output", "-"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = output_ok(
+        Command::new(env!("CARGO_BIN_EXE_mvtap"))
+            .args(["track", "--quiet", "--online", "--idle-timeout", "1"])
+            .arg("--video")
+            .arg(&frames)
+            .arg("--queries")
+            .arg(&qfile)
+            .arg("--cameras")
+            .arg(&cams)
+            .args(["--output", "-"]),
     );
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();

@@ -2,9 +2,12 @@
 //! equals the table of the same scenes scored in memory, and bad folders
 //! or files give errors that name them.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use common::output_ok;
 use mvtap::eval::quality::{markdown_table, LabelledScene, Method, QualityTally};
 use mvtap::eval::scene_dir::{benchmark_files, scene_files, SceneDirError};
 use mvtap::geometry::refine::RefineParams;
@@ -102,15 +105,10 @@ fn without_times(table: &str) -> Vec<String> {
 #[test]
 fn the_cli_prints_the_same_table() {
     let (dir, scenes) = folder_and_scenes("cli");
-    let out = Command::new(env!("CARGO_BIN_EXE_mvtap"))
-        .args(["quality", "--no-opencv", "--window", "4", "--dir"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = output_ok(
+        Command::new(env!("CARGO_BIN_EXE_mvtap"))
+            .args(["quality", "--no-opencv", "--window", "4", "--dir"])
+            .arg(&dir),
     );
     let text = String::from_utf8(out.stdout).unwrap();
     let (klt, refine) = (KltParams::default(), RefineParams::default());

@@ -127,6 +127,18 @@ pub const TRACK_TOL: f32 = 2e-3;
 pub const PROB_TOL: f32 = 2e-4;
 pub const STAGE_REL: f32 = 2e-4;
 
+/// Runs `cmd` and returns its output, panicking with the command and its
+/// stderr unless it succeeded.
+pub fn output_ok(cmd: &mut std::process::Command) -> std::process::Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// Whether `ffmpeg` and `ffprobe` run (tests of video files skip, and say
 /// so, without them).
 pub fn has_ffmpeg() -> bool {
