@@ -217,14 +217,19 @@ impl Batch<'_, '_> {
         let mut scores = vec![0f32; QUERY_BLOCK * lkp];
         let mut vrows = vec![0usize; lk];
         let mut qrows = vec![0usize; lq];
+        // Offsets of the sequence's key/value rows, found once per sequence
+        // (not once per head).
+        let mut kvrows = vec![0usize; lk];
         for b in self.b0..self.b1 {
             for (i, r) in qrows.iter_mut().enumerate() {
                 *r = a.q_seqs.row(b, i);
             }
+            for (j, r) in kvrows.iter_mut().enumerate() {
+                *r = a.kv_seqs.row(b, j) * a.kv_ld;
+            }
             for h in 0..a.heads {
                 let col = h * dh;
-                for (j, vr) in vrows.iter_mut().enumerate() {
-                    let row = a.kv_seqs.row(b, j) * a.kv_ld;
+                for (j, (vr, &row)) in vrows.iter_mut().zip(&kvrows).enumerate() {
                     *vr = row + a.v_col + col;
                     let kr = row + a.k_col + col;
                     for (d, &v) in a.kv[kr..kr + dh].iter().enumerate() {
