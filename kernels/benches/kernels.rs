@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use mvtap_kernels::activation::Activation;
-use mvtap_kernels::attention::{attention, AttnArgs, Seqs};
+use mvtap_kernels::attention::{attention, attention_at, AttnArgs, Seqs};
 use mvtap_kernels::conv::{Conv2d, PackedConv};
 use mvtap_kernels::gemm::{gemm, gemm_on, Epilogue, FastUnit, PackedB, Precision, RowMajor};
 
@@ -159,11 +159,14 @@ fn main() {
             kv_seqs: Seqs::contiguous(batch, lk),
         };
         let s = time(|| attention(&args, &mut out, hd));
+        let sf = time(|| attention_at(&args, &mut out, hd, Precision::Fast));
         let flops = 4.0 * (batch * heads * lq * lk * dh) as f64;
         println!(
-            "attention {what} {batch}x{lq}x{lk}: {:.2} ms, {:.1} GFLOP/s",
+            "attention {what} {batch}x{lq}x{lk}: {:.2} ms, {:.1} GFLOP/s; fast {:.2} ms, {:.1} GFLOP/s",
             s * 1e3,
-            flops / s / 1e9
+            flops / s / 1e9,
+            sf * 1e3,
+            flops / sf / 1e9
         );
     }
     for &(ci, co, k, st, h, w, what) in &[

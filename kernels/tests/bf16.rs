@@ -7,6 +7,7 @@ mod common;
 
 use common::values;
 use mvtap_kernels::activation::Activation;
+use mvtap_kernels::attention::{attention, attention_at, AttnArgs, Seqs};
 use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d, PackedConv};
 use mvtap_kernels::gemm::bf16::{bf16_to_f32, gemm_bf16_scalar, round_bf16, to_bf16};
 use mvtap_kernels::gemm::{
@@ -477,6 +478,129 @@ fn fast_winograd_matches_a_bf16_rounded_reference() {
                     (got as f64 - want).abs() <= tol,
                     "fast winograd {ci}->{co} {h}x{w}: [{i}] {got} vs {want} (tolerance {tol:e})"
                 );
+            }
+        }
+    }
+}
+
+/// [`attention_at`]'s fast mode from bf16-rounded queries, keys and values,
+/// in f64, with each probability's numerator rounded to bf16 as the kernel
+/// rounds it: (outputs, sum_j p_j |v_j| per output, the tolerance's scale).
+fn attention_bf16_reference(
+    args: &AttnArgs,
+    out_len: usize,
+    out_ld: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let (lq, lk, dh) = (args.q_seqs.len, args.kv_seqs.len, args.head_dim);
+    let scale = 1.0 / (dh as f64).sqrt();
+    let r = |x: f32| round_bf16(x) as f64;
+    let mut want = vec![0f64; out_len];
+    let mut mag = vec![0f64; out_len];
+    for b in 0..args.q_seqs.count {
+        for h in 0..args.heads {
+            let col = h * dh;
+            let kv = |j: usize, c: usize, d: usize| {
+                r(args.kv[args.kv_seqs.row(b, j) * args.kv_ld + c + col + d])
+            };
+            for i in 0..lq {
+                let qr = args.q_seqs.row(b, i) * args.q_ld + col;
+                let sc: Vec<f64> = (0..lk)
+                    .map(|j| {
+                        scale
+                            * (0..dh)
+                                .map(|d| r(args.q[qr + d]) * kv(j, args.k_col, d))
+                                .sum::<f64>()
+                    })
+                    .collect();
+                let max = sc.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let e: Vec<f64> = sc.iter().map(|s| (s - max).exp()).collect();
+                let sum: f64 = e.iter().sum();
+                let o = args.q_seqs.row(b, i) * out_ld + col;
+                for d in 0..dh {
+                    let v = |j: usize| kv(j, args.v_col, d);
+                    want[o + d] = (0..lk)
+                        .map(|j| round_bf16(e[j] as f32) as f64 * v(j))
+                        .sum::<f64>()
+                        / sum;
+                    mag[o + d] = (0..lk).map(|j| e[j] * v(j).abs()).sum::<f64>() / sum;
+                }
+            }
+        }
+    }
+    (want, mag)
+}
+
+/// The fast mode's attention (bf16 products, f32 softmax) against
+/// [`attention_bf16_reference`]: query counts around the query block, key
+/// counts around the 16-lane vector and the 4-vector strip (odd ones leave
+/// half a value pair), head widths odd and around a vector, contiguous and
+/// strided sequences; on a CPU without a bf16 unit, against the exact mode.
+#[test]
+fn fast_attention_matches_a_bf16_rounded_reference() {
+    use mvtap_kernels::consts::{edges, ATTENTION_QUERY_BLOCK, ATTENTION_STRIP, MAX_LANES};
+    report_unit();
+    let mut keys = edges(MAX_LANES);
+    keys.extend(edges(ATTENTION_STRIP * MAX_LANES));
+    keys.retain(|&k| k > 0);
+    for lq in edges(ATTENTION_QUERY_BLOCK) {
+        for &lk in &keys {
+            for &(heads, dh) in &[(1usize, 1usize), (2, 15), (1, 16), (2, 17), (1, 48)] {
+                for strided in [false, true] {
+                    let count = 3;
+                    let hd = heads * dh;
+                    // Strided: sequence b's rows interleave (row i * count + b),
+                    // as attention over views reads the token tensor.
+                    let seqs = |len: usize| match strided {
+                        false => Seqs::contiguous(count, len),
+                        true => Seqs {
+                            count,
+                            len,
+                            inner: count,
+                            outer_stride: 0,
+                            inner_stride: 1,
+                            offset: 0,
+                            step: count,
+                        },
+                    };
+                    let q = values(count * lq * hd, 31 + lq as u64);
+                    let kv = values(count * lk * 2 * hd, 32 + lk as u64);
+                    let args = AttnArgs {
+                        q: &q,
+                        q_ld: hd,
+                        kv: &kv,
+                        kv_ld: 2 * hd,
+                        k_col: 0,
+                        v_col: hd,
+                        heads,
+                        head_dim: dh,
+                        q_seqs: seqs(lq),
+                        kv_seqs: seqs(lk),
+                    };
+                    let mut fast = vec![f32::NAN; count * lq * hd];
+                    attention_at(&args, &mut fast, hd, Precision::Fast);
+                    let what = format!("{lq}x{lk} h{heads}x{dh} strided {strided}");
+                    if fast_unit().is_none() {
+                        let mut exact = vec![f32::NAN; fast.len()];
+                        attention(&args, &mut exact, hd);
+                        let same = fast
+                            .iter()
+                            .zip(&exact)
+                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                        assert!(same, "fast attention {what} differs from exact");
+                        continue;
+                    }
+                    let (want, mag) = attention_bf16_reference(&args, fast.len(), hd);
+                    for (i, ((&got, &want), &mag)) in fast.iter().zip(&want).zip(&mag).enumerate() {
+                        // A probability's f32 numerator may round to the other
+                        // side of a bf16 boundary than the f64 one (2^-8 of
+                        // that term), plus f32 sums and exp.
+                        let tol = mag / 128.0 + 1e-6;
+                        assert!(
+                            (got as f64 - want).abs() <= tol,
+                            "fast attention {what}: [{i}] {got} vs {want} (tolerance {tol:e})"
+                        );
+                    }
+                }
             }
         }
     }

@@ -6,7 +6,7 @@
 use std::ops::Range;
 
 use kernels::activation::Activation;
-use kernels::attention::{attention, AttnArgs, Seqs};
+use kernels::attention::{attention_at, AttnArgs, Seqs};
 use kernels::gemm::Precision;
 use kernels::norm::layer_norm;
 
@@ -110,7 +110,7 @@ impl Attention {
             kv_seqs,
         };
         // `h` is read by the projections only: the output reuses its rows.
-        attention(&args, &mut ws.h, hd);
+        attention_at(&args, &mut ws.h, hd, ws.precision);
         self.to_out
             .forward_rows(&ws.h, q_rows, x, Activation::None, true, ws.precision);
     }

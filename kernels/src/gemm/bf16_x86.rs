@@ -294,12 +294,14 @@ fn first_lanes(len: usize) -> __mmask32 {
     }
 }
 
-/// [`round_slice`]'s loop.
+/// [`round_slice`]'s loop (for callers already running with these
+/// features, which skip the check).
 ///
 /// # Safety
 /// The CPU has AVX512-BF16 and AVX-512F/BW.
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
-unsafe fn round_slice_avx512(src: &[f32], dst: &mut [u16]) {
+#[inline]
+pub(crate) unsafe fn round_slice_avx512(src: &[f32], dst: &mut [u16]) {
     let n = src.len().min(dst.len());
     for i in (0..n).step_by(32) {
         let len = (n - i).min(32);

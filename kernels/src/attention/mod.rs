@@ -4,7 +4,11 @@
 //! with no gathers. Fused per (sequence, head): scores, softmax and the
 //! weighted sum of values never leave a small scratch buffer.
 
+use crate::gemm::Precision;
 use crate::simd::{dispatch, math, Isa, Level, SimdOp};
+
+#[cfg(target_arch = "x86_64")]
+mod bf16_x86;
 use seq_macro::seq;
 
 /// A batch of `count` sequences of `len` rows each. Row `i` of sequence `b`
@@ -144,22 +148,42 @@ unsafe impl Send for OutPtr {}
 unsafe impl Sync for OutPtr {}
 
 /// softmax(q k^T / sqrt(head_dim)) v for every sequence and head, written to
-/// the query rows of `out` (row stride `out_ld`).
+/// the query rows of `out` (row stride `out_ld`), in f32.
 pub fn attention(args: &AttnArgs, out: &mut [f32], out_ld: usize) {
     args.check(out.len(), out_ld);
-    let ptr = OutPtr(out.as_mut_ptr());
-    let count = args.q_seqs.count;
-    // Enough sequences per task to amortise the scheduling.
-    let per = (4096 / (args.q_seqs.len * args.kv_seqs.len * args.heads).max(1)).clamp(1, 64);
-    crate::par::for_each_index(count.div_ceil(per), |t| {
-        let p = ptr;
+    for_each_batch(args, out, |out, b0, b1| {
         dispatch(Batch {
             args,
-            out: p,
+            out,
             out_ld,
-            b0: t * per,
-            b1: ((t + 1) * per).min(count),
+            b0,
+            b1,
         })
+    });
+}
+
+/// [`attention`] at `precision`. [`Precision::Fast`], where the CPU has a
+/// bf16 unit ([`crate::gemm::fast_unit`]), multiplies bf16-rounded queries
+/// and keys, and bf16-rounded probabilities and values, with f32
+/// accumulation; the softmax stays f32. Elsewhere it is [`attention`].
+pub fn attention_at(args: &AttnArgs, out: &mut [f32], out_ld: usize, precision: Precision) {
+    #[cfg(target_arch = "x86_64")]
+    if precision == Precision::Fast && crate::gemm::fast_unit_kind().is_some() {
+        args.check(out.len(), out_ld);
+        return bf16_x86::attention(args, out, out_ld);
+    }
+    let _ = precision;
+    attention(args, out, out_ld)
+}
+
+/// Runs `task(out, b0, b1)` over the batch's sequences in runs `b0..b1`,
+/// in parallel: enough sequences per run to amortise the scheduling.
+fn for_each_batch(args: &AttnArgs, out: &mut [f32], task: impl Fn(OutPtr, usize, usize) + Sync) {
+    let ptr = OutPtr(out.as_mut_ptr());
+    let count = args.q_seqs.count;
+    let per = (4096 / (args.q_seqs.len * args.kv_seqs.len * args.heads).max(1)).clamp(1, 64);
+    crate::par::for_each_index(count.div_ceil(per), |t| {
+        task(ptr, t * per, ((t + 1) * per).min(count))
     });
 }
 
@@ -283,23 +307,7 @@ impl Batch<'_, '_> {
             }
             j0 += nv * S::LANES;
         }
-        let mut inv = [0f32; QB];
-        for (qi, inv) in inv.iter_mut().enumerate() {
-            let row = &mut scores[qi * lkp..(qi + 1) * lkp];
-            row[lk..].fill(f32::NEG_INFINITY);
-            let mut mv = s.splat(f32::NEG_INFINITY);
-            for c in row.chunks_exact(S::LANES) {
-                mv = s.max(mv, s.load(c));
-            }
-            let max = s.splat(s.reduce_max(mv));
-            let mut sum = s.zero();
-            for c in row.chunks_exact_mut(S::LANES) {
-                let e = math::exp(s, s.sub(s.load(c), max));
-                sum = s.add(sum, e);
-                s.store(c, e);
-            }
-            *inv = 1.0 / s.reduce_add(sum);
-        }
+        let inv = softmax_rows::<S, QB>(s, scores, lkp, lk);
         let out: [usize; QB] = std::array::from_fn(|i| rows[i] * self.out_ld + col);
         let mut d0 = 0;
         while d0 + S::LANES <= dh {
@@ -332,6 +340,37 @@ impl Batch<'_, '_> {
             }
         }
     }
+}
+
+/// Turns `QB` rows of scores (`[QB][lkp]`, keys past `lk` ignored) into
+/// their exponentials relative to each row's maximum, in place (zero past
+/// `lk`), and returns each row's 1 / sum: the softmax, its division left
+/// to the weighted sums.
+#[inline(always)]
+fn softmax_rows<S: Isa, const QB: usize>(
+    s: S,
+    scores: &mut [f32],
+    lkp: usize,
+    lk: usize,
+) -> [f32; QB] {
+    let mut inv = [0f32; QB];
+    for (qi, inv) in inv.iter_mut().enumerate() {
+        let row = &mut scores[qi * lkp..(qi + 1) * lkp];
+        row[lk..].fill(f32::NEG_INFINITY);
+        let mut mv = s.splat(f32::NEG_INFINITY);
+        for c in row.chunks_exact(S::LANES) {
+            mv = s.max(mv, s.load(c));
+        }
+        let max = s.splat(s.reduce_max(mv));
+        let mut sum = s.zero();
+        for c in row.chunks_exact_mut(S::LANES) {
+            let e = math::exp(s, s.sub(s.load(c), max));
+            sum = s.add(sum, e);
+            s.store(c, e);
+        }
+        *inv = 1.0 / s.reduce_add(sum);
+    }
+    inv
 }
 
 /// Scores of `QB` queries against `NV` vectors of keys: `scores[qi * lkp +
