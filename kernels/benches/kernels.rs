@@ -138,6 +138,7 @@ fn main() {
     }
     for &(lq, lk, batch, what) in &[
         (16usize, 16usize, 256usize, "time"),
+        (2, 2, 2048, "views"),
         (64, 64, 32, "space virtual"),
         (64, 1024, 32, "space, 1024 points"),
     ] {

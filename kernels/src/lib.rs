@@ -61,6 +61,8 @@ pub mod consts {
     pub const ATTENTION_QUERY_BLOCK: usize = crate::attention::QUERY_BLOCK;
     /// Key (and channel) vectors per attention strip, at most.
     pub const ATTENTION_STRIP: usize = crate::attention::MAX_STRIP;
+    /// The most keys attention runs by per-key dot products.
+    pub const ATTENTION_FEW_KEYS: usize = crate::attention::FEW_KEYS;
     /// The most lanes of any SIMD level (AVX-512: 16 f32).
     pub const MAX_LANES: usize = crate::simd::MAX_LANES;
 

@@ -532,16 +532,24 @@ fn attention_bf16_reference(
 
 /// The fast mode's attention (bf16 products, f32 softmax) against
 /// [`attention_bf16_reference`]: query counts around the query block, key
-/// counts around the 16-lane vector and the 4-vector strip (odd ones leave
-/// half a value pair), head widths odd and around a vector, contiguous and
-/// strided sequences; on a CPU without a bf16 unit, against the exact mode.
+/// counts past the few-keys path and around the 16-lane vector and the
+/// 4-vector strip (odd ones leave half a value pair), head widths odd and
+/// around a vector, contiguous and strided sequences. Where the exact mode
+/// runs instead (no bf16 unit; at most `ATTENTION_FEW_KEYS` keys), against
+/// it, bit for bit.
 #[test]
 fn fast_attention_matches_a_bf16_rounded_reference() {
-    use mvtap_kernels::consts::{edges, ATTENTION_QUERY_BLOCK, ATTENTION_STRIP, MAX_LANES};
+    use mvtap_kernels::consts::{
+        edges, ATTENTION_FEW_KEYS, ATTENTION_QUERY_BLOCK, ATTENTION_STRIP, MAX_LANES,
+    };
     report_unit();
-    let mut keys = edges(MAX_LANES);
+    // Key counts past the few-keys path (which stays f32), around a vector
+    // and a strip.
+    let mut keys = vec![ATTENTION_FEW_KEYS + 1];
+    keys.extend(edges(MAX_LANES));
     keys.extend(edges(ATTENTION_STRIP * MAX_LANES));
     keys.retain(|&k| k > 0);
+    keys.extend([ATTENTION_FEW_KEYS - 1, ATTENTION_FEW_KEYS]);
     for lq in edges(ATTENTION_QUERY_BLOCK) {
         for &lk in &keys {
             for &(heads, dh) in &[(1usize, 1usize), (2, 15), (1, 16), (2, 17), (1, 48)] {
@@ -579,7 +587,7 @@ fn fast_attention_matches_a_bf16_rounded_reference() {
                     let mut fast = vec![f32::NAN; count * lq * hd];
                     attention_at(&args, &mut fast, hd, Precision::Fast);
                     let what = format!("{lq}x{lk} h{heads}x{dh} strided {strided}");
-                    if fast_unit().is_none() {
+                    if fast_unit().is_none() || lk <= ATTENTION_FEW_KEYS {
                         let mut exact = vec![f32::NAN; fast.len()];
                         attention(&args, &mut exact, hd);
                         let same = fast

@@ -330,8 +330,12 @@ fn bf16_gemm_at_its_block_edges() {
 #[test]
 fn attention_at_its_block_edges() {
     use mvtap_kernels::attention::{attention, attention_scalar, AttnArgs, Seqs};
-    use mvtap_kernels::consts::{ATTENTION_QUERY_BLOCK, ATTENTION_STRIP};
-    let keys = union(&[edges(MAX_LANES), edges(ATTENTION_STRIP * MAX_LANES)]);
+    use mvtap_kernels::consts::{ATTENTION_FEW_KEYS, ATTENTION_QUERY_BLOCK, ATTENTION_STRIP};
+    let keys = union(&[
+        edges(ATTENTION_FEW_KEYS),
+        edges(MAX_LANES),
+        edges(ATTENTION_STRIP * MAX_LANES),
+    ]);
     for level in available() {
         with_level(level, || {
             for lq in edges(ATTENTION_QUERY_BLOCK) {

@@ -165,10 +165,15 @@ pub fn attention(args: &AttnArgs, out: &mut [f32], out_ld: usize) {
 /// [`attention`] at `precision`. [`Precision::Fast`], where the CPU has a
 /// bf16 unit ([`crate::gemm::fast_unit`]), multiplies bf16-rounded queries
 /// and keys, and bf16-rounded probabilities and values, with f32
-/// accumulation; the softmax stays f32. Elsewhere it is [`attention`].
+/// accumulation; the softmax stays f32. Elsewhere, and for sequences of
+/// at most [`FEW_KEYS`] keys (whose time is the rows' traffic, not the
+/// products), it is [`attention`].
 pub fn attention_at(args: &AttnArgs, out: &mut [f32], out_ld: usize, precision: Precision) {
     #[cfg(target_arch = "x86_64")]
-    if precision == Precision::Fast && crate::gemm::fast_unit_kind().is_some() {
+    if precision == Precision::Fast
+        && args.kv_seqs.len > FEW_KEYS
+        && crate::gemm::fast_unit_kind().is_some()
+    {
         args.check(out.len(), out_ld);
         return bf16_x86::attention(args, out, out_ld);
     }
@@ -202,6 +207,11 @@ struct Batch<'a, 'b> {
 pub const QUERY_BLOCK: usize = 4;
 /// Vectors of keys (of channels) per strip, at most.
 pub const MAX_STRIP: usize = 4;
+/// Sequences of at most this many keys (attention over a rig's views) take
+/// [`Batch::few_keys`]: their rows read in place, each score one dot
+/// product, where the strips would transpose the keys and pad them to a
+/// whole vector per query.
+pub const FEW_KEYS: usize = 8;
 
 /// What one (sequence, head) pair of a [`Batch`] works from.
 struct Head<'s> {
@@ -217,6 +227,9 @@ impl SimdOp for Batch<'_, '_> {
     type Output = ();
     #[inline(always)]
     fn run<S: Isa>(self, s: S) {
+        if self.args.kv_seqs.len <= FEW_KEYS {
+            return self.few_keys(s);
+        }
         // Key and channel vectors per strip: with QUERY_BLOCK rows, up to
         // 4 x 4 accumulators and the loaded vectors fit AVX-512's 32
         // registers; AVX2's 16 take 2 per row; the portable f32x8 (two
@@ -232,6 +245,81 @@ impl SimdOp for Batch<'_, '_> {
 }
 
 impl Batch<'_, '_> {
+    /// The attention of sequences with at most [`FEW_KEYS`] keys: per
+    /// query and head, each score is one dot product of the query with a
+    /// key row read in place (channels in vectors, then the lanes summed),
+    /// and the output one weighted sum of the value rows in place.
+    #[inline(always)]
+    fn few_keys<S: Isa>(self, s: S) {
+        let a = self.args;
+        let (lq, lk, dh) = (a.q_seqs.len, a.kv_seqs.len, a.head_dim);
+        let scale = 1.0 / (dh as f32).sqrt();
+        let mut kvrows = [0usize; FEW_KEYS];
+        let vec_part = dh / S::LANES * S::LANES;
+        for b in self.b0..self.b1 {
+            for (j, r) in kvrows[..lk].iter_mut().enumerate() {
+                *r = a.kv_seqs.row(b, j) * a.kv_ld;
+            }
+            for h in 0..a.heads {
+                let col = h * dh;
+                for i in 0..lq {
+                    let q = &a.q[a.q_seqs.row(b, i) * a.q_ld + col..][..dh];
+                    let mut e = [0f32; FEW_KEYS];
+                    for (e, &row) in e[..lk].iter_mut().zip(&kvrows) {
+                        let k = &a.kv[row + a.k_col + col..][..dh];
+                        let mut acc = s.zero();
+                        for d in (0..vec_part).step_by(S::LANES) {
+                            acc = s.fma(s.load(&q[d..]), s.load(&k[d..]), acc);
+                        }
+                        if vec_part < dh {
+                            let (qt, kt) = (
+                                s.load_partial(&q[vec_part..]),
+                                s.load_partial(&k[vec_part..]),
+                            );
+                            acc = s.fma(qt, kt, acc);
+                        }
+                        *e = s.reduce_add(acc) * scale;
+                    }
+                    let max = e[..lk].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let mut sum = 0.0;
+                    for e in &mut e[..lk] {
+                        *e = (*e - max).exp();
+                        sum += *e;
+                    }
+                    let inv = s.splat(1.0 / sum);
+                    let o = a.q_seqs.row(b, i) * self.out_ld + col;
+                    let mut d = 0;
+                    while d < dh {
+                        let lanes = S::LANES.min(dh - d);
+                        let mut acc = s.zero();
+                        for (&p, &row) in e[..lk].iter().zip(&kvrows) {
+                            let v = &a.kv[row + a.v_col + col + d..][..lanes];
+                            let v = if lanes == S::LANES {
+                                s.load(v)
+                            } else {
+                                s.load_partial(v)
+                            };
+                            acc = s.fma(s.splat(p), v, acc);
+                        }
+                        let y = s.mul(acc, inv);
+                        // SAFETY: each query row belongs to one sequence alone
+                        // (the query pattern is injective, checked) and `check`
+                        // bounded every row's `head_dim` columns by the
+                        // output's length; d + lanes <= head_dim.
+                        let dst =
+                            unsafe { std::slice::from_raw_parts_mut(self.out.0.add(o + d), lanes) };
+                        if lanes == S::LANES {
+                            s.store(dst, y);
+                        } else {
+                            s.store_partial(dst, y);
+                        }
+                        d += lanes;
+                    }
+                }
+            }
+        }
+    }
+
     #[inline(always)]
     fn run_nv<S: Isa, const NV: usize>(self, s: S) {
         let a = self.args;
