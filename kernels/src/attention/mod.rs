@@ -3,13 +3,18 @@
 //! time, over views or over a token subset reads the token tensor in place,
 //! with no gathers. Fused per (sequence, head): scores, softmax and the
 //! weighted sum of values never leave a small scratch buffer.
+//!
+//! Queries run in register blocks against strips of keys transposed into
+//! vectors; sequences of at most [`FEW_KEYS`] keys (a rig's views) read
+//! their rows in place instead. [`attention_at`] with the fast precision
+//! multiplies in bf16 on AVX512-BF16 (`bf16_x86`).
 
 use crate::gemm::Precision;
 use crate::simd::{dispatch, math, Isa, Level, SimdOp};
+use seq_macro::seq;
 
 #[cfg(target_arch = "x86_64")]
 mod bf16_x86;
-use seq_macro::seq;
 
 /// A batch of `count` sequences of `len` rows each. Row `i` of sequence `b`
 /// is matrix row `offset + (b / inner) * outer_stride + (b % inner) *
@@ -207,10 +212,9 @@ struct Batch<'a, 'b> {
 pub const QUERY_BLOCK: usize = 4;
 /// Vectors of keys (of channels) per strip, at most.
 pub const MAX_STRIP: usize = 4;
-/// Sequences of at most this many keys (attention over a rig's views) take
-/// [`Batch::few_keys`]: their rows read in place, each score one dot
-/// product, where the strips would transpose the keys and pad them to a
-/// whole vector per query.
+/// Sequences of at most this many keys (attention over a rig's views) read
+/// their rows in place, each score one dot product, where the strips would
+/// transpose the keys and pad them to a whole vector per query.
 pub const FEW_KEYS: usize = 8;
 
 /// What one (sequence, head) pair of a [`Batch`] works from.
