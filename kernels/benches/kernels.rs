@@ -147,18 +147,14 @@ fn main() {
         let q = vec![0.01f32; batch * lq * hd];
         let kv = vec![0.02f32; batch * lk * 2 * hd];
         let mut out = vec![0f32; batch * lq * hd];
-        let args = AttnArgs {
-            q: &q,
-            q_ld: hd,
-            kv: &kv,
-            kv_ld: 2 * hd,
-            k_col: 0,
-            v_col: hd,
+        let args = AttnArgs::fused_kv(
+            &q,
+            &kv,
             heads,
-            head_dim: dh,
-            q_seqs: Seqs::contiguous(batch, lq),
-            kv_seqs: Seqs::contiguous(batch, lk),
-        };
+            dh,
+            Seqs::contiguous(batch, lq),
+            Seqs::contiguous(batch, lk),
+        );
         let s = time(|| attention(&args, &mut out, hd));
         let sf = time(|| attention_at(&args, &mut out, hd, Precision::Fast));
         let flops = 4.0 * (batch * heads * lq * lk * dh) as f64;

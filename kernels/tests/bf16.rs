@@ -572,18 +572,7 @@ fn fast_attention_matches_a_bf16_rounded_reference() {
                     };
                     let q = values(count * lq * hd, 31 + lq as u64);
                     let kv = values(count * lk * 2 * hd, 32 + lk as u64);
-                    let args = AttnArgs {
-                        q: &q,
-                        q_ld: hd,
-                        kv: &kv,
-                        kv_ld: 2 * hd,
-                        k_col: 0,
-                        v_col: hd,
-                        heads,
-                        head_dim: dh,
-                        q_seqs: seqs(lq),
-                        kv_seqs: seqs(lk),
-                    };
+                    let args = AttnArgs::fused_kv(&q, &kv, heads, dh, seqs(lq), seqs(lk));
                     let mut fast = vec![f32::NAN; count * lq * hd];
                     attention_at(&args, &mut fast, hd, Precision::Fast);
                     let what = format!("{lq}x{lk} h{heads}x{dh} strided {strided}");

@@ -252,18 +252,7 @@ fn attention_matches_reference_on_strided_sequences() {
                 ("view", view, view),
                 ("cross", space(3 * s_, 2), space(0, 3)),
             ] {
-                let args = AttnArgs {
-                    q: &q,
-                    q_ld: hd,
-                    kv: &kv,
-                    kv_ld: 2 * hd,
-                    k_col: 0,
-                    v_col: hd,
-                    heads,
-                    head_dim: dh,
-                    q_seqs: qs,
-                    kv_seqs: ks,
-                };
+                let args = AttnArgs::fused_kv(&q, &kv, heads, dh, qs, ks);
                 let mut o1 = vec![5.0; rows * hd];
                 let mut o2 = vec![5.0; rows * hd];
                 attention(&args, &mut o1, hd);

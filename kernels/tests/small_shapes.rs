@@ -69,18 +69,7 @@ fn attention_small() {
             let q = values(rows * hd, 4);
             let kv = values(rows * 2 * hd, 5);
             let seqs = Seqs::contiguous(count, len);
-            let args = AttnArgs {
-                q: &q,
-                q_ld: hd,
-                kv: &kv,
-                kv_ld: 2 * hd,
-                k_col: 0,
-                v_col: hd,
-                heads,
-                head_dim: dh,
-                q_seqs: seqs,
-                kv_seqs: seqs,
-            };
+            let args = AttnArgs::fused_kv(&q, &kv, heads, dh, seqs, seqs);
             let mut got = vec![0.0; rows * hd];
             let mut want = vec![0.0; rows * hd];
             attention(&args, &mut got, hd);

@@ -345,18 +345,14 @@ fn attention_at_its_block_edges() {
                         let count = 3;
                         let q = values(count * lq * hd, (lq * 7 + lk) as u64);
                         let kv = values(count * lk * 2 * hd, (lk * 5 + dh) as u64);
-                        let args = AttnArgs {
-                            q: &q,
-                            q_ld: hd,
-                            kv: &kv,
-                            kv_ld: 2 * hd,
-                            k_col: 0,
-                            v_col: hd,
+                        let args = AttnArgs::fused_kv(
+                            &q,
+                            &kv,
                             heads,
-                            head_dim: dh,
-                            q_seqs: Seqs::contiguous(count, lq),
-                            kv_seqs: Seqs::contiguous(count, lk),
-                        };
+                            dh,
+                            Seqs::contiguous(count, lq),
+                            Seqs::contiguous(count, lk),
+                        );
                         let mut got = vec![FILL; count * lq * hd];
                         let mut want = vec![FILL; count * lq * hd];
                         attention(&args, &mut got, hd);

@@ -97,18 +97,7 @@ impl Attention {
             false,
             ws.precision,
         );
-        let args = AttnArgs {
-            q: &ws.q,
-            q_ld: hd,
-            kv: &ws.kv,
-            kv_ld: 2 * hd,
-            k_col: 0,
-            v_col: hd,
-            heads: self.heads,
-            head_dim: HEAD_DIM,
-            q_seqs,
-            kv_seqs,
-        };
+        let args = AttnArgs::fused_kv(&ws.q, &ws.kv, self.heads, HEAD_DIM, q_seqs, kv_seqs);
         // `h` is read by the projections only: the output reuses its rows.
         attention_at(&args, &mut ws.h, hd, ws.precision);
         self.to_out

@@ -98,7 +98,33 @@ pub struct AttnArgs<'a> {
     pub kv_seqs: Seqs,
 }
 
-impl AttnArgs<'_> {
+impl<'a> AttnArgs<'a> {
+    /// The layout of a fused key-value projection: queries `[rows][heads *
+    /// head_dim]`, and keys and values side by side in `kv` (`[rows][2 *
+    /// heads * head_dim]`, keys first).
+    pub fn fused_kv(
+        q: &'a [f32],
+        kv: &'a [f32],
+        heads: usize,
+        head_dim: usize,
+        q_seqs: Seqs,
+        kv_seqs: Seqs,
+    ) -> Self {
+        let hd = heads * head_dim;
+        Self {
+            q,
+            q_ld: hd,
+            kv,
+            kv_ld: 2 * hd,
+            k_col: 0,
+            v_col: hd,
+            heads,
+            head_dim,
+            q_seqs,
+            kv_seqs,
+        }
+    }
+
     fn check(&self, out_len: usize, out_ld: usize) {
         let width = self.heads * self.head_dim;
         assert_eq!(
