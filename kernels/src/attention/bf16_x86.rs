@@ -16,7 +16,7 @@ use std::arch::x86_64::*;
 use seq_macro::seq;
 
 use super::{for_each_batch, softmax_rows, AttnArgs, OutPtr, MAX_STRIP, QUERY_BLOCK};
-use crate::gemm::round_slice_avx512;
+use crate::gemm::{first_lanes, round_slice_avx512};
 use crate::simd::Avx512;
 
 /// f32 lanes of a vector.
@@ -210,8 +210,7 @@ unsafe fn value_pairs(
             let (j0, j1) = (2 * jp, 2 * jp + 1);
             let dst = vp.as_mut_ptr().add(jp * 2 * dhp);
             for d in (0..dh).step_by(32) {
-                let n = (dh - d).min(32);
-                let mask = if n == 32 { u32::MAX } else { (1u32 << n) - 1 };
+                let mask = first_lanes(dh - d);
                 let load = |j: usize| {
                     if j < lk {
                         _mm512_maskz_loadu_epi16(mask, vb.as_ptr().add(j * ld + col + d).cast())
@@ -245,8 +244,8 @@ struct HeadBf16 {
 }
 
 impl HeadBf16 {
-    /// Queries `first..first + QB`: scores, softmax, weighted sums, written
-    /// at `out + rows[q]`.
+    /// The block's `QB` queries (from `q0` in the bf16 queries): scores,
+    /// softmax, weighted sums, written at `out + rows[q]`.
     ///
     /// # Safety
     /// As [`batch`]; `rows[q] .. + dh` writable for q < QB.

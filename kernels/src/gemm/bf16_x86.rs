@@ -284,9 +284,9 @@ unsafe fn copy_short_avx512(dst: &mut [u16], src: &[u16]) {
     }
 }
 
-/// The mask of the first `len` (<= 32) of 32 lanes.
+/// The mask of the first `len` of 32 lanes (all of them from 32 up).
 #[inline(always)]
-fn first_lanes(len: usize) -> __mmask32 {
+pub(crate) fn first_lanes(len: usize) -> __mmask32 {
     if len >= 32 {
         u32::MAX
     } else {

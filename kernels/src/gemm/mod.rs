@@ -23,9 +23,9 @@ mod shared;
 pub use micro::{gemm, gemm_seq, ASource, Epilogue, RowMajor, MC, MR};
 // For `crate::consts` (the tests' sizes).
 #[cfg(target_arch = "x86_64")]
-pub(crate) use bf16_x86::round_slice_avx512;
-#[cfg(target_arch = "x86_64")]
 pub(crate) use bf16_x86::BLOCK_ROWS as BF16_BLOCK_ROWS;
+#[cfg(target_arch = "x86_64")]
+pub(crate) use bf16_x86::{first_lanes, round_slice_avx512};
 pub(crate) use micro::KC;
 pub use packed::{PackedB, PANEL};
 pub use shared::{ByteOwner, LayoutError, SharedBytes};
