@@ -6,6 +6,7 @@
 //! `grid_sample` scales back by `size - 1 = 0`, so such an axis is never
 //! out of range and zeros padding never applies along it.
 
+use crate::pool::avg_pool2x2_pixel;
 use crate::vec::{blend4, blend4_scalar};
 
 /// What a sample outside the map reads.
@@ -17,9 +18,18 @@ pub enum Padding {
     Zeros,
 }
 
-/// Corner indices (into the pixel grid) and weights nw, ne, sw, se.
+/// The four pixels a bilinear sample reads (indices into the `h x w` grid,
+/// nw, ne, sw, se) and their weights. A corner outside the map has weight 0
+/// and reads pixel 0 (its value still enters the sum, times zero).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Taps {
+    pixels: [usize; 4],
+    weights: [f32; 4],
+}
+
+/// The [`Taps`] of a sample at (x, y) of an `h x w` map (both at least 1).
 #[inline]
-fn corners(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> ([usize; 4], [f32; 4]) {
+fn taps(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> Taps {
     // A size-1 axis maps every coordinate to index 0 (see the module docs).
     let x = if w == 1 { 0.0 } else { x };
     let y = if h == 1 { 0.0 } else { y };
@@ -30,7 +40,7 @@ fn corners(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> ([usize; 4],
     let x0 = x.floor();
     let y0 = y.floor();
     let (x1, y1) = (x0 + 1.0, y0 + 1.0);
-    let mut wts = [
+    let mut weights = [
         (x1 - x) * (y1 - y),
         (x - x0) * (y1 - y),
         (x1 - x) * (y - y0),
@@ -38,17 +48,17 @@ fn corners(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> ([usize; 4],
     ];
     let xs = [x0, x1, x0, x1];
     let ys = [y0, y0, y1, y1];
-    let mut idx = [0usize; 4];
+    let mut pixels = [0usize; 4];
     for i in 0..4 {
         let inside =
             xs[i] >= 0.0 && xs[i] <= (w - 1) as f32 && ys[i] >= 0.0 && ys[i] <= (h - 1) as f32;
         if inside {
-            idx[i] = ys[i] as usize * w + xs[i] as usize;
+            pixels[i] = ys[i] as usize * w + xs[i] as usize;
         } else {
-            wts[i] = 0.0;
+            weights[i] = 0.0;
         }
     }
-    (idx, wts)
+    Taps { pixels, weights }
 }
 
 /// Samples the `c`-vector at (x, y) (feature-map pixels) of `map`
@@ -64,9 +74,8 @@ pub fn bilinear_hwc(
     out: &mut [f32],
 ) {
     debug_assert_eq!(map.len(), h * w * c);
-    let (i, wt) = corners(h, w, x, y, padding);
-    let px = |k: usize| &map[i[k] * c..(i[k] + 1) * c];
-    blend4(out, px(0), wt[0], px(1), wt[1], px(2), wt[2], px(3), wt[3]);
+    let t = taps(h, w, x, y, padding);
+    blend_taps(&t, |p| &map[p * c..(p + 1) * c], out);
 }
 
 /// Scalar reference for [`bilinear_hwc`].
@@ -80,7 +89,108 @@ pub fn bilinear_hwc_scalar(
     padding: Padding,
     out: &mut [f32],
 ) {
-    let (i, wt) = corners(h, w, x, y, padding);
+    let Taps {
+        pixels: i,
+        weights: wt,
+    } = taps(h, w, x, y, padding);
     let px = |k: usize| &map[i[k] * c..(i[k] + 1) * c];
     blend4_scalar(out, px(0), wt[0], px(1), wt[1], px(2), wt[2], px(3), wt[3]);
+}
+
+/// `out` = the weighted sum of the taps' pixels, `pixel(p)` being pixel
+/// `p`'s `c` values.
+#[inline]
+fn blend_taps<'a>(t: &Taps, pixel: impl Fn(usize) -> &'a [f32], out: &mut [f32]) {
+    let (p, w) = (t.pixels, t.weights);
+    blend4(
+        out,
+        pixel(p[0]),
+        w[0],
+        pixel(p[1]),
+        w[1],
+        pixel(p[2]),
+        w[2],
+        pixel(p[3]),
+        w[3],
+    );
+}
+
+/// Samples `points` ((x, y) in pixels of the pooled map) of the 2x2 average
+/// pooling of `map` (`[h][w][c]`, as [`crate::pool::avg_pool2x2_hwc`]) into
+/// `out[i * c..(i + 1) * c]`, without building the pooled map: the pooled
+/// pixels the samples read are made once into `patch` (a bounding box of
+/// them; a support grid's is at most 8x8). Bit for bit what pooling the
+/// whole map and then [`bilinear_hwc`] at each point give, at a quarter of
+/// the map's memory.
+pub fn bilinear_hwc_pooled(
+    map: &[f32],
+    h: usize,
+    w: usize,
+    c: usize,
+    points: &[[f32; 2]],
+    padding: Padding,
+    patch: &mut Vec<f32>,
+    out: &mut [f32],
+) {
+    assert_eq!(
+        map.len(),
+        h * w * c,
+        "bilinear_hwc_pooled: map is not {h}x{w}x{c}"
+    );
+    assert_eq!(
+        out.len(),
+        points.len() * c,
+        "bilinear_hwc_pooled: out is not {}x{c}",
+        points.len()
+    );
+    let (ph, pw) = (h / 2, w / 2);
+    assert!(
+        ph > 0 && pw > 0,
+        "bilinear_hwc_pooled: a {h}x{w} map pools to nothing"
+    );
+    if points.is_empty() || c == 0 {
+        return;
+    }
+    let all: Vec<Taps> = points
+        .iter()
+        .map(|&[x, y]| taps(ph, pw, x, y, padding))
+        .collect();
+    // Pixel 0 is what an outside corner reads (times zero); it gets a slot
+    // of its own so that far-off corners do not widen the box.
+    let (mut y0, mut x0, mut y1, mut x1) = (usize::MAX, usize::MAX, 0, 0);
+    for &p in all
+        .iter()
+        .flat_map(|t| t.pixels.iter())
+        .filter(|&&p| p != 0)
+    {
+        let (py, px) = (p / pw, p % pw);
+        (y0, x0, y1, x1) = (y0.min(py), x0.min(px), y1.max(py), x1.max(px));
+    }
+    let (bh, bw) = if y0 == usize::MAX {
+        (0, 0)
+    } else {
+        (y1 - y0 + 1, x1 - x0 + 1)
+    };
+    patch.clear();
+    patch.resize((bh * bw + 1) * c, 0.0);
+    let (boxed, zero) = patch.split_at_mut(bh * bw * c);
+    avg_pool2x2_pixel(map, w, c, 0, 0, zero);
+    for by in 0..bh {
+        for bx in 0..bw {
+            let o = &mut boxed[(by * bw + bx) * c..][..c];
+            avg_pool2x2_pixel(map, w, c, y0 + by, x0 + bx, o);
+        }
+    }
+    let (boxed, zero) = (&*boxed, &*zero);
+    let pixel = |p: usize| {
+        if p == 0 {
+            zero
+        } else {
+            let (py, px) = (p / pw - y0, p % pw - x0);
+            &boxed[(py * bw + px) * c..][..c]
+        }
+    };
+    for (t, o) in all.iter().zip(out.chunks_exact_mut(c)) {
+        blend_taps(t, pixel, o);
+    }
 }

@@ -233,3 +233,65 @@ mod lk {
         assert_close("tukey weights", &t[..3], &[1.5625, 1.5625, 1.125], 1e-6);
     }
 }
+
+/// Bits of a sample, so that NaN equals NaN and -0 differs from +0.
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn pooled_sampling_is_pooling_then_sampling_bit_for_bit() {
+    use mvtap_kernels::pool::avg_pool2x2_hwc;
+    use mvtap_kernels::sample::bilinear_hwc_pooled;
+    let mut patch = Vec::new();
+    for &(h, w) in &[(2, 2), (3, 2), (2, 5), (7, 9), (16, 13), (24, 32)] {
+        for &c in &[1, 7, 8, 9, 33] {
+            let mut map = values(h * w * c, (h * 31 + w * 7 + c) as u64);
+            // Signed zeros and a large value: their sums must round alike.
+            map[0] = -0.0;
+            let big = c.min(map.len() - 1);
+            map[big] = 3.0e38;
+            let mut pooled = Vec::new();
+            let (ph, pw) = avg_pool2x2_hwc(&map, h, w, c, &mut pooled);
+            // Support grids (7x7, unit spacing) around centres inside, on
+            // the edges, far outside, and at non-finite coordinates.
+            let centres = [
+                (0.0, 0.0),
+                (1.3, 0.6),
+                (pw as f32 - 1.0, ph as f32 - 1.0),
+                (pw as f32 * 0.5 + 0.25, -2.75),
+                (-40.0, 3.5),
+                (1e9, 1e9),
+                (f32::NAN, 1.0),
+                (2.0, f32::INFINITY),
+                (f32::NEG_INFINITY, f32::NEG_INFINITY),
+            ];
+            for &(cx, cy) in &centres {
+                let points: Vec<[f32; 2]> = (0..49)
+                    .map(|i| [cx + (i / 7) as f32 - 3.0, cy + (i % 7) as f32 - 3.0])
+                    .collect();
+                for pad in [Padding::Border, Padding::Zeros] {
+                    let mut got = vec![0.0; points.len() * c];
+                    bilinear_hwc_pooled(&map, h, w, c, &points, pad, &mut patch, &mut got);
+                    for (p, g) in points.iter().zip(got.chunks_exact(c)) {
+                        let mut want = vec![0.0; c];
+                        bilinear_hwc(&pooled, ph, pw, c, p[0], p[1], pad, &mut want);
+                        assert_eq!(bits(g), bits(&want), "{h}x{w}x{c} at {p:?} ({pad:?})");
+                    }
+                }
+            }
+        }
+    }
+    // No points: nothing written, nothing read.
+    let mut none: [f32; 0] = [];
+    bilinear_hwc_pooled(
+        &[0.0; 8],
+        2,
+        2,
+        2,
+        &[],
+        Padding::Border,
+        &mut patch,
+        &mut none,
+    );
+}

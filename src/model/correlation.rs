@@ -5,39 +5,12 @@
 //! Support grid order: index `a * (2r+1) + b` has x offset `a - r` and
 //! y offset `b - r` (the FIRST index moves x, as in the reference).
 
-use kernels::activation::Activation;
-use kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
-use kernels::sample::Padding;
-
-use super::features::FramePyramid;
 use super::layers::Linear;
 use crate::config::{CORR_EMB, CORR_HIDDEN};
 use crate::error::Result;
 use crate::weights::WeightPath;
-
-/// Samples the support grid of radius `r` centred on (x, y) (level pixels)
-/// from `level` of `pyr` into `out` (`[(2r+1)^2][c]`).
-pub fn sample_support(
-    pyr: &FramePyramid,
-    level: usize,
-    x: f32,
-    y: f32,
-    r: usize,
-    padding: Padding,
-    out: &mut [f32],
-) {
-    let map = &pyr.levels[level];
-    let side = 2 * r + 1;
-    let c = map.c;
-    for a in 0..side {
-        for b in 0..side {
-            let dx = a as f32 - r as f32;
-            let dy = b as f32 - r as f32;
-            let i = a * side + b;
-            map.sample(x + dx, y + dy, padding, &mut out[i * c..(i + 1) * c]);
-        }
-    }
-}
+use kernels::activation::Activation;
+use kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
 
 /// Fills the correlation volumes of one query in every frame: `out[f][p][q]`
 /// = <target[f][p], track[q]>, with `targets` `[frames][g][c]` (p the target

@@ -6,9 +6,9 @@ use kernels::gemm::Precision;
 use kernels::par::for_each_chunk_with;
 
 use super::camera::{normalized_camera_to_world, plucker};
-use super::correlation::{correlation_volumes, sample_support};
+use super::correlation::correlation_volumes;
 use super::embeddings::{motion_encoding, resample_time_embedding};
-use super::features::FramePyramid;
+use super::features::{FramePyramid, SampleScratch};
 use super::refiner::{RefinerScratch, REFINER_OUT};
 use super::{timed, Model, Observer};
 use crate::config::{CORR_EMB, MOTION_DIM};
@@ -292,16 +292,17 @@ impl Model {
                 // against the packed track features).
                 debug_assert_eq!(r0 % s_, 0);
                 // One targets buffer per worker, not per run: every value is
-                // written by sample_support before the GEMM reads it.
-                let new_targets = || vec![0f32; s_ * g * c];
-                for_each_chunk_with(vols, vol * s_, new_targets, |targets, run, chunk| {
+                // written by sample_grid before the GEMM reads it.
+                let new_targets = || (vec![0f32; s_ * g * c], SampleScratch::default());
+                for_each_chunk_with(vols, vol * s_, new_targets, |scratch, run, chunk| {
+                    let (targets, sampling) = scratch;
                     let n = (r0 + run * s_) / s_;
                     for s in 0..s_ {
                         let o = (v * s_ + s) * n_ + n;
                         let pyr = ctx.pyramids[v * s_ + s];
                         let (cx, cy) = (coords[o * 2] * scale, coords[o * 2 + 1] * scale);
                         let t = &mut targets[s * g * c..(s + 1) * g * c];
-                        sample_support(pyr, l, cx, cy, cfg.corr_radius, padding, t);
+                        pyr.sample_grid(l, cx, cy, cfg.corr_radius, padding, sampling, t);
                     }
                     let tf = &ctx.track_feats[(v * n_ + n) * tf_len + l * g * c..][..g * c];
                     correlation_volumes(targets, tf, c, g, chunk, ctx.precision);

@@ -30,9 +30,9 @@ use crate::error::Result;
 use crate::geometry::PinholeCamera;
 use crate::weights::{PackLog, Tensor, WeightStore};
 use camera::CameraEmbedding;
-use correlation::{sample_support, CorrMlp};
+use correlation::CorrMlp;
 use encoder::{Encoder, EncoderScratch};
-use features::FramePyramid;
+use features::{FramePyramid, SampleScratch};
 use refiner::Refiner;
 
 /// Supplies the frames the model runs on, at the model's resolution
@@ -297,15 +297,16 @@ impl Model {
         let cfg = &self.config;
         let g = cfg.support() * cfg.support();
         let c = cfg.latent_dim;
+        let mut scratch = SampleScratch::default();
         for l in 0..cfg.corr_levels {
             let s = 1.0 / (1u32 << l) as f32;
-            sample_support(
-                pyr,
+            pyr.sample_grid(
                 l,
                 x * s,
                 y * s,
                 cfg.corr_radius,
                 self.padding(),
+                &mut scratch,
                 &mut out[l * g * c..(l + 1) * g * c],
             );
         }
