@@ -343,24 +343,62 @@ impl<'a> Scene<'a> {
 
     /// Reads a scene npz (`video` u8 (V,T,H,W,3), `queries` (V,N,3),
     /// optional `intrinsics` (V,T,3,3) and `extrinsics` (V,T,4,4), and with
-    /// them optional `distortion` (V,T,5)).
+    /// them optional `distortion` (V,T,5)), the video into memory.
     #[cfg(feature = "npz")]
     pub fn from_npz(path: &std::path::Path) -> Result<OwnedScene> {
+        Self::read_npz(path, false)
+    }
+
+    /// [`Scene::from_npz`], except that a video stored uncompressed (as
+    /// `np.savez` writes it) stays in the file and is read frame by frame
+    /// as the trackers ask for frames ([`Video::Stream`]): a long video
+    /// then costs one frame of memory. A compressed video is read whole.
+    /// The file must not change while the scene is in use.
+    #[cfg(feature = "npz")]
+    pub fn open_npz(path: &std::path::Path) -> Result<OwnedScene> {
+        Self::read_npz(path, true)
+    }
+
+    #[cfg(feature = "npz")]
+    fn read_npz(path: &std::path::Path, stream: bool) -> Result<OwnedScene> {
+        use crate::io::frames::npz::NpzVideo;
         let mut z = crate::io::npz::NpzReader::open(path)?;
-        let video = z.read_u8("video")?;
-        let queries = z.read_f32("queries")?;
+        let streamed = match stream {
+            true => z.stored("video")?,
+            false => None,
+        };
         let shape_err = |m: String| Error::Shape(format!("{}: {m}", path.display()));
-        let [v, t, h, w, c]: [usize; 5] = video.shape.as_slice().try_into().map_err(|_| {
-            shape_err(format!(
-                "video has shape {:?}, expected (V,T,H,W,3)",
-                video.shape
-            ))
-        })?;
-        if c != 3 {
-            return Err(shape_err(format!(
-                "video has {c} channels, expected 3 (RGB)"
-            )));
-        }
+        let dims = |shape: &[usize]| -> Result<[usize; 5]> {
+            let d: [usize; 5] = shape.try_into().map_err(|_| {
+                shape_err(format!("video has shape {shape:?}, expected (V,T,H,W,3)"))
+            })?;
+            if d[4] != 3 {
+                return Err(shape_err(format!(
+                    "video has {} channels, expected 3 (RGB)",
+                    d[4]
+                )));
+            }
+            Ok(d)
+        };
+        let (video, [v, t, h, w, _]) = match streamed {
+            Some(stored) => {
+                let d = dims(&stored.shape)?;
+                if !matches!(stored.descr.as_str(), "|u1" | "<u1") {
+                    return Err(shape_err(format!(
+                        "video is {}, expected uint8",
+                        stored.descr
+                    )));
+                }
+                let source = NpzVideo::open(path, &stored)?;
+                (Video::Stream(std::sync::Arc::new(source)), d)
+            }
+            None => {
+                let a = z.read_u8("video")?;
+                let d = dims(&a.shape)?;
+                (Video::Memory(Cow::Owned(a.data)), d)
+            }
+        };
+        let queries = z.read_f32("queries")?;
         if queries.shape.len() != 3 || queries.shape[0] != v || queries.shape[2] != 3 {
             return Err(shape_err(format!(
                 "queries have shape {:?}, expected ({v},N,3)",
@@ -398,7 +436,7 @@ impl<'a> Scene<'a> {
             None
         };
         let scene = Scene {
-            video: Video::Memory(Cow::Owned(video.data)),
+            video,
             queries: queries.data,
             intrinsics,
             extrinsics,

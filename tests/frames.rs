@@ -507,3 +507,67 @@ fn track_video_with_a_grid_equals_the_npz_with_that_grid() {
     let msg = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && msg.contains("--queries"), "{msg}");
 }
+
+/// `src` rewritten with every entry deflated (as `np.savez_compressed`).
+fn deflate_npz(src: &Path, dst: &Path) {
+    use std::io::{Read, Write};
+    let mut z = zip::ZipArchive::new(std::fs::File::open(src).unwrap()).unwrap();
+    let mut w = zip::ZipWriter::new(std::fs::File::create(dst).unwrap());
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    for i in 0..z.len() {
+        let mut f = z.by_index(i).unwrap();
+        let mut data = Vec::new();
+        f.read_to_end(&mut data).unwrap();
+        w.start_file(f.name(), opts).unwrap();
+        w.write_all(&data).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn an_uncompressed_npz_video_streams_from_the_file_with_the_same_tracks() {
+    let dir = TempDir::new("npz_stream");
+    let npz = dir.0.join("scene.npz");
+    synth().scene().write_npz(&npz).unwrap();
+    let memory = Scene::from_npz(&npz).unwrap();
+    let streamed = Scene::open_npz(&npz).unwrap();
+    assert!(memory.video.bytes().is_some());
+    assert!(streamed.video.bytes().is_none(), "a stored video streams");
+    assert_eq!(streamed.layout(), memory.layout());
+    assert_eq!(streamed.queries, memory.queries);
+    assert_eq!(streamed.view_name(1), memory.view_name(1));
+    for v in 0..memory.views {
+        for t in 0..memory.frames {
+            assert_eq!(streamed.frame(v, t).unwrap(), memory.frame(v, t).unwrap());
+        }
+    }
+    let tracker =
+        Tracker::from_file(&fixture_dir("mvtap_tiny").join("weights.safetensors")).unwrap();
+    let o = TrackOptions {
+        iters: 2,
+        resolution: Resolution::Native,
+        ..Default::default()
+    };
+    assert_same(
+        &tracker.track(&memory, &o).unwrap(),
+        &tracker.track(&streamed, &o).unwrap(),
+    );
+    let k = TrackOptions::default();
+    assert_same(
+        &Klt::default().track(&memory, &k, &mut NoObserver).unwrap(),
+        &Klt::default()
+            .track(&streamed, &k, &mut NoObserver)
+            .unwrap(),
+    );
+    // A compressed video cannot be read in place: it is read whole.
+    let deflated = dir.0.join("deflated.npz");
+    deflate_npz(&npz, &deflated);
+    let whole = Scene::open_npz(&deflated).unwrap();
+    assert_eq!(whole.video.bytes(), memory.video.bytes());
+    // The file cut short under an open scene: an error naming it, not a
+    // panic or made-up frames.
+    std::fs::write(&npz, b"").unwrap();
+    let e = tracker.track(&streamed, &o).unwrap_err().to_string();
+    assert!(e.contains("scene.npz"), "{e}");
+}

@@ -171,8 +171,9 @@ pub fn run(args: TrackArgs) -> Result<(), String> {
     args.out.check_inputs(&args.output, &input_paths(&args))?;
     let (mut scene, names, source) = match &args.input {
         Some(input) => {
+            // The video stays in the file where it is stored uncompressed.
             let scene =
-                Scene::from_npz(input).map_err(|e| super::input_cameras::reading(input, e))?;
+                Scene::open_npz(input).map_err(|e| super::input_cameras::reading(input, e))?;
             let names = SceneNames::numbered(scene.views);
             (scene, names, input.display().to_string())
         }

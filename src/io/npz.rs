@@ -37,6 +37,44 @@ impl<T> Array<T> {
     }
 }
 
+/// An uncompressed array's place in its archive file
+/// ([`NpzReader::stored`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredArray {
+    /// Extent of each axis, outermost first (C order).
+    pub shape: Vec<usize>,
+    /// The `.npy` element type (`|u1`, `<f4`, ...).
+    pub descr: String,
+    /// Byte offset of the first element in the file.
+    pub offset: u64,
+    /// Bytes of data.
+    pub bytes: u64,
+}
+
+/// (elements, bytes) of a C-ordered array with a `<xN`-style element type,
+/// at most `limit` bytes.
+fn array_bytes(header: &super::npy::NpyHeader, limit: u64) -> Result<(usize, usize), String> {
+    if header.fortran_order {
+        return Err("Fortran-ordered arrays are not supported".into());
+    }
+    let count = header.elements().ok_or("shape overflows")?;
+    let dtype = header.descr.as_str();
+    let item = match dtype.get(2..) {
+        Some(n) if dtype.len() == 3 => n.parse::<usize>().ok(),
+        _ => None,
+    }
+    .ok_or_else(|| format!("unsupported dtype {dtype} for this array"))?;
+    let bytes = count.checked_mul(item).ok_or("shape overflows")?;
+    if bytes as u64 > limit {
+        return Err(format!(
+            "shape {:?} of {dtype} is more than the {} MiB an array may have",
+            header.shape,
+            limit >> 20
+        ));
+    }
+    Ok((count, bytes))
+}
+
 /// Errors reading or writing an npz archive.
 #[derive(Debug, thiserror::Error)]
 pub enum NpzError {
@@ -185,31 +223,11 @@ impl<R: Read + Seek> NpzReader<R> {
         let (declared, compressed) = (file.size(), file.compressed_size());
         let deflated = file.compression() == zip::CompressionMethod::Deflated;
         let header = super::npy::read_header(&mut file).map_err(|e| fail(e.to_string()))?;
-        if header.fortran_order {
-            return Err(fail("Fortran-ordered arrays are not supported".into()));
-        }
-        let count = header
-            .elements()
-            .ok_or_else(|| fail("shape overflows".into()))?;
+        let (count, bytes) = array_bytes(&header, limit).map_err(fail)?;
         let dtype = header.descr.as_str();
-        let item = match dtype.get(2..) {
-            Some(n) if dtype.len() == 3 => n.parse::<usize>().ok(),
-            _ => None,
-        }
-        .ok_or_else(|| fail(format!("unsupported dtype {dtype} for this array")))?;
         // What the header claims is checked before anything is inflated or
-        // allocated: against the limit, against the entry's own declared
-        // size, and against what deflate can expand its data to.
-        let bytes = count
-            .checked_mul(item)
-            .filter(|&b| b as u64 <= limit)
-            .ok_or_else(|| {
-                fail(format!(
-                    "shape {:?} of {dtype} is more than the {} MiB an array may have",
-                    header.shape,
-                    limit >> 20
-                ))
-            })?;
+        // allocated: against the limit (above), against the entry's own
+        // declared size, and against what deflate can expand its data to.
         let end = (header.data_offset as u64).saturating_add(bytes as u64);
         if end > declared || (deflated && declared > compressed.saturating_mul(1032) + 1024) {
             return Err(fail("data is shorter than its shape".into()));
@@ -262,6 +280,37 @@ impl<R: Read + Seek> NpzReader<R> {
             "|b1" => decode_bool(data, n),
             _ => decode_f64(data, d, n).map(|v| v.into_iter().map(|x| x != 0.0).collect()),
         })
+    }
+
+    /// Where `name`'s data lies in the archive's file, when its entry is
+    /// stored uncompressed (as `np.savez` writes it): such an array can be
+    /// read piece by piece in place (a video frame by frame) instead of
+    /// whole. `None` when the entry is compressed. No size limit applies,
+    /// since nothing is allocated.
+    pub fn stored(&mut self, name: &str) -> Result<Option<StoredArray>, NpzError> {
+        let path = self.path.clone();
+        let fail = |reason: String| NpzError::Format {
+            path: path.clone(),
+            array: name.to_string(),
+            reason,
+        };
+        let mut file = self.entry(name)?;
+        if file.compression() != zip::CompressionMethod::Stored {
+            return Ok(None);
+        }
+        let (declared, start) = (file.size(), file.data_start());
+        let header = super::npy::read_header(&mut file).map_err(|e| fail(e.to_string()))?;
+        let (_, bytes) = array_bytes(&header, u64::MAX).map_err(fail)?;
+        let end = (header.data_offset as u64).saturating_add(bytes as u64);
+        if end > declared {
+            return Err(fail("data is shorter than its shape".into()));
+        }
+        Ok(Some(StoredArray {
+            offset: start.saturating_add(header.data_offset as u64),
+            bytes: bytes as u64,
+            shape: header.shape,
+            descr: header.descr,
+        }))
     }
 
     /// The shape of `name`, read from its `.npy` header alone (the data,

@@ -7,8 +7,8 @@
 //! demand, so trackers hold only the frames a window needs.
 //!
 //! Sources on files (feature `files`: folders of PNG/JPEG frames; feature
-//! `ffmpeg`: video files decoded by an `ffmpeg` subprocess) live in the
-//! submodules; [`open`] picks one from paths given on the command line.
+//! `ffmpeg`: video files decoded by an `ffmpeg` subprocess; feature `npz`:
+//! a scene npz's uncompressed video) live in the submodules; [`open`] picks one from paths given on the command line.
 
 use std::borrow::Cow;
 use std::cmp::Ordering;
@@ -19,6 +19,8 @@ use std::sync::Arc;
 pub mod ffmpeg;
 #[cfg(feature = "files")]
 pub mod folder;
+#[cfg(feature = "npz")]
+pub mod npz;
 #[cfg(feature = "files")]
 mod open;
 mod views;
