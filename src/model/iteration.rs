@@ -2,6 +2,8 @@
 //! time embeddings, the camera embedding, the refiner, and the update of
 //! coordinates and logits.
 
+use std::ops::Range;
+
 use kernels::gemm::Precision;
 use kernels::par::for_each_chunk_with;
 
@@ -17,6 +19,14 @@ use crate::geometry::PinholeCamera;
 
 /// Rows of correlation volumes embedded per GEMM (bounds scratch memory).
 const CORR_CHUNK_ROWS: usize = 512;
+/// Rows (point-frames) of refiner input built and embedded at a time: the
+/// input is 1,110 values wide, so this bounds its buffer to ~4.5 MB
+/// whatever the number of points. (The unit tests run one point at a time,
+/// so that the golden fixtures' few points cross run boundaries.)
+#[cfg(not(test))]
+const INPUT_ROWS: usize = 1024;
+#[cfg(test)]
+const INPUT_ROWS: usize = 1;
 
 /// Fixed inputs of one window.
 pub(super) struct WindowContext<'a> {
@@ -70,10 +80,12 @@ impl Model {
             );
         }
         let rows = v_ * n_ * s_;
-        // The refiner's input is built and embedded one view at a time
-        // (rows (n, s) of that view): W2's whole input was 85 MB. The full
-        // tensor is assembled only for observers that want the stages.
+        // The refiner's input is built and embedded a run of points of one
+        // view at a time (rows (n, s) of those points): W2's whole input
+        // was 85 MB, one view's 21 MB. The full tensor is assembled only for
+        // observers that want the stages.
         let view_rows = n_ * s_;
+        let run = (INPUT_ROWS / s_).max(1);
         let mut stage_x = if stages {
             vec![0f32; rows * d]
         } else {
@@ -86,25 +98,47 @@ impl Model {
         };
         let mut scratch = RefinerScratch::default();
         for it in 0..iters {
-            // view_input writes every value of x (logits, correlation,
-            // motion columns; then adds time and camera embeddings).
-            let mut x = scratch.take_input(view_rows * d);
             for v in 0..v_ {
-                self.view_input(ctx, st, v, &time_emb, c2w.as_deref(), &mut x, obs);
-                if stages {
-                    stage_x[v * view_rows * d..(v + 1) * view_rows * d].copy_from_slice(&x);
-                    if !stage_rays.is_empty() {
-                        let rays = self.view_rays(ctx, st, v, c2w.as_deref());
-                        stage_rays[v * view_rows * 6..(v + 1) * view_rows * 6]
-                            .copy_from_slice(&rays);
+                // At least one run per view, empty without points: it also
+                // writes the view's virtual tokens.
+                for n0 in (0..n_.max(1)).step_by(run) {
+                    let pts = n0..(n0 + run).min(n_);
+                    let at = v * view_rows + n0 * s_;
+                    // view_input writes every value of x (logits, correlation,
+                    // motion columns; then adds time and camera embeddings).
+                    let mut x = scratch.take_input(pts.len() * s_ * d);
+                    self.view_input(
+                        ctx,
+                        st,
+                        v,
+                        pts.clone(),
+                        &time_emb,
+                        c2w.as_deref(),
+                        &mut x,
+                        obs,
+                    );
+                    if stages {
+                        stage_x[at * d..at * d + x.len()].copy_from_slice(&x);
+                        if !stage_rays.is_empty() {
+                            let rays = self.view_rays(ctx, st, v, pts.clone(), c2w.as_deref());
+                            stage_rays[at * 6..at * 6 + rays.len()].copy_from_slice(&rays);
+                        }
                     }
+                    timed(obs, "refiner", || {
+                        self.refiner.embed_view(
+                            &x,
+                            v,
+                            pts.clone(),
+                            v_,
+                            n_,
+                            s_,
+                            &mut scratch,
+                            ctx.precision,
+                        )
+                    });
+                    scratch.put_input(x);
                 }
-                timed(obs, "refiner", || {
-                    self.refiner
-                        .embed_view(&x, v, v_, n_, s_, &mut scratch, ctx.precision)
-                });
             }
-            scratch.put_input(x);
             if stages {
                 if !stage_rays.is_empty() {
                     obs.stage(
@@ -171,15 +205,16 @@ impl Model {
         Ok(())
     }
 
-    /// Writes the refiner input of view `v` into `x` (`[N][S][input_dim]`):
-    /// logits, correlation features, motion and time embeddings, and the
-    /// camera embedding when the model has one.
+    /// Writes the refiner input of view `v`'s points `pts` into `x`
+    /// (`[pts][S][input_dim]`): logits, correlation features, motion and
+    /// time embeddings, and the camera embedding when the model has one.
     #[allow(clippy::too_many_arguments)]
     fn view_input(
         &self,
         ctx: &WindowContext,
         st: &WindowState,
         v: usize,
+        pts: Range<usize>,
         time_emb: &[f32],
         c2w: Option<&[glam::DMat4]>,
         x: &mut [f32],
@@ -189,20 +224,21 @@ impl Model {
         let (s_, n_) = (ctx.frames, ctx.points);
         let d = cfg.input_dim();
         timed(obs, "correlation", || {
-            self.correlation_features(ctx, v, st.coords, x)
+            self.correlation_features(ctx, v, pts.clone(), st.coords, x)
         });
         obs.work(
             "correlation",
-            (n_ * s_ * cfg.corr_levels) as f64 * self.corr_mlp.flops_per_volume(cfg.latent_dim),
+            (pts.len() * s_ * cfg.corr_levels) as f64
+                * self.corr_mlp.flops_per_volume(cfg.latent_dim),
         );
         // vis, conf logits and motion features; rows are (n, s).
         let (mw, mh) = (
             (cfg.model_resolution[1] / cfg.stride) as f64,
             (cfg.model_resolution[0] / cfg.stride) as f64,
         );
-        for n in 0..n_ {
+        for n in pts.clone() {
             for s in 0..s_ {
-                let r = n * s_ + s;
+                let r = (n - pts.start) * s_ + s;
                 let o = (v * s_ + s) * n_ + n;
                 let row = &mut x[r * d..(r + 1) * d];
                 row[0] = st.vis[o];
@@ -227,19 +263,21 @@ impl Model {
         if let (Some(cam), Some(_)) = (&self.camera, ctx.cameras) {
             #[cfg(not(target_arch = "wasm32"))]
             let cam_start = std::time::Instant::now();
-            let rays = self.view_rays(ctx, st, v, c2w);
-            cam.add_to(&rays, n_ * s_, x);
+            let rays = self.view_rays(ctx, st, v, pts.clone(), c2w);
+            cam.add_to(&rays, pts.len() * s_, x);
             #[cfg(not(target_arch = "wasm32"))]
             obs.timing("camera", cam_start.elapsed().as_secs_f64());
         }
     }
 
-    /// The Plücker rays `[N][S][6]` of view `v`'s current coordinates.
+    /// The Plücker rays `[pts][S][6]` of the current coordinates of view
+    /// `v`'s points `pts`.
     fn view_rays(
         &self,
         ctx: &WindowContext,
         st: &WindowState,
         v: usize,
+        pts: Range<usize>,
         c2w: Option<&[glam::DMat4]>,
     ) -> Vec<f32> {
         let (v_, s_, n_) = (ctx.views, ctx.frames, ctx.points);
@@ -247,10 +285,10 @@ impl Model {
         let (Some(cams), Some(c2w)) = (ctx.cameras, c2w) else {
             return Vec::new();
         };
-        let mut rays = vec![0f32; n_ * s_ * 6];
-        for n in 0..n_ {
+        let mut rays = vec![0f32; pts.len() * s_ * 6];
+        for n in pts.clone() {
             for s in 0..s_ {
-                let r = n * s_ + s;
+                let r = (n - pts.start) * s_ + s;
                 let o = (v * s_ + s) * n_ + n;
                 let k = s * v_ + v;
                 let u = (st.coords[o * 2] * stride) as f64;
@@ -265,8 +303,15 @@ impl Model {
     }
 
     /// Writes the `corr_levels * 256` correlation features of view `v`'s
-    /// (n, s) rows of `x` (columns 2..).
-    fn correlation_features(&self, ctx: &WindowContext, v: usize, coords: &[f32], x: &mut [f32]) {
+    /// points `pts` into their (n, s) rows of `x` (columns 2..).
+    fn correlation_features(
+        &self,
+        ctx: &WindowContext,
+        v: usize,
+        pts: Range<usize>,
+        coords: &[f32],
+        x: &mut [f32],
+    ) {
         let cfg = &self.config;
         let (s_, n_) = (ctx.frames, ctx.points);
         let d = cfg.input_dim();
@@ -275,7 +320,7 @@ impl Model {
         let vol = g * g;
         let c = cfg.latent_dim;
         let tf_len = cfg.corr_levels * g * c;
-        let rows = n_ * s_;
+        let rows = pts.len() * s_;
         let padding = self.padding();
         // Whole runs of frames per chunk (rows are (v, n, s)).
         let chunk_rows = (CORR_CHUNK_ROWS / s_).max(1) * s_;
@@ -296,7 +341,7 @@ impl Model {
                 let new_targets = || (vec![0f32; s_ * g * c], SampleScratch::default());
                 for_each_chunk_with(vols, vol * s_, new_targets, |scratch, run, chunk| {
                     let (targets, sampling) = scratch;
-                    let n = (r0 + run * s_) / s_;
+                    let n = pts.start + (r0 + run * s_) / s_;
                     for s in 0..s_ {
                         let o = (v * s_ + s) * n_ + n;
                         let pyr = ctx.pyramids[v * s_ + s];
@@ -315,6 +360,62 @@ impl Model {
                 }
                 r0 += nr;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use crate::config::ModelConfig;
+    use crate::io::npz::NpzReader;
+    use crate::weights::{formula::formula_store, load_safetensors_file};
+    use crate::{Resolution, Scene, TrackOptions, Tracker};
+
+    /// The golden cases end to end with the refiner input built one point
+    /// at a time (`INPUT_ROWS` is 1 here): the same tracks as the
+    /// reference's, within the golden tests' tolerance.
+    #[test]
+    fn refiner_input_built_a_point_at_a_time_gives_the_golden_tracks() {
+        for name in ["mvtap_tiny", "mvtap_full", "cotracker3_full"] {
+            let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("fixtures")
+                .join(name);
+            let json: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(dir.join("case.json")).unwrap())
+                    .unwrap();
+            let config: ModelConfig = serde_json::from_value(json["config"].clone()).unwrap();
+            let weights = match json["weights"].as_str().unwrap() {
+                "formula" => formula_store(&config).unwrap(),
+                file => load_safetensors_file(&dir.join(file)).unwrap(),
+            };
+            let scene = Scene::from_npz(&dir.join("input.npz")).unwrap();
+            let options = TrackOptions {
+                iters: json["iters"].as_u64().unwrap() as usize,
+                resolution: Resolution::Native,
+                ..Default::default()
+            };
+            let out = Tracker::with_config(&weights, &config)
+                .unwrap()
+                .track(&scene, &options)
+                .unwrap();
+            let want = NpzReader::open(dir.join("expected.npz"))
+                .unwrap()
+                .read_f32("tracks")
+                .unwrap();
+            assert_eq!(out.tracks.len(), want.data.len(), "{name}");
+            let worst = out
+                .tracks
+                .iter()
+                .zip(&want.data)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            // tests/common's TRACK_TOL.
+            assert!(
+                worst <= 2e-3,
+                "{name}: tracks {worst} px from the reference"
+            );
         }
     }
 }

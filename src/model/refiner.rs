@@ -101,15 +101,17 @@ impl Refiner {
         })
     }
 
-    /// Embeds view `v`'s input `x` (`[n][frames][input_dim]`) as that view's
-    /// point tokens (and its virtual tokens) in `scratch`, sized for
-    /// `views` views. Call it for every view, then
+    /// Embeds the input `x` (`[pts][frames][input_dim]`) of view `v`'s
+    /// points `pts` (of `n`) as their point tokens in `scratch`, sized for
+    /// `views` views; the run that ends at point `n` also writes the view's
+    /// virtual tokens. Call it for every run of points of every view, then
     /// [`Refiner::forward_embedded`].
     #[allow(clippy::too_many_arguments)]
     pub fn embed_view(
         &self,
         x: &[f32],
         v: usize,
+        pts: Range<usize>,
         views: usize,
         n: usize,
         frames: usize,
@@ -126,13 +128,16 @@ impl Refiner {
         self.input_transform.forward_into(
             x,
             self.input_transform.in_features,
-            n * frames,
-            &mut tokens[v * view_rows * hd..],
+            pts.len() * frames,
+            &mut tokens[(v * view_rows + pts.start * frames) * hd..],
             hd,
             Activation::None,
             false,
             precision,
         );
+        if pts.end < n {
+            return;
+        }
         let vt = self.virtual_tracks.data();
         for k in 0..self.num_virtual {
             for s in 0..frames {
