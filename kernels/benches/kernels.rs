@@ -7,6 +7,8 @@ use mvtap_kernels::activation::Activation;
 use mvtap_kernels::attention::{attention, attention_at, AttnArgs, Seqs};
 use mvtap_kernels::conv::{Conv2d, PackedConv};
 use mvtap_kernels::gemm::{gemm, gemm_on, Epilogue, FastUnit, PackedB, Precision, RowMajor};
+use mvtap_kernels::pool::avg_pool2x2_hwc;
+use mvtap_kernels::sample::{bilinear_hwc_grid, bilinear_hwc_pooled, Padding};
 
 fn time<F: FnMut()>(mut f: F) -> f64 {
     f();
@@ -35,8 +37,71 @@ fn matmul_faer(a: &[f32], b: &[f32], out: &mut [f32], m: usize, k: usize, n: usi
     );
 }
 
+/// 7x7 support grids sampled from a stored pooled level against the same
+/// level pooled from the one below on the fly (the feature pyramids' odd
+/// levels), one thread, alternated in one process.
+fn pooled_sampling() {
+    let (h, w, c) = (96usize, 128usize, 128usize);
+    let map: Vec<f32> = (0..h * w * c).map(|i| (i % 97) as f32 / 97.0).collect();
+    let mut pooled = Vec::new();
+    let (ph, pw) = avg_pool2x2_hwc(&map, h, w, c, &mut pooled);
+    let grids = 4096;
+    let centres: Vec<[f32; 2]> = (0..grids)
+        .map(|i| {
+            let t = i as f32 * 0.618;
+            [(t * 7.3) % pw as f32, (t * 3.1) % ph as f32]
+        })
+        .collect();
+    let grid = |[x, y]: [f32; 2]| -> Vec<[f32; 2]> {
+        (0..49)
+            .map(|i| [x + ((i / 7) as f32 - 3.0), y + ((i % 7) as f32 - 3.0)])
+            .collect()
+    };
+    let mut out = vec![0f32; 49 * c];
+    let mut patch = Vec::new();
+    let levels = mvtap_kernels::simd::available();
+    let mut stored = vec![f64::MAX; levels.len()];
+    let mut fly = vec![f64::MAX; levels.len()];
+    for _ in 0..5 {
+        for (i, &l) in levels.iter().enumerate() {
+            mvtap_kernels::simd::with_level(l, || {
+                stored[i] = stored[i].min(time(|| {
+                    for &p in &centres {
+                        let g = grid(p);
+                        bilinear_hwc_grid(&pooled, ph, pw, c, &g, Padding::Border, &mut out);
+                    }
+                }));
+                fly[i] = fly[i].min(time(|| {
+                    for &p in &centres {
+                        let g = grid(p);
+                        bilinear_hwc_pooled(
+                            &map,
+                            h,
+                            w,
+                            c,
+                            &g,
+                            Padding::Border,
+                            &mut patch,
+                            &mut out,
+                        );
+                    }
+                }));
+            });
+        }
+    }
+    for (i, l) in levels.iter().enumerate() {
+        println!(
+            "support grids 7x7 of {c} channels at {ph}x{pw} ({}): stored {:.2} us, pooled from {h}x{w} on the fly {:.2} us per grid",
+            l.name(),
+            stored[i] / grids as f64 * 1e6,
+            fly[i] / grids as f64 * 1e6
+        );
+    }
+}
+
 fn main() {
     println!("threads: {}", rayon::current_num_threads());
+    pooled_sampling();
     println!(
         "fp32 FMA peak: {:.1} GFLOP/s one thread, {:.1} GFLOP/s two",
         mvtap_kernels::simd::peak::single_thread_gflops(),

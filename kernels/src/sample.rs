@@ -6,8 +6,9 @@
 //! `grid_sample` scales back by `size - 1 = 0`, so such an axis is never
 //! out of range and zeros padding never applies along it.
 
-use crate::pool::avg_pool2x2_pixel;
-use crate::vec::{blend4, blend4_scalar};
+use crate::pool::pool_pixel;
+use crate::simd::{dispatch, Isa, SimdOp};
+use crate::vec::blend4_scalar;
 
 /// What a sample outside the map reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,6 +64,7 @@ fn taps(h: usize, w: usize, x: f32, y: f32, padding: Padding) -> Taps {
 
 /// Samples the `c`-vector at (x, y) (feature-map pixels) of `map`
 /// (`[h][w][c]`) into `out`.
+#[allow(clippy::too_many_arguments)]
 pub fn bilinear_hwc(
     map: &[f32],
     h: usize,
@@ -73,9 +75,70 @@ pub fn bilinear_hwc(
     padding: Padding,
     out: &mut [f32],
 ) {
-    debug_assert_eq!(map.len(), h * w * c);
-    let t = taps(h, w, x, y, padding);
-    blend_taps(&t, |p| &map[p * c..(p + 1) * c], out);
+    bilinear_hwc_grid(map, h, w, c, &[[x, y]], padding, out);
+}
+
+/// Samples `points` ((x, y) in feature-map pixels) of `map` (`[h][w][c]`)
+/// into `out[i * c..(i + 1) * c]`: [`bilinear_hwc`] at each, in one
+/// dispatch.
+pub fn bilinear_hwc_grid(
+    map: &[f32],
+    h: usize,
+    w: usize,
+    c: usize,
+    points: &[[f32; 2]],
+    padding: Padding,
+    out: &mut [f32],
+) {
+    assert_eq!(map.len(), h * w * c, "bilinear_hwc: map is not {h}x{w}x{c}");
+    assert_eq!(
+        out.len(),
+        points.len() * c,
+        "bilinear_hwc: out is not {}x{c}",
+        points.len()
+    );
+    if c == 0 {
+        return;
+    }
+    dispatch(Grid {
+        map,
+        h,
+        w,
+        c,
+        points,
+        padding,
+        out,
+    });
+}
+
+struct Grid<'a> {
+    map: &'a [f32],
+    h: usize,
+    w: usize,
+    c: usize,
+    points: &'a [[f32; 2]],
+    padding: Padding,
+    out: &'a mut [f32],
+}
+
+impl SimdOp for Grid<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        let Grid {
+            map,
+            h,
+            w,
+            c,
+            points,
+            padding,
+            out,
+        } = self;
+        for (&[x, y], o) in points.iter().zip(out.chunks_exact_mut(c)) {
+            let t = taps(h, w, x, y, padding);
+            blend_taps(s, &t, |p| &map[p * c..(p + 1) * c], o);
+        }
+    }
 }
 
 /// Scalar reference for [`bilinear_hwc`].
@@ -98,21 +161,37 @@ pub fn bilinear_hwc_scalar(
 }
 
 /// `out` = the weighted sum of the taps' pixels, `pixel(p)` being pixel
-/// `p`'s `c` values.
-#[inline]
-fn blend_taps<'a>(t: &Taps, pixel: impl Fn(usize) -> &'a [f32], out: &mut [f32]) {
-    let (p, w) = (t.pixels, t.weights);
-    blend4(
-        out,
-        pixel(p[0]),
-        w[0],
-        pixel(p[1]),
-        w[1],
-        pixel(p[2]),
-        w[2],
-        pixel(p[3]),
-        w[3],
-    );
+/// `p`'s `c` values: `a wa + b wb + c wc + d wd` summed left to right, as
+/// [`blend4_scalar`] (products and sums, no fused multiply-adds).
+#[inline(always)]
+fn blend_taps<'a, S: Isa>(s: S, t: &Taps, pixel: impl Fn(usize) -> &'a [f32], out: &mut [f32]) {
+    let px = t.pixels.map(pixel);
+    let wv = t.weights.map(|w| s.splat(w));
+    let c = out.len();
+    let mut i = 0;
+    while i < c {
+        let lanes = S::LANES.min(c - i);
+        let ld = |p: &[f32]| {
+            if lanes == S::LANES {
+                s.load(&p[i..])
+            } else {
+                s.load_partial(&p[i..i + lanes])
+            }
+        };
+        let v = s.add(
+            s.add(
+                s.add(s.mul(ld(px[0]), wv[0]), s.mul(ld(px[1]), wv[1])),
+                s.mul(ld(px[2]), wv[2]),
+            ),
+            s.mul(ld(px[3]), wv[3]),
+        );
+        if lanes == S::LANES {
+            s.store(&mut out[i..], v);
+        } else {
+            s.store_partial(&mut out[i..i + lanes], v);
+        }
+        i += lanes;
+    }
 }
 
 /// Samples `points` ((x, y) in pixels of the pooled map) of the 2x2 average
@@ -122,6 +201,7 @@ fn blend_taps<'a>(t: &Taps, pixel: impl Fn(usize) -> &'a [f32], out: &mut [f32])
 /// them; a support grid's is at most 8x8). Bit for bit what pooling the
 /// whole map and then [`bilinear_hwc`] at each point give, at a quarter of
 /// the map's memory.
+#[allow(clippy::too_many_arguments)]
 pub fn bilinear_hwc_pooled(
     map: &[f32],
     h: usize,
@@ -151,46 +231,81 @@ pub fn bilinear_hwc_pooled(
     if points.is_empty() || c == 0 {
         return;
     }
-    let all: Vec<Taps> = points
-        .iter()
-        .map(|&[x, y]| taps(ph, pw, x, y, padding))
-        .collect();
-    // Pixel 0 is what an outside corner reads (times zero); it gets a slot
-    // of its own so that far-off corners do not widen the box.
-    let (mut y0, mut x0, mut y1, mut x1) = (usize::MAX, usize::MAX, 0, 0);
-    for &p in all
-        .iter()
-        .flat_map(|t| t.pixels.iter())
-        .filter(|&&p| p != 0)
-    {
-        let (py, px) = (p / pw, p % pw);
-        (y0, x0, y1, x1) = (y0.min(py), x0.min(px), y1.max(py), x1.max(px));
-    }
-    let (bh, bw) = if y0 == usize::MAX {
-        (0, 0)
-    } else {
-        (y1 - y0 + 1, x1 - x0 + 1)
-    };
-    patch.clear();
-    patch.resize((bh * bw + 1) * c, 0.0);
-    let (boxed, zero) = patch.split_at_mut(bh * bw * c);
-    avg_pool2x2_pixel(map, w, c, 0, 0, zero);
-    for by in 0..bh {
-        for bx in 0..bw {
-            let o = &mut boxed[(by * bw + bx) * c..][..c];
-            avg_pool2x2_pixel(map, w, c, y0 + by, x0 + bx, o);
+    dispatch(Pooled {
+        map,
+        w,
+        c,
+        ph,
+        pw,
+        points,
+        padding,
+        patch,
+        out,
+    });
+}
+
+struct Pooled<'a> {
+    map: &'a [f32],
+    w: usize,
+    c: usize,
+    ph: usize,
+    pw: usize,
+    points: &'a [[f32; 2]],
+    padding: Padding,
+    patch: &'a mut Vec<f32>,
+    out: &'a mut [f32],
+}
+
+impl SimdOp for Pooled<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Isa>(self, s: S) {
+        let Pooled {
+            map,
+            w,
+            c,
+            ph,
+            pw,
+            points,
+            padding,
+            patch,
+            out,
+        } = self;
+        // Pixel 0 is what an outside corner reads (times zero); it gets a
+        // slot of its own so that far-off corners do not widen the box.
+        let (mut y0, mut x0, mut y1, mut x1) = (usize::MAX, usize::MAX, 0, 0);
+        for &[x, y] in points {
+            for p in taps(ph, pw, x, y, padding).pixels {
+                if p != 0 {
+                    let (py, px) = (p / pw, p % pw);
+                    (y0, x0, y1, x1) = (y0.min(py), x0.min(px), y1.max(py), x1.max(px));
+                }
+            }
         }
-    }
-    let (boxed, zero) = (&*boxed, &*zero);
-    let pixel = |p: usize| {
-        if p == 0 {
-            zero
+        let (bh, bw) = if y0 == usize::MAX {
+            (0, 0)
         } else {
-            let (py, px) = (p / pw - y0, p % pw - x0);
-            &boxed[(py * bw + px) * c..][..c]
+            (y1 - y0 + 1, x1 - x0 + 1)
+        };
+        patch.clear();
+        patch.resize((bh * bw + 1) * c, 0.0);
+        let (boxed, zero) = patch.split_at_mut(bh * bw * c);
+        pool_pixel(s, map, w, c, 0, 0, zero);
+        for (i, o) in boxed.chunks_exact_mut(c).enumerate() {
+            pool_pixel(s, map, w, c, y0 + i / bw, x0 + i % bw, o);
         }
-    };
-    for (t, o) in all.iter().zip(out.chunks_exact_mut(c)) {
-        blend_taps(t, pixel, o);
+        let (boxed, zero) = (&*boxed, &*zero);
+        let pixel = |p: usize| {
+            if p == 0 {
+                zero
+            } else {
+                let (py, px) = (p / pw - y0, p % pw - x0);
+                &boxed[(py * bw + px) * c..][..c]
+            }
+        };
+        for (&[x, y], o) in points.iter().zip(out.chunks_exact_mut(c)) {
+            let t = taps(ph, pw, x, y, padding);
+            blend_taps(s, &t, pixel, o);
+        }
     }
 }

@@ -321,3 +321,49 @@ fn with_level_is_scoped_to_the_thread_and_its_parallel_loops() {
     mvtap_kernels::par::for_each_chunk(&mut after, 1, |_, c| c[0] = Some(active()));
     assert!(after.iter().all(|&l| l == Some(process)), "{after:?}");
 }
+
+#[test]
+fn pooling_and_sampling_match_their_references_bit_for_bit() {
+    use mvtap_kernels::consts::{edges, MAX_LANES};
+    use mvtap_kernels::pool::{avg_pool2x2_hwc, avg_pool2x2_hwc_scalar};
+    use mvtap_kernels::sample::{
+        bilinear_hwc, bilinear_hwc_grid, bilinear_hwc_pooled, bilinear_hwc_scalar, Padding,
+    };
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    each_level("pool, sample", |level| {
+        for c in edges(MAX_LANES) {
+            for &(h, w) in &[(2, 2), (5, 4), (9, 14)] {
+                // Full mantissas of mixed magnitude, so that sums in another
+                // order round differently.
+                let map: Vec<f32> = values(h * w * c, (h * w + c) as u64)
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| v * (1.0 + (i % 13) as f32 * 0.7311))
+                    .collect();
+                let want = avg_pool2x2_hwc_scalar(&map, h, w, c);
+                let mut pooled = Vec::new();
+                let (ph, pw) = avg_pool2x2_hwc(&map, h, w, c, &mut pooled);
+                assert_eq!(bits(&pooled), bits(&want), "pool {h}x{w}x{c} at {level:?}");
+                let points: Vec<[f32; 2]> = (0..23)
+                    .map(|i| [i as f32 * 0.37 - 1.5, (i % 5) as f32 * 1.3 - 0.6])
+                    .collect();
+                for pad in [Padding::Border, Padding::Zeros] {
+                    let mut grid = vec![0f32; points.len() * c];
+                    bilinear_hwc_grid(&pooled, ph, pw, c, &points, pad, &mut grid);
+                    let mut fly = vec![0f32; points.len() * c];
+                    bilinear_hwc_pooled(&map, h, w, c, &points, pad, &mut Vec::new(), &mut fly);
+                    for (i, p) in points.iter().enumerate() {
+                        let mut one = vec![0f32; c];
+                        bilinear_hwc_scalar(&pooled, ph, pw, c, p[0], p[1], pad, &mut one);
+                        let at = format!("{p:?} of {ph}x{pw}x{c} ({pad:?}) at {level:?}");
+                        assert_eq!(bits(&grid[i * c..(i + 1) * c]), bits(&one), "grid {at}");
+                        assert_eq!(bits(&fly[i * c..(i + 1) * c]), bits(&one), "pooled {at}");
+                        let mut single = vec![0f32; c];
+                        bilinear_hwc(&pooled, ph, pw, c, p[0], p[1], pad, &mut single);
+                        assert_eq!(bits(&single), bits(&one), "single {at}");
+                    }
+                }
+            }
+        }
+    });
+}

@@ -1,20 +1,23 @@
 //! Feature pyramids: the encoder output L2-normalised per pixel, stored HWC,
 //! with `corr_levels` levels of 2x2 average pooling.
 //!
-//! Level 1 is not kept: it is pooled from level 0 where it is sampled. It
-//! is the largest level after 0 (a quarter of its size: 100 MB of W2's
-//! sixteen 4-view frames in a window), and pooling the 8x8 pixels a support
-//! grid reads costs about as much again as sampling them. Levels 2 and 3
-//! (1/16 and 1/64 of level 0) stay stored: pooled on the fly they would
-//! read 32x32 and 64x64 pixels of level 0 per grid. Either way the samples
-//! are the same bits (`kernels::sample::bilinear_hwc_pooled`).
+//! The odd levels are not kept: each is pooled from the stored level below
+//! where it is sampled. Level 1 is the largest level after 0 (a quarter of
+//! its size: 100 MB of W2's sixteen 4-view frames in a window), and pooling
+//! the 8x8 pixels a support grid reads costs about as much again as
+//! sampling them. Pooling two levels at once would read 32x32 pixels of the
+//! level below per grid, so the even levels stay stored. Either way the
+//! samples are the same bits (`kernels::sample::bilinear_hwc_pooled`).
 
 use kernels::norm::{l2_normalize_rows, L2Guard};
 use kernels::pool::avg_pool2x2_hwc;
-use kernels::sample::{bilinear_hwc, bilinear_hwc_pooled, Padding};
+use kernels::sample::{bilinear_hwc_grid, bilinear_hwc_pooled, Padding};
 
-/// The level pooled from level 0 when sampled instead of stored.
-const POOLED_WHEN_SAMPLED: usize = 1;
+/// Whether `level` is pooled from the (stored) level below when sampled
+/// instead of stored.
+fn pooled_when_sampled(level: usize) -> bool {
+    level % 2 == 1
+}
 
 /// One stored level: `[h][w][c]` feature vectors.
 struct FeatureMap {
@@ -25,8 +28,7 @@ struct FeatureMap {
 
 /// The pyramid of one frame of one view; level i is 2^i times coarser.
 pub struct FramePyramid {
-    /// Level i is `stored[i]`, except [`POOLED_WHEN_SAMPLED`], which is
-    /// `None` there.
+    /// Level i is `stored[i]`, `None` where [`pooled_when_sampled`].
     stored: Vec<Option<FeatureMap>>,
     c: usize,
 }
@@ -60,7 +62,7 @@ impl FramePyramid {
             let mut data = Vec::new();
             let (ho, wo) = avg_pool2x2_hwc(&prev.data, prev.h, prev.w, c, &mut data);
             let map = FeatureMap { data, h: ho, w: wo };
-            if l == POOLED_WHEN_SAMPLED {
+            if pooled_when_sampled(l) {
                 below = Some(map);
                 stored.push(None);
             } else {
@@ -103,11 +105,7 @@ impl FramePyramid {
         }
         let c = self.c;
         match &self.stored[level] {
-            Some(m) => {
-                for (p, o) in points.iter().zip(out.chunks_exact_mut(c)) {
-                    bilinear_hwc(&m.data, m.h, m.w, c, p[0], p[1], padding, o);
-                }
-            }
+            Some(m) => bilinear_hwc_grid(&m.data, m.h, m.w, c, points, padding, out),
             None => {
                 let m = self.stored[level - 1]
                     .as_ref()
@@ -130,6 +128,7 @@ impl FramePyramid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use kernels::sample::bilinear_hwc;
 
     fn grid(pyr: &FramePyramid, level: usize, x: f32, y: f32, pad: Padding) -> Vec<u32> {
         let mut out = vec![0f32; 49 * pyr.c];
@@ -138,8 +137,8 @@ mod tests {
     }
 
     #[test]
-    fn every_level_samples_as_the_fully_stored_pyramid_and_level_1_is_not_kept() {
-        let (h, w, c, levels) = (20, 28, 9, 4);
+    fn every_level_samples_as_the_fully_stored_pyramid_and_odd_levels_are_not_kept() {
+        let (h, w, c, levels) = (40, 56, 9, 5);
         let hwc: Vec<f32> = (0..h * w * c)
             .map(|i| ((i * 7919) % 1013) as f32 / 97.0 - 5.0)
             .collect();
@@ -154,7 +153,8 @@ mod tests {
             maps.push((out, ho, wo));
         }
         let full: usize = maps.iter().map(|m| m.0.len() * 4).sum();
-        assert_eq!(pyr.stored_bytes(), full - maps[1].0.len() * 4);
+        let odd = maps[1].0.len() + maps[3].0.len();
+        assert_eq!(pyr.stored_bytes(), full - odd * 4);
         for (l, (map, mh, mw)) in maps.iter().enumerate() {
             for &(x, y) in &[(0.0, 0.0), (2.4, 1.6), (*mw as f32, -1.5), (-9.0, 40.0)] {
                 for pad in [Padding::Border, Padding::Zeros] {

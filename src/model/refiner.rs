@@ -181,8 +181,10 @@ impl Refiner {
         // holds one view's rows, not all of them: W2's refiner needed ~140 MB
         // of workspace for all rows at once. Every row's arithmetic is the
         // same either way (the GEMMs, norms and attention sequences do not
-        // depend on which other rows are in the call).
-        let chunk = (view_rows / v_).max(1);
+        // depend on which other rows are in the call). The view blocks'
+        // chunks gather half a view's rows in all (their copy shares its
+        // buffer with the refiner input's runs, ~4.5 MB).
+        let chunk = (view_rows / (2 * v_)).max(1);
         ws.resize(view_rows.max(v_ * chunk), hd, self.mlp_hidden);
         ws.precision = precision;
         gathered.resize(v_ * chunk * hd, 0.0);

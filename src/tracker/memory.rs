@@ -89,11 +89,11 @@ pub fn estimate_learned(
     // One resized f32 frame per view and window frame.
     let window = cfg.window_len.min(t.max(1));
     let resized = product(&[v, window, h, w, 3]).saturating_mul(f32s);
-    // Level 0 plus levels 2 and on (level 1 is pooled where it is sampled,
-    // not stored; each further level is a quarter of the one before):
-    // under 1/12 of level 0 together.
+    // Level 0 plus the other even levels (the odd ones are pooled where
+    // they are sampled, not stored; each level is a quarter of the one
+    // before): under 1/15 of level 0 together.
     let fmaps = product(&[v, t, h4, w4, c]).saturating_mul(f32s);
-    let pyramids = fmaps.saturating_add(fmaps / 12);
+    let pyramids = fmaps.saturating_add(fmaps / 15);
     // Correlation samples of every level, the track features and the
     // refiner's input/hidden activations (about 4 copies of its width).
     let corr = product(&[
