@@ -134,10 +134,8 @@ impl SimdOp for Grid<'_> {
             padding,
             out,
         } = self;
-        for (&[x, y], o) in points.iter().zip(out.chunks_exact_mut(c)) {
-            let t = taps(h, w, x, y, padding);
-            blend_taps(s, &t, |p| &map[p * c..(p + 1) * c], o);
-        }
+        let pixel = |p: usize| &map[p * c..(p + 1) * c];
+        blend_points(s, (h, w), c, points, padding, pixel, out);
     }
 }
 
@@ -158,6 +156,23 @@ pub fn bilinear_hwc_scalar(
     } = taps(h, w, x, y, padding);
     let px = |k: usize| &map[i[k] * c..(i[k] + 1) * c];
     blend4_scalar(out, px(0), wt[0], px(1), wt[1], px(2), wt[2], px(3), wt[3]);
+}
+
+/// Samples each of `points` of an `h x w` map into its `c` values of
+/// `out`, `pixel(p)` being pixel `p`'s values.
+#[inline(always)]
+fn blend_points<'a, S: Isa>(
+    s: S,
+    (h, w): (usize, usize),
+    c: usize,
+    points: &[[f32; 2]],
+    padding: Padding,
+    pixel: impl Fn(usize) -> &'a [f32] + Copy,
+    out: &mut [f32],
+) {
+    for (&[x, y], o) in points.iter().zip(out.chunks_exact_mut(c)) {
+        blend_taps(s, &taps(h, w, x, y, padding), pixel, o);
+    }
 }
 
 /// `out` = the weighted sum of the taps' pixels, `pixel(p)` being pixel
@@ -303,9 +318,6 @@ impl SimdOp for Pooled<'_> {
                 &boxed[(py * bw + px) * c..][..c]
             }
         };
-        for (&[x, y], o) in points.iter().zip(out.chunks_exact_mut(c)) {
-            let t = taps(ph, pw, x, y, padding);
-            blend_taps(s, &t, pixel, o);
-        }
+        blend_points(s, (ph, pw), c, points, padding, pixel, out);
     }
 }
