@@ -85,20 +85,10 @@ pub(crate) fn pool_pixel<S: Isa>(
     let mut i = 0;
     while i < c {
         let lanes = S::LANES.min(c - i);
-        let ld = |o: usize| {
-            if lanes == S::LANES {
-                s.load(&x[o + i..])
-            } else {
-                s.load_partial(&x[o + i..o + i + lanes])
-            }
-        };
+        let ld = |o: usize| s.load_n(&x[o + i..], lanes);
         let sum = s.add(s.add(s.add(ld(px[0]), ld(px[1])), ld(px[2])), ld(px[3]));
         let v = s.mul(sum, quarter);
-        if lanes == S::LANES {
-            s.store(&mut out[i..], v);
-        } else {
-            s.store_partial(&mut out[i..i + lanes], v);
-        }
+        s.store_n(&mut out[i..], lanes, v);
         i += lanes;
     }
 }

@@ -186,13 +186,7 @@ fn blend_taps<'a, S: Isa>(s: S, t: &Taps, pixel: impl Fn(usize) -> &'a [f32], ou
     let mut i = 0;
     while i < c {
         let lanes = S::LANES.min(c - i);
-        let ld = |p: &[f32]| {
-            if lanes == S::LANES {
-                s.load(&p[i..])
-            } else {
-                s.load_partial(&p[i..i + lanes])
-            }
-        };
+        let ld = |p: &[f32]| s.load_n(&p[i..], lanes);
         let v = s.add(
             s.add(
                 s.add(s.mul(ld(px[0]), wv[0]), s.mul(ld(px[1]), wv[1])),
@@ -200,11 +194,7 @@ fn blend_taps<'a, S: Isa>(s: S, t: &Taps, pixel: impl Fn(usize) -> &'a [f32], ou
             ),
             s.mul(ld(px[3]), wv[3]),
         );
-        if lanes == S::LANES {
-            s.store(&mut out[i..], v);
-        } else {
-            s.store_partial(&mut out[i..i + lanes], v);
-        }
+        s.store_n(&mut out[i..], lanes, v);
         i += lanes;
     }
 }

@@ -277,8 +277,7 @@ impl SimdOp for InputTransform<'_, '_> {
             while c < ci {
                 let lanes = S::LANES.min(ci - c);
                 let load = |p: Option<usize>| match p {
-                    Some(i) if lanes == S::LANES => s.load(&g.x[i + c..]),
-                    Some(i) => s.load_partial(&g.x[i + c..i + c + lanes]),
+                    Some(i) => s.load_n(&g.x[i + c..], lanes),
                     None => s.load(&zero),
                 };
                 // Rows: t[i][q] = (B^T d)[i][q].
@@ -305,11 +304,7 @@ impl SimdOp for InputTransform<'_, '_> {
                     ];
                     for (j, &x) in vals.iter().enumerate() {
                         let o = ((4 * i + j) * g.stride + t) * ci + c;
-                        if lanes == S::LANES {
-                            s.store(&mut v[o..], x);
-                        } else {
-                            s.store_partial(&mut v[o..o + lanes], x);
-                        }
+                        s.store_n(&mut v[o..], lanes, x);
                     }
                 }
                 c += lanes;
@@ -345,16 +340,9 @@ impl SimdOp for OutputTransform<'_, '_> {
             let mut c = 0;
             while c < co {
                 let lanes = S::LANES.min(co - c);
-                let load = |o: usize| {
-                    if lanes == S::LANES {
-                        s.load(&m[o..])
-                    } else {
-                        s.load_partial(&m[o..o + lanes])
-                    }
-                };
+                let load = |o: usize| s.load_n(&m[o..], lanes);
                 let b = match bias {
-                    Some(b) if lanes == S::LANES => s.load(&b[c..]),
-                    Some(b) => s.load_partial(&b[c..c + lanes]),
+                    Some(b) => s.load_n(&b[c..], lanes),
                     None => s.zero(),
                 };
                 // Rows: r[a][j] = (A^T M)[a][j].
@@ -380,11 +368,7 @@ impl SimdOp for OutputTransform<'_, '_> {
                             continue;
                         }
                         let o = (oy * g.w + ox) * co + c;
-                        if lanes == S::LANES {
-                            s.store(&mut out[o..], yv);
-                        } else {
-                            s.store_partial(&mut out[o..o + lanes], yv);
-                        }
+                        s.store_n(&mut out[o..], lanes, yv);
                     }
                 }
                 c += lanes;

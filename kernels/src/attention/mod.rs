@@ -324,11 +324,7 @@ impl Batch<'_, '_> {
                         let mut acc = s.zero();
                         for (&p, &row) in e[..lk].iter().zip(&kvrows) {
                             let v = &a.kv[row + a.v_col + col + d..][..lanes];
-                            let v = if lanes == S::LANES {
-                                s.load(v)
-                            } else {
-                                s.load_partial(v)
-                            };
+                            let v = s.load_n(v, lanes);
                             acc = s.fma(s.splat(p), v, acc);
                         }
                         let y = s.mul(acc, inv);
@@ -338,11 +334,7 @@ impl Batch<'_, '_> {
                         // output's length; d + lanes <= head_dim.
                         let dst =
                             unsafe { std::slice::from_raw_parts_mut(self.out.0.add(o + d), lanes) };
-                        if lanes == S::LANES {
-                            s.store(dst, y);
-                        } else {
-                            s.store_partial(dst, y);
-                        }
+                        s.store_n(dst, lanes, y);
                         d += lanes;
                     }
                 }

@@ -278,6 +278,25 @@ pub unsafe trait Isa: Copy + Send + Sync + 'static {
         let n = s.len().min(Self::LANES);
         s[..n].copy_from_slice(&buf[..n]);
     }
+    /// Loads `s[..n]` (`n <= LANES`), zero-filling the rest: a whole
+    /// vector when `n == LANES`, for loops whose last step is partial.
+    #[inline(always)]
+    fn load_n(self, s: &[f32], n: usize) -> Self::F {
+        if n == Self::LANES {
+            self.load(s)
+        } else {
+            self.load_partial(&s[..n])
+        }
+    }
+    /// Stores the first `n` (`<= LANES`) lanes of `v` into `s[..n]`.
+    #[inline(always)]
+    fn store_n(self, s: &mut [f32], n: usize, v: Self::F) {
+        if n == Self::LANES {
+            self.store(s, v)
+        } else {
+            self.store_partial(&mut s[..n], v)
+        }
+    }
 }
 
 /// A lane-wise vector function. A trait rather than a closure: closures
