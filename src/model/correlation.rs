@@ -5,12 +5,13 @@
 //! Support grid order: index `a * (2r+1) + b` has x offset `a - r` and
 //! y offset `b - r` (the FIRST index moves x, as in the reference).
 
+use kernels::activation::Activation;
+use kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
+
 use super::layers::Linear;
 use crate::config::{CORR_EMB, CORR_HIDDEN};
 use crate::error::Result;
 use crate::weights::WeightPath;
-use kernels::activation::Activation;
-use kernels::gemm::{gemm, Epilogue, PackedB, Precision, RowMajor};
 
 /// Fills the correlation volumes of one query in every frame: `out[f][p][q]`
 /// = <target[f][p], track[q]>, with `targets` `[frames][g][c]` (p the target

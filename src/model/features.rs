@@ -33,7 +33,7 @@ pub struct FramePyramid {
     c: usize,
 }
 
-/// Buffers [`FramePyramid::sample`] reuses from call to call.
+/// Buffers [`FramePyramid::sample_grid`] reuses from call to call.
 #[derive(Default)]
 pub struct SampleScratch {
     points: Vec<[f32; 2]>,
