@@ -8,7 +8,8 @@
 //!
 //! Sources on files (feature `files`: folders of PNG/JPEG frames; feature
 //! `ffmpeg`: video files decoded by an `ffmpeg` subprocess; feature `npz`:
-//! a scene npz's uncompressed video) live in the submodules; [`open`] picks one from paths given on the command line.
+//! a scene npz's uncompressed video) live in the submodules; [`open`]
+//! picks one from paths given on the command line.
 
 use std::borrow::Cow;
 use std::cmp::Ordering;
