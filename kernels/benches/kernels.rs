@@ -6,7 +6,9 @@ use std::time::Instant;
 use mvtap_kernels::activation::Activation;
 use mvtap_kernels::attention::{attention, attention_at, AttnArgs, Seqs};
 use mvtap_kernels::conv::{Conv2d, PackedConv};
-use mvtap_kernels::gemm::{gemm, gemm_on, Epilogue, FastUnit, PackedB, Precision, RowMajor};
+use mvtap_kernels::gemm::{
+    bf16_peak_gflops, gemm, gemm_on, Epilogue, FastUnit, PackedB, Precision, RowMajor,
+};
 use mvtap_kernels::pool::avg_pool2x2_hwc;
 use mvtap_kernels::sample::{bilinear_hwc_grid, bilinear_hwc_pooled, Padding};
 
@@ -107,6 +109,17 @@ fn main() {
         mvtap_kernels::simd::peak::single_thread_gflops(),
         mvtap_kernels::simd::peak::peak_gflops(2)
     );
+    let bf16_peaks: Vec<(FastUnit, f64)> = [FastUnit::Amx, FastUnit::Avx512Bf16]
+        .into_iter()
+        .filter(|u| u.available())
+        .map(|u| (u, bf16_peak_gflops(u, 2)))
+        .collect();
+    for &(unit, peak) in &bf16_peaks {
+        println!(
+            "bf16 peak on {}: {peak:.1} GFLOP/s two threads",
+            unit.name()
+        );
+    }
     for &(m, k, n) in &[
         (96usize, 128usize, 64usize),
         (96, 128, 512),
@@ -189,16 +202,14 @@ fn main() {
             2.0 * (m * k * n) as f64 / sb / 1e9,
             mvtap_kernels::gemm::fast_unit().unwrap_or("f32 (no bf16 unit)")
         );
-        for unit in [FastUnit::Amx, FastUnit::Avx512Bf16] {
-            if unit.available() {
-                let su =
-                    time(|| gemm_on(unit, &RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi));
-                println!(
-                    "  bf16 on {}: {:.1} GFLOP/s",
-                    unit.name(),
-                    2.0 * (m * k * n) as f64 / su / 1e9
-                );
-            }
+        for &(unit, peak) in &bf16_peaks {
+            let su = time(|| gemm_on(unit, &RowMajor::new(&x, m, k, k), &packed, &mut out, n, epi));
+            let rate = 2.0 * (m * k * n) as f64 / su / 1e9;
+            println!(
+                "  bf16 on {}: {rate:.1} GFLOP/s ({:.0}% of its probe)",
+                unit.name(),
+                100.0 * rate / peak
+            );
         }
     }
     for &(lq, lk, batch, what) in &[

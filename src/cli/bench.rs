@@ -217,6 +217,13 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         .ok_or_else(|| format!("--size `{size}` is not HxW"))?;
     let threads = rayon::current_num_threads();
     let peak = kernels::simd::peak::peak_gflops(threads);
+    // The fast mode's figures also against its own unit's ceiling.
+    let bf16_peak = match (args.precision, kernels::gemm::fast_unit_kind()) {
+        (Precision::Fast, Some(unit)) => {
+            Some((unit, kernels::gemm::bf16_peak_gflops(unit, threads)))
+        }
+        _ => None,
+    };
     let synth = synthetic_scene(1, (views, frames, h, w, points))?;
     let opts = TrackOptions {
         iters: args.iters,
@@ -318,32 +325,49 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         }
     );
     println!("  measured fp32 FMA peak: {peak:.0} GFLOP/s ({threads} threads)");
+    if let Some((unit, bf16)) = bf16_peak {
+        println!(
+            "  measured bf16 peak: {bf16:.0} GFLOP/s on {} ({threads} threads)",
+            unit.name()
+        );
+    }
+    let of_bf16 = |rate: Option<f64>| match (bf16_peak, rate) {
+        (None, _) => String::new(),
+        (Some((_, p)), Some(r)) => format!(" {:>8}", format!("{:.0}%", 100.0 * r / p)),
+        (Some(_), None) => format!(" {:>8}", "-"),
+    };
     println!(
-        "  {:<12} {:>9} {:>6} {:>11} {:>8}",
-        "stage", "seconds", "share", "GFLOP/s", "of peak"
+        "  {:<12} {:>9} {:>6} {:>11} {:>8}{}",
+        "stage",
+        "seconds",
+        "share",
+        "GFLOP/s",
+        "of peak",
+        if bf16_peak.is_some() { "  of bf16" } else { "" }
     );
     let mut all_flops = 0.0;
     for stage in ["encoder", "correlation", "camera", "refiner"] {
         let s = t.seconds.get(stage).copied().unwrap_or(0.0);
         let f = t.flops.get(stage).copied().unwrap_or(0.0);
         all_flops += f;
-        let (rate, frac) = if f > 0.0 && s > 0.0 {
-            let r = f / s / 1e9;
-            (format!("{r:.1}"), format!("{:.0}%", 100.0 * r / peak))
-        } else {
-            ("-".into(), "-".into())
+        let r = (f > 0.0 && s > 0.0).then(|| f / s / 1e9);
+        let (rate, frac) = match r {
+            Some(r) => (format!("{r:.1}"), format!("{:.0}%", 100.0 * r / peak)),
+            None => ("-".into(), "-".into()),
         };
         println!(
-            "  {stage:<12} {s:>9.3} {:>5.1}% {rate:>11} {frac:>8}",
-            100.0 * s / total
+            "  {stage:<12} {s:>9.3} {:>5.1}% {rate:>11} {frac:>8}{}",
+            100.0 * s / total,
+            of_bf16(r)
         );
     }
     let rate = all_flops / total / 1e9;
     println!(
-        "  {:<12} {total:>9.3} {:>6} {rate:>11.1} {:>7.0}%",
+        "  {:<12} {total:>9.3} {:>6} {rate:>11.1} {:>7.0}%{}",
         "total",
         "",
-        100.0 * rate / peak
+        100.0 * rate / peak,
+        of_bf16(Some(rate))
     );
     // FLOPs are the direct algorithms' (a Winograd convolution counts as the
     // direct one it replaces), so rates compare across versions and with

@@ -96,10 +96,10 @@ fn request_tile_permission() -> bool {
 
 /// The tile configuration: palette 1, all eight tiles 16 rows x 64 bytes.
 #[repr(C, align(64))]
-struct TileConfig([u8; 64]);
+pub(super) struct TileConfig(pub(super) [u8; 64]);
 
 impl TileConfig {
-    fn all_16x64() -> Self {
+    pub(super) fn all_16x64() -> Self {
         let mut c = [0u8; 64];
         c[0] = 1; // palette
         for t in 0..8 {
@@ -169,7 +169,10 @@ unsafe fn task(
     // L2 (measured faster than the reverse order for wide B).
     let block_len = blocks * BLOCK_ROWS * BF16_DEPTH;
     let mut af = Vec::new();
-    let mut ab = AlignedBf16::zeroed(block_len);
+    let mut ab = match A_BLOCK.take() {
+        Some(ab) if ab.as_slice().len() >= block_len => ab,
+        _ => AlignedBf16::zeroed(block_len),
+    };
     let mut acc = Scratch([0f32; BLOCK_ROWS * BF16_PANEL]);
     for mt in (0..rows).step_by(BLOCK_ROWS) {
         let dst = ab.as_mut_slice();
@@ -184,20 +187,27 @@ unsafe fn task(
         for p in 0..b.panels() {
             let cols = BF16_PANEL.min(n - p * BF16_PANEL);
             let bias = epi.bias.map(|b| &b[p * BF16_PANEL..][..cols]);
-            let (ap, bp, out) = (
-                ab.as_slice().as_ptr(),
-                b.panel(p).as_ptr(),
-                acc.0.as_mut_ptr(),
-            );
-            // SAFETY: `ap` holds `blocks` steps of 32 rows x 32 values,
-            // `bp` `blocks` steps of two 16x32 halves, `acc` 32x32 f32; for
-            // AMX the tile configuration is loaded; the unit is available.
-            unsafe {
-                match unit {
-                    FastUnit::Amx => block_amx(blocks, ap, bp, out),
-                    FastUnit::Avx512Bf16 => block_dpbf16(blocks, ap, bp, out),
-                }
+            let (ap, bp) = (ab.as_slice().as_ptr(), b.panel(p).as_ptr());
+            if unit == FastUnit::Avx512Bf16 {
+                let block = &mut c[mt * ldc + p * BF16_PANEL..][..(block_rows - 1) * ldc + cols];
+                let out = CBlock {
+                    c: block.as_mut_ptr(),
+                    ldc,
+                    rows: block_rows,
+                    cols,
+                    bias: bias.map_or(std::ptr::null(), <[f32]>::as_ptr),
+                    accumulate: epi.accumulate,
+                };
+                // SAFETY: `ap` holds `blocks` steps of 32 rows x 32 values,
+                // `bp` `blocks` steps of two 16x32 halves; `block` holds
+                // `block_rows` rows of `cols` values at stride `ldc`, `bias`
+                // `cols` values; the unit is available.
+                unsafe { block_dpbf16(blocks, ap, bp, out) };
+                continue;
             }
+            // SAFETY: as above, with `acc` 32x32 f32 and the tile
+            // configuration loaded.
+            unsafe { block_amx(blocks, ap, bp, acc.0.as_mut_ptr()) };
             for r in 0..block_rows {
                 let o = &mut c[(mt + r) * ldc + p * BF16_PANEL..][..cols];
                 store_row(o, &acc.0[r * BF16_PANEL..][..cols], bias, epi.accumulate);
@@ -209,10 +219,19 @@ unsafe fn task(
             }
         }
     }
+    A_BLOCK.set(Some(ab));
     if unit == FastUnit::Amx {
         // SAFETY: returns the tiles to their initial state (no operands).
         unsafe { asm!("tilerelease", options(nostack, nomem)) };
     }
+}
+
+thread_local! {
+    /// [`task`]'s rounded A block, reused from task to task on each thread
+    /// instead of allocated and zeroed per task: every value the products
+    /// read is written by the packing first (`ASource::pack_bf16` and
+    /// `pack_a_bf16` write whole blocks, zeros past the rows and depth).
+    static A_BLOCK: std::cell::Cell<Option<AlignedBf16>> = const { std::cell::Cell::new(None) };
 }
 
 /// A 64-byte aligned 32x32 f32 accumulator.
@@ -439,22 +458,45 @@ unsafe fn block_amx(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) 
     }
 }
 
-/// [`block_amx`]'s product with `vdpbf16ps`: 8 rows x 32 columns of f32
-/// accumulators per pass, each step a broadcast pair of A (two bf16 of one
-/// row) against one 16-column half of B's pair row.
+/// Where and how [`block_dpbf16`] writes its 32x32 block of C: `rows` x
+/// `cols` of it exist (the rest are the padding of a last row block or
+/// panel), row `r` at `c + r * ldc`; [`store_row`]'s arithmetic.
+#[derive(Clone, Copy)]
+struct CBlock {
+    c: *mut f32,
+    ldc: usize,
+    rows: usize,
+    cols: usize,
+    /// The panel's `cols` bias values, or null.
+    bias: *const f32,
+    accumulate: bool,
+}
+
+/// [`block_amx`]'s product with `vdpbf16ps`, stored into C: 8 rows x 32
+/// columns of f32 accumulators per pass, each step a broadcast pair of A
+/// (two bf16 of one row) against one 16-column half of B's pair row. Each
+/// pass stores its rows straight from the registers (the bias added as
+/// [`store_row`] does), so C's stores overlap the next pass's products
+/// instead of coming in one burst after the block (stalling ~10% of a
+/// 4096x384x384 product on Zen 4 through a scratch block).
 ///
 /// # Safety
 /// The CPU has AVX512-BF16 and AVX-512F; `a` and `b` are readable for
-/// `blocks * 1024` u16 each, `acc` writable for 1024 f32.
+/// `blocks * 1024` u16 each; `out.c` is readable and writable for
+/// `out.rows` rows of `out.cols <= 32` values at stride `out.ldc`, a
+/// non-null `out.bias` readable for `out.cols` values.
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 #[inline]
-unsafe fn block_dpbf16(blocks: usize, a: *const u16, b: *const u16, acc: *mut f32) {
+unsafe fn block_dpbf16(blocks: usize, a: *const u16, b: *const u16, out: CBlock) {
     const ROWS: usize = 8;
+    let mask = first_lanes(out.cols);
+    let halves = [mask as __mmask16, (mask >> 16) as __mmask16];
     // SAFETY: (whole body) offsets stay within `blocks` steps of 1024 u16
     // (A: row r, pair p of step kb at kb*1024 + r*32 + 2p; B: half h, pair
-    // p at kb*1024 + h*512 + p*32, 32 u16) and 1024 f32 of `acc`.
+    // p at kb*1024 + h*512 + p*32, 32 u16); C, bias: masked to `cols`
+    // columns of the first `rows` rows.
     unsafe {
-        for g in (0..BLOCK_ROWS).step_by(ROWS) {
+        for g in (0..BLOCK_ROWS.min(out.rows.next_multiple_of(ROWS))).step_by(ROWS) {
             let mut c = [[_mm512_setzero_ps(); 2]; ROWS];
             for kb in 0..blocks {
                 let ak = a.add(kb * 1024 + g * 32);
@@ -472,9 +514,18 @@ unsafe fn block_dpbf16(blocks: usize, a: *const u16, b: *const u16, acc: *mut f3
                     }
                 }
             }
-            for (r, cr) in c.iter().enumerate() {
-                _mm512_storeu_ps(acc.add((g + r) * BF16_PANEL), cr[0]);
-                _mm512_storeu_ps(acc.add((g + r) * BF16_PANEL + 16), cr[1]);
+            for (r, cr) in c.iter().enumerate().take(out.rows.saturating_sub(g)) {
+                let row = out.c.add((g + r) * out.ldc);
+                for (h, (&sum, &m)) in cr.iter().zip(&halves).enumerate() {
+                    let mut v = sum;
+                    if !out.bias.is_null() {
+                        v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(m, out.bias.add(16 * h)));
+                    }
+                    if out.accumulate {
+                        v = _mm512_add_ps(_mm512_maskz_loadu_ps(m, row.add(16 * h)), v);
+                    }
+                    _mm512_mask_storeu_ps(row.add(16 * h), m, v);
+                }
             }
         }
     }

@@ -15,6 +15,8 @@
 
 pub mod bf16;
 #[cfg(target_arch = "x86_64")]
+mod bf16_peak;
+#[cfg(target_arch = "x86_64")]
 mod bf16_x86;
 mod micro;
 mod packed;
@@ -106,6 +108,22 @@ pub fn fast_unit_kind() -> Option<FastUnit> {
 /// [`fast_unit_kind`]'s name (`"amx"`, `"avx512bf16"`), or `None`.
 pub fn fast_unit() -> Option<&'static str> {
     fast_unit_kind().map(FastUnit::name)
+}
+
+/// Measured bf16 GFLOP/s of `unit` (a product and its add are two FLOPs)
+/// with `threads` threads running a short probe at once: the fast mode's
+/// ceiling, as [`crate::simd::peak::peak_gflops`] is the exact mode's.
+///
+/// # Panics
+/// When `unit` is not [`FastUnit::available`].
+pub fn bf16_peak_gflops(unit: FastUnit, threads: usize) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    return bf16_peak::peak_gflops(unit, threads);
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = threads;
+        match unit {}
+    }
 }
 
 /// [`gemm`] with bf16 operands on a chosen unit (tests and benchmarks

@@ -1,5 +1,6 @@
 //! A short probe of this CPU's fp32 FMA throughput: the ceiling that
-//! benchmark figures are reported against.
+//! benchmark figures are reported against. Its timing loop also runs the
+//! bf16 probe ([`crate::gemm::bf16_peak_gflops`]).
 
 use super::{dispatch, Isa, Level, SimdOp};
 
@@ -55,7 +56,7 @@ fn flops_per_iter(level: Level) -> f64 {
     (chains * 2 * lanes) as f64
 }
 
-/// Timed rounds of the probe; the best counts, because a round can only be
+/// Timed rounds of a probe; the best counts, because a round can only be
 /// slowed (by other processes, a frequency ramp), never sped up.
 const ROUNDS: usize = 5;
 
@@ -63,16 +64,29 @@ const ROUNDS: usize = 5;
 /// `ROUNDS` rounds of about 20 ms.
 pub fn single_thread_gflops() -> f64 {
     let level = super::active();
+    best_gflops(flops_per_iter(level), |iters| {
+        std::hint::black_box(dispatch(FmaLoop(iters)));
+    })
+}
+
+/// Measured fp32 GFLOP/s with `threads` threads running the probe at once.
+pub fn peak_gflops(threads: usize) -> f64 {
+    on_threads(threads, single_thread_gflops)
+}
+
+/// The best GFLOP/s of `ROUNDS` timed rounds of `run(iters)`, which does
+/// `flops_per_iter` FLOPs per iteration: `iters` grows until a round takes
+/// about 20 ms.
+pub(crate) fn best_gflops(flops_per_iter: f64, run: impl Fn(u64)) -> f64 {
     let mut iters = 1u64 << 16;
     let mut best = 0f64;
     let mut rounds = 0;
     while rounds < ROUNDS {
         let t = std::time::Instant::now();
-        let r = dispatch(FmaLoop(iters));
+        run(iters);
         let dt = t.elapsed().as_secs_f64();
-        std::hint::black_box(r);
         if dt > 0.02 || iters > 1 << 30 {
-            best = best.max(flops_per_iter(level) * iters as f64 / dt / 1e9);
+            best = best.max(flops_per_iter * iters as f64 / dt / 1e9);
             rounds += 1;
         } else {
             iters *= 4;
@@ -81,13 +95,11 @@ pub fn single_thread_gflops() -> f64 {
     best
 }
 
-/// Measured fp32 GFLOP/s with `threads` threads running the probe at once.
-pub fn peak_gflops(threads: usize) -> f64 {
+/// The sum of `probe`'s GFLOP/s over `threads` threads running it at once.
+pub(crate) fn on_threads(threads: usize, probe: fn() -> f64) -> f64 {
     let threads = threads.max(1);
     let per: Vec<f64> = std::thread::scope(|sc| {
-        let hs: Vec<_> = (0..threads)
-            .map(|_| sc.spawn(single_thread_gflops))
-            .collect();
+        let hs: Vec<_> = (0..threads).map(|_| sc.spawn(probe)).collect();
         hs.into_iter().map(|h| h.join().unwrap_or(0.0)).collect()
     });
     per.iter().sum()
