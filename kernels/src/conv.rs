@@ -180,14 +180,19 @@ impl PackedConv {
         };
         // The fast mode rounds the input once (each value feeds k^2 taps)
         // and gathers bf16 patches straight into the GEMM's tiles.
-        let rounded = fast.then(|| {
-            let mut xb = vec![0u16; input.len()];
-            to_bf16_slice(input, &mut xb);
-            xb
-        });
+        // The rounded copy's buffer is kept from call to call on this
+        // thread (to_bf16_slice writes all of it): a fresh one per
+        // convolution was megabytes allocated and zeroed each time.
+        let mut rounded = ROUNDED_INPUT.take();
+        if fast {
+            if rounded.len() < input.len() {
+                rounded.resize(input.len(), 0);
+            }
+            to_bf16_slice(input, &mut rounded[..input.len()]);
+        }
         let src = Patches {
             x: input,
-            x_bf16: rounded.as_deref(),
+            x_bf16: fast.then(|| &rounded[..input.len()]),
             h,
             w,
             ho,
@@ -200,7 +205,13 @@ impl PackedConv {
             accumulate: false,
         };
         gemm(&src, direct, out, s.out_channels, epi, precision);
+        ROUNDED_INPUT.set(rounded);
     }
+}
+
+thread_local! {
+    /// [`PackedConv::forward`]'s bf16 copy of its input (the fast mode).
+    static ROUNDED_INPUT: std::cell::Cell<Vec<u16>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// The implicit im2col matrix: row = output pixel, column = (ky, kx, ci).

@@ -168,13 +168,21 @@ impl Winograd3x3 {
         // output rows); about two tile groups each.
         let band_rows = (2 * group_tiles).div_ceil(tiles_x);
         let band_len = 2 * band_rows * w * co;
-        let scratch = || {
-            (
-                vec![0f32; 16 * group_tiles * ci],
-                vec![0f32; 16 * group_tiles * co],
-            )
-        };
-        crate::par::for_each_chunk_with(out, band_len, scratch, |(v, m), band, rows| {
+        crate::par::for_each_chunk(out, band_len, |band, rows| {
+            // The transformed tiles live in buffers kept from band to band
+            // (and convolution to convolution) on each thread, not zeroed
+            // per call: the products read only the rows of the group's
+            // tiles, which the input transform writes first, and the
+            // output transform only the rows the products write.
+            let (mut v, mut m) = TRANSFORMED.take();
+            for (buf, len) in [
+                (&mut v, 16 * group_tiles * ci),
+                (&mut m, 16 * group_tiles * co),
+            ] {
+                if buf.len() < len {
+                    buf.resize(len, 0.0);
+                }
+            }
             let ty0 = band * band_rows;
             let band_tiles = rows.len().div_ceil(2 * w * co) * tiles_x;
             let mut t0 = 0;
@@ -193,7 +201,7 @@ impl Winograd3x3 {
                 dispatch(InputTransform {
                     group,
                     channels: ci,
-                    v,
+                    v: &mut v,
                 });
                 let epi = Epilogue {
                     bias: None,
@@ -208,14 +216,21 @@ impl Winograd3x3 {
                 dispatch(OutputTransform {
                     group,
                     channels: co,
-                    m,
+                    m: &m,
                     bias,
                     out: rows,
                 });
                 t0 += n;
             }
+            TRANSFORMED.set((v, m));
         });
     }
+}
+
+thread_local! {
+    /// [`Winograd3x3::forward`]'s transformed input and product tiles.
+    static TRANSFORMED: std::cell::Cell<(Vec<f32>, Vec<f32>)> =
+        const { std::cell::Cell::new((Vec::new(), Vec::new())) };
 }
 
 /// A run of tiles of one band: tile `first + t` of the band is at tile row

@@ -38,7 +38,8 @@ pub trait ASource: Sync {
     /// For the bf16 GEMM: writes rows `r0..r0 + 32` already rounded to bf16
     /// in its A layout (row `r`, column `k` at
     /// `dst[(k / 32) * 1024 + r * 32 + k % 32]`, zero past the rows and the
-    /// depth) and returns true; or returns false, and the GEMM packs f32
+    /// depth; `dst` may run past the blocks, and what lies there is not
+    /// read) and returns true; or returns false, and the GEMM packs f32
     /// rows with [`ASource::pack`] and rounds them itself. Sources that hold
     /// bf16 copies of their data skip that pass.
     fn pack_bf16(&self, _r0: usize, _dst: &mut [u16]) -> bool {
