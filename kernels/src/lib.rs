@@ -46,6 +46,9 @@ pub mod consts {
     pub const KC: usize = crate::gemm::KC;
     /// Columns per packed B panel.
     pub const PANEL: usize = crate::gemm::PANEL;
+    /// Columns per GEMM column group (whole panels run through every K
+    /// block before the next group).
+    pub const NC: usize = crate::gemm::NC;
     /// Columns per bf16 panel.
     pub const BF16_PANEL: usize = crate::gemm::bf16::BF16_PANEL;
     /// Depth per bf16 block.

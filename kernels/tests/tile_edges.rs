@@ -10,7 +10,7 @@ mod common;
 use common::{assert_close, values};
 
 use mvtap_kernels::activation::{activate_scalar, Activation};
-use mvtap_kernels::consts::{edges, KC, MAX_LANES, MC, MR, PANEL, WINOGRAD_GROUP};
+use mvtap_kernels::consts::{edges, KC, MAX_LANES, MC, MR, NC, PANEL, WINOGRAD_GROUP};
 use mvtap_kernels::conv::{conv2d_hwc_scalar, Conv2d};
 use mvtap_kernels::gemm::{gemm, gemm_seq, linear_scalar, Epilogue, PackedB, Precision, RowMajor};
 use mvtap_kernels::simd::{available, with_level, Level};
@@ -38,11 +38,21 @@ fn union(sets: &[Vec<usize>]) -> Vec<usize> {
 /// One product `m x k x n` at `level`, every epilogue, against
 /// [`linear_scalar`]; `gemm_seq` must give the same bits as `gemm`.
 fn check_gemm(level: Level, m: usize, k: usize, n: usize) {
+    check_gemm_strided(level, m, k, n, k);
+}
+
+/// [`check_gemm`] with A's rows `lda` apart (NaN between them, which no
+/// output may see).
+fn check_gemm_strided(level: Level, m: usize, k: usize, n: usize, lda: usize) {
     let x = values(m * k, 1 + (m * 31 + k) as u64);
     let w = values(n * k, 2 + (n * 17 + k) as u64);
     let bias = values(n, 3 + n as u64);
     let packed = PackedB::from_weight(&w, n, k);
-    let a = RowMajor::new(&x, m, k, k);
+    let mut strided = vec![f32::NAN; out_len(m, k, lda)];
+    for (i, row) in x.chunks_exact(k.max(1)).take(m).enumerate() {
+        strided[i * lda..i * lda + k].copy_from_slice(row);
+    }
+    let a = RowMajor::new(&strided, m, k, lda);
     // Output rows wider than n: the padding columns must stay untouched.
     let ldc = n + 3;
     for b in [None, Some(&bias[..])] {
@@ -129,6 +139,27 @@ fn gemm_at_its_task_edges() {
                     for n in [0, 1, PANEL + 1] {
                         check_gemm(level, m, k, n);
                     }
+                }
+            }
+        });
+    }
+}
+
+#[test]
+fn gemm_at_its_column_group_edges() {
+    // Columns around a column group (a group's panels run through every K
+    // block before the next group's), over one and several K blocks; and
+    // A's rows apart from each other, which packing must not read between.
+    for level in available() {
+        with_level(level, || {
+            for m in [MR + 1, MC + MR + 1] {
+                for k in [1, KC + 1, 3 * KC + 1] {
+                    for n in [NC - 1, NC + 1, 2 * NC + 1] {
+                        check_gemm(level, m, k, n);
+                    }
+                }
+                for k in [1, KC - 1, KC, KC + 1] {
+                    check_gemm_strided(level, m, k, PANEL + 1, k + 3);
                 }
             }
         });

@@ -22,6 +22,8 @@ pub(crate) const KC: usize = 128;
 /// Panels per column group (see [`Task::run_nv`]): a group's C block of
 /// MC x 384 f32 (147 KiB) and its B blocks (192 KiB) share L2.
 const NC_PANELS: usize = 6;
+/// Columns per column group.
+pub(crate) const NC: usize = NC_PANELS * PANEL;
 
 /// The left operand of [`gemm`]: anything that can pack `MR` rows of a
 /// K range.

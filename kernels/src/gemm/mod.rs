@@ -28,7 +28,7 @@ pub use micro::{gemm, gemm_seq, ASource, Epilogue, RowMajor, MC, MR};
 pub(crate) use bf16_x86::BLOCK_ROWS as BF16_BLOCK_ROWS;
 #[cfg(target_arch = "x86_64")]
 pub(crate) use bf16_x86::{first_lanes, round_slice_avx512};
-pub(crate) use micro::KC;
+pub(crate) use micro::{KC, NC};
 pub use packed::{PackedB, PANEL};
 pub use shared::{ByteOwner, LayoutError, SharedBytes};
 
