@@ -517,14 +517,18 @@ unsafe fn block_dpbf16(blocks: usize, a: *const u16, b: *const u16, out: CBlock)
             for (r, cr) in c.iter().enumerate().take(out.rows.saturating_sub(g)) {
                 let row = out.c.add((g + r) * out.ldc);
                 for (h, (&sum, &m)) in cr.iter().zip(&halves).enumerate() {
+                    // The second half's address may lie past C's end (and
+                    // the bias's) when `cols <= 16`; its mask is then empty
+                    // and nothing there is touched, hence `wrapping_add`.
+                    let (at, bias_at) = (row.wrapping_add(16 * h), out.bias.wrapping_add(16 * h));
                     let mut v = sum;
                     if !out.bias.is_null() {
-                        v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(m, out.bias.add(16 * h)));
+                        v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(m, bias_at));
                     }
                     if out.accumulate {
-                        v = _mm512_add_ps(_mm512_maskz_loadu_ps(m, row.add(16 * h)), v);
+                        v = _mm512_add_ps(_mm512_maskz_loadu_ps(m, at), v);
                     }
-                    _mm512_mask_storeu_ps(row.add(16 * h), m, v);
+                    _mm512_mask_storeu_ps(at, m, v);
                 }
             }
         }
